@@ -1,0 +1,1 @@
+"""The ``icemap`` command line: one module per subcommand, each parses, calls the library, reports."""

@@ -1,0 +1,27 @@
+"""Options shared by several subcommands, and helpers to turn them into library arguments."""
+
+from __future__ import annotations
+
+import logging
+
+import click
+
+
+def verbosity_options(func):
+    """``-v`` (repeatable) adds logging and tracebacks; ``-q`` silences progress output."""
+    func = click.option("-q", "--quiet", is_flag=True, help="No progress bar or summary.")(func)
+    func = click.option("-v", "--verbose", count=True,
+                        help="Log what happens (-vv for debug); show tracebacks on errors.")(func)
+    return func
+
+
+def setup_logging(ctx: click.Context, verbose: int, quiet: bool) -> None:
+    """Record the verbosity for the error handler and configure the ``icemap`` logger."""
+    ctx.ensure_object(dict)
+    root = ctx.find_root()
+    root.ensure_object(dict)
+    root.obj["verbose"] = verbose
+    level = logging.WARNING if verbose == 0 else logging.INFO if verbose == 1 else logging.DEBUG
+    if quiet:
+        level = logging.ERROR
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", force=True)

@@ -1,0 +1,461 @@
+"""Every tunable of icemap, with the paper's defaults, in one place.
+
+Each algorithm has a frozen parameter dataclass; :class:`AnalysisConfig` groups them and loads
+from TOML (one table per section: ``[gftt]``, ``[surf]``, ``[texture]``, ``[points]``, ``[color]``,
+``[hue]``, ``[camera]``, ``[nav]``, ``[pipeline]``).  Every field names where its default comes
+from: a paper section/figure/equation, or "SPEC" where SPEC.md decided what the paper leaves open.
+An unknown key or an out-of-range value raises :class:`~icemap.errors.ConfigError` naming the key
+and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from icemap.errors import ConfigError
+
+
+def _num(default, lo=None, hi=None, *, source, doc, integer=False, lo_open=False, optional=False):
+    return field(
+        default=default,
+        metadata=dict(kind="int" if integer else "float", lo=lo, hi=hi, lo_open=lo_open,
+                      optional=optional, source=source, doc=doc),
+    )
+
+
+def _choice(default, choices, *, source, doc, multi=False):
+    return field(
+        default=default,
+        metadata=dict(kind="multi" if multi else "choice", choices=tuple(choices), source=source,
+                      doc=doc),
+    )
+
+
+def _text(default, *, source, doc, optional=False):
+    return field(default=default, metadata=dict(kind="text", optional=optional, source=source,
+                                                doc=doc))
+
+
+def _flag(default, *, source, doc):
+    return field(default=default, metadata=dict(kind="bool", source=source, doc=doc))
+
+
+def _check_field(section: str, f: dataclasses.Field, value: Any) -> Any:
+    """Return ``value`` normalised for field ``f``, or raise ConfigError naming ``section.key``."""
+    meta = f.metadata
+    key = f"{section}.{f.name}" if section else f.name
+    kind = meta["kind"]
+    if value is None and meta.get("optional"):
+        return None
+    if kind in ("int", "float"):
+        lo, hi = meta["lo"], meta["hi"]
+        allowed = _range_text(lo, hi, meta["lo_open"], kind == "int")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} must be a number {allowed}, got {value!r}")
+        if kind == "int":
+            if isinstance(value, float) and not value.is_integer():
+                raise ConfigError(f"{key} must be an integer {allowed}, got {value!r}")
+            value = int(value)
+        else:
+            value = float(value)
+            if not math.isfinite(value):
+                raise ConfigError(f"{key} must be a finite number {allowed}, got {value!r}")
+        if (lo is not None and (value < lo or (meta["lo_open"] and value == lo))) or (
+            hi is not None and value > hi
+        ):
+            raise ConfigError(f"{key} = {value!r} is out of range: allowed {allowed}")
+        return value
+    if kind == "choice":
+        if value not in meta["choices"]:
+            raise ConfigError(
+                f"{key} = {value!r} is not allowed: choose one of {', '.join(meta['choices'])}"
+            )
+        return value
+    if kind == "multi":
+        if isinstance(value, str):
+            value = (value,)
+        if not isinstance(value, (list, tuple)) or not value:
+            raise ConfigError(
+                f"{key} must be a non-empty list drawn from {', '.join(meta['choices'])}, "
+                f"got {value!r}"
+            )
+        bad = [v for v in value if v not in meta["choices"]]
+        if bad:
+            raise ConfigError(
+                f"{key} contains {bad!r}: choose from {', '.join(meta['choices'])}"
+            )
+        return tuple(dict.fromkeys(value))
+    if kind == "text":
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} must be a string, got {value!r}")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} must be true or false, got {value!r}")
+        return value
+    raise AssertionError(kind)
+
+
+def _range_text(lo, hi, lo_open, integer) -> str:
+    what = "integer" if integer else "value"
+    if lo is not None and hi is not None:
+        return f"{lo} {'<' if lo_open else '<='} {what} <= {hi}"
+    if lo is not None:
+        return f"{what} {'>' if lo_open else '>='} {lo}"
+    if hi is not None:
+        return f"{what} <= {hi}"
+    return "(any number)"
+
+
+class _Section:
+    """Mixin: validates every field on construction; knows its TOML table name."""
+
+    section: str = ""
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = _check_field(self.section, f, getattr(self, f.name))
+            object.__setattr__(self, f.name, value)
+        self._check_relations()
+
+    def _check_relations(self) -> None:
+        """Cross-field checks; sections override."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
+
+
+def _plain(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+# --------------------------------------------------------------------------- point features
+@dataclass(frozen=True)
+class GFTTParams(_Section):
+    """Shi-Tomasi "good features to track" (paper III.A; values are SPEC's choice, 1.1)."""
+
+    section = "gftt"
+    max_corners: int = _num(3000, 1, 1_000_000, integer=True, source="SPEC 1.1",
+                            doc="most corners kept per frame (high, so frazil ice reaches ~95 % cover)")
+    quality_level: float = _num(0.01, 0.0, 1.0, lo_open=True, source="SPEC 1.1",
+                                doc="minimum corner quality relative to the best corner")
+    min_distance: float = _num(10.0, 0.0, 1000.0, source="SPEC 1.1",
+                               doc="minimum distance between corners, px")
+    block_size: int = _num(3, 1, 31, integer=True, source="SPEC 1.1",
+                           doc="neighbourhood for the corner covariance, px")
+
+
+@dataclass(frozen=True)
+class SURFParams(_Section):
+    """Fast-Hessian (SURF detector), laid out as OpenCV's ``SURF_create`` (SPEC 1.1)."""
+
+    section = "surf"
+    hessian_threshold: float = _num(
+        400.0, 0.0, None, source="SPEC 1.1, calibrated on the simulator (docs/algorithms.md)",
+        doc="minimum det(H) response, same meaning as OpenCV's hessianThreshold")
+    n_octaves: int = _num(4, 1, 6, integer=True, source="OpenCV SURF_create default",
+                          doc="octaves of filter sizes (9 + 6 l) << octave")
+    n_octave_layers: int = _num(3, 1, 6, integer=True, source="OpenCV SURF_create default",
+                                doc="layers per octave searched for maxima (+2 computed)")
+    backend: str = _choice("icemap", ("icemap", "opencv"), source="SPEC 1.1",
+                           doc="icemap's own detector, or cv2.xfeatures2d where a build has it")
+
+
+# --------------------------------------------------------------------------- texture
+@dataclass(frozen=True)
+class TextureParams(_Section):
+    """Point-cover texture estimate (paper III.A, Fig. 1)."""
+
+    section = "texture"
+    radius_px: int = _num(20, 1, 1000, integer=True, source="paper III.A",
+                          doc="radius of the coverage disk around each keypoint, px")
+    combine: str = _choice("and", ("and", "or", "gftt", "surf"), source="paper Fig. 1",
+                           doc="how the GFTT and SURF cover masks are combined")
+
+
+# --------------------------------------------------------------------------- point anomalies
+@dataclass(frozen=True)
+class PointAnomalyParams(_Section):
+    """Point-feature anomaly detection by k-means density (paper III.B, Eq. 1-2, Fig. 2)."""
+
+    section = "points"
+    corners_per_cluster: int = _num(20, 1, 100_000, integer=True, source="paper Eq. 1",
+                                    doc="k = floor(points / corners_per_cluster)")
+    pct_per_cluster: float = _num(0.8, 0.0, 1.0, source="paper Eq. 2",
+                                  doc="paper rule: box count > k * pct; ratio rule: share >= pct")
+    box_px: int = _num(30, 1, 10_000, integer=True, source="paper III.B",
+                       doc="side of the square box centred on each cluster mean, px")
+    rule: str = _choice("paper", ("paper", "ratio"), source="SPEC 1.3",
+                        doc="'paper' = Eq. 2 and Fig. 2; 'ratio' = the prose's 80 % of the cluster")
+    min_cluster_points: int = _num(10, 1, 100_000, integer=True, source="SPEC 1.3",
+                                   doc="ratio rule only: smallest cluster that can be an anomaly")
+    detectors: tuple = _choice(("gftt", "surf"), ("gftt", "surf"), multi=True,
+                               source="paper III.B (Table IV says SURF)",
+                               doc="which keypoints are clustered")
+    kmeans_max_iter: int = _num(100, 1, 10_000, integer=True, source="SPEC",
+                                doc="k-means iterations at most (k-means++ seeding, seeded per frame)")
+    kmeans_epsilon: float = _num(0.01, 0.0, None, source="SPEC",
+                                 doc="k-means stops when no centre moves more than this, px")
+
+
+# --------------------------------------------------------------------------- colour
+@dataclass(frozen=True)
+class ColorParams(_Section):
+    """Non-ice colour estimate (paper III.C, Fig. 4)."""
+
+    section = "color"
+    hue_low: int = _num(82, 0, 179, integer=True, source="paper III.C",
+                        doc="lowest hue (OpenCV 0..179) of the blue ice/water band, inclusive")
+    hue_high: int = _num(151, 0, 179, integer=True, source="paper III.C",
+                         doc="highest hue of the blue band, inclusive")
+    min_saturation: int = _num(40, 0, 255, integer=True, source="SPEC 1.4",
+                               doc="pixels less saturated than this are achromatic: not counted")
+    min_value: int = _num(40, 0, 255, integer=True, source="SPEC 1.4",
+                          doc="pixels darker than this are achromatic: not counted")
+
+    def _check_relations(self):
+        if self.hue_low > self.hue_high:
+            raise ConfigError(f"color.hue_low ({self.hue_low}) must be <= color.hue_high "
+                              f"({self.hue_high})")
+
+
+@dataclass(frozen=True)
+class HueAnomalyParams(_Section):
+    """Hue-based anomaly detection, local-maximum and blue-threshold (paper III.D, Fig. 5)."""
+
+    section = "hue"
+    stop_low: int = _num(82, 1, 178, integer=True, source="paper Fig. 5 (i > 81)",
+                         doc="first histogram bin of the band-stop, inclusive")
+    stop_high: int = _num(150, 1, 178, integer=True, source="paper Fig. 5 (i < 151)",
+                          doc="last histogram bin of the band-stop, inclusive")
+    max_peak_fraction: float = _num(0.1, 0.0, 1.0, source="paper III.D",
+                                    doc="a peak holding more of the image than this is background")
+    min_peak_fraction: float = _num(0.0001, 0.0, 1.0, source="paper III.D",
+                                    doc="a peak holding less of the image than this is noise")
+    morph_iterations: int = _num(4, 0, 100, integer=True, source="paper Fig. 5",
+                                 doc="dilations, then as many erosions, 3x3 square kernel")
+    min_area_fraction: float = _num(0.0003, 0.0, 1.0, source="paper III.D (MIN_PIX)",
+                                    doc="components of at most this share of the image are noise")
+
+    def _check_relations(self):
+        if self.stop_low > self.stop_high:
+            raise ConfigError(f"hue.stop_low ({self.stop_low}) must be <= hue.stop_high "
+                              f"({self.stop_high})")
+        if self.min_peak_fraction > self.max_peak_fraction:
+            raise ConfigError("hue.min_peak_fraction must be <= hue.max_peak_fraction")
+
+
+# --------------------------------------------------------------------------- mapping
+@dataclass(frozen=True)
+class CameraParams(_Section):
+    """Camera model used to put frames and detections on the map (SPEC 2)."""
+
+    section = "camera"
+    model: str = _choice("up", ("up", "forward"), source="SPEC 2",
+                         doc="'up': pinhole looking up at the ice; 'forward': values at the vehicle")
+    hfov_deg: float = _num(80.0, 0.0, 179.0, lo_open=True, source="SPEC 2",
+                           doc="horizontal field of view, degrees")
+    vfov_deg: float = _num(50.0, 0.0, 179.0, lo_open=True, source="SPEC 2",
+                           doc="vertical field of view, degrees")
+    image_top: str = _choice("forward", ("forward", "aft", "port", "starboard"), source="SPEC 2",
+                             doc="vehicle direction shown at the top of the image")
+    image_right: str = _choice("port", ("forward", "aft", "port", "starboard"), source="SPEC 2",
+                               doc="vehicle direction shown at the image's right side "
+                                   "(port when looking up with top = forward)")
+    default_range_m: float = _num(None, 0.0, None, lo_open=True, optional=True, source="SPEC 2",
+                                  doc="range to ice when the nav has none, m")
+
+    def _check_relations(self):
+        axis = {"forward": 0, "aft": 0, "port": 1, "starboard": 1}
+        if axis[self.image_top] == axis[self.image_right]:
+            raise ConfigError(
+                f"camera.image_top ({self.image_top}) and camera.image_right "
+                f"({self.image_right}) must be perpendicular vehicle directions")
+
+
+@dataclass(frozen=True)
+class NavParams(_Section):
+    """Navigation log columns and coordinate reference (SPEC 2)."""
+
+    section = "nav"
+    time: str = _text("time", source="SPEC 2", doc="time column: seconds since video start or ISO")
+    x: str = _text("x", source="SPEC 2", doc="easting column, m (local or in nav.crs)")
+    y: str = _text("y", source="SPEC 2", doc="northing column, m (local or in nav.crs)")
+    lat: str = _text("lat", source="SPEC 2", doc="latitude column, WGS84 degrees")
+    lon: str = _text("lon", source="SPEC 2", doc="longitude column, WGS84 degrees")
+    range: str = _text("range_m", source="SPEC 2", doc="range from camera to ice column, m")
+    heading: str = _text("heading_deg", source="SPEC 2", doc="heading column, deg clockwise from N")
+    depth: str = _text("depth_m", source="SPEC 2", doc="vehicle depth column, m (range = depth - draft)")
+    draft: str = _text("ice_draft_m", source="SPEC 2", doc="per-row ice draft column, m")
+    ice_draft_m: float = _num(None, 0.0, None, optional=True, source="SPEC 2",
+                              doc="constant ice draft when the nav has no draft column, m")
+    crs: str = _text(None, optional=True, source="SPEC 2",
+                     doc="CRS of x/y (e.g. 'EPSG:3031'); unset = local metric frame")
+    max_gap_s: float = _num(None, 0.0, None, lo_open=True, optional=True, source="SPEC",
+                            doc="frames farther than this from any fix get no position (unset = no limit)")
+
+
+# --------------------------------------------------------------------------- pipeline
+ANOMALY_METHOD_NAMES = ("points", "hue-peaks", "hue-threshold")
+
+
+@dataclass(frozen=True)
+class PipelineParams(_Section):
+    """How a mission is analysed: which methods, chunking, frames of interest (SPEC 3)."""
+
+    section = "pipeline"
+    methods: tuple = _choice(ANOMALY_METHOD_NAMES, ANOMALY_METHOD_NAMES, multi=True,
+                             source="SPEC 3", doc="anomaly detection methods that run")
+    chunk_frames: int = _num(120, 1, 100_000, integer=True, source="SPEC",
+                             doc="frames per work unit (written atomically, resumable)")
+    foi_prominence_sigma: float = _num(2.0, 0.0, None, source="SPEC",
+                                       doc="a texture/colour peak must stand this many robust "
+                                           "standard deviations above its surroundings")
+    foi_min_separation_s: float = _num(2.0, 0.0, None, source="SPEC",
+                                       doc="peaks of one series closer than this are merged, s")
+    link_max_gap_frames: int = _num(3, 0, 10_000, integer=True, source="SPEC",
+                                    doc="detections this many frames apart may still be one anomaly")
+    link_max_distance_px: float = _num(80.0, 0.0, None, source="SPEC",
+                                       doc="without positions: box centres this close link, px")
+    link_max_distance_m: float = _num(0.5, 0.0, None, source="SPEC",
+                                      doc="with positions: world positions this close link, m")
+    static_min_fraction: float = _num(0.5, 0.0, 1.0, source="SPEC",
+                                      doc="an anomaly at the same pixels in more than this share "
+                                          "of analysed frames is flagged static")
+
+
+# --------------------------------------------------------------------------- all of it
+_SECTIONS = {
+    "gftt": GFTTParams,
+    "surf": SURFParams,
+    "texture": TextureParams,
+    "points": PointAnomalyParams,
+    "color": ColorParams,
+    "hue": HueAnomalyParams,
+    "camera": CameraParams,
+    "nav": NavParams,
+    "pipeline": PipelineParams,
+}
+
+
+@dataclass(frozen=True)
+class AnalysisConfig:
+    """All parameters of an icemap run; the defaults are the paper's (or SPEC's, where marked)."""
+
+    gftt: GFTTParams = field(default_factory=GFTTParams)
+    surf: SURFParams = field(default_factory=SURFParams)
+    texture: TextureParams = field(default_factory=TextureParams)
+    points: PointAnomalyParams = field(default_factory=PointAnomalyParams)
+    color: ColorParams = field(default_factory=ColorParams)
+    hue: HueAnomalyParams = field(default_factory=HueAnomalyParams)
+    camera: CameraParams = field(default_factory=CameraParams)
+    nav: NavParams = field(default_factory=NavParams)
+    pipeline: PipelineParams = field(default_factory=PipelineParams)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, base: AnalysisConfig | None = None
+                  ) -> AnalysisConfig:
+        """Build a config from nested ``{section: {key: value}}``, on top of ``base``."""
+        base = base or cls()
+        if not isinstance(data, Mapping):
+            raise ConfigError(f"configuration must be a table of sections, got {type(data).__name__}")
+        sections = {}
+        for name, values in data.items():
+            if name not in _SECTIONS:
+                raise ConfigError(
+                    f"unknown configuration section [{name}]: allowed are "
+                    f"{', '.join(_SECTIONS)}")
+            if not isinstance(values, Mapping):
+                raise ConfigError(f"[{name}] must be a table of key = value, got {values!r}")
+            known = {f.name for f in fields(_SECTIONS[name])}
+            for key in values:
+                if key not in known:
+                    raise ConfigError(
+                        f"unknown configuration key {name}.{key}: [{name}] has "
+                        f"{', '.join(sorted(known))}")
+            sections[name] = dataclasses.replace(getattr(base, name), **values)
+        return dataclasses.replace(base, **sections)
+
+    def with_values(self, **dotted: Any) -> AnalysisConfig:
+        """Return a copy with ``section__key=value`` overrides (``None`` values are skipped)."""
+        nested: dict[str, dict[str, Any]] = {}
+        for name, value in dotted.items():
+            if value is None:
+                continue
+            section, _, key = name.partition("__")
+            nested.setdefault(section, {})[key] = value
+        return self.from_dict(nested, base=self)
+
+    def as_dict(self) -> dict[str, dict[str, Any]]:
+        return {name: getattr(self, name).as_dict() for name in _SECTIONS}
+
+    def differences(self) -> dict[str, tuple[Any, Any]]:
+        """``{"section.key": (default, value)}`` for every value that is not the default."""
+        default = AnalysisConfig().as_dict()
+        mine = self.as_dict()
+        return {
+            f"{s}.{k}": (default[s][k], v)
+            for s, values in mine.items()
+            for k, v in values.items()
+            if default[s][k] != v
+        }
+
+    def to_toml(self) -> str:
+        """The configuration as TOML that :func:`load_config` reads back."""
+        lines: list[str] = []
+        for section, values in self.as_dict().items():
+            lines.append(f"[{section}]")
+            for key, value in values.items():
+                if value is not None:
+                    lines.append(f"{key} = {_toml_value(value)}")
+            lines.append("")
+        return "\n".join(lines)
+
+
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    return repr(value)
+
+
+def load_config(source: str | Path | Mapping[str, Any] | None = None) -> AnalysisConfig:
+    """Load an :class:`AnalysisConfig` from a TOML file, a mapping, or defaults for ``None``."""
+    if source is None:
+        return AnalysisConfig()
+    if isinstance(source, Mapping):
+        return AnalysisConfig.from_dict(source)
+    path = Path(source)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist: check the --config path") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {path} cannot be read: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+    try:
+        return AnalysisConfig.from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def describe_defaults() -> list[dict[str, Any]]:
+    """One row per parameter (section, key, default, source, doc) for docs and ``--help``."""
+    rows = []
+    for name, cls in _SECTIONS.items():
+        for f in fields(cls):
+            rows.append(dict(section=name, key=f.name, default=_plain(f.default),
+                             source=f.metadata["source"], doc=f.metadata["doc"]))
+    return rows
