@@ -1,0 +1,181 @@
+"""Hue-based algorithms: the non-ice colour estimate (paper III.C, Fig. 4) and hue anomaly
+detection by histogram peaks or by blue thresholding (paper III.D, Fig. 5)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from icemap.config import ColorParams, HueAnomalyParams
+from icemap.core.results import Detection
+from icemap.core.validate import check_frame, check_mask, valid_area
+
+_KERNEL = np.ones((3, 3), np.uint8)
+
+
+@dataclass(frozen=True, eq=False)
+class HuePlanes:
+    """The HSV planes of a frame and the pixels whose hue counts, computed once per frame."""
+
+    hue: np.ndarray       # (H, W) uint8, OpenCV 0..179
+    counted: np.ndarray   # (H, W) uint8 0/255: valid and chromatic (SPEC 1.4)
+    nonice: np.ndarray    # (H, W) uint8 0/255: counted and outside the blue band
+    valid: np.ndarray | None
+    area: int             # valid pixels: the image area of every percentage
+
+
+def hue_planes(frame: np.ndarray, valid: np.ndarray | None, params: ColorParams) -> HuePlanes:
+    hsv = cv2.cvtColor(frame, cv2.COLOR_BGR2HSV)
+    lo = (0, params.min_saturation, params.min_value)
+    counted = cv2.inRange(hsv, lo, (255, 255, 255))
+    if valid is not None:
+        counted = cv2.bitwise_and(counted, counted, mask=valid)
+    hue = hsv[:, :, 0].copy()
+    # Non-ice: hue below the band's low end or above its high end (paper Fig. 4).
+    blue = cv2.inRange(hue, params.hue_low, params.hue_high)
+    nonice = cv2.bitwise_and(counted, cv2.bitwise_not(blue))
+    return HuePlanes(hue=hue, counted=counted, nonice=nonice, valid=valid,
+                     area=valid_area(valid, frame.shape[:2]))
+
+
+def nonice_fraction(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
+                    params: ColorParams = ColorParams()) -> float:
+    """Percentage of the valid image area whose hue lies outside the blue ice band.
+
+    Parameters
+    ----------
+    frame : (H, W, 3) uint8 BGR array
+    mask : (H, W) array, optional
+        Valid pixels (non-zero).
+    params : ColorParams
+        Blue band ``hue_low..hue_high`` (paper: 82..151, inclusive); pixels with saturation
+        below ``min_saturation`` or value below ``min_value`` are achromatic and not counted
+        (SPEC 1.4; set both to 0 for the paper's literal pseudo code).
+
+    Returns
+    -------
+    float
+        ``nonice_pct``, 0..100.
+
+    Examples
+    --------
+    >>> blue = np.zeros((10, 10, 3), np.uint8); blue[:] = (200, 80, 20)
+    >>> nonice_fraction(blue)
+    0.0
+    """
+    check_frame(frame)
+    valid = check_mask(mask, frame.shape[:2])
+    return _nonice_pct(hue_planes(frame, valid, params))
+
+
+def _nonice_pct(planes: HuePlanes) -> float:
+    return 100.0 * cv2.countNonZero(planes.nonice) / planes.area
+
+
+def hue_histogram(planes: HuePlanes) -> np.ndarray:
+    """180-bin histogram of the counted pixels' hues, normalised by the valid image area."""
+    hist = cv2.calcHist([planes.hue], [0], planes.counted, [180], [0, 180]).ravel()
+    return hist.astype(np.float64) / planes.area
+
+
+def peak_hues(hist: np.ndarray, params: HueAnomalyParams = HueAnomalyParams()) -> np.ndarray:
+    """Hues selected by the local-maximum rule (paper Fig. 5), as a (180,) bool array.
+
+    A bin ``i`` in 1..178, outside the band-stop ``stop_low..stop_high``, whose value lies within
+    ``[min_peak_fraction, max_peak_fraction]`` and is strictly greater than both neighbours is a
+    peak. The peak and each neighbour that is itself outside the band-stop and not 0 or 179 are
+    selected.
+    """
+    hist = np.asarray(hist, np.float64)
+    if hist.shape != (180,):
+        raise ValueError(f"hist must have 180 bins, got shape {hist.shape}")
+    i = np.arange(180)
+    eligible = (i >= 1) & (i <= 178) & ((i < params.stop_low) | (i > params.stop_high))
+    inner = np.zeros(180, bool)
+    inner[1:-1] = (hist[1:-1] > hist[:-2]) & (hist[1:-1] > hist[2:])
+    peaks = (eligible & inner & (hist <= params.max_peak_fraction)
+             & (hist >= params.min_peak_fraction))
+    selected = peaks.copy()
+    selected[:-1] |= peaks[1:]
+    selected[1:] |= peaks[:-1]
+    return selected & eligible
+
+
+def hue_anomalies(frame: np.ndarray, /, *, method: str = "hue-peaks",
+                  mask: np.ndarray | None = None, color: ColorParams = ColorParams(),
+                  params: HueAnomalyParams = HueAnomalyParams()) -> tuple[Detection, ...]:
+    """Connected groups of anomalous hue: ``hue-peaks`` (local maximum) or ``hue-threshold``.
+
+    Parameters
+    ----------
+    frame : (H, W, 3) uint8 BGR array
+    method : {"hue-peaks", "hue-threshold"}
+        ``hue-peaks``: pixels of the histogram's peak hues (:func:`peak_hues`);
+        ``hue-threshold``: the non-ice pixels of :func:`nonice_fraction`.
+    mask : (H, W) array, optional
+        Valid pixels (non-zero).
+    color : ColorParams
+        Which pixels count (chromatic, valid) and the blue band.
+    params : HueAnomalyParams
+        The mask is dilated then eroded ``morph_iterations`` times (3x3), split into 8-connected
+        components, and components larger than ``min_area_fraction`` of the image are kept.
+
+    Returns
+    -------
+    tuple of Detection
+        One per component, ordered by position; ``area_px`` is the component's pixel count,
+        ``score`` the share of its pixels that are of anomalous hue themselves (not filled in
+        by the morphology), ``extra["mean_hue"]`` the circular mean hue of those pixels.
+    """
+    check_frame(frame)
+    if method not in ("hue-peaks", "hue-threshold"):
+        raise ValueError(f"method {method!r} is invalid: use 'hue-peaks' or 'hue-threshold'")
+    valid = check_mask(mask, frame.shape[:2])
+    planes = hue_planes(frame, valid, color)
+    return _hue_anomalies(planes, method, params)
+
+
+def hue_peak_mask(planes: HuePlanes, params: HueAnomalyParams) -> np.ndarray:
+    lut = np.where(peak_hues(hue_histogram(planes), params), 255, 0).astype(np.uint8)
+    lut = np.concatenate([lut, np.zeros(256 - 180, np.uint8)])
+    return cv2.bitwise_and(cv2.LUT(planes.hue, lut), planes.counted)
+
+
+def _hue_anomalies(planes: HuePlanes, method: str, params: HueAnomalyParams
+                   ) -> tuple[Detection, ...]:
+    raw = hue_peak_mask(planes, params) if method == "hue-peaks" else planes.nonice
+    if not cv2.countNonZero(raw):
+        return ()
+    grown = cv2.dilate(raw, _KERNEL, iterations=params.morph_iterations)
+    closed = cv2.erode(grown, _KERNEL, iterations=params.morph_iterations,
+                       borderType=cv2.BORDER_CONSTANT, borderValue=255)
+    if planes.valid is not None:
+        closed = cv2.bitwise_and(closed, closed, mask=planes.valid)
+    n, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
+        closed, 8, cv2.CV_32S, cv2.CCL_GRANA)
+    min_area = params.min_area_fraction * planes.area
+    found = []
+    for i in range(1, n):
+        x, y, w, h, area = (int(v) for v in stats[i])
+        if area <= min_area:
+            continue
+        box = (slice(y, y + h), slice(x, x + w))
+        own = (labels[box] == i) & (raw[box] != 0)
+        hues = planes.hue[box][own].astype(np.float64)
+        found.append(Detection(
+            method=method, x0=x, y0=y, x1=x + w, y1=y + h, cx=float(centroids[i, 0]),
+            cy=float(centroids[i, 1]), area_px=area, score=float(own.sum() / area),
+            extra=dict(mean_hue=_circular_mean_hue(hues))))
+    found.sort(key=lambda det: (det.y0, det.x0))
+    return tuple(found)
+
+
+def _circular_mean_hue(hues: np.ndarray) -> float:
+    """Mean of OpenCV hues on their 180-step circle (so 175 and 5 average to 0, not 90)."""
+    if hues.size == 0:
+        return float("nan")
+    angle = hues * (2 * np.pi / 180.0)
+    mean = np.arctan2(np.sin(angle).mean(), np.cos(angle).mean())
+    return float(np.round((mean * 180.0 / (2 * np.pi)) % 180.0, 3))
