@@ -314,9 +314,11 @@ class PipelineParams(_Section):
                              source="SPEC 3", doc="anomaly detection methods that run")
     chunk_frames: int = _num(120, 1, 100_000, integer=True, source="SPEC",
                              doc="frames per work unit (written atomically, resumable)")
-    foi_prominence_sigma: float = _num(2.0, 0.0, None, source="SPEC",
-                                       doc="a texture/colour peak must stand this many robust "
-                                           "standard deviations above its surroundings")
+    foi_height_sigma: float = _num(5.0, 0.0, None, source="SPEC",
+                                   doc="a texture/colour peak must rise this many robust standard "
+                                       "deviations above the series' running median")
+    foi_baseline_s: float = _num(30.0, 0.0, None, lo_open=True, source="SPEC",
+                                 doc="window of the running median the peaks rise above, s")
     foi_min_separation_s: float = _num(2.0, 0.0, None, source="SPEC",
                                        doc="peaks of one series closer than this are merged, s")
     link_max_gap_frames: int = _num(3, 0, 10_000, integer=True, source="SPEC",

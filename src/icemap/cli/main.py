@@ -17,6 +17,7 @@ from icemap.errors import IcemapError
 
 # name -> "module:function"; a module is imported only when its command runs or --help lists it.
 COMMANDS = {
+    "analyze": "icemap.cli.analyze:analyze",
     "analyze-frame": "icemap.cli.analyze_frame:analyze_frame",
 }
 

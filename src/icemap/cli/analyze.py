@@ -1,0 +1,174 @@
+"""``icemap analyze INPUT -o OUT``: analyse a dive's video (or images) and write its tables."""
+
+from __future__ import annotations
+
+import os
+import shlex
+import sys
+from datetime import datetime
+from pathlib import Path
+
+import click
+
+from icemap.cli.options import setup_logging, verbosity_options
+
+
+class BarProgress:
+    """A rich progress bar: frames done / total, frames per second, time left."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.bar = None
+
+    def start(self, total_frames: int, done_frames: int) -> None:
+        if self.quiet:
+            return
+        from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TaskProgressColumn,
+                                   TextColumn, TimeElapsedColumn, TimeRemainingColumn)
+
+        class FpsColumn(TextColumn):
+            def render(self, task):
+                speed = task.finished_speed or task.speed
+                return super().render(task) if speed is None else \
+                    TextColumn(f"{speed:5.1f} frames/s").render(task)
+
+        self.bar = Progress(TextColumn("analysing"), BarColumn(), MofNCompleteColumn(),
+                            TaskProgressColumn(), FpsColumn("  ... frames/s"),
+                            TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(),
+                            transient=False, console=_console())
+        self.bar.start()
+        self.task = self.bar.add_task("frames", total=total_frames, completed=done_frames)
+        # rich measures speed from advances only, so resumed frames do not inflate it.
+
+    def advance(self, frames: int) -> None:
+        if self.bar is not None:
+            self.bar.advance(self.task, frames)
+
+    def stop(self) -> None:
+        if self.bar is not None:
+            self.bar.stop()
+            self.bar = None
+
+
+def _console():
+    from rich.console import Console
+
+    return Console(stderr=True)
+
+
+def _parse_time(value: str | None) -> datetime | None:
+    if value is None:
+        return None
+    from icemap.errors import InputError
+
+    try:
+        return datetime.fromisoformat(value.replace("Z", "+00:00"))
+    except ValueError:
+        raise InputError(f"--video-start {value!r} is not an ISO 8601 time: write e.g. "
+                         f"2024-11-20T03:15:00Z") from None
+
+
+@click.command("analyze")
+@click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path),
+                metavar="INPUT")
+@click.option("-o", "--out", type=click.Path(path_type=Path), required=True,
+              help="Output folder (created; must be empty unless --resume/--overwrite).")
+@click.option("--nav", type=click.Path(path_type=Path),
+              help="Navigation CSV: time and x/y or lat/lon, range_m, heading_deg.")
+@click.option("--nav-offset", type=float, default=0.0, show_default=True,
+              help="Seconds added to nav times to align them with the video.")
+@click.option("--video-start", help="UTC start of the video (ISO 8601), for ISO nav times.")
+@click.option("--config", "config_path", type=click.Path(path_type=Path),
+              help="TOML file of parameters (docs/configuration.md).")
+@click.option("--mask", type=click.Path(path_type=Path),
+              help="PNG of the frame size: white = analysed, black = ignored (vehicle, tether).")
+@click.option("--camera", type=click.Choice(["up", "forward"]),
+              help="Camera looking up at the ice (default) or forward.")
+@click.option("--hfov", type=float, help="Horizontal field of view, degrees.")
+@click.option("--vfov", type=float, help="Vertical field of view, degrees.")
+@click.option("--stride", type=int, default=1, show_default=True,
+              help="Analyse every N-th frame.")
+@click.option("--start", "start_s", type=float, help="Start at this time, s.")
+@click.option("--end", "end_s", type=float, help="Stop at this time, s.")
+@click.option("--fps", type=float, help="Image folders: frames per second (time = index / fps).")
+@click.option("--times", type=click.Path(path_type=Path),
+              help="Image folders: CSV of file name and time.")
+@click.option("--workers", type=int, default=lambda: os.cpu_count() or 1,
+              show_default="number of cores", help="Worker processes.")
+@click.option("--engine", type=click.Choice(["local", "dask"]), default="local",
+              show_default=True, help="Local process pool, or a Dask cluster.")
+@click.option("--scheduler", help="Dask scheduler address (tcp://HOST:8786); default: a "
+                                  "LocalCluster.")
+@click.option("--resume", is_flag=True, help="Continue an interrupted run in OUT.")
+@click.option("--overwrite", is_flag=True, help="Replace the results in a non-empty OUT.")
+@click.option("--report/--no-report", default=True, show_default=True,
+              help="Build report.html, maps and exports at the end.")
+@verbosity_options
+@click.pass_context
+def analyze(ctx, inputs, out, nav, nav_offset, video_start, config_path, mask, camera, hfov,
+            vfov, stride, start_s, end_s, fps, times, workers, engine, scheduler, resume,
+            overwrite, report, verbose, quiet):
+    """Analyse INPUT (a video, a folder of images, or one image) into OUT.
+
+    Writes frames.csv/.parquet, detections.csv, anomalies.csv, frames_of_interest.csv and
+    run.json (docs/outputs.md), then the report. Ctrl-C stops cleanly; --resume continues.
+
+    Example: icemap analyze dive.mp4 --nav nav.csv --mask vehicle.png -o dive-out
+    """
+    setup_logging(ctx, verbose, quiet)
+    from icemap.config import load_config
+    from icemap.errors import InputError
+    from icemap.pipeline.run import AnalyzeOptions, Interrupted, analyze_mission
+
+    if len(inputs) > 1:
+        raise InputError("several inputs need batch mode, which is not available yet: "
+                         "run icemap analyze once per input")
+    if workers < 1:
+        raise InputError(f"--workers must be >= 1, got {workers}")
+    config = load_config(config_path).with_values(camera__model=camera, camera__hfov_deg=hfov,
+                                                  camera__vfov_deg=vfov)
+    command = "icemap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
+    options = AnalyzeOptions(
+        nav=nav, nav_offset_s=nav_offset, video_start=_parse_time(video_start), mask=mask,
+        stride=stride, start_s=start_s, end_s=end_s, fps=fps, times=times, workers=workers,
+        engine=engine, scheduler=scheduler, resume=resume, overwrite=overwrite,
+        command=command,
+        abort_after_chunks=_int_env("ICEMAP_TEST_ABORT_AFTER_CHUNKS"))
+    try:
+        info = analyze_mission(inputs[0], out, config=config, options=options,
+                               progress=BarProgress(quiet))
+    except Interrupted as stop:
+        resume_cmd = _resume_command(sys.argv[1:] if sys.argv else [], inputs[0], out)
+        click.echo(f"icemap: interrupted, {stop.done} of {stop.total} chunks are saved in "
+                   f"{out}. Resume with:\n  {resume_cmd}", err=True)
+        sys.exit(130)
+    if report:
+        _build_report(out, quiet)
+    if not quiet:
+        f = info["frames"]
+        click.echo(f"analysed {f['analysed']} frames ({f['skipped']} skipped) at "
+                   f"{info['timings']['frames_per_s']} frames/s; "
+                   f"{info['anomalies']['unique']} unique anomalies; results in {out}",
+                   err=True)
+
+
+def _int_env(name: str) -> int | None:
+    value = os.environ.get(name)
+    return int(value) if value else None
+
+
+def _resume_command(argv: list[str], source: Path, out: Path) -> str:
+    args = [a for a in argv if a not in ("--overwrite", "--resume")]
+    if not args or args[0] != "analyze":
+        args = ["analyze", str(source), "-o", str(out)]
+    return "icemap " + " ".join(shlex.quote(a) for a in args) + " --resume"
+
+
+def _build_report(out: Path, quiet: bool) -> None:
+    try:
+        from icemap.report import build_report
+    except ImportError:
+        return
+    path = build_report(out)
+    if not quiet:
+        click.echo(f"report: {path}", err=True)

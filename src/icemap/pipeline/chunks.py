@@ -1,0 +1,179 @@
+"""Work units of a mission analysis: a range of frames, analysed and written atomically.
+
+A chunk is a half-open range of source frame indices. A worker (a local process or a Dask
+worker) opens the source itself, decodes the chunk frame-exactly, runs the four algorithms on
+every selected frame and writes two small Parquet tables plus a ``.done.json`` marker under
+``OUT/.icemap/chunks``; the marker is written last, so a chunk is either finished or absent.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import json
+import logging
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+
+from icemap.config import AnalysisConfig
+
+logger = logging.getLogger(__name__)
+
+# Columns of the per-chunk tables (the merge relies on them even for empty chunks).
+FRAME_COLUMNS = ["frame", "time_s", "texture_px", "texture_pct", "texture_spread", "n_gftt",
+                 "n_surf", "nonice_pct"]
+DETECTION_COLUMNS = ["frame", "time_s", "method", "x0", "y0", "x1", "y1", "cx", "cy", "area_px",
+                     "score", "n_box_points", "cluster_size", "mean_hue"]
+
+# Set in a worker process by ``init_worker``: where to report frames done, for the progress bar.
+_progress_queue = None
+_TICK_FRAMES = 4
+
+
+@dataclass(frozen=True)
+class Chunk:
+    """Source frames ``start <= index < stop`` (those with ``index % stride == 0``)."""
+
+    id: int
+    start: int
+    stop: int
+
+    @property
+    def name(self) -> str:
+        return f"chunk-{self.id:06d}"
+
+
+@dataclass(frozen=True)
+class ChunkTask:
+    """Everything a worker needs to analyse one chunk, picklable for processes and Dask."""
+
+    chunk: Chunk
+    source: str
+    source_options: dict[str, Any]
+    index: Any
+    stride: int
+    config: AnalysisConfig
+    mask: str | None
+    work_dir: str
+    fail_after_frames: int | None = None  # tests: the worker process dies mid-chunk
+
+
+def plan_chunks(start: int, stop: int, *, stride: int, chunk_frames: int) -> list[Chunk]:
+    """Cut ``[start, stop)`` into chunks of ``chunk_frames`` selected frames.
+
+    Boundaries are multiples of ``chunk_frames * stride`` in source frames, so they depend on
+    neither the number of workers nor where a resumed run restarts.
+    """
+    span = chunk_frames * stride
+    chunks = []
+    edge = (start // span) * span
+    while edge < stop:
+        lo, hi = max(edge, start), min(edge + span, stop)
+        chunks.append(Chunk(len(chunks), lo, hi))
+        edge += span
+    return chunks
+
+
+def init_worker(queue=None) -> None:
+    """Process set-up: one thread per library, allocator settings, progress reporting."""
+    global _progress_queue
+    _progress_queue = queue
+    import cv2
+
+    cv2.setNumThreads(1)
+    tune_allocator()
+
+
+def tune_allocator() -> None:
+    """glibc malloc settings that keep frame-sized buffers instead of returning them to the OS
+    after every frame (measured to halve GFTT's time; docs/performance.md)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+    except OSError:
+        return
+    m_trim_threshold, m_top_pad, m_mmap_threshold = -1, -2, -3
+    libc.mallopt(m_mmap_threshold, 32 << 20)
+    libc.mallopt(m_trim_threshold, 1 << 30)
+    libc.mallopt(m_top_pad, 64 << 20)
+
+
+@functools.lru_cache(maxsize=4)
+def _load_mask(path: str | None, shape: tuple[int, int]):
+    if path is None:
+        return None
+    from icemap.io.masks import load_mask
+
+    return load_mask(path, shape)
+
+
+def chunk_paths(work_dir: str | Path, chunk: Chunk) -> dict[str, Path]:
+    base = Path(work_dir) / chunk.name
+    return {"frames": base.with_suffix(".frames.parquet"),
+            "detections": base.with_suffix(".detections.parquet"),
+            "done": base.with_suffix(".done.json")}
+
+
+def chunk_done(work_dir: str | Path, chunk: Chunk) -> bool:
+    return chunk_paths(work_dir, chunk)["done"].exists()
+
+
+def _atomic_parquet(df: pd.DataFrame, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    df.to_parquet(tmp, index=False)
+    os.replace(tmp, path)
+
+
+def _atomic_json(data: dict, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)
+
+
+def run_chunk(task: ChunkTask) -> dict[str, Any]:
+    """Analyse one chunk and write its tables; return its summary (frames, skipped)."""
+    from icemap.core.frame import analyze_frame
+    from icemap.io.sources import open_source
+
+    chunk = task.chunk
+    frames, detections = [], []
+    done_since_tick = 0
+    with open_source(task.source, index=task.index, threads=1, **task.source_options) as src:
+        mask = _load_mask(task.mask, (src.height, src.width))
+        for n, (index, time_s, frame) in enumerate(src.read_range(chunk.start, chunk.stop,
+                                                                   task.stride)):
+            if task.fail_after_frames is not None and n >= task.fail_after_frames:
+                os._exit(17)  # tests only: a worker dying mid-chunk
+            result = analyze_frame(frame, mask=mask, config=task.config)
+            frames.append(dict(frame=index, time_s=time_s, **result.as_record()))
+            for rec in result.detection_records():
+                detections.append(dict(frame=index, time_s=time_s, **rec))
+            done_since_tick += 1
+            if _progress_queue is not None and done_since_tick >= _TICK_FRAMES:
+                _progress_queue.put(done_since_tick)
+                done_since_tick = 0
+        skipped = [(int(i), str(why)) for i, why in src.skipped]
+    if _progress_queue is not None and done_since_tick:
+        _progress_queue.put(done_since_tick)
+    paths = chunk_paths(task.work_dir, chunk)
+    frame_df = pd.DataFrame(frames)
+    frame_df = frame_df.reindex(columns=list(dict.fromkeys(FRAME_COLUMNS + list(frame_df))))
+    det_df = pd.DataFrame(detections).reindex(columns=DETECTION_COLUMNS)
+    _atomic_parquet(frame_df, paths["frames"])
+    _atomic_parquet(det_df, paths["detections"])
+    summary = dict(chunk=chunk.id, start=chunk.start, stop=chunk.stop, frames=len(frames),
+                   detections=len(detections), skipped=skipped)
+    _atomic_json(summary, paths["done"])
+    return summary
+
+
+def load_chunk(work_dir: str | Path, chunk: Chunk) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
+    paths = chunk_paths(work_dir, chunk)
+    summary = json.loads(paths["done"].read_text())
+    return (pd.read_parquet(paths["frames"]), pd.read_parquet(paths["detections"]), summary)

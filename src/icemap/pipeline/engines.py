@@ -1,0 +1,109 @@
+"""Execution engines: run chunk tasks in this process, in a local process pool, or on Dask.
+
+Every engine calls ``on_done(summary)`` once per finished chunk and ``on_frames(n)`` as frames
+finish (where it can see them); results are the chunk files on disk, so engines are
+interchangeable and give identical tables.
+"""
+
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import queue as queue_module
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Any
+
+from icemap.pipeline.chunks import ChunkTask, init_worker, run_chunk, tune_allocator
+
+logger = logging.getLogger(__name__)
+
+OnDone = Callable[[dict[str, Any]], None]
+OnFrames = Callable[[int], None]
+
+# Libraries that would start a thread per core in every worker process.
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
+                "NUMBA_NUM_THREADS")
+
+
+def run_serial(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames) -> None:
+    """One worker: analyse the chunks here, in order (no process start-up cost)."""
+    import icemap.pipeline.chunks as chunks
+
+    tune_allocator()
+    local = _CallbackQueue(on_frames)
+    chunks._progress_queue = local
+    try:
+        for task in tasks:
+            on_done(run_chunk(task))
+    finally:
+        chunks._progress_queue = None
+
+
+class _CallbackQueue:
+    """Quacks like a queue for ``run_chunk``'s progress ticks, calling back directly."""
+
+    def __init__(self, callback: OnFrames):
+        self.callback = callback
+
+    def put(self, n: int) -> None:
+        self.callback(n)
+
+
+def run_local(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames, *,
+              workers: int) -> None:
+    """A pool of ``workers`` spawned processes, each with one OpenCV/numba/BLAS thread."""
+    if workers <= 1 or len(tasks) <= 1:
+        return run_serial(tasks, on_done, on_frames)
+    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+    os.environ.update({k: "1" for k in _THREAD_VARS})
+    ctx = multiprocessing.get_context("spawn")
+    manager = ctx.Manager()
+    ticks = manager.Queue()
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
+                               initargs=(ticks,))
+    try:
+        # Keep only a few chunks in flight so memory stays bounded on very long videos.
+        pending = iter(tasks)
+        running = set()
+        for task in pending:
+            running.add(pool.submit(run_chunk, task))
+            if len(running) >= 2 * workers:
+                break
+        while running:
+            done, running = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
+            _drain(ticks, on_frames)
+            for future in done:
+                on_done(future.result())
+                task = next(pending, None)
+                if task is not None:
+                    running.add(pool.submit(run_chunk, task))
+        _drain(ticks, on_frames)
+    except BaseException:
+        pool.shutdown(wait=False, cancel_futures=True)
+        for proc in list(getattr(pool, "_processes", {}).values()):
+            proc.terminate()
+        raise
+    else:
+        pool.shutdown(wait=True)
+    finally:
+        manager.shutdown()
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def _drain(ticks, on_frames: OnFrames) -> None:
+    while True:
+        try:
+            on_frames(ticks.get_nowait())
+        except queue_module.Empty:
+            return
+        except (EOFError, OSError, BrokenPipeError):
+            return
+
+
+ENGINES = ("local", "dask")

@@ -1,0 +1,103 @@
+"""Frames of interest: peaks of the texture and colour series, and the best frame of each anomaly.
+
+The paper (V.A, V.D) points the analyst at local maxima of the texture and non-ice colour series;
+icemap finds them with SciPy's peak finder, keeping peaks that rise well above the series' running
+median, and adds the best frame of every (non-static) anomaly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+from scipy.ndimage import median_filter
+from scipy.signal import find_peaks
+
+from icemap.config import PipelineParams
+
+_SERIES = {"texture-peak": "texture_pct", "colour-peak": "nonice_pct"}
+
+
+def robust_sigma(values: np.ndarray) -> float:
+    """Standard deviation of a series estimated robustly (1.4826 x median absolute deviation)."""
+    values = values[np.isfinite(values)]
+    if len(values) < 3:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(values - np.median(values))))
+
+
+def series_peaks(values: np.ndarray, *, distance: int, baseline: int, params: PipelineParams
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """Local maxima that rise ``foi_height_sigma`` robust sigmas above the running median.
+
+    Parameters
+    ----------
+    values : (N,) array
+        The series (NaN counts as 0).
+    distance : int
+        Peaks closer than this many samples are merged (the higher is kept).
+    baseline : int
+        Window of the running median, samples.
+
+    Returns
+    -------
+    indices : int array
+    strength : float array
+        ``excess / (excess + threshold)`` in 0.5..1, where excess is the height above the
+        running median.
+    """
+    values = np.nan_to_num(np.asarray(values, float), nan=0.0)
+    if len(values) < 3:
+        return np.zeros(0, np.int64), np.zeros(0)
+    size = min(len(values), max(3, baseline) | 1)
+    excess = values - median_filter(values, size=size, mode="nearest")
+    # A floor keeps a perfectly flat series (an all-blue dive) from turning jitter into peaks.
+    threshold = max(params.foi_height_sigma * robust_sigma(excess), 1e-3)
+    peaks, props = find_peaks(excess, height=threshold, distance=max(distance, 1))
+    height = props["peak_heights"]
+    return peaks, height / (height + threshold)
+
+
+def frames_of_interest(frames: pd.DataFrame, anomalies: pd.DataFrame, *, fps: float,
+                       frame_step: int = 1, params: PipelineParams = PipelineParams()
+                       ) -> pd.DataFrame:
+    """Rank the frames worth a look (docs/outputs.md, ``frames_of_interest.csv``).
+
+    ``score`` is the strongest reason's strength (a peak's 0.5..1, an anomaly's best detection
+    score) plus 0.1 for every further reason the frame has.
+    """
+    reasons: dict[int, list[tuple[str, float]]] = {}
+    ids: dict[int, list[int]] = {}
+    if len(frames):
+        per_s = fps / max(frame_step, 1)
+        distance = int(round(params.foi_min_separation_s * per_s))
+        baseline = int(round(params.foi_baseline_s * per_s))
+        for reason, column in _SERIES.items():
+            peaks, strength = series_peaks(frames[column].to_numpy(), distance=distance,
+                                           baseline=baseline, params=params)
+            for p, s in zip(frames["frame"].to_numpy()[peaks], strength):
+                reasons.setdefault(int(p), []).append((reason, float(s)))
+    for row in anomalies.itertuples():
+        if row.static:
+            continue
+        for method in row.methods.split(";"):
+            reasons.setdefault(int(row.best_frame), []).append(
+                (f"detection:{method}", float(row.best_score)))
+        ids.setdefault(int(row.best_frame), []).append(int(row.anomaly_id))
+    columns = ["rank", "frame", "time_s", "score", "reason", "n_detections", "anomaly_ids"]
+    if not reasons:
+        return pd.DataFrame(columns=columns + ["texture_pct", "nonice_pct"])
+    rows = []
+    for frame, found in reasons.items():
+        names = list(dict.fromkeys(r for r, _ in found))
+        score = max(s for _, s in found) + 0.1 * (len(names) - 1)
+        rows.append(dict(frame=frame, score=round(score, 6), reason=";".join(names),
+                         anomaly_ids=";".join(str(i) for i in sorted(ids.get(frame, [])))))
+    foi = pd.DataFrame(rows).sort_values(["score", "frame"], ascending=[False, True])
+    foi.insert(0, "rank", np.arange(1, len(foi) + 1))
+    keep = [c for c in ("frame", "time_s", "texture_pct", "nonice_pct", "x", "y", "lat", "lon")
+            if c in frames]
+    n_det = frames.set_index("frame")[[c for c in frames if c.endswith("_anomalies")]].sum(axis=1)
+    foi = foi.merge(frames[keep], on="frame", how="left")
+    foi["n_detections"] = n_det.reindex(foi["frame"]).fillna(0).astype(int).to_numpy()
+    first = ["rank", "frame", "time_s", "score", "reason", "n_detections", "anomaly_ids"]
+    return foi[first + [c for c in foi if c not in first]].reset_index(drop=True)

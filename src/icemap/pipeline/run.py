@@ -1,0 +1,407 @@
+"""Analysing a whole mission: plan chunks, run them on an engine, merge, map, link, rank, write.
+
+``analyze_mission`` is what ``icemap analyze`` calls. Work is resumable: chunk results live in
+``OUT/.icemap/chunks`` and a finished chunk is never recomputed by ``resume=True``.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from datetime import datetime, timedelta, timezone
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from icemap import __version__
+from icemap.config import AnalysisConfig
+from icemap.core.geometry import footprint, pixel_to_world
+from icemap.errors import InputError, OutputError
+from icemap.pipeline.chunks import Chunk, ChunkTask, chunk_done, load_chunk, plan_chunks
+from icemap.pipeline.interest import frames_of_interest
+from icemap.pipeline.linking import link_detections, summarise_anomalies
+
+logger = logging.getLogger(__name__)
+
+STATE_DIR = ".icemap"
+OUTPUT_FILES = ("frames.csv", "frames.parquet", "detections.csv", "anomalies.csv",
+                "frames_of_interest.csv", "run.json")
+
+
+class Interrupted(Exception):
+    """The run stopped before all chunks were done (Ctrl-C, or a test's abort setting)."""
+
+    def __init__(self, done: int, total: int):
+        super().__init__(f"stopped after {done} of {total} chunks")
+        self.done, self.total = done, total
+
+
+@dataclass
+class AnalyzeOptions:
+    """What ``icemap analyze`` was asked to do, beyond the algorithm parameters."""
+
+    nav: Path | None = None
+    nav_offset_s: float = 0.0
+    video_start: datetime | None = None
+    mask: Path | None = None
+    stride: int = 1
+    start_s: float | None = None
+    end_s: float | None = None
+    fps: float | None = None
+    times: Path | None = None
+    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
+    engine: str = "local"
+    scheduler: str | None = None
+    resume: bool = False
+    overwrite: bool = False
+    command: str = ""
+    abort_after_chunks: int | None = None   # tests: behave as if Ctrl-C came after N chunks
+    fail_first_chunk_once: bool = False     # tests: a worker dies mid-way through chunk 0
+
+
+class Progress:
+    """Callbacks the pipeline reports to; the CLI draws a bar from them."""
+
+    def start(self, total_frames: int, done_frames: int) -> None: ...
+    def advance(self, frames: int) -> None: ...
+    def stop(self) -> None: ...
+
+
+# --------------------------------------------------------------------------- preparation
+def _prepare_out(out: Path, opts: AnalyzeOptions) -> None:
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"output {out} is a file: give a folder for -o")
+    busy = out.exists() and any(out.iterdir())
+    if busy and not (opts.resume or opts.overwrite):
+        raise OutputError(f"output folder {out} is not empty: add --resume to continue the run "
+                          f"in it, or --overwrite to replace its results")
+    if opts.overwrite and not opts.resume:
+        shutil.rmtree(out / STATE_DIR, ignore_errors=True)
+        for name in OUTPUT_FILES:
+            (out / name).unlink(missing_ok=True)
+    (out / STATE_DIR / "chunks").mkdir(parents=True, exist_ok=True)
+
+
+def _select_frames(times: np.ndarray, opts: AnalyzeOptions) -> tuple[int, int]:
+    """Source index range ``[start, stop)`` inside ``--start``/``--end`` (seconds)."""
+    n = len(times)
+    start = 0 if opts.start_s is None else int(np.searchsorted(times, opts.start_s, "left"))
+    stop = n if opts.end_s is None else int(np.searchsorted(times, opts.end_s, "right"))
+    if start >= stop:
+        span = f"{times[0]:.3f}..{times[-1]:.3f} s" if n else "no frames"
+        raise InputError(f"--start/--end select no frame: the source spans {span}")
+    return start, stop
+
+
+def _fingerprint(source_desc: dict, config: AnalysisConfig, opts: AnalyzeOptions,
+                 start: int, stop: int, mask_digest: str | None) -> dict[str, Any]:
+    """What must not change between a run and its resumption."""
+    return dict(source={k: source_desc.get(k) for k in ("path", "size_bytes", "sha256",
+                                                         "frame_count")},
+                config=config.as_dict(), stride=opts.stride, start=start, stop=stop,
+                mask=mask_digest)
+
+
+def _check_resume(state: Path, fingerprint: dict, resume: bool) -> None:
+    plan = state / "plan.json"
+    if plan.exists() and resume:
+        before = json.loads(plan.read_text())
+        if before != json.loads(json.dumps(fingerprint)):
+            changed = [k for k in fingerprint if before.get(k) != json.loads(
+                json.dumps(fingerprint[k]))]
+            raise OutputError(
+                f"cannot resume: the run in {state.parent} used other {', '.join(changed)}; "
+                f"repeat its settings, or use --overwrite to start again")
+    tmp = plan.with_suffix(".tmp")
+    tmp.write_text(json.dumps(fingerprint, indent=1))
+    os.replace(tmp, plan)
+
+
+def _file_digest(path: Path) -> str:
+    from icemap.io.sources import sha256_file
+
+    return sha256_file(path)
+
+
+# --------------------------------------------------------------------------- execution
+def _run_engine(tasks: list[ChunkTask], opts: AnalyzeOptions, on_done, on_frames) -> None:
+    from icemap.pipeline import engines
+
+    if opts.engine == "dask":
+        from icemap.pipeline.dask_engine import run_dask
+
+        return run_dask(tasks, on_done, on_frames, scheduler=opts.scheduler,
+                        workers=opts.workers)
+    if opts.engine != "local":
+        raise InputError(f"--engine {opts.engine!r} is unknown: use one of "
+                         f"{', '.join(engines.ENGINES)}")
+    return engines.run_local(tasks, on_done, on_frames, workers=opts.workers)
+
+
+def _merge(work: Path, chunks: list[Chunk]) -> tuple[pd.DataFrame, pd.DataFrame, list]:
+    frames, dets, skipped = [], [], []
+    for chunk in chunks:
+        f, d, summary = load_chunk(work, chunk)
+        frames.append(f)
+        if len(d):
+            dets.append(d)
+        skipped.extend(summary["skipped"])
+    frame_df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
+    det_df = (pd.concat(dets, ignore_index=True) if dets
+              else load_chunk(work, chunks[0])[1].iloc[0:0])
+    frame_df = frame_df.sort_values("frame", kind="stable").reset_index(drop=True)
+    det_df = det_df.sort_values(["frame", "method", "x0", "y0"], kind="stable")
+    return frame_df, det_df.reset_index(drop=True), sorted(skipped)
+
+
+# --------------------------------------------------------------------------- mapping
+def _add_navigation(frames: pd.DataFrame, det: pd.DataFrame, nav, config: AnalysisConfig,
+                    width: int, height: int) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Positions per frame, footprints, and each detection's place on the ice."""
+    pose = nav.at(frames["time_s"].to_numpy()).reset_index(drop=True)
+    cam = config.camera
+    for column in pose:
+        frames[column] = pose[column].to_numpy()
+    if "range_m" not in frames or frames["range_m"].isna().all():
+        if cam.default_range_m is not None:
+            frames["range_m"] = cam.default_range_m
+    if cam.model == "up" and "range_m" in frames:
+        w, h = footprint(frames["range_m"].to_numpy(float), hfov_deg=cam.hfov_deg,
+                         vfov_deg=cam.vfov_deg)
+        frames["footprint_w_m"], frames["footprint_h_m"] = w, h
+    if det.empty:
+        return frames, det.assign(world_x=pd.Series(dtype=float),
+                                  world_y=pd.Series(dtype=float),
+                                  m_per_px=pd.Series(dtype=float))
+    at = frames.set_index("frame").reindex(det["frame"])
+    heading = at["heading_deg"].fillna(0.0).to_numpy(float) if "heading_deg" in at else 0.0
+    rng = at["range_m"].to_numpy(float) if "range_m" in at else np.full(len(det), np.nan)
+    wx, wy = pixel_to_world(det["cx"].to_numpy(float), det["cy"].to_numpy(float),
+                            width=width, height=height, x=at["x"].to_numpy(float),
+                            y=at["y"].to_numpy(float), heading_deg=heading, range_m=rng,
+                            camera=cam)
+    det = det.assign(world_x=wx, world_y=wy)
+    if cam.model == "up":
+        det["m_per_px"] = at["footprint_w_m"].to_numpy(float) / width
+    else:
+        det["m_per_px"] = np.nan
+    return frames, det
+
+
+def _add_latlon(table: pd.DataFrame, nav, xcol: str, ycol: str) -> pd.DataFrame:
+    if table.empty or xcol not in table:
+        return table
+    lat, lon = nav.to_latlon(table[xcol].to_numpy(float), table[ycol].to_numpy(float))
+    return table.assign(lat=lat, lon=lon)
+
+
+# --------------------------------------------------------------------------- output
+def _write_csv(df: pd.DataFrame, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    df.to_csv(tmp, index=False, float_format="%.6g")
+    os.replace(tmp, path)
+
+
+def _write_json(data: dict, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str))
+    os.replace(tmp, path)
+
+
+def _frames_columns(frames: pd.DataFrame) -> list[str]:
+    first = ["frame", "time_s", "texture_px", "texture_pct", "texture_spread", "n_gftt",
+             "n_surf", "nonice_pct"]
+    counts = [c for c in frames if c.startswith("n_") and c.endswith("_anomalies")]
+    nav = [c for c in ("x", "y", "range_m", "heading_deg", "footprint_w_m", "footprint_h_m",
+                       "lat", "lon", "utc") if c in frames]
+    return first + counts + nav
+
+
+def _detection_columns(det: pd.DataFrame) -> list[str]:
+    first = ["frame", "time_s", "method", "x0", "y0", "x1", "y1", "cx", "cy", "area_px",
+             "score", "anomaly_id"]
+    extra = ["n_box_points", "cluster_size", "mean_hue"]
+    world = [c for c in ("world_x", "world_y", "lat", "lon") if c in det]
+    return first + world + [c for c in extra if c in det]
+
+
+def analyze_mission(source_path: str | Path, out: str | Path, *,
+                    config: AnalysisConfig = AnalysisConfig(),
+                    options: AnalyzeOptions | None = None,
+                    progress: Progress | None = None) -> dict[str, Any]:
+    """Analyse a video, image folder or image; write the tables of docs/outputs.md into ``out``.
+
+    Returns the ``run.json`` content. Raises :class:`Interrupted` when stopped early (the
+    finished chunks stay on disk for ``resume=True``).
+    """
+    from icemap.io.masks import load_mask
+    from icemap.io.sources import open_source
+
+    opts = options or AnalyzeOptions()
+    progress = progress or Progress()
+    out = Path(out)
+    t0 = time.perf_counter()
+    if opts.stride < 1:
+        raise InputError(f"--stride must be >= 1, got {opts.stride}")
+    source_options = {}
+    if opts.fps is not None:
+        source_options["fps"] = opts.fps
+    if opts.times is not None:
+        source_options["times"] = str(opts.times)
+    source = open_source(source_path, threads=1, **source_options)
+    if source.kind == "video":
+        source_options = {}
+    mask_digest = None
+    if opts.mask is not None:
+        load_mask(opts.mask, (source.height, source.width))  # fail early on a wrong size
+        mask_digest = _file_digest(Path(opts.mask))
+    video_start = opts.video_start or source.creation_time
+    nav = None
+    if opts.nav is not None:
+        from icemap.io.nav import load_nav
+
+        nav = load_nav(opts.nav, params=config.nav, video_start=video_start,
+                       nav_offset_s=opts.nav_offset_s)
+    times = source.frame_times()
+    start, stop = _select_frames(times, opts)
+    _prepare_out(out, opts)
+    state = out / STATE_DIR
+    work = state / "chunks"
+    source_desc = source.describe(hash=True)
+    _check_resume(state, _fingerprint(source_desc, config, opts, start, stop, mask_digest),
+                  opts.resume)
+
+    chunks = plan_chunks(start, stop, stride=opts.stride,
+                         chunk_frames=config.pipeline.chunk_frames)
+    index = source.index_state()
+    source.close()
+    todo = [c for c in chunks if not (opts.resume and chunk_done(work, c))]
+    selected = _count_selected(start, stop, opts.stride)
+    tasks = [ChunkTask(chunk=c, source=str(source_path), source_options=source_options,
+                       index=index, stride=opts.stride, config=config,
+                       mask=None if opts.mask is None else str(opts.mask), work_dir=str(work),
+                       fail_after_frames=3 if (opts.fail_first_chunk_once and c.id == 0)
+                       else None)
+             for c in todo]
+    done_frames = sum(_count_selected(c.start, c.stop, opts.stride) for c in chunks
+                      if c not in todo)
+    finished = len(chunks) - len(todo)
+
+    def on_done(summary):
+        nonlocal finished
+        finished += 1
+        if opts.abort_after_chunks is not None and finished - (len(chunks) - len(todo)) >= \
+                opts.abort_after_chunks and finished < len(chunks):
+            raise Interrupted(finished, len(chunks))
+
+    progress.start(selected, done_frames)
+    try:
+        _run_engine(tasks, opts, on_done, progress.advance)
+    except KeyboardInterrupt:
+        raise Interrupted(sum(chunk_done(work, c) for c in chunks), len(chunks)) from None
+    finally:
+        progress.stop()
+    t_analysis = time.perf_counter() - t0
+
+    frames, det, skipped = _merge(work, chunks)
+    if frames.empty:
+        raise InputError(f"no frame of {source_path} could be decoded "
+                         f"({len(skipped)} skipped): check the file with ffprobe")
+    run_info = _finish(out, frames, det, skipped, source, source_desc, nav, config, opts,
+                       video_start, selected, t0, t_analysis)
+    return run_info
+
+
+def _count_selected(start: int, stop: int, stride: int) -> int:
+    first = -(-start // stride) * stride
+    return max(0, (stop - 1 - first) // stride + 1) if stop > first else 0
+
+
+def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, video_start,
+            selected, t0, t_analysis) -> dict[str, Any]:
+    width, height = source.width, source.height
+    if video_start is not None:
+        start_utc = video_start if video_start.tzinfo else video_start.replace(
+            tzinfo=timezone.utc)
+        frames["utc"] = [(start_utc + timedelta(seconds=float(t))).isoformat(
+            timespec="milliseconds") for t in frames["time_s"]]
+    if nav is not None:
+        frames, det = _add_navigation(frames, det, nav, config, width, height)
+        frames = _add_latlon(frames, nav, "x", "y") if nav.describe()["coordinates"].get(
+            "geographic") else frames
+        if nav.describe()["coordinates"].get("geographic"):
+            det = _add_latlon(det, nav, "world_x", "world_y")
+    n_frames = len(frames)
+    anomaly_id, static = link_detections(det, n_frames=n_frames, frame_step=opts.stride,
+                                         params=config.pipeline)
+    det = det.assign(anomaly_id=anomaly_id)
+    anomalies = summarise_anomalies(det, static)
+    if nav is not None and "world_x" in anomalies and \
+            nav.describe()["coordinates"].get("geographic"):
+        anomalies = _add_latlon(anomalies, nav, "world_x", "world_y")
+    fps = source.fps or 1.0
+    foi = frames_of_interest(frames, anomalies, fps=fps, frame_step=opts.stride,
+                             params=config.pipeline)
+
+    for column in [c for c in config.pipeline.methods]:
+        name = f"n_{column.replace('-', '_')}_anomalies"
+        if name not in frames:
+            frames[name] = 0
+    frames = frames[_frames_columns(frames)]
+    det = det[_detection_columns(det)]
+    _write_csv(frames, out / "frames.csv")
+    frames.to_parquet(out / "frames.parquet", index=False)
+    _write_csv(det, out / "detections.csv")
+    _write_csv(anomalies, out / "anomalies.csv")
+    _write_csv(foi, out / "frames_of_interest.csv")
+
+    wall = time.perf_counter() - t0
+    inputs: dict[str, Any] = {"source": source_desc}
+    if nav is not None:
+        inputs["nav"] = nav.describe()
+    if opts.mask is not None:
+        from icemap.io.masks import load_mask
+
+        valid = load_mask(opts.mask, (height, width))
+        inputs["mask"] = dict(path=str(opts.mask), sha256=_file_digest(Path(opts.mask)),
+                              valid_px=int(np.count_nonzero(valid)))
+    positioned = int(frames["x"].notna().sum()) if "x" in frames else 0
+    run_info = {
+        "icemap_version": __version__,
+        "command": opts.command,
+        "config": config.as_dict(),
+        "config_differences": {k: list(v) for k, v in config.differences().items()},
+        "inputs": inputs,
+        "frames": {
+            "in_source": source_desc.get("frame_count"),
+            "selected": selected,
+            "analysed": len(frames),
+            "skipped": len(skipped),
+            "skipped_frames": [dict(frame=i, reason=r) for i, r in skipped],
+            "without_position": (len(frames) - positioned) if nav is not None else None,
+            "stride": opts.stride,
+            "first": int(frames["frame"].iloc[0]),
+            "last": int(frames["frame"].iloc[-1]),
+        },
+        "detections": {m: int((det["method"] == m).sum()) for m in config.pipeline.methods},
+        "anomalies": {"unique": len(anomalies),
+                      "static": int(anomalies["static"].sum()) if len(anomalies) else 0},
+        "coordinates": nav.describe()["coordinates"] if nav is not None else None,
+        "time": {"video_start_utc": None if video_start is None else video_start.isoformat(),
+                 "nav_offset_s": opts.nav_offset_s},
+        "timings": {"wall_s": round(wall, 3), "analysis_s": round(t_analysis, 3),
+                    "frames_per_s": round(len(frames) / t_analysis, 3) if t_analysis else None,
+                    "workers": opts.workers, "engine": opts.engine},
+        "run_id": hashlib.sha256(json.dumps([source_desc.get("sha256"), config.as_dict()],
+                                            default=str).encode()).hexdigest()[:12],
+    }
+    _write_json(run_info, out / "run.json")
+    return run_info
