@@ -1,0 +1,843 @@
+"""Frame sources: a video file, a folder of images or one image, read frame-exactly by index.
+
+Frames are numbered from 0 in presentation order. A video is indexed once by demuxing its packets
+without decoding (frame ``i`` is the packet with the ``i``-th smallest timestamp, exact with
+B-frames and variable frame rate); a range is read by seeking to the keyframe at or before its
+first frame and decoding forward, so any split of a video into chunks yields the same frames.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import os
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+
+from icemap.errors import InputError, VideoError
+
+logger = logging.getLogger(__name__)
+
+IMAGE_EXTENSIONS = (".jpg", ".jpeg", ".png", ".tif", ".tiff", ".bmp")
+_BLOCK = 1 << 20  # hashing block, 1 MiB
+_MAX_SEEK_RETRIES = 3  # overshooting seeks stepped back before decoding from the start
+
+
+def open_source(path, *, fps: float | None = None, times=None, index=None,
+                threads: int = 1) -> FrameSource:
+    """Open a video file, a folder of images or one image as a :class:`FrameSource`.
+
+    Parameters
+    ----------
+    path : str or Path
+        Video file (anything FFmpeg decodes: mp4, mov, mkv, avi, ...), folder of images
+        (jpg, png, tif, bmp; natural sort order), or one image.
+    fps : float, optional
+        Image folders: frame rate giving ``time_s = index / fps``. Ignored for videos.
+    times : str, Path or sequence of float, optional
+        Image folders: a CSV of frame times (see ``docs/inputs.md``) or one time per image, s.
+    index : VideoIndex or ImageIndex, optional
+        A precomputed :meth:`FrameSource.index_state`, so that worker processes do not re-index.
+    threads : int
+        Decoding threads per process (1 when the pipeline parallelises with processes).
+
+    Returns
+    -------
+    FrameSource
+
+    Examples
+    --------
+    >>> src = open_source("dive.mp4")                        # doctest: +SKIP
+    >>> for i, t, frame in src.read_range(0, 100, stride=10):  # doctest: +SKIP
+    ...     pass
+    """
+    path = Path(path)
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise InputError(f"threads must be an integer >= 1, got {threads!r}")
+    if fps is not None and not (isinstance(fps, (int, float)) and math.isfinite(fps) and fps > 0):
+        raise InputError(f"--fps must be a positive number of frames per second, got {fps!r}")
+    if not path.exists():
+        raise InputError(f"input {path} does not exist: check the path (a video file, a folder "
+                         f"of images or one image)")
+    if path.is_dir():
+        return ImageSource._open_folder(path, fps=fps, times=times, index=index)
+    if path.suffix.lower() in IMAGE_EXTENSIONS:
+        return ImageSource._open_single(path, index=index)
+    if fps is not None or times is not None:
+        logger.warning("--fps and --times apply to image folders only; %s is read with its own "
+                       "timestamps", path.name)
+    return VideoSource(path, index=index, threads=threads)
+
+
+def sha256_file(path, *, block: int = _BLOCK) -> str:
+    """SHA-256 of a file's content, read in ``block``-byte pieces (fast on multi-GB videos)."""
+    digest = hashlib.sha256()
+    buffer = bytearray(block)
+    view = memoryview(buffer)
+    with open(path, "rb", buffering=0) as f:
+        while n := f.readinto(buffer):
+            digest.update(view[:n])
+    return digest.hexdigest()
+
+
+class FrameSource:
+    """Frames of one input, by index in presentation order, as BGR uint8 arrays.
+
+    Attributes
+    ----------
+    path : Path
+    kind : {"video", "images", "image"}
+    width, height : int
+        Frame size, px.
+    fps : float or None
+        Nominal frame rate (``None`` for one image).
+    frame_count : int
+        Frames in the source, including those that turn out undecodable.
+    creation_time : datetime or None
+        UTC start of the recording when the file (or an ISO ``--times`` CSV) says it.
+    skipped : list of (int, str)
+        Frames asked for that could not be delivered, with the reason, in the order met.
+    """
+
+    path: Path
+    kind: str
+    width: int
+    height: int
+    fps: float | None
+    frame_count: int
+    creation_time: datetime | None
+
+    def __init__(self):
+        self._skipped: dict[int, str] = {}
+        self._digest: tuple[int, str] | None = None
+
+    # ----------------------------------------------------------------- interface
+    @property
+    def skipped(self) -> list[tuple[int, str]]:
+        return list(self._skipped.items())
+
+    def frame_times(self) -> np.ndarray:
+        """``time_s`` of every frame, float64, seconds since the first frame (or as given)."""
+        raise NotImplementedError
+
+    def read_range(self, start: int = 0, stop: int | None = None, stride: int = 1
+                   ) -> Iterator[tuple[int, float, np.ndarray]]:
+        """Yield ``(index, time_s, frame)`` for ``start <= index < stop``, ``index % stride == 0``.
+
+        The stride is aligned to absolute indices, so cutting a range into chunks never changes
+        which frames are picked. Frames that cannot be decoded are left out and recorded in
+        :attr:`skipped`.
+        """
+        start, stop, stride = self._check_range(start, stop, stride)
+        first = -(-start // stride) * stride
+        return self._read(range(first, stop, stride))
+
+    def read_frames(self, indices: Iterable[int]) -> Iterator[tuple[int, float, np.ndarray]]:
+        """Yield ``(index, time_s, frame)`` for a sparse set of indices, in increasing order."""
+        wanted = sorted({int(i) for i in indices})
+        if wanted and (wanted[0] < 0 or wanted[-1] >= self.frame_count):
+            raise InputError(f"frame indices must be in 0..{self.frame_count - 1}, got "
+                             f"{wanted[0]}..{wanted[-1]}")
+        return self._read(wanted)
+
+    def describe(self, *, hash: bool = True) -> dict:
+        """Provenance for ``run.json``: path, kind, size, sha256, frame size, fps, frame count.
+
+        ``hash=False`` leaves ``sha256`` as None (hashing reads the whole file).
+        """
+        size, digest = self._content_digest() if hash else (self._size_bytes(), None)
+        created = None if self.creation_time is None else self.creation_time.isoformat()
+        return {"path": str(self.path), "kind": self.kind, "size_bytes": size, "sha256": digest,
+                "width": self.width, "height": self.height, "fps": self.fps,
+                "frame_count": self.frame_count, "creation_time": created}
+
+    def index_state(self):
+        """A picklable index that :func:`open_source` accepts as ``index=`` to skip re-indexing."""
+        raise NotImplementedError
+
+    def close(self) -> None:
+        """Release open files; the source reopens them if read again."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __repr__(self):
+        return (f"<{type(self).__name__} {self.kind} {str(self.path)!r} {self.width}x{self.height} "
+                f"{self.frame_count} frames>")
+
+    # ----------------------------------------------------------------- helpers
+    def _read(self, indices: Sequence[int]) -> Iterator[tuple[int, float, np.ndarray]]:
+        raise NotImplementedError
+
+    def _skip(self, index: int, reason: str, *, level: int = logging.WARNING) -> None:
+        if index not in self._skipped:
+            logger.log(level, "%s: frame %d skipped: %s", self.path.name, index, reason)
+            self._skipped[index] = reason
+
+    def _check_range(self, start, stop, stride) -> tuple[int, int, int]:
+        for name, value in (("start", start), ("stride", stride)):
+            if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+                raise InputError(f"{name} must be an integer, got {value!r}")
+        if stop is None:
+            stop = self.frame_count
+        elif isinstance(stop, bool) or not isinstance(stop, (int, np.integer)):
+            raise InputError(f"stop must be an integer or None, got {stop!r}")
+        if start < 0:
+            raise InputError(f"start must be >= 0, got {start}")
+        if stride < 1:
+            raise InputError(f"stride must be >= 1, got {stride}")
+        return int(start), int(min(stop, self.frame_count)), int(stride)
+
+    def _size_bytes(self) -> int:
+        raise NotImplementedError
+
+    def _content_digest(self) -> tuple[int, str]:
+        raise NotImplementedError
+
+
+# =========================================================================== video
+@dataclass(frozen=True, eq=False)
+class VideoIndex:
+    """Presentation-order index of a video stream, built once by demuxing without decoding.
+
+    ``pts`` holds every frame's timestamp sorted (frame ``i`` has ``pts[i]``); ``keyframe_pts``
+    the sorted timestamps of keyframes; ``corrupt_pts`` those of packets the demuxer flagged as
+    damaged. ``timed`` is False for streams without timestamps (raw H.264), which are then read
+    from the start each time. ``lost`` counts frames the container announces beyond the
+    readable end of a truncated file.
+    """
+
+    path: str
+    size_bytes: int
+    mtime_ns: int
+    stream_index: int
+    time_base: Fraction
+    pts: np.ndarray
+    keyframe_pts: np.ndarray
+    corrupt_pts: frozenset
+    timed: bool
+    lost: int
+    width: int
+    height: int
+    fps: float
+    codec: str
+    creation_time: datetime | None
+
+    @property
+    def frame_count(self) -> int:
+        return len(self.pts) + self.lost
+
+    def matches(self, path: Path) -> bool:
+        st = path.stat()
+        return (Path(self.path) == path and self.size_bytes == st.st_size
+                and self.mtime_ns == st.st_mtime_ns)
+
+
+def _open_container(path: Path):
+    import av
+
+    try:
+        return av.open(str(path), mode="r", metadata_errors="ignore")
+    except av.error.FFmpegError as exc:
+        reason = getattr(exc, "strerror", None) or str(exc)
+        raise VideoError(f"{path} is not a readable video ({reason}): check that the file is a "
+                         f"complete video or image; a truncated mp4/mov whose index was never "
+                         f"written cannot be read") from None
+
+
+def _video_stream(container, path: Path):
+    for stream in container.streams.video:
+        disposition = int(getattr(stream, "disposition", 0) or 0)
+        if not disposition & 0x400:  # AV_DISPOSITION_ATTACHED_PIC: cover art, not video
+            return stream
+    raise VideoError(f"{path} has no video stream: give a video file, an image folder or an image")
+
+
+def _parse_creation_time(container, stream) -> datetime | None:
+    text = container.metadata.get("creation_time") or stream.metadata.get("creation_time")
+    if not text:
+        return None
+    try:
+        value = datetime.fromisoformat(text.strip())
+    except ValueError:
+        logger.warning("creation_time %r in the video is not ISO 8601: ignored", text)
+        return None
+    value = value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+    if value.year < 1980:  # mp4's unset 1904/1970 epoch
+        return None
+    return value
+
+
+def build_video_index(path) -> VideoIndex:
+    """Demux every packet of the first video stream of ``path`` (no decoding) into a VideoIndex."""
+    import av
+
+    path = Path(path)
+    st = path.stat()
+    if st.st_size == 0:
+        raise VideoError(f"{path} is empty (0 bytes): the recording or copy failed; use the "
+                         f"original file")
+    container = _open_container(path)
+    try:
+        stream = _video_stream(container, path)
+        cc = stream.codec_context
+        pts, kf, corrupt, untimed = [], [], [], 0
+        last_dts = None
+        damaged = False
+        try:
+            for packet in container.demux(stream):
+                if packet.size == 0:
+                    continue
+                t = packet.pts if packet.pts is not None else packet.dts
+                if packet.is_discard:
+                    continue
+                if t is None:
+                    untimed += 1
+                    t = untimed
+                pts.append(t)
+                if packet.dts is not None:
+                    last_dts = packet.dts if last_dts is None else max(last_dts, packet.dts)
+                if packet.is_keyframe:
+                    kf.append(t)
+                if packet.is_corrupt:
+                    corrupt.append(t)
+        except av.error.FFmpegError as exc:
+            damaged = True
+            logger.warning("%s: demuxing stopped after %d frames: %s", path.name, len(pts), exc)
+        timed = untimed == 0
+        if not pts:
+            raise VideoError(f"{path} contains no video frames (truncated or empty stream): use "
+                             f"the original file")
+        if not timed:
+            if untimed != len(pts):
+                raise VideoError(f"{path} has timestamps on some frames only: remux it "
+                                 f"(ffmpeg -i IN -c copy OUT.mkv)")
+            logger.warning("%s has no timestamps (raw stream): every read decodes from the start; "
+                           "remux it to mkv or mp4 for fast seeking", path.name)
+            pts, kf = list(range(len(pts))), [0]
+        pts_arr = np.sort(np.asarray(pts, dtype=np.int64))
+        kf_arr = np.unique(np.asarray(kf or pts[:1], dtype=np.int64))
+        if kf_arr[0] > pts_arr[0]:
+            # frames before the first keyframe (a cut stream) can only come from the start
+            kf_arr = np.concatenate([[pts_arr[0]], kf_arr])
+        n_dup = len(pts_arr) - len(np.unique(pts_arr))
+        if n_dup:
+            logger.warning("%s: %d frames share a timestamp with another; they are numbered in "
+                           "decoding order", path.name, n_dup)
+        time_base = Fraction(stream.time_base) if timed else Fraction(1, 1)
+        fps = _stream_fps(stream, pts_arr, time_base if timed else None)
+        if not timed:
+            time_base = Fraction(1, 1) / Fraction(fps).limit_denominator(100_000)
+        keep, lost = _truncation(container, stream, pts_arr, last_dts if timed else None,
+                                 corrupt, damaged, fps, time_base, path)
+        if keep < len(pts_arr):
+            pts_arr = pts_arr[:keep]
+            kf_arr = kf_arr[kf_arr <= pts_arr[-1]]
+        return VideoIndex(
+            path=str(path), size_bytes=st.st_size, mtime_ns=st.st_mtime_ns,
+            stream_index=stream.index, time_base=time_base, pts=pts_arr, keyframe_pts=kf_arr,
+            corrupt_pts=frozenset(int(c) for c in corrupt), timed=timed, lost=lost,
+            width=int(cc.width), height=int(cc.height), fps=fps, codec=cc.name,
+            creation_time=_parse_creation_time(container, stream),
+        )
+    finally:
+        container.close()
+
+
+def _stream_fps(stream, pts: np.ndarray, time_base: Fraction | None) -> float:
+    for rate in (stream.average_rate, stream.guessed_rate, stream.base_rate):
+        if rate is not None and rate > 0:
+            return float(rate)
+    if time_base is not None and len(pts) > 1 and pts[-1] > pts[0]:
+        return float((len(pts) - 1) / ((pts[-1] - pts[0]) * time_base))
+    logger.warning("%s: no frame rate known; assuming 25 frames/s", stream)
+    return 25.0
+
+
+def _truncation(container, stream, pts, last_dts, corrupt, damaged, fps, time_base, path):
+    """Frames to keep from ``pts`` and frames announced but lost, when the file is cut short.
+
+    Evidence of a cut: the demuxer failed or flagged a damaged packet, the header announces
+    more frames than were found, or (single-stream files) the header's duration runs clearly
+    past the last frame found.
+    """
+    n = len(pts)
+    announced = int(stream.frames or 0)
+    cut = damaged or bool(corrupt) or announced > n
+    span = float((pts[-1] - pts[0]) * time_base) + 1.0 / fps
+    duration = None
+    if stream.duration is not None and stream.time_base is not None:
+        duration = float(stream.duration * stream.time_base)
+    elif container.duration is not None and len(container.streams) == 1:
+        duration = container.duration / 1_000_000
+    missing_time = 0.0 if duration is None else duration - span
+    if missing_time > max(3.0 / fps, 0.25):
+        cut = True
+    if not cut:
+        return n, 0
+    keep = n
+    if last_dts is not None:
+        # a frame lost at the cut has pts >= its dts > the last dts read, so every frame
+        # shown up to the last dts is complete; later ones may have holes (B-frames)
+        keep = max(1, int(np.searchsorted(pts, last_dts, side="right")))
+    by_duration = round(duration * fps) if duration is not None else 0
+    lost = max(announced, by_duration, n) - keep
+    logger.warning("%s is damaged or truncated: frames 0..%d are readable, %d later frame(s) "
+                   "are lost; re-copy the original file if you have it", path.name, keep - 1,
+                   lost)
+    return keep, lost
+
+
+class VideoSource(FrameSource):
+    """Frames of a video file through PyAV, frame-exact by presentation index."""
+
+    kind = "video"
+
+    def __init__(self, path: Path, *, index: VideoIndex | None = None, threads: int = 1):
+        super().__init__()
+        self.path = Path(path)
+        if index is not None and not isinstance(index, VideoIndex):
+            raise InputError(f"index must be a VideoIndex for a video, got {type(index).__name__}")
+        if index is None or not index.matches(self.path):
+            if index is not None:
+                logger.warning("%s changed since it was indexed: indexing again", self.path.name)
+            index = build_video_index(self.path)
+        self._index = index
+        self.threads = threads
+        self.width, self.height = index.width, index.height
+        self.fps = index.fps
+        self.frame_count = index.frame_count
+        self.creation_time = index.creation_time
+        self._container = None
+        self._fresh = False
+        self._first_index: dict[int, int] | None = None
+
+    def index_state(self) -> VideoIndex:
+        return self._index
+
+    @property
+    def codec(self) -> str:
+        return self._index.codec
+
+    def frame_times(self) -> np.ndarray:
+        idx = self._index
+        base = float(idx.time_base)
+        times = (idx.pts - idx.pts[0]).astype(np.float64) * base
+        if idx.lost:
+            # lost frames of a truncated file: times continue at the nominal rate
+            more = times[-1] + np.arange(1, idx.lost + 1) / idx.fps
+            times = np.concatenate([times, more])
+        return times
+
+    def describe(self, *, hash: bool = True) -> dict:
+        out = super().describe(hash=hash)
+        out.update(codec=self.codec, lost_frames=self._index.lost)
+        return out
+
+    def close(self) -> None:
+        if self._container is not None:
+            self._container.close()
+            self._container = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_container"] = None
+        state["_first_index"] = None
+        return state
+
+    # ----------------------------------------------------------------- decoding
+    def _size_bytes(self) -> int:
+        return self._index.size_bytes
+
+    def _content_digest(self) -> tuple[int, str]:
+        if self._digest is None:
+            self._digest = (self.path.stat().st_size, sha256_file(self.path))
+        return self._digest
+
+    def _open(self, fresh: bool):
+        """The open container; a newly opened one when ``fresh`` and this one has been read."""
+        if self._container is not None and fresh and not self._fresh:
+            self.close()
+        if self._container is None:
+            self._container = _open_container(self.path)
+            self._fresh = True
+            stream = self._container.streams[self._index.stream_index]
+            stream.thread_count = self.threads
+            stream.thread_type = "AUTO" if self.threads > 1 else "SLICE"
+        return self._container
+
+    def _frame_index_of(self) -> dict[int, int]:
+        if self._first_index is None:
+            pts = self._index.pts
+            # first index of each timestamp (duplicates follow in decoding order)
+            uniq, first = np.unique(pts, return_index=True)
+            self._first_index = dict(zip(uniq.tolist(), first.tolist()))
+        return self._first_index
+
+    def _keyframe_of(self, index: int) -> int:
+        """Position in ``keyframe_pts`` of the keyframe at or before frame ``index``."""
+        kf = self._index.keyframe_pts
+        return max(0, int(np.searchsorted(kf, self._index.pts[index], side="right")) - 1)
+
+    def _read(self, indices: Sequence[int]) -> Iterator[tuple[int, float, np.ndarray]]:
+        n_ok = len(self._index.pts)
+        targets = [i for i in indices if i < n_ok]
+        lost = [i for i in indices if i >= n_ok]
+        times = self.frame_times()
+        pos = 0
+        while pos < len(targets):
+            pos = yield from self._session(targets, pos, times)
+        for i in lost:
+            # announced once when the file was indexed
+            self._skip(i, "lost: the video is truncated", level=logging.DEBUG)
+
+    def _session(self, targets: list[int], pos: int, times: np.ndarray):
+        """Seek for ``targets[pos]``, decode forward; yield frames; return the next position."""
+        import av
+
+        idx = self._index
+        k = self._keyframe_of(targets[pos]) if idx.timed else 0
+        retries = 0
+        while True:
+            container = self._open(fresh=(k == 0))
+            stream = container.streams[idx.stream_index]
+            if k > 0 or not self._fresh:
+                container.seek(int(idx.keyframe_pts[k]), stream=stream, backward=True)
+                stream.codec_context.flush_buffers()
+            self._fresh = False
+            frames = self._decode(container, stream)
+            first = next(frames, None)
+            if (first is not None and k > 0 and first[0] is not None
+                    and first[0] > idx.pts[targets[pos]]):
+                # the demuxer landed after the wanted frame: step back a keyframe, or restart
+                logger.debug("%s: seek to keyframe %d overshot frame %d", self.path.name, k,
+                             targets[pos])
+                frames.close()
+                retries += 1
+                k = k - 1 if retries < _MAX_SEEK_RETRIES else 0
+                continue
+            break
+        to_index = self._frame_index_of()
+        seen: dict[int, int] = {}
+        count = -1
+        last_kf = k
+        corrupt = idx.corrupt_pts
+        item = first
+        while item is not None:
+            p, frame = item
+            item = None
+            count += 1
+            if idx.timed:
+                if p is None or p not in to_index:
+                    logger.debug("%s: decoded a frame with unknown pts %r", self.path.name, p)
+                    item = next(frames, None)
+                    continue
+                i = to_index[p] + seen.get(p, 0)
+                seen[p] = seen.get(p, 0) + 1
+            else:
+                i = count
+            if i >= len(idx.pts):
+                break  # past the readable end of a truncated file
+            last_kf = max(last_kf, self._keyframe_of(i))
+            while pos < len(targets) and targets[pos] < i:
+                self._skip(targets[pos], "could not be decoded")
+                pos += 1
+            if pos < len(targets) and targets[pos] == i:
+                if p in corrupt or frame.is_corrupt:
+                    self._skip(i, "damaged data (corrupt packet)")
+                else:
+                    try:
+                        image = frame.to_ndarray(format="bgr24")
+                    except (av.error.FFmpegError, ValueError) as exc:
+                        self._skip(i, f"cannot convert to BGR ({exc})")
+                    else:
+                        yield i, float(times[i]), image
+                pos += 1
+            if pos == len(targets):
+                frames.close()
+                return pos
+            if idx.timed and self._keyframe_of(targets[pos]) > last_kf + 1:
+                # a whole GOP lies before the next wanted frame: seeking beats decoding it
+                frames.close()
+                return pos
+            item = next(frames, None)
+        frames.close()
+        # the stream ended: wanted frames in the GOPs already passed cannot come any more
+        while pos < len(targets) and (not idx.timed
+                                      or self._keyframe_of(targets[pos]) <= last_kf):
+            self._skip(targets[pos], "could not be decoded")
+            pos += 1
+        return pos
+
+    def _decode(self, container, stream):
+        """Yield ``(pts, frame)`` from the current position; skip undecodable packets."""
+        import av
+
+        name = self.path.name
+        cc = stream.codec_context
+        try:
+            for packet in container.demux(stream):
+                try:
+                    decoded = cc.decode(packet)
+                except av.error.FFmpegError as exc:
+                    logger.debug("%s: packet at pts %s not decodable: %s", name, packet.pts, exc)
+                    continue
+                for frame in decoded:
+                    yield frame.pts, frame
+        except av.error.FFmpegError as exc:
+            logger.warning("%s: demuxing stopped: %s", name, exc)
+            try:
+                for frame in cc.decode(None):
+                    yield frame.pts, frame
+            except av.error.FFmpegError:
+                pass
+
+
+# =========================================================================== images
+@dataclass(frozen=True, eq=False)
+class ImageIndex:
+    """The files of an image source in frame order, their times and the frame size."""
+
+    path: str
+    kind: str
+    files: tuple[str, ...]
+    times: np.ndarray
+    fps: float | None
+    creation_time: datetime | None
+    width: int
+    height: int
+
+
+class ImageSource(FrameSource):
+    """Frames of a folder of images (natural sort order) or of a single image."""
+
+    def __init__(self, index: ImageIndex):
+        super().__init__()
+        self._index = index
+        self.path = Path(index.path)
+        self.kind = index.kind
+        self.width, self.height = index.width, index.height
+        self.fps = index.fps
+        self.frame_count = len(index.files)
+        self.creation_time = index.creation_time
+
+    @classmethod
+    def _open_folder(cls, folder: Path, *, fps, times, index) -> ImageSource:
+        if index is not None:
+            return cls._from_index(index, folder)
+        files = list_images(folder)
+        if not files:
+            raise InputError(f"folder {folder} holds no images ({', '.join(IMAGE_EXTENSIONS)}): "
+                             f"give a video file, an image or a folder of images")
+        creation_time = None
+        if times is not None:
+            t, creation_time = _image_times(times, files)
+            if fps is not None:
+                logger.warning("both --times and --fps given: frame times come from --times")
+            fps_out = _median_rate(t) if fps is None else float(fps)
+        elif fps is not None:
+            t = np.arange(len(files), dtype=np.float64) / fps
+            fps_out = float(fps)
+        else:
+            logger.warning("%s: no --fps or --times given: frame times are the image indices "
+                           "(1 frame/s)", folder.name)
+            t = np.arange(len(files), dtype=np.float64)
+            fps_out = 1.0
+        width = height = None
+        for f in files:
+            image = _read_image(f)
+            if image is not None:
+                height, width = image.shape[:2]
+                break
+        if width is None:
+            raise InputError(f"none of the {len(files)} images in {folder} can be read: check "
+                             f"that they are complete jpg/png/tif files")
+        return cls(ImageIndex(path=str(folder), kind="images",
+                              files=tuple(str(f) for f in files), times=t, fps=fps_out,
+                              creation_time=creation_time, width=width, height=height))
+
+    @classmethod
+    def _open_single(cls, path: Path, *, index) -> ImageSource:
+        if index is not None:
+            return cls._from_index(index, path)
+        if path.stat().st_size == 0:
+            raise InputError(f"image {path} is empty (0 bytes): use the original file")
+        image = _read_image(path)
+        if image is None:
+            raise InputError(f"{path} is not a readable image: check that it is a complete "
+                             f"jpg/png/tif file")
+        return cls(ImageIndex(path=str(path), kind="image", files=(str(path),),
+                              times=np.zeros(1), fps=None, creation_time=None,
+                              width=image.shape[1], height=image.shape[0]))
+
+    @classmethod
+    def _from_index(cls, index, path: Path) -> ImageSource:
+        if not isinstance(index, ImageIndex) or Path(index.path) != path:
+            raise InputError(f"index does not belong to {path}: pass the index_state() of the "
+                             f"same source")
+        return cls(index)
+
+    def index_state(self) -> ImageIndex:
+        return self._index
+
+    @property
+    def files(self) -> list[Path]:
+        return [Path(f) for f in self._index.files]
+
+    def frame_times(self) -> np.ndarray:
+        return self._index.times.astype(np.float64, copy=True)
+
+    def describe(self, *, hash: bool = True) -> dict:
+        out = super().describe(hash=hash)
+        if self.kind == "images":
+            out["files"] = self.frame_count
+        return out
+
+    def _read(self, indices):
+        times = self._index.times
+        for i in indices:
+            path = Path(self._index.files[i])
+            image = _read_image(path)
+            if image is None:
+                self._skip(i, f"unreadable image {path.name}")
+                continue
+            if image.shape[:2] != (self.height, self.width):
+                self._skip(i, f"image {path.name} is {image.shape[1]}x{image.shape[0]}, not "
+                              f"{self.width}x{self.height} like the first image")
+                continue
+            yield i, float(times[i]), image
+
+    def _size_bytes(self) -> int:
+        return sum(os.path.getsize(f) for f in self._index.files)
+
+    def _content_digest(self) -> tuple[int, str]:
+        if self._digest is None:
+            if self.kind == "image":
+                self._digest = (self._size_bytes(), sha256_file(self.path))
+            else:
+                # a folder: hash of the "name sha256" lines of its images in frame order
+                digest = hashlib.sha256()
+                for f in self._index.files:
+                    digest.update(f"{Path(f).name} {sha256_file(f)}\n".encode())
+                self._digest = (self._size_bytes(), digest.hexdigest())
+        return self._digest
+
+
+def list_images(folder) -> list[Path]:
+    """Image files directly in ``folder`` in natural order (img2 before img10), hidden ones out."""
+    from natsort import natsorted, ns
+
+    folder = Path(folder)
+    files = [p for p in folder.iterdir()
+             if p.suffix.lower() in IMAGE_EXTENSIONS and not p.name.startswith(".")
+             and p.is_file()]
+    return natsorted(files, key=lambda p: p.name, alg=ns.IGNORECASE)
+
+
+def _read_image(path: Path) -> np.ndarray | None:
+    """The image as BGR uint8, or None when it cannot be decoded."""
+    import cv2
+
+    try:
+        data = np.fromfile(path, dtype=np.uint8)
+    except OSError:
+        return None
+    if data.size == 0:
+        return None
+    image = cv2.imdecode(data, cv2.IMREAD_COLOR)
+    if image is None or image.ndim != 3 or image.dtype != np.uint8:
+        return None
+    return image
+
+
+_TIME_COLUMNS = ("time_s", "time", "timestamp", "taken_at", "utc")
+_FILE_COLUMNS = ("file", "filename", "image", "name", "path")
+
+
+def _image_times(times, files: list[Path]) -> tuple[np.ndarray, datetime | None]:
+    """Per-image times from a CSV (or a sequence), in seconds, and the UTC start if ISO."""
+    if not isinstance(times, (str, os.PathLike)):
+        t = np.asarray(times, dtype=np.float64)
+        if t.shape != (len(files),):
+            raise InputError(f"times must hold one value per image ({len(files)}), got "
+                             f"{t.shape[0] if t.ndim else 1}")
+        return _check_times(t, "times"), None
+    import pandas as pd
+
+    path = Path(times)
+    if not path.is_file():
+        raise InputError(f"--times file {path} does not exist: check the path")
+    try:
+        table = pd.read_csv(path, skipinitialspace=True)
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        raise InputError(f"--times file {path} is not a readable CSV: {exc}") from None
+    table.columns = [str(c).strip() for c in table.columns]
+    lower = {c.lower(): c for c in table.columns}
+    time_col = next((lower[c] for c in _TIME_COLUMNS if c in lower), None)
+    if time_col is None:
+        raise InputError(f"--times file {path} has no time column: expected one of "
+                         f"{', '.join(_TIME_COLUMNS)}, found {', '.join(table.columns)}")
+    file_col = next((lower[c] for c in _FILE_COLUMNS if c in lower), None)
+    values = table[time_col]
+    if file_col is not None:
+        by_name = dict(zip(table[file_col].astype(str).map(lambda s: Path(s.strip()).name),
+                           values))
+        missing = [f.name for f in files if f.name not in by_name]
+        if missing:
+            raise InputError(f"--times file {path} has no time for {len(missing)} image(s), e.g. "
+                             f"{missing[0]}: add a row per image in column {file_col}")
+        values = pd.Series([by_name[f.name] for f in files])
+    elif len(values) != len(files):
+        raise InputError(f"--times file {path} has {len(values)} rows but the folder holds "
+                         f"{len(files)} images: give one row per image, or a {_FILE_COLUMNS[0]} "
+                         f"column naming each")
+    numeric = pd.to_numeric(values, errors="coerce")
+    if numeric.notna().all():
+        return _check_times(numeric.to_numpy(np.float64), f"--times file {path}"), None
+    try:
+        stamps = pd.to_datetime(values, utc=True, format="ISO8601")
+    except (ValueError, TypeError):
+        raise InputError(f"--times file {path}: column {time_col} must hold seconds or ISO 8601 "
+                         f"times") from None
+    if stamps.isna().any():
+        raise InputError(f"--times file {path}: column {time_col} has empty times")
+    start = stamps.min()
+    seconds = (stamps - start).dt.total_seconds().to_numpy(np.float64)
+    return _check_times(seconds, f"--times file {path}"), start.to_pydatetime()
+
+
+def _check_times(t: np.ndarray, what: str) -> np.ndarray:
+    if not np.isfinite(t).all():
+        raise InputError(f"{what} has missing or non-finite times: give a time for every image")
+    if np.any(np.diff(t) < 0):
+        logger.warning("%s: image times are not increasing in file-name order", what)
+    return t
+
+
+def _median_rate(t: np.ndarray) -> float | None:
+    steps = np.diff(t)
+    steps = steps[steps > 0]
+    return float(1.0 / np.median(steps)) if len(steps) else None
+
+
+__all__ = [
+    "IMAGE_EXTENSIONS",
+    "FrameSource",
+    "ImageIndex",
+    "ImageSource",
+    "VideoIndex",
+    "VideoSource",
+    "build_video_index",
+    "list_images",
+    "open_source",
+    "sha256_file",
+]
