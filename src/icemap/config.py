@@ -461,3 +461,29 @@ def describe_defaults() -> list[dict[str, Any]]:
             rows.append(dict(section=name, key=f.name, default=_plain(f.default),
                              source=f.metadata["source"], doc=f.metadata["doc"]))
     return rows
+
+
+def defaults_toml() -> str:
+    """The default configuration as commented TOML: a starting point for ``--config``."""
+    lines = ["# icemap configuration: every key, its default, and where the default comes from.",
+             "# Keep only the keys you change; unknown keys are an error.", ""]
+    for name, cls in _SECTIONS.items():
+        lines.append(f"[{name}]")
+        for f in fields(cls):
+            lines.append(f"# {f.metadata['doc']} ({f.metadata['source']})")
+            default = _plain(f.default)
+            text = f"{f.name} = {_toml_value(default)}" if default is not None else \
+                f"# {f.name} = (unset)"
+            lines.append(text)
+        lines.append("")
+    return "\n".join(lines)
+
+
+def defaults_markdown() -> str:
+    """The table of ``docs/configuration.md`` (a test keeps the two identical)."""
+    lines = ["| key | default | source | meaning |", "|---|---|---|---|"]
+    for row in describe_defaults():
+        default = "unset" if row["default"] is None else f"`{_toml_value(row['default'])}`"
+        lines.append(f"| `{row['section']}.{row['key']}` | {default} | {row['source']} | "
+                     f"{row['doc']} |")
+    return "\n".join(lines) + "\n"

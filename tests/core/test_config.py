@@ -78,3 +78,20 @@ def test_bad_toml_file(tmp_path):
     path.write_text("[hue]\nmin_area_fraction = -1\n")
     with pytest.raises(ConfigError, match=r"bad\.toml: hue\.min_area_fraction"):
         load_config(path)
+
+
+def test_docs_configuration_table_is_current():
+    from pathlib import Path
+
+    from icemap.config import defaults_markdown
+
+    doc = (Path(__file__).parents[2] / "docs" / "configuration.md").read_text()
+    assert defaults_markdown() in doc, "regenerate with: icemap config --markdown"
+
+
+def test_defaults_toml_loads_back_to_the_defaults():
+    import tomllib
+
+    from icemap.config import defaults_toml
+
+    assert load_config(tomllib.loads(defaults_toml())) == AnalysisConfig()

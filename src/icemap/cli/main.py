@@ -19,6 +19,7 @@ from icemap.errors import IcemapError
 COMMANDS = {
     "analyze": "icemap.cli.analyze:analyze",
     "analyze-frame": "icemap.cli.analyze_frame:analyze_frame",
+    "config": "icemap.cli.config_cmd:config",
 }
 
 
