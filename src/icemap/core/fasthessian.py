@@ -1,0 +1,414 @@
+"""The SURF keypoint detector (fast-Hessian), laid out as OpenCV's ``SURF_create`` (SPEC 1.1).
+
+pip builds of OpenCV lack SURF, and the paper only uses keypoint locations, so this module
+re-implements the detector of opencv_contrib ``xfeatures2d/src/surf.cpp``: box-filter Hessians on
+an integral image, 3x3x3 non-maximum suppression and Brown-Lowe interpolation. No descriptors.
+See ``docs/surf.md`` for the layout and where it departs from surf.cpp.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numba
+import numpy as np
+
+from icemap.core.results import Keypoints
+from icemap.core.validate import check_gray, check_mask
+from icemap.errors import ConfigError
+
+# Filter side of the first layer of the first octave, and its growth per layer (surf.cpp).
+HAAR_SIZE0 = 9
+HAAR_SIZE_INC = 6
+
+# The 9x9 box patterns of surf.cpp: (x1, y1, x2, y2, weight), half-open boxes relative to the
+# filter's top-left corner.
+DXX_PATTERN = ((0, 2, 3, 7, 1), (3, 2, 6, 7, -2), (6, 2, 9, 7, 1))
+DYY_PATTERN = ((2, 0, 7, 3, 1), (2, 3, 7, 6, -2), (2, 6, 7, 9, 1))
+DXY_PATTERN = ((1, 1, 4, 4, 1), (5, 1, 8, 4, -1), (1, 5, 4, 8, -1), (5, 5, 8, 8, 1))
+
+# Columns of the table the search kernel returns.
+_X, _Y, _SIZE, _RESPONSE, _OCTAVE, _LAYER_SIZE, _LEFT, _TOP = range(8)
+_N_COLS = 8
+
+
+def layer_sizes(n_octaves: int, n_octave_layers: int) -> np.ndarray:
+    """Filter sides of every layer, ``(9 + 6 l) << octave``, as an (octaves, layers + 2) array."""
+    layer = np.arange(n_octave_layers + 2)
+    return np.array([(HAAR_SIZE0 + HAAR_SIZE_INC * layer) << o for o in range(n_octaves)],
+                    np.int64)
+
+
+def resize_haar_pattern(pattern, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Scale a 9x9 box pattern to a filter of side ``size``, as surf.cpp's ``resizeHaarPattern``.
+
+    Returns
+    -------
+    boxes : (n, 4) int64 array
+        ``x1, y1, x2, y2`` of each half-open box, rounded as OpenCV's ``cvRound`` of a float
+        ratio does.
+    weights : (n,) float32 array
+        Pattern weight divided by the box area, so every response is in grey levels whatever
+        the scale: this is what makes ``hessian_threshold`` scale-free, as in OpenCV.
+    """
+    ratio = np.float32(size) / np.float32(HAAR_SIZE0)
+    src = np.asarray(pattern, np.int64)
+    boxes = np.rint(ratio * src[:, :4].astype(np.float32)).astype(np.int64)
+    area = ((boxes[:, 2] - boxes[:, 0]) * (boxes[:, 3] - boxes[:, 1])).astype(np.float32)
+    return boxes, (src[:, 4].astype(np.float32) / area).astype(np.float32)
+
+
+def _layer_geometry(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # The three patterns reduced to the box edges they use. The Dxx (Dyy) lobes share their
+    # rows (columns) and abut, so 4 column (row) edges and 2 row (column) edges describe them,
+    # and the 4 Dxy boxes sit on a 4x4 grid of corners: 32 integral look-ups instead of 40.
+    dxx, wxx = resize_haar_pattern(DXX_PATTERN, size)
+    dyy, wyy = resize_haar_pattern(DYY_PATTERN, size)
+    dxy, wxy = resize_haar_pattern(DXY_PATTERN, size)
+    quad = [dxy[0, 0], dxy[0, 2], dxy[1, 0], dxy[1, 2]]
+    rows = np.array([dxx[0, 1], dxx[0, 3], dyy[0, 1], dyy[1, 1], dyy[2, 1], dyy[2, 3], *quad],
+                    np.int64)
+    cols = np.array([dxx[0, 0], dxx[1, 0], dxx[2, 0], dxx[2, 2], dyy[0, 0], dyy[0, 2], *quad],
+                    np.int64)
+    weights = np.concatenate([wxx, wyy, wxy]).astype(np.float32)
+    return rows, cols, weights
+
+
+def _integral(gray: np.ndarray) -> np.ndarray:
+    # int32 as in OpenCV; a frame above 2**31 / 255 pixels (larger than 4K UHD) would overflow
+    # it, so such frames get an int64 integral instead.
+    if gray.size * 255 < 2**31:
+        return cv2.integral(np.ascontiguousarray(gray), sdepth=cv2.CV_32S)
+    integral = np.zeros((gray.shape[0] + 1, gray.shape[1] + 1), np.int64)
+    np.cumsum(np.cumsum(gray, axis=0, dtype=np.int64), axis=1, out=integral[1:, 1:])
+    return integral
+
+
+def _phased_integral(integral: np.ndarray, step: int) -> np.ndarray:
+    # The integral image split by column phase: phased[p, r, k] = integral[r, k * step + p].
+    # With it the samples of an octave read consecutive memory, which the compiler
+    # vectorises; read at stride ``step`` the same loop runs several times slower.
+    if step == 1:
+        return integral[None]
+    width = -(-integral.shape[1] // step)
+    phased = np.zeros((step, integral.shape[0], width), integral.dtype)
+    _split_phases(integral, phased)
+    return phased
+
+
+@numba.njit(cache=True, nogil=True)
+def _split_phases(integral, phased):
+    step = phased.shape[0]
+    cols = integral.shape[1]
+    for r in range(integral.shape[0]):
+        src = integral[r]
+        for p in range(step):
+            dst = phased[p, r]
+            for k in range((cols - p + step - 1) // step):
+                dst[k] = src[k * step + p]
+
+
+@numba.njit(cache=True, nogil=True)
+def _layer_det(phased, rows, cols, size, step, edge_rows, edge_cols, w, det):
+    # surf.cpp calcLayerDetAndTrace: the sample whose filter starts at integral row i*step,
+    # column j*step is stored at det[i + margin, j + margin]; other cells stay untouched (zero).
+    # ``rows, cols`` is the image shape; see _layer_geometry for the edges.
+    if size > rows or size > cols:
+        return
+    n_i = 1 + (rows - size) // step
+    n_j = 1 + (cols - size) // step
+    margin = (size // 2) // step
+    ph = edge_cols % step
+    sh = edge_cols // step
+    k081 = np.float32(0.81)
+    w0, w1, w2, w3, w4 = w[0], w[1], w[2], w[3], w[4]
+    w5, w6, w7, w8, w9 = w[5], w[6], w[7], w[8], w[9]
+    for i in range(n_i):
+        y = i * step
+        # One contiguous view per (row edge, column edge) pair that the patterns use.
+        ra = y + edge_rows[0]
+        rb = y + edge_rows[1]
+        a0 = phased[ph[0], ra, sh[0]:]
+        a1 = phased[ph[1], ra, sh[1]:]
+        a2 = phased[ph[2], ra, sh[2]:]
+        a3 = phased[ph[3], ra, sh[3]:]
+        b0 = phased[ph[0], rb, sh[0]:]
+        b1 = phased[ph[1], rb, sh[1]:]
+        b2 = phased[ph[2], rb, sh[2]:]
+        b3 = phased[ph[3], rb, sh[3]:]
+        r0, r1, r2, r3 = y + edge_rows[2], y + edge_rows[3], y + edge_rows[4], y + edge_rows[5]
+        y0a = phased[ph[4], r0, sh[4]:]
+        y0b = phased[ph[5], r0, sh[5]:]
+        y1a = phased[ph[4], r1, sh[4]:]
+        y1b = phased[ph[5], r1, sh[5]:]
+        y2a = phased[ph[4], r2, sh[4]:]
+        y2b = phased[ph[5], r2, sh[5]:]
+        y3a = phased[ph[4], r3, sh[4]:]
+        y3b = phased[ph[5], r3, sh[5]:]
+        e0, e1, e2, e3 = y + edge_rows[6], y + edge_rows[7], y + edge_rows[8], y + edge_rows[9]
+        q00 = phased[ph[6], e0, sh[6]:]
+        q01 = phased[ph[7], e0, sh[7]:]
+        q02 = phased[ph[8], e0, sh[8]:]
+        q03 = phased[ph[9], e0, sh[9]:]
+        q10 = phased[ph[6], e1, sh[6]:]
+        q11 = phased[ph[7], e1, sh[7]:]
+        q12 = phased[ph[8], e1, sh[8]:]
+        q13 = phased[ph[9], e1, sh[9]:]
+        q20 = phased[ph[6], e2, sh[6]:]
+        q21 = phased[ph[7], e2, sh[7]:]
+        q22 = phased[ph[8], e2, sh[8]:]
+        q23 = phased[ph[9], e2, sh[9]:]
+        q30 = phased[ph[6], e3, sh[6]:]
+        q31 = phased[ph[7], e3, sh[7]:]
+        q32 = phased[ph[8], e3, sh[8]:]
+        q33 = phased[ph[9], e3, sh[9]:]
+        out = det[i + margin, margin:]
+        for j in range(n_j):
+            # Column sums between the two Dxx rows at the four lobe edges; lobe k is the
+            # difference of neighbours. OpenCV multiplies each integer box sum by a float
+            # weight in float and accumulates in double: keep both precisions to match it.
+            s0 = np.int32(b0[j] - a0[j])
+            s1 = np.int32(b1[j] - a1[j])
+            s2 = np.int32(b2[j] - a2[j])
+            s3 = np.int32(b3[j] - a3[j])
+            d = np.float64(np.float32(np.int32(s1 - s0)) * w0)
+            d += np.float64(np.float32(np.int32(s2 - s1)) * w1)
+            d += np.float64(np.float32(np.int32(s3 - s2)) * w2)
+            dxx = np.float32(d)
+            t0 = np.int32(y0b[j] - y0a[j])
+            t1 = np.int32(y1b[j] - y1a[j])
+            t2 = np.int32(y2b[j] - y2a[j])
+            t3 = np.int32(y3b[j] - y3a[j])
+            d = np.float64(np.float32(np.int32(t1 - t0)) * w3)
+            d += np.float64(np.float32(np.int32(t2 - t1)) * w4)
+            d += np.float64(np.float32(np.int32(t3 - t2)) * w5)
+            dyy = np.float32(d)
+            c00 = np.int32(q00[j] + q11[j] - q10[j] - q01[j])
+            c10 = np.int32(q02[j] + q13[j] - q12[j] - q03[j])
+            c01 = np.int32(q20[j] + q31[j] - q30[j] - q21[j])
+            c11 = np.int32(q22[j] + q33[j] - q32[j] - q23[j])
+            d = np.float64(np.float32(c00) * w6)
+            d += np.float64(np.float32(c10) * w7)
+            d += np.float64(np.float32(c01) * w8)
+            d += np.float64(np.float32(c11) * w9)
+            dxy = np.float32(d)
+            out[j] = dxx * dyy - k081 * dxy * dxy
+
+
+def _octave_dets(phased, shape, sizes, step) -> np.ndarray:
+    dets = np.zeros((len(sizes), shape[0] // step, shape[1] // step), np.float32)
+    for layer, size in enumerate(sizes):
+        edge_rows, edge_cols, weights = _layer_geometry(int(size))
+        _layer_det(phased, shape[0], shape[1], int(size), step, edge_rows, edge_cols, weights,
+                   dets[layer])
+    return dets
+
+
+@numba.njit(cache=True, nogil=True)
+def _interpolate(n9):
+    # surf.cpp interpolateKeypoint: one Newton step on a quadratic fitted to the 3x3x3
+    # neighbourhood (Brown & Lowe). n9[s, r, c] with s = layer below/at/above. Cramer's rule
+    # is what OpenCV's Matx33f::solve does for a 3x3 system; a singular system gives no offset.
+    b0 = -(n9[1, 1, 2] - n9[1, 1, 0]) / 2.0
+    b1 = -(n9[1, 2, 1] - n9[1, 0, 1]) / 2.0
+    b2 = -(n9[2, 1, 1] - n9[0, 1, 1]) / 2.0
+    axx = n9[1, 1, 0] - 2.0 * n9[1, 1, 1] + n9[1, 1, 2]
+    axy = (n9[1, 2, 2] - n9[1, 2, 0] - n9[1, 0, 2] + n9[1, 0, 0]) / 4.0
+    axs = (n9[2, 1, 2] - n9[2, 1, 0] - n9[0, 1, 2] + n9[0, 1, 0]) / 4.0
+    ayy = n9[1, 0, 1] - 2.0 * n9[1, 1, 1] + n9[1, 2, 1]
+    ays = (n9[2, 2, 1] - n9[2, 0, 1] - n9[0, 2, 1] + n9[0, 0, 1]) / 4.0
+    ass = n9[0, 1, 1] - 2.0 * n9[1, 1, 1] + n9[2, 1, 1]
+    det = (axx * (ayy * ass - ays * ays) - axy * (axy * ass - ays * axs)
+           + axs * (axy * ays - ayy * axs))
+    if det == 0.0:
+        return 0.0, 0.0, 0.0
+    x0 = (b0 * (ayy * ass - ays * ays) - axy * (b1 * ass - ays * b2)
+          + axs * (b1 * ays - ayy * b2)) / det
+    x1 = (axx * (b1 * ass - ays * b2) - b0 * (axy * ass - ays * axs)
+          + axs * (axy * b2 - b1 * axs)) / det
+    x2 = (axx * (ayy * b2 - b1 * ays) - axy * (axy * b2 - b1 * axs)
+          + b0 * (axy * ays - ayy * axs)) / det
+    return x0, x1, x2
+
+
+@numba.njit(cache=True, nogil=True)
+def _find_maxima(dets, sizes, step, octave, rows, cols, threshold, found, n_found):
+    # surf.cpp findMaximaInLayer over the middle layers of one octave. ``found`` is a growing
+    # table (see _X ... _TOP); returns it and the number of rows used.
+    n9 = np.empty((3, 3, 3), np.float64)
+    layer_rows = rows // step
+    layer_cols = cols // step
+    for layer in range(1, dets.shape[0] - 1):
+        size = sizes[layer]
+        # Samples need a full 3x3x3 neighbourhood in the (larger) layer above.
+        margin = (sizes[layer + 1] // 2) // step + 1
+        ds = size - sizes[layer - 1]
+        below = dets[layer - 1]
+        here = dets[layer]
+        above = dets[layer + 1]
+        for i in range(margin, layer_rows - margin):
+            row = here[i]
+            # Most rows hold no response above the threshold; a branch-free count finds them
+            # at a fraction of the cost of the search loop below.
+            n_above = 0
+            for j in range(margin, layer_cols - margin):
+                n_above += row[j] > threshold
+            if n_above == 0:
+                continue
+            for j in range(margin, layer_cols - margin):
+                val = row[j]
+                if not val > threshold:
+                    continue
+                is_max = True
+                for di in range(-1, 2):
+                    for dj in range(-1, 2):
+                        if (not val > below[i + di, j + dj] or not val > above[i + di, j + dj]
+                                or ((di != 0 or dj != 0) and not val > here[i + di, j + dj])):
+                            is_max = False
+                            break
+                    if not is_max:
+                        break
+                if not is_max:
+                    continue
+                for di in range(3):
+                    for dj in range(3):
+                        n9[0, di, dj] = below[i + di - 1, j + dj - 1]
+                        n9[1, di, dj] = here[i + di - 1, j + dj - 1]
+                        n9[2, di, dj] = above[i + di - 1, j + dj - 1]
+                ox, oy, os = _interpolate(n9)
+                # OpenCV drops points whose offset leaves the neighbourhood (or is exactly 0).
+                if (ox == 0.0 and oy == 0.0 and os == 0.0) or (
+                        abs(ox) > 1.0 or abs(oy) > 1.0 or abs(os) > 1.0):
+                    continue
+                # Top-left pixel of the filter; integer division kept as in surf.cpp.
+                top = step * (i - (size // 2) // step)
+                left = step * (j - (size // 2) // step)
+                if n_found == found.shape[0]:
+                    grown = np.empty((2 * found.shape[0], found.shape[1]), found.dtype)
+                    grown[:n_found] = found
+                    found = grown
+                out = found[n_found]
+                out[_X] = np.float32(left + (size - 1) * 0.5) + np.float32(ox * step)
+                out[_Y] = np.float32(top + (size - 1) * 0.5) + np.float32(oy * step)
+                out[_SIZE] = np.rint(np.float32(size) + np.float32(os * ds))
+                out[_RESPONSE] = val
+                out[_OCTAVE] = octave
+                out[_LAYER_SIZE] = size
+                out[_LEFT] = left
+                out[_TOP] = top
+                n_found += 1
+    return found, n_found
+
+
+def hessian_layer(gray: np.ndarray, /, *, size: int, step: int = 1) -> np.ndarray:
+    """det(H) of one layer, laid out as surf.cpp's ``dets`` matrix.
+
+    Parameters
+    ----------
+    gray : (H, W) uint8 array
+    size : int
+        Filter side in pixels (9, 15, 21, ... at octave 0).
+    step : int
+        Sampling step in pixels (``1 << octave``).
+
+    Returns
+    -------
+    (H // step, W // step) float32 array
+        ``det[i + m, j + m]`` with ``m = (size // 2) // step`` is the response of the filter
+        whose top-left pixel is ``(row, col) = (i * step, j * step)``; cells whose filter would
+        leave the image are 0.
+    """
+    gray = check_gray(gray, "gray")
+    phased = _phased_integral(_integral(gray), int(step))
+    return _octave_dets(phased, gray.shape, [int(size)], int(step))[0]
+
+
+def fast_hessian(gray, /, *, hessian_threshold: float = 400.0, n_octaves: int = 4,
+                 n_octave_layers: int = 3, mask=None) -> Keypoints:
+    """SURF keypoints (fast-Hessian detector) of a grey image, as OpenCV's ``SURF::detect``.
+
+    Parameters
+    ----------
+    gray : (H, W) uint8 array
+        Grey image. The Hessian is computed on all of it, masked pixels included.
+    hessian_threshold : float
+        A keypoint's det(H) must exceed this; same meaning and units as OpenCV's
+        ``hessianThreshold`` (grey levels squared, box responses normalised by area).
+    n_octaves : int
+        Octaves; octave ``o`` samples every ``1 << o`` pixels with filters ``(9 + 6 l) << o``.
+    n_octave_layers : int
+        Layers per octave searched for maxima; two more are computed to bound them.
+    mask : (H, W) array or None
+        Non-zero = valid pixel. Keypoints whose support (see Notes) holds an invalid pixel are
+        dropped, so the mask outline creates no keypoints (SPEC 1.1).
+
+    Returns
+    -------
+    Keypoints
+        ``xy`` interpolated centres (x, y), ``size`` OpenCV's ``KeyPoint.size`` (the
+        interpolated filter side, px), ``response`` det(H) at the sample. Ordered as OpenCV
+        sorts them: response, then size, descending; ties by octave descending, y descending,
+        x ascending.
+
+    Notes
+    -----
+    The support of a keypoint is the smallest pixel rectangle holding both the box filter
+    that gave its response and the square of side ``size`` centred on ``xy``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> yy, xx = np.mgrid[:64, :64]
+    >>> blob = 60 + 150 * np.exp(-((xx - 32) ** 2 + (yy - 30) ** 2) / (2 * 3.0 ** 2))
+    >>> kps = fast_hessian(blob.astype(np.uint8), n_octaves=1)
+    >>> [round(float(v)) for v in kps.xy[0]]
+    [32, 30]
+    """
+    gray = check_gray(gray, "gray")
+    valid = check_mask(mask, gray.shape)
+    if not hessian_threshold >= 0:
+        raise ConfigError(f"hessian_threshold must be >= 0, got {hessian_threshold}")
+    for name, value in (("n_octaves", n_octaves), ("n_octave_layers", n_octave_layers)):
+        if int(value) != value or value < 1:
+            raise ConfigError(f"{name} must be an integer >= 1, got {value}")
+
+    rows, cols = gray.shape
+    integral = _integral(gray)
+    # OpenCV compares float responses with the threshold cast to float.
+    threshold = np.float32(hessian_threshold)
+    found = np.empty((256, _N_COLS), np.float64)
+    n_found = 0
+    for octave, sizes in enumerate(layer_sizes(int(n_octaves), int(n_octave_layers))):
+        step = 1 << octave
+        if sizes[2] > min(rows, cols):
+            # Not even the first middle layer has a neighbourhood above it, here or higher up.
+            break
+        dets = _octave_dets(_phased_integral(integral, step), gray.shape, sizes, step)
+        found, n_found = _find_maxima(dets, sizes, step, octave, rows, cols, threshold,
+                                      found, n_found)
+    found = found[:n_found]
+    if valid is not None and n_found:
+        found = found[_support_is_valid(found, valid)]
+    if not len(found):
+        return Keypoints.empty()
+    order = np.lexsort((found[:, _X], -found[:, _Y], -found[:, _OCTAVE], -found[:, _SIZE],
+                        -found[:, _RESPONSE]))
+    found = found[order]
+    return Keypoints(found[:, [_X, _Y]].astype(np.float32), found[:, _SIZE].astype(np.float32),
+                     found[:, _RESPONSE].astype(np.float32))
+
+
+def _support_is_valid(found: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    # One box sum per keypoint on the integral image of the invalid pixels.
+    rows, cols = valid.shape
+    invalid = cv2.integral((valid == 0).astype(np.uint8), sdepth=cv2.CV_32S)
+    half = (found[:, _SIZE] - 1) / 2
+    filt_x0 = found[:, _LEFT]
+    filt_y0 = found[:, _TOP]
+    x0 = np.minimum(np.floor(found[:, _X] - half), filt_x0)
+    y0 = np.minimum(np.floor(found[:, _Y] - half), filt_y0)
+    x1 = np.maximum(np.ceil(found[:, _X] + half) + 1, filt_x0 + found[:, _LAYER_SIZE])
+    y1 = np.maximum(np.ceil(found[:, _Y] + half) + 1, filt_y0 + found[:, _LAYER_SIZE])
+    x0, x1 = (np.clip(v, 0, cols).astype(np.int64) for v in (x0, x1))
+    y0, y1 = (np.clip(v, 0, rows).astype(np.int64) for v in (y0, y1))
+    bad = invalid[y1, x1] - invalid[y0, x1] - invalid[y1, x0] + invalid[y0, x0]
+    return bad == 0
