@@ -1,0 +1,548 @@
+"""Navigation logs: read a CSV of fixes, put it on the video's clock, interpolate it to frames.
+
+Positions come as local x/y (metres, x east, y north), as WGS84 lat/lon, or as x/y in a declared
+projected CRS (e.g. EPSG:3031). Geographic fixes are projected to a local azimuthal equidistant
+frame centred on the first fix (or to the configured CRS), whose definition is reported so that
+every world position can be turned back into lat/lon.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from icemap.config import NavParams
+from icemap.errors import ConfigError, NavigationError
+
+logger = logging.getLogger(__name__)
+
+# Alternative names accepted when a column keeps its default name (BIIGLE metadata CSVs use
+# taken_at, lng, lat, yaw; their distance_to_ground is height above the sea floor: not used)
+_ALIASES = {"time": ("taken_at",), "lon": ("lng",), "heading": ("yaw",)}
+_WGS84 = "EPSG:4326"
+
+
+def load_nav(path, *, params: NavParams | None = None, video_start=None,
+             nav_offset_s: float = 0.0, video_times=None) -> Navigation:
+    """Read a navigation CSV and put its fixes on the video's clock.
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV with a time column, a position (``x``/``y`` or ``lat``/``lon``), and optionally
+        range to ice (or depth and ice draft) and heading; column names from ``params``.
+    params : NavParams, optional
+        Column names, the CRS of x/y, the constant ice draft, ``max_gap_s`` (default: SPEC's).
+    video_start : datetime or str, optional
+        UTC time of the video's first frame (``--video-start``, else the file's
+        ``creation_time``). Needed when the nav times are ISO timestamps.
+    nav_offset_s : float
+        Seconds added to every nav time (``--nav-offset``): a fix stamped ``t`` describes the
+        frame at video time ``t + nav_offset_s``.
+    video_times : array of float, optional
+        The frames' ``time_s``; when given, a log that does not overlap them is an error.
+
+    Returns
+    -------
+    Navigation
+
+    Examples
+    --------
+    >>> nav = load_nav("dive_nav.csv", video_start="2024-11-02T10:00:00Z")  # doctest: +SKIP
+    >>> nav.at([0.0, 0.5, 1.0])                                             # doctest: +SKIP
+    """
+    params = NavParams() if params is None else params
+    if not isinstance(params, NavParams):
+        raise NavigationError(f"params must be a NavParams, got {type(params).__name__}")
+    try:
+        nav_offset_s = float(nav_offset_s)
+    except (TypeError, ValueError):
+        raise NavigationError(f"--nav-offset must be a number of seconds, got {nav_offset_s!r}"
+                              ) from None
+    if not np.isfinite(nav_offset_s):
+        raise NavigationError(f"--nav-offset must be finite, got {nav_offset_s!r}")
+    path = Path(path)
+    table = _read_csv(path)
+    nav = Navigation._from_table(path, table, params=params, video_start=_as_utc(video_start),
+                                 nav_offset_s=nav_offset_s)
+    if video_times is not None:
+        nav.check_overlap(video_times)
+    return nav
+
+
+class Navigation:
+    """Fixes of one navigation log on the video's clock, interpolated to any frame time.
+
+    Attributes
+    ----------
+    path : Path
+    time_s : (N,) float array
+        Video time of each fix, s, increasing.
+    x, y : (N,) float arrays
+        Position in the run's metric frame, m (local, or the declared projected CRS).
+    range_m, heading_deg : (N,) float arrays
+        Range camera-to-ice, m, and heading, degrees clockwise from north (NaN when unknown).
+    video_start : datetime or None
+        UTC of video time 0, when known.
+    table : DataFrame
+        The cleaned log with every original column, plus ``time_s``.
+    """
+
+    def __init__(self, *, path, time_s, x, y, range_m, heading_deg, table, coordinates,
+                 video_start, nav_offset_s, stats, columns, time_kind, max_gap_s=None):
+        self.path = Path(path)
+        self.time_s = time_s
+        self.x, self.y = x, y
+        self.range_m, self.heading_deg = range_m, heading_deg
+        self.table = table
+        self.video_start = video_start
+        self.nav_offset_s = nav_offset_s
+        self.max_gap_s = max_gap_s
+        self._coordinates = coordinates
+        self._stats = stats
+        self._columns = columns
+        self._time_kind = time_kind
+        self._transformers: dict = {}
+        self._digest = None
+
+    # ------------------------------------------------------------------ building
+    @classmethod
+    def _from_table(cls, path: Path, raw: pd.DataFrame, *, params: NavParams, video_start,
+                    nav_offset_s: float) -> Navigation:
+        found = list(raw.columns)
+        time_col = _column(found, params.time, "time", NavParams.time)
+        if time_col is None:
+            raise NavigationError(
+                f"nav {path} has no time column: expected '{params.time}'"
+                f"{' (or taken_at)' if params.time == NavParams.time else ''}, found "
+                f"{_listing(found)}: name the column with nav.time in the config")
+        cols = {"time": time_col}
+        xcol = _column(found, params.x, "x", NavParams.x)
+        ycol = _column(found, params.y, "y", NavParams.y)
+        latcol = _column(found, params.lat, "lat", NavParams.lat)
+        loncol = _column(found, params.lon, "lon", NavParams.lon)
+        if xcol and ycol:
+            mode, cols["x"], cols["y"] = "xy", xcol, ycol
+        elif latcol and loncol:
+            mode, cols["lat"], cols["lon"] = "latlon", latcol, loncol
+        else:
+            raise NavigationError(
+                f"nav {path} has no position columns: expected '{params.x}' and '{params.y}', "
+                f"or '{params.lat}' and '{params.lon}'"
+                f"{' (or lng)' if params.lon == NavParams.lon else ''}, found {_listing(found)}: "
+                f"name them with nav.x/nav.y or nav.lat/nav.lon in the config")
+        for key, name in (("range", params.range), ("heading", params.heading),
+                          ("depth", params.depth), ("draft", params.draft)):
+            col = _column(found, name, key, getattr(NavParams, key))
+            if col is not None:
+                cols[key] = col
+
+        n_rows = len(raw)
+        table = raw.copy()
+        seconds, stamps, kind = _parse_times(table[time_col], path, time_col)
+        if kind == "iso":
+            if video_start is None:
+                raise NavigationError(
+                    f"nav {path} has ISO timestamps but the video's start time is unknown (the "
+                    f"file has no creation_time): pass --video-start, e.g. "
+                    f"--video-start {stamps.dropna().iloc[0].strftime('%Y-%m-%dT%H:%M:%SZ')}")
+            seconds = (stamps - pd.Timestamp(video_start)).dt.total_seconds().to_numpy(float)
+        table["time_s"] = seconds + nav_offset_s
+
+        numbers = {k: _numeric(table[c]) for k, c in cols.items() if k != "time"}
+        if mode == "xy":
+            pos_ok = np.isfinite(numbers["x"]) & np.isfinite(numbers["y"])
+        else:
+            pos_ok = np.isfinite(numbers["lat"]) & np.isfinite(numbers["lon"])
+        keep = np.isfinite(table["time_s"].to_numpy(float)) & pos_ok
+        nan_rows = int(n_rows - keep.sum())
+        if nan_rows:
+            logger.warning("nav %s: %d row(s) with a missing or unreadable time or position "
+                           "dropped", path.name, nan_rows)
+        table = table[keep]
+        numbers = {k: v[keep] for k, v in numbers.items()}
+
+        t = table["time_s"].to_numpy(float)
+        unordered = int(np.count_nonzero(np.diff(t) < 0))
+        order = np.argsort(t, kind="stable")
+        if unordered:
+            logger.warning("nav %s: times are not in order (%d step(s) back): rows sorted by "
+                           "time", path.name, unordered)
+        table = table.iloc[order]
+        numbers = {k: v[order] for k, v in numbers.items()}
+        t = t[order]
+        first = np.ones(len(t), bool)
+        first[1:] = np.diff(t) > 0
+        duplicate_rows = int(np.count_nonzero(~first))
+        if duplicate_rows:
+            logger.warning("nav %s: %d row(s) repeat an earlier time: the first of each is kept",
+                           path.name, duplicate_rows)
+        table = table[first].reset_index(drop=True)
+        numbers = {k: v[first] for k, v in numbers.items()}
+        t = t[first]
+        if len(t) == 0:
+            raise NavigationError(f"nav {path} has no usable row (time and position): check its "
+                                  f"columns {_listing(found)}")
+        if len(t) == 1:
+            logger.warning("nav %s has a single usable fix: only frames at its time get a "
+                           "position", path.name)
+
+        coordinates, x, y = _positions(mode, numbers, params, path)
+        range_m = _range(numbers, params, path)
+        heading = numbers.get("heading")
+        if heading is None:
+            logger.warning("nav %s has no heading column ('%s'): footprints and detections "
+                           "cannot be oriented", path.name, params.heading)
+            heading = np.full(len(t), np.nan)
+        else:
+            finite = heading[np.isfinite(heading)]
+            if len(finite) > 2 and np.abs(finite).max() <= 2 * np.pi + 1e-9 and np.ptp(finite) > 0:
+                logger.warning("nav %s: all headings lie within +-6.3: icemap reads degrees, "
+                               "not radians", path.name)
+            heading = np.mod(heading, 360.0)
+        stats = {"rows": n_rows, "rows_used": len(t), "dropped_rows": nan_rows + duplicate_rows,
+                 "nan_rows": nan_rows, "duplicate_rows": duplicate_rows,
+                 "unordered_rows": unordered}
+        return cls(path=path, time_s=t, x=x, y=y, range_m=range_m, heading_deg=heading,
+                   table=table, coordinates=coordinates,
+                   video_start=video_start, nav_offset_s=nav_offset_s, stats=stats,
+                   columns=cols, time_kind=kind, max_gap_s=params.max_gap_s)
+
+    # ------------------------------------------------------------------ queries
+    @property
+    def geographic(self) -> bool:
+        """True when positions can be turned into lat/lon (lat/lon nav or a declared CRS)."""
+        return bool(self._coordinates["geographic"])
+
+    @property
+    def coordinates(self) -> dict:
+        """The metric frame: ``{"frame", "crs", "geographic", "origin"}`` (see ``describe``)."""
+        return dict(self._coordinates)
+
+    @property
+    def time_range(self) -> tuple[float, float]:
+        """First and last fix, video time, s."""
+        return float(self.time_s[0]), float(self.time_s[-1])
+
+    def at(self, times_s, *, extra: bool | Sequence[str] = False) -> pd.DataFrame:
+        """The vehicle's state at each video time, interpolated between fixes.
+
+        Linear in x, y and range; heading along the shorter arc. Times outside the log (or
+        farther than ``nav.max_gap_s`` from every fix) get NaN.
+
+        Parameters
+        ----------
+        times_s : array of float
+            Video times, s.
+        extra : bool or list of str
+            Also interpolate the log's other numeric columns (all of them with True).
+
+        Returns
+        -------
+        DataFrame
+            One row per time: ``x``, ``y``, ``range_m``, ``heading_deg``; ``lat``, ``lon``
+            when geographic; ``utc`` (UTC datetimes) when the video's start is known.
+        """
+        t = np.asarray(times_s, dtype=float).reshape(-1)
+        inside = self.has_position(t)
+        out = {
+            "x": _interp(t, self.time_s, self.x, inside),
+            "y": _interp(t, self.time_s, self.y, inside),
+            "range_m": _interp(t, self.time_s, self.range_m, inside),
+            "heading_deg": _interp_angle(t, self.time_s, self.heading_deg, inside),
+        }
+        if self.geographic:
+            out["lat"], out["lon"] = self.to_latlon(out["x"], out["y"])
+        frame = pd.DataFrame(out)
+        if self.video_start is not None:
+            frame["utc"] = pd.Timestamp(self.video_start) + pd.to_timedelta(t, unit="s")
+        for name in self._extra_columns(extra):
+            frame[name] = _interp(t, self.time_s, _numeric(self.table[name]), inside)
+        return frame
+
+    def has_position(self, times_s) -> np.ndarray:
+        """True for each video time that lies within the log (and ``max_gap_s`` of a fix)."""
+        t = np.asarray(times_s, dtype=float).reshape(-1)
+        ts = self.time_s
+        inside = np.isfinite(t) & (t >= ts[0]) & (t <= ts[-1])
+        if self.max_gap_s is not None and len(t):
+            i = np.searchsorted(ts, t)  # ts[i - 1] < t <= ts[i]
+            before = np.abs(t - ts[np.clip(i - 1, 0, len(ts) - 1)])
+            after = np.abs(ts[np.clip(i, 0, len(ts) - 1)] - t)
+            inside &= np.minimum(before, after) <= self.max_gap_s
+        return inside
+
+    def check_overlap(self, times_s) -> int:
+        """Raise NavigationError when no frame time lies in the log; else return how many don't."""
+        t = np.asarray(times_s, dtype=float).reshape(-1)
+        t = t[np.isfinite(t)]
+        if not len(t):
+            return 0
+        inside = self.has_position(t)
+        if not inside.any():
+            a, b = self.time_range
+            nav_txt = f"video time {a:.3f} to {b:.3f} s"
+            vid_txt = f"{t.min():.3f} to {t.max():.3f} s"
+            if self.video_start is not None:
+                nav_txt += f" ({self._utc(a)} to {self._utc(b)})"
+                vid_txt += f" ({self._utc(t.min())} to {self._utc(t.max())})"
+            raise NavigationError(
+                f"navigation {self.path.name} covers {nav_txt} but the frames span {vid_txt}: "
+                f"they do not overlap; check --nav-offset, --video-start or the nav's time column")
+        outside = int(np.count_nonzero(~inside))
+        if outside:
+            logger.warning("%d of %d frames lie outside the navigation (or too far from a fix) "
+                           "and get no position", outside, len(t))
+        return outside
+
+    def to_latlon(self, x, y) -> tuple[np.ndarray, np.ndarray]:
+        """WGS84 latitude and longitude, degrees, of positions in the run's metric frame."""
+        if not self.geographic:
+            raise NavigationError(
+                "positions are local x/y without a CRS, so lat/lon are unknown: give lat/lon "
+                "in the nav or declare the CRS of x/y with nav.crs")
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        lon, lat = self._transformer("inverse").transform(x, y)
+        return np.asarray(lat, dtype=float), np.asarray(lon, dtype=float)
+
+    def from_latlon(self, lat, lon) -> tuple[np.ndarray, np.ndarray]:
+        """Positions in the run's metric frame of WGS84 latitudes and longitudes."""
+        if not self.geographic:
+            raise NavigationError("the run's frame is local x/y without a CRS: lat/lon cannot "
+                                  "be placed in it; declare the CRS of x/y with nav.crs")
+        x, y = self._transformer("forward").transform(np.asarray(lon, float),
+                                                      np.asarray(lat, float))
+        return np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+
+    def describe(self, *, hash: bool = True) -> dict:
+        """Provenance for ``run.json``: file, rows used and dropped, time range, coordinates."""
+        from icemap.io.sources import sha256_file
+
+        if hash and self._digest is None:
+            self._digest = sha256_file(self.path)
+        a, b = self.time_range
+        time = {"kind": self._time_kind, "start_s": a, "end_s": b,
+                "nav_offset_s": self.nav_offset_s,
+                "video_start_utc": None if self.video_start is None
+                else self.video_start.isoformat()}
+        if self.video_start is not None:
+            time.update(start_utc=self._utc(a), end_utc=self._utc(b))
+        return {"path": str(self.path), "size_bytes": self.path.stat().st_size,
+                "sha256": self._digest if hash else None, **self._stats,
+                "columns": dict(self._columns), "time": time,
+                "max_gap_s": self.max_gap_s, "coordinates": self.coordinates}
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_transformers"] = {}
+        return state
+
+    def __repr__(self):
+        a, b = self.time_range
+        return (f"<Navigation {self.path.name}: {len(self.time_s)} fixes, {a:.3f}..{b:.3f} s, "
+                f"{self._coordinates['frame']} frame>")
+
+    # ------------------------------------------------------------------ helpers
+    def _utc(self, seconds: float) -> str:
+        stamp = pd.Timestamp(self.video_start) + pd.to_timedelta(seconds, unit="s")
+        return stamp.strftime("%Y-%m-%dT%H:%M:%S.%f")[:-3] + "Z"
+
+    def _transformer(self, direction: str):
+        if direction not in self._transformers:
+            from pyproj import Transformer
+
+            crs = self._coordinates["crs"]
+            if direction == "inverse":
+                self._transformers[direction] = Transformer.from_crs(crs, _WGS84, always_xy=True)
+            else:
+                self._transformers[direction] = Transformer.from_crs(_WGS84, crs, always_xy=True)
+        return self._transformers[direction]
+
+    def _extra_columns(self, extra) -> list[str]:
+        if extra is False or extra is None:
+            return []
+        used = set(self._columns.values()) | {"time_s"}
+        numeric = [c for c in self.table.columns
+                   if c not in used and _numeric(self.table[c]).size
+                   and np.isfinite(_numeric(self.table[c])).any()]
+        if extra is True:
+            return numeric
+        missing = [c for c in extra if c not in self.table.columns]
+        if missing:
+            raise NavigationError(f"nav {self.path.name} has no column {missing[0]!r}: it has "
+                                  f"{_listing(self.table.columns)}")
+        return list(extra)
+
+
+# ---------------------------------------------------------------------------- reading
+def _read_csv(path: Path) -> pd.DataFrame:
+    if not path.exists():
+        raise NavigationError(f"nav file {path} does not exist: check the --nav path")
+    if path.is_dir() or path.stat().st_size == 0:
+        raise NavigationError(f"nav file {path} is empty or not a file: give a CSV of fixes")
+    try:
+        table = pd.read_csv(path, skipinitialspace=True)
+        if table.shape[1] == 1:
+            header = str(table.columns[0])
+            for sep in (";", "\t"):
+                if sep in header:
+                    table = pd.read_csv(path, sep=sep, skipinitialspace=True)
+                    break
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, UnicodeDecodeError) as exc:
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise NavigationError(f"nav file {path} is not a readable CSV ({reason}): give a "
+                              f"comma-separated table with a header row") from None
+    table.columns = [str(c).strip() for c in table.columns]
+    return table
+
+
+def _column(found: Sequence[str], name: str, key: str, default: str) -> str | None:
+    """The column called ``name`` (exact, then ignoring case), or a known alias of a default."""
+    candidates = [name]
+    if name == default:
+        candidates += list(_ALIASES.get(key, ()))
+    lower = {c.lower(): c for c in found}
+    for cand in candidates:
+        if cand in found:
+            return cand
+        if cand.lower() in lower:
+            return lower[cand.lower()]
+    return None
+
+
+def _listing(columns) -> str:
+    cols = [str(c) for c in columns]
+    return ", ".join(cols) if cols else "(no columns)"
+
+
+def _numeric(series: pd.Series) -> np.ndarray:
+    return pd.to_numeric(series, errors="coerce").to_numpy(dtype=float, na_value=np.nan)
+
+
+def _parse_times(series: pd.Series, path: Path, column: str):
+    """Seconds (numbers) or UTC timestamps (ISO 8601): ``(seconds, stamps, kind)``."""
+    numbers = pd.to_numeric(series, errors="coerce")
+    present = series.notna() & (series.astype(str).str.strip() != "")
+    n_num = int(numbers.notna().sum())
+    if n_num and n_num >= 0.5 * int(present.sum()):
+        return numbers.to_numpy(dtype=float, na_value=np.nan), None, "seconds"
+    text = series.astype("string").str.strip()
+    try:
+        stamps = pd.to_datetime(text, utc=True, format="ISO8601", errors="coerce")
+    except (ValueError, TypeError):
+        stamps = pd.Series(pd.NaT, index=series.index, dtype="datetime64[ns, UTC]")
+    if int(stamps.notna().sum()) == 0:
+        example = next((str(v) for v in series if pd.notna(v)), "")
+        raise NavigationError(
+            f"nav {path}: column {column} holds neither seconds nor ISO 8601 times (e.g. "
+            f"{example!r}): give seconds since the video start or times like "
+            f"2024-11-02T10:00:00Z")
+    return None, stamps, "iso"
+
+
+def _as_utc(value) -> datetime | None:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        try:
+            value = pd.Timestamp(value.strip())
+        except ValueError:
+            raise NavigationError(f"--video-start {value!r} is not an ISO 8601 time: give e.g. "
+                                  f"2024-11-02T10:00:00Z") from None
+    if isinstance(value, pd.Timestamp):
+        value = value.to_pydatetime()
+    if not isinstance(value, datetime):
+        raise NavigationError(f"video start must be a datetime or ISO 8601 text, got {value!r}")
+    return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+
+
+def _positions(mode: str, numbers: dict, params: NavParams, path: Path):
+    """``(coordinates, x, y)`` in the run's metric frame."""
+    from pyproj import CRS
+    from pyproj.exceptions import CRSError
+
+    crs = None
+    if params.crs is not None:
+        try:
+            crs = CRS.from_user_input(params.crs)
+        except CRSError:
+            raise ConfigError(f"nav.crs = {params.crs!r} is not a known coordinate reference "
+                              f"system: give e.g. 'EPSG:3031'") from None
+    if mode == "xy" and crs is not None and crs.is_geographic:
+        # x/y declared in degrees: they are longitude and latitude
+        mode, numbers = "latlon", {**numbers, "lon": numbers["x"], "lat": numbers["y"]}
+        crs = None
+    if mode == "xy" and crs is None:
+        return ({"frame": "local", "crs": None, "geographic": False, "origin": None},
+                numbers["x"], numbers["y"])
+    if crs is not None:
+        unit = crs.axis_info[0].unit_name if crs.axis_info else ""
+        if unit not in ("metre", "meter"):
+            raise ConfigError(f"nav.crs = {params.crs!r} has units {unit or 'unknown'}: use a "
+                              f"projected CRS in metres (e.g. EPSG:3031)")
+    if mode == "xy":
+        return ({"frame": "projected", "crs": params.crs, "geographic": True, "origin": None},
+                numbers["x"], numbers["y"])
+    lat, lon = numbers["lat"], numbers["lon"]
+    if np.abs(lat).max() > 90 or np.abs(lon).max() > 360:
+        raise NavigationError(f"nav {path}: latitudes must lie within +-90 and longitudes within "
+                              f"+-180 degrees: check that lat and lon are not swapped or in "
+                              f"another unit")
+    from pyproj import Transformer
+
+    if crs is not None:
+        coords = {"frame": "projected", "crs": params.crs, "geographic": True, "origin": None}
+        target = crs
+    else:
+        lat0, lon0 = float(lat[0]), float(((lon[0] + 180.0) % 360.0) - 180.0)
+        target = (f"+proj=aeqd +lat_0={lat0!r} +lon_0={lon0!r} +x_0=0 +y_0=0 +datum=WGS84 "
+                  f"+units=m +no_defs +type=crs")
+        coords = {"frame": "local", "crs": target, "geographic": True,
+                  "origin": {"lat": lat0, "lon": lon0}}
+    x, y = Transformer.from_crs(_WGS84, target, always_xy=True).transform(lon, lat)
+    return coords, np.asarray(x, dtype=float), np.asarray(y, dtype=float)
+
+
+def _range(numbers: dict, params: NavParams, path: Path) -> np.ndarray:
+    n = len(next(iter(numbers.values())))
+    if "range" in numbers:
+        rng = numbers["range"].copy()
+    elif "depth" in numbers and ("draft" in numbers or params.ice_draft_m is not None):
+        draft = numbers.get("draft", params.ice_draft_m)
+        rng = numbers["depth"] - draft
+        logger.info("nav %s: range to ice = depth - ice draft", path.name)
+    else:
+        logger.info("nav %s has no range column ('%s') nor depth and ice draft: the range comes "
+                    "from camera.default_range_m, if set", path.name, params.range)
+        return np.full(n, np.nan)
+    bad = np.isfinite(rng) & (rng <= 0)
+    if bad.any():
+        logger.warning("nav %s: %d range value(s) <= 0 m ignored", path.name,
+                       int(np.count_nonzero(bad)))
+        rng[bad] = np.nan
+    return rng
+
+
+# ---------------------------------------------------------------------------- interpolation
+def _interp(t: np.ndarray, ts: np.ndarray, values: np.ndarray, inside: np.ndarray) -> np.ndarray:
+    out = np.full(t.shape, np.nan)
+    ok = np.isfinite(values)
+    if ok.any() and inside.any():
+        out[inside] = np.interp(t[inside], ts[ok], values[ok])
+    return out
+
+
+def _interp_angle(t, ts, degrees, inside) -> np.ndarray:
+    """Interpolate headings along the shorter arc between fixes (350 -> 10 passes 0)."""
+    out = np.full(t.shape, np.nan)
+    ok = np.isfinite(degrees)
+    if ok.any() and inside.any():
+        unwrapped = np.unwrap(degrees[ok], period=360.0)
+        out[inside] = np.mod(np.interp(t[inside], ts[ok], unwrapped), 360.0)
+    return out
