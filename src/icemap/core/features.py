@@ -117,8 +117,8 @@ def _surf_opencv(gray, valid, params: SURFParams) -> Keypoints:
                     np.array([k.response for k in found], np.float32))
     if valid is None:
         return kps
-    # OpenCV's KeyPoint.size is 1.2/9 of the filter side; the filter is the support.
-    return drop_touching_invalid(kps, valid, np.ceil(kps.size * 9 / 1.2 / 2))
+    # OpenCV's SURF KeyPoint.size is the (interpolated) filter side: the filter is the support.
+    return drop_touching_invalid(kps, valid, np.ceil(kps.size / 2))
 
 
 def drop_touching_invalid(kps: Keypoints, valid: np.ndarray, half: np.ndarray) -> Keypoints:

@@ -1,0 +1,103 @@
+"""Cost of each per-frame algorithm at 720p and 1080p: prints one table (ms per frame).
+
+    python benchmarks/algorithms.py [--repeat 20]
+
+Frames are textured under-ice-like scenes made here (blue ice with bright and dark platelets,
+a few coloured blobs), so the keypoint counts are realistic for platelet ice. Single thread, as
+in a pipeline worker.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import cv2
+import numpy as np
+
+from icemap.config import AnalysisConfig
+from icemap.core.color import _hue_anomalies, _nonice_pct, hue_planes
+from icemap.core.features import _gftt, _surf, all_points, to_gray
+from icemap.core.frame import analyze_frame
+from icemap.core.points import point_anomalies
+from icemap.core.texture import _point_cover
+from icemap.pipeline.chunks import tune_allocator
+
+
+def scene(width: int, height: int, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    base = np.zeros((height, width, 3), np.uint8)
+    base[:] = (190, 120, 40)
+    shade = cv2.GaussianBlur(rng.normal(0, 1, (height // 8, width // 8)), (0, 0), 6)
+    shade = cv2.resize(shade, (width, height))
+    img = base.astype(np.float32) * (1 + 0.25 * shade[..., None] / max(shade.std(), 1e-6))
+    n = int(width * height / 900)  # platelets
+    for _ in range(n):
+        x, y = rng.integers(0, width), rng.integers(0, height)
+        a, b = rng.integers(4, 14), rng.integers(2, 6)
+        tone = rng.choice([0.7, 1.25])
+        cv2.ellipse(img, (int(x), int(y)), (int(a), int(b)), float(rng.uniform(0, 180)), 0, 360,
+                    tuple(float(c) * tone for c in base[0, 0]), -1)
+    for _ in range(3):  # coloured sponges
+        x, y = rng.integers(50, width - 50), rng.integers(50, height - 50)
+        cv2.circle(img, (int(x), int(y)), int(rng.integers(10, 30)), (20, 200, 230), -1)
+    img = cv2.GaussianBlur(img, (3, 3), 0) + rng.normal(0, 3, img.shape)
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def timed(fn, repeat: int) -> float:
+    fn()  # warm-up (numba compile, caches)
+    samples = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        samples.append(time.perf_counter() - t)
+    return 1000 * statistics.median(samples)
+
+
+def measure(width: int, height: int, repeat: int) -> dict[str, float]:
+    config = AnalysisConfig()
+    frame = scene(width, height)
+    gray = to_gray(frame)
+    gftt = _gftt(gray, None, config.gftt)
+    surf = _surf(gray, None, config.surf)
+    planes = hue_planes(frame, None, config.color)
+    points = all_points(gftt, surf)
+    row = {
+        "grey": timed(lambda: to_gray(frame), repeat),
+        "GFTT": timed(lambda: _gftt(gray, None, config.gftt), repeat),
+        "SURF det.": timed(lambda: _surf(gray, None, config.surf), repeat),
+        "texture": timed(lambda: _point_cover(gftt, surf, gray.shape, None, config.texture,
+                                              False), repeat),
+        "points": timed(lambda: point_anomalies(points, shape=gray.shape,
+                                                params=config.points), repeat),
+        "HSV+masks": timed(lambda: hue_planes(frame, None, config.color), repeat),
+        "non-ice %": timed(lambda: _nonice_pct(planes), repeat),
+        "hue-peaks": timed(lambda: _hue_anomalies(planes, "hue-peaks", config.hue), repeat),
+        "hue-thresh": timed(lambda: _hue_anomalies(planes, "hue-threshold", config.hue),
+                            repeat),
+        "all four": timed(lambda: analyze_frame(frame, config=config), repeat),
+    }
+    row["n_gftt"], row["n_surf"] = len(gftt), len(surf)
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=20)
+    args = parser.parse_args()
+    cv2.setNumThreads(1)
+    tune_allocator()
+    rows = {f"{w}x{h}": measure(w, h, args.repeat) for w, h in ((1280, 720), (1920, 1080))}
+    keys = list(next(iter(rows.values())))
+    print(f"{'ms per frame':<14}" + "".join(f"{name:>12}" for name in rows))
+    for key in keys:
+        cells = "".join(f"{r[key]:>12.0f}" if key.startswith("n_") else f"{r[key]:>12.2f}"
+                        for r in rows.values())
+        print(f"{key:<14}{cells}")
+    print(f"{'frames/s':<14}" + "".join(f"{1000 / r['all four']:>12.1f}" for r in rows.values()))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,161 @@
+"""``icemap analyze`` end to end on a tiny mission: outputs, resume, workers, bad input."""
+
+from __future__ import annotations
+
+import json
+
+import pandas as pd
+import pytest
+from click.testing import CliRunner
+
+from icemap.cli.main import cli
+
+FAST = ["--config", None]  # filled per test with a small-chunk config
+
+
+@pytest.fixture()
+def small_chunks(tmp_path):
+    path = tmp_path / "chunks.toml"
+    path.write_text("[pipeline]\nchunk_frames = 10\n")
+    return str(path)
+
+
+def run(args, env=None):
+    return CliRunner().invoke(cli, ["analyze", *map(str, args)], env=env,
+                              catch_exceptions=False)
+
+
+def tables(out):
+    return {name: pd.read_csv(out / name) for name in
+            ("frames.csv", "detections.csv", "anomalies.csv", "frames_of_interest.csv")}
+
+
+def test_video_with_nav_writes_every_table(mission, tmp_path, small_chunks):
+    out = tmp_path / "out"
+    result = run([mission["video"], "--nav", mission["nav"], "--mask", mission["mask"],
+                  "-o", out, "--config", small_chunks, "--workers", 1, "-q", "--no-report"])
+    assert result.exit_code == 0, result.output
+    t = tables(out)
+    frames = t["frames.csv"]
+    assert list(frames["frame"]) == list(range(48))
+    assert frames["time_s"].iloc[10] == pytest.approx(1.0)
+    for col in ("texture_pct", "nonice_pct", "x", "y", "range_m", "heading_deg",
+                "footprint_w_m", "footprint_h_m", "n_hue_peaks_anomalies"):
+        assert col in frames, col
+    assert frames["x"].iloc[10] == pytest.approx(0.2)
+    det = t["detections.csv"]
+    hue = det[det.method == "hue-threshold"]
+    assert len(hue) >= 40  # the sponge, in (nearly) every frame
+    assert {"world_x", "world_y", "anomaly_id", "score"} <= set(det)
+    sponge = t["anomalies.csv"].set_index("anomaly_id").loc[hue.anomaly_id.mode()[0]]
+    assert sponge["n_frames"] >= 40 and not sponge["static"]
+    foi = t["frames_of_interest.csv"]
+    assert foi["rank"].iloc[0] == 1 and "detection:hue-threshold" in ";".join(foi["reason"])
+    info = json.loads((out / "run.json").read_text())
+    assert info["frames"]["analysed"] == 48 and info["frames"]["skipped"] == 0
+    assert info["inputs"]["source"]["sha256"] and info["inputs"]["mask"]["valid_px"] > 0
+    assert info["coordinates"]["frame"] == "local"
+    assert (out / "frames.parquet").exists()
+
+
+def test_static_vehicle_part_is_flagged_without_mask(mission, tmp_path, small_chunks):
+    out = tmp_path / "out"
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[pipeline]\nchunk_frames = 24\n[color]\nmin_value = 0\nmin_saturation = 0\n")
+    result = run([mission["video"], "-o", out, "--config", cfg, "--workers", 1, "-q",
+                  "--no-report"])
+    assert result.exit_code == 0, result.output
+    anomalies = pd.read_csv(out / "anomalies.csv")
+    static = anomalies[anomalies["static"]]
+    assert len(static) >= 1
+    assert (static["best_x0"] < 44).all() and (static["best_y1"] > 160).all()
+
+
+def test_workers_and_chunking_give_identical_tables(mission, tmp_path, small_chunks):
+    one, two = tmp_path / "one", tmp_path / "two"
+    assert run([mission["video"], "-o", one, "--config", small_chunks, "--workers", 1, "-q",
+                "--no-report"]).exit_code == 0
+    assert run([mission["video"], "-o", two, "--config", small_chunks, "--workers", 2, "-q",
+                "--no-report"]).exit_code == 0
+    a, b = tables(one), tables(two)
+    for name in a:
+        pd.testing.assert_frame_equal(a[name], b[name])
+
+
+def test_resume_after_interruption_equals_uninterrupted(mission, tmp_path, small_chunks):
+    full, part = tmp_path / "full", tmp_path / "part"
+    base = ["--config", small_chunks, "--workers", 1, "-q", "--no-report"]
+    assert run([mission["video"], "-o", full, *base]).exit_code == 0
+    stopped = run([mission["video"], "-o", part, *base],
+                  env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "2"})
+    assert stopped.exit_code == 130
+    assert "--resume" in stopped.output and "2 of 5 chunks" in stopped.output
+    assert not (part / "frames.csv").exists()
+    again = run([mission["video"], "-o", part, *base])
+    assert again.exit_code == 2 and "--resume" in again.output
+    resumed = run([mission["video"], "-o", part, *base, "--resume"])
+    assert resumed.exit_code == 0, resumed.output
+    a, b = tables(full), tables(part)
+    for name in a:
+        pd.testing.assert_frame_equal(a[name], b[name])
+
+
+def test_resume_with_other_settings_is_refused(mission, tmp_path, small_chunks):
+    out = tmp_path / "out"
+    base = ["--config", small_chunks, "--workers", 1, "-q", "--no-report"]
+    assert run([mission["video"], "-o", out, *base, "--end", 1.0]).exit_code == 0
+    again = run([mission["video"], "-o", out, *base, "--resume", "--stride", 2])
+    assert again.exit_code == 2 and "cannot resume" in again.output
+
+
+def test_stride_start_end(mission, tmp_path, small_chunks):
+    out = tmp_path / "out"
+    result = run([mission["video"], "-o", out, "--config", small_chunks, "--stride", 3,
+                  "--start", 1.0, "--end", 3.0, "--workers", 1, "-q", "--no-report"])
+    assert result.exit_code == 0, result.output
+    assert list(pd.read_csv(out / "frames.csv")["frame"]) == [12, 15, 18, 21, 24, 27, 30]
+
+
+def test_image_folder(mission, tmp_path):
+    out = tmp_path / "out"
+    result = run([mission["images"], "-o", out, "--fps", 2, "--workers", 1, "-q",
+                  "--no-report"])
+    assert result.exit_code == 0, result.output
+    frames = pd.read_csv(out / "frames.csv")
+    assert len(frames) == 12 and frames["time_s"].iloc[3] == pytest.approx(1.5)
+
+
+def one_line_error(result, *needles):
+    assert result.exit_code == 2, result.output
+    text = result.output.strip()
+    assert "\n" not in text and "Traceback" not in text, text
+    for needle in needles:
+        assert needle in text, text
+
+
+def test_bad_inputs(mission, tmp_path):
+    out = tmp_path / "out"
+    one_line_error(run([tmp_path / "missing.mp4", "-o", out]), "does not exist")
+    text = tmp_path / "notes.mp4"
+    text.write_text("not a video")
+    one_line_error(run([text, "-o", out]))
+    empty = tmp_path / "empty.mp4"
+    empty.write_bytes(b"")
+    one_line_error(run([empty, "-o", out]))
+    small = tmp_path / "small.png"
+    import cv2
+    import numpy as np
+
+    cv2.imwrite(str(small), np.full((10, 10), 255, np.uint8))
+    one_line_error(run([mission["video"], "--mask", small, "-o", out]), "mask")
+    bad_nav = tmp_path / "nav.csv"
+    bad_nav.write_text("t,east,north\n0,1,2\n")
+    one_line_error(run([mission["video"], "--nav", bad_nav, "-o", out]), "time")
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[points]\nrule = 'median'\n")
+    one_line_error(run([mission["video"], "--config", cfg, "-o", out]), "points.rule")
+    busy = tmp_path / "busy"
+    busy.mkdir()
+    (busy / "x.txt").write_text("mine")
+    one_line_error(run([mission["video"], "-o", busy]), "not empty", "--overwrite")
+    assert (busy / "x.txt").read_text() == "mine"
