@@ -309,3 +309,13 @@ def test_image_folder_index_state_round_trip(tmp_path):
     again = open_source(folder, index=pickle.loads(pickle.dumps(src.index_state())))
     assert codes(again.read_range(1, 3)) == [(1, 1), (2, 2)]
     assert again.describe()["sha256"] == src.describe()["sha256"]
+
+
+def test_grey_and_16_bit_images_become_8_bit_bgr(tmp_path):
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    cv2.imwrite(str(folder / "a1.png"), np.full((3, 4), 65535, np.uint16))
+    cv2.imwrite(str(folder / "a2.tif"), np.full((3, 4), 77, np.uint8))
+    frames = [f for _, _, f in open_source(folder, fps=1).read_range()]
+    assert [(f.dtype, f.shape) for f in frames] == [(np.uint8, (3, 4, 3))] * 2
+    assert frames[0].min() == 255 and frames[1].max() == 77
