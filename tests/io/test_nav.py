@@ -136,7 +136,7 @@ def test_latlon_round_trip_through_the_local_frame(tmp_path):
     _, _, d01 = Geod(ellps="WGS84").inv(lon[0], lat[0], lon[1], lat[1])
     assert np.hypot(got["x"][1], got["y"][1]) == pytest.approx(d01, rel=1e-6)
     x, y = nav.from_latlon(lat[:3], lon[:3])
-    np.testing.assert_allclose(x, got["x"][:3], atol=1e-6)
+    np.testing.assert_allclose(np.c_[x, y], got[["x", "y"]][:3], atol=1e-6)
     # the reported CRS alone is enough to convert back
     tr = Transformer.from_crs(coords["crs"], "EPSG:4326", always_xy=True)
     np.testing.assert_allclose(tr.transform(got["x"][5], got["y"][5])[::-1], [lat[5], lon[5]],
