@@ -323,10 +323,12 @@ class PipelineParams(_Section):
                                        doc="peaks of one series closer than this are merged, s")
     link_max_gap_frames: int = _num(3, 0, 10_000, integer=True, source="SPEC",
                                     doc="detections this many frames apart may still be one anomaly")
-    link_max_distance_px: float = _num(80.0, 0.0, None, source="SPEC",
-                                       doc="without positions: box centres this close link, px")
-    link_max_distance_m: float = _num(0.5, 0.0, None, source="SPEC",
-                                      doc="with positions: world positions this close link, m")
+    link_max_distance_px: float = _num(10.0, 0.0, None, source="SPEC",
+                                       doc="without positions: boxes whose centres are closer "
+                                           "than their half-diagonals plus this link, px")
+    link_max_distance_m: float = _num(0.05, 0.0, None, source="SPEC",
+                                      doc="with positions: detections whose world centres are "
+                                          "closer than their half-diagonals plus this link, m")
     static_min_fraction: float = _num(0.5, 0.0, 1.0, source="SPEC",
                                       doc="an anomaly at the same pixels in more than this share "
                                           "of analysed frames is flagged static")

@@ -17,29 +17,42 @@ from scipy.spatial import cKDTree
 
 from icemap.config import PipelineParams
 
-# Pixel cells for finding detections that recur at the same place in the image.
-_STATIC_CELL_PX = 32
+# Resolution of the persistence map that finds detections recurring at the same pixels.
+_STATIC_CELL_PX = 4
+
+
+def _static_candidates(det: pd.DataFrame, n_frames: int, params: PipelineParams) -> np.ndarray:
+    """Boolean per detection: its box centre lies where boxes sit in most analysed frames.
+
+    Every frame's boxes are painted once into a coarse map of the image; cells covered in more
+    than ``static_min_fraction`` of the analysed frames are static, and so is a detection whose
+    centre falls in one. A moving object covers each cell briefly and never qualifies.
+    """
+    if det.empty or n_frames == 0:
+        return np.zeros(len(det), bool)
+    c = _STATIC_CELL_PX
+    x0 = (det["x0"].to_numpy() // c).astype(np.int64)
+    y0 = (det["y0"].to_numpy() // c).astype(np.int64)
+    x1 = (-(-det["x1"].to_numpy() // c)).astype(np.int64)
+    y1 = (-(-det["y1"].to_numpy() // c)).astype(np.int64)
+    persistence = np.zeros((y1.max() + 1, x1.max() + 1), np.int32)
+    covered = np.zeros_like(persistence, bool)
+    frames = det["frame"].to_numpy()
+    order = np.argsort(frames, kind="stable")
+    bounds = np.flatnonzero(np.diff(frames[order])) + 1
+    for rows in np.split(order, bounds):
+        covered[:] = False
+        for i in rows:
+            covered[y0[i]:y1[i], x0[i]:x1[i]] = True
+        persistence += covered
+    cx = (det["cx"].to_numpy() // c).astype(np.int64)
+    cy = (det["cy"].to_numpy() // c).astype(np.int64)
+    return persistence[cy, cx] > params.static_min_fraction * n_frames
 
 
 def _union_pairs(ds: DisjointSet, pairs: np.ndarray) -> None:
     for a, b in pairs:
         ds.merge(int(a), int(b))
-
-
-def _static_candidates(det: pd.DataFrame, n_frames: int, params: PipelineParams) -> np.ndarray:
-    """Boolean per detection: it sits where detections occur in most analysed frames."""
-    if det.empty or n_frames == 0:
-        return np.zeros(len(det), bool)
-    cx = (det["cx"].to_numpy() // _STATIC_CELL_PX).astype(np.int64)
-    cy = (det["cy"].to_numpy() // _STATIC_CELL_PX).astype(np.int64)
-    frames = det["frame"].to_numpy()
-    cells = pd.DataFrame({"cx": cx, "cy": cy, "frame": frames})
-    # Frames with a detection in each cell's 3x3 neighbourhood.
-    spread = pd.concat([cells.assign(cx=cells.cx + dx, cy=cells.cy + dy)
-                        for dx in (-1, 0, 1) for dy in (-1, 0, 1)])
-    counts = spread.drop_duplicates().groupby(["cx", "cy"]).size()
-    here = counts.reindex(pd.MultiIndex.from_arrays([cx, cy])).to_numpy()
-    return here > params.static_min_fraction * n_frames
 
 
 def link_detections(det: pd.DataFrame, *, n_frames: int, frame_step: int = 1,
@@ -86,7 +99,8 @@ def link_detections(det: pd.DataFrame, *, n_frames: int, frame_step: int = 1,
     idx = np.flatnonzero(static)
     if len(idx) > 1:
         tree = cKDTree(np.stack([cx[idx], cy[idx]], 1))
-        pairs = tree.query_pairs(2 * _STATIC_CELL_PX, output_type="ndarray")
+        pairs = tree.query_pairs(2 * half_diag[idx].max() + params.link_max_distance_px,
+                                 output_type="ndarray")
         _union_pairs(ds, idx[pairs])
 
     # Moving detections, near in time: overlapping pixel boxes (grown), or near on the ice.

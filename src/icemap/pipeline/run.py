@@ -166,7 +166,8 @@ def _merge(work: Path, chunks: list[Chunk]) -> tuple[pd.DataFrame, pd.DataFrame,
 def _add_navigation(frames: pd.DataFrame, det: pd.DataFrame, nav, config: AnalysisConfig,
                     width: int, height: int) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Positions per frame, footprints, and each detection's place on the ice."""
-    pose = nav.at(frames["time_s"].to_numpy()).reset_index(drop=True)
+    # utc comes from the video's start for every frame, with or without navigation.
+    pose = nav.at(frames["time_s"].to_numpy()).drop(columns="utc", errors="ignore")
     cam = config.camera
     for column in pose:
         frames[column] = pose[column].to_numpy()
@@ -272,6 +273,8 @@ def analyze_mission(source_path: str | Path, out: str | Path, *,
                        nav_offset_s=opts.nav_offset_s)
     times = source.frame_times()
     start, stop = _select_frames(times, opts)
+    if nav is not None:
+        nav.check_overlap(times[_first_multiple(start, opts.stride):stop:opts.stride])
     _prepare_out(out, opts)
     state = out / STATE_DIR
     work = state / "chunks"
@@ -320,8 +323,12 @@ def analyze_mission(source_path: str | Path, out: str | Path, *,
     return run_info
 
 
+def _first_multiple(start: int, stride: int) -> int:
+    return -(-start // stride) * stride
+
+
 def _count_selected(start: int, stop: int, stride: int) -> int:
-    first = -(-start // stride) * stride
+    first = _first_multiple(start, stride)
     return max(0, (stop - 1 - first) // stride + 1) if stop > first else 0
 
 
@@ -333,19 +340,17 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
             tzinfo=timezone.utc)
         frames["utc"] = [(start_utc + timedelta(seconds=float(t))).isoformat(
             timespec="milliseconds") for t in frames["time_s"]]
+    geographic = nav is not None and nav.geographic
     if nav is not None:
         frames, det = _add_navigation(frames, det, nav, config, width, height)
-        frames = _add_latlon(frames, nav, "x", "y") if nav.describe()["coordinates"].get(
-            "geographic") else frames
-        if nav.describe()["coordinates"].get("geographic"):
+        if geographic:
             det = _add_latlon(det, nav, "world_x", "world_y")
     n_frames = len(frames)
     anomaly_id, static = link_detections(det, n_frames=n_frames, frame_step=opts.stride,
                                          params=config.pipeline)
     det = det.assign(anomaly_id=anomaly_id)
     anomalies = summarise_anomalies(det, static)
-    if nav is not None and "world_x" in anomalies and \
-            nav.describe()["coordinates"].get("geographic"):
+    if geographic and "world_x" in anomalies:
         anomalies = _add_latlon(anomalies, nav, "world_x", "world_y")
     fps = source.fps or 1.0
     foi = frames_of_interest(frames, anomalies, fps=fps, frame_step=opts.stride,
@@ -394,7 +399,7 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
         "detections": {m: int((det["method"] == m).sum()) for m in config.pipeline.methods},
         "anomalies": {"unique": len(anomalies),
                       "static": int(anomalies["static"].sum()) if len(anomalies) else 0},
-        "coordinates": nav.describe()["coordinates"] if nav is not None else None,
+        "coordinates": nav.coordinates if nav is not None else None,
         "time": {"video_start_utc": None if video_start is None else video_start.isoformat(),
                  "nav_offset_s": opts.nav_offset_s},
         "timings": {"wall_s": round(wall, 3), "analysis_s": round(t_analysis, 3),
