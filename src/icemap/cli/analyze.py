@@ -34,7 +34,8 @@ class BarProgress:
 
         self.bar = Progress(TextColumn("analysing"), BarColumn(), MofNCompleteColumn(),
                             TaskProgressColumn(), FpsColumn("  ... frames/s"),
-                            TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(),
+                            TimeElapsedColumn(), TextColumn("elapsed,"),
+                            TimeRemainingColumn(), TextColumn("left"),
                             transient=False, console=_console())
         self.bar.start()
         self.task = self.bar.add_task("frames", total=total_frames, completed=done_frames)
