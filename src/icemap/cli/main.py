@@ -20,6 +20,8 @@ COMMANDS = {
     "analyze": "icemap.cli.analyze:analyze",
     "analyze-frame": "icemap.cli.analyze_frame:analyze_frame",
     "config": "icemap.cli.config_cmd:config",
+    "report": "icemap.cli.report:report",
+    "simulate": "icemap.cli.simulate:simulate",
 }
 
 

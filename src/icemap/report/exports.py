@@ -1,0 +1,296 @@
+"""Files other tools open: GeoJSON and KML of the unique anomalies, VIAME CSV of the detections.
+
+* ``anomalies.geojson``: RFC 7946 FeatureCollection of Points, WGS84 lon/lat (RFC 7946 allows no
+  other CRS, so it is written only when the run's positions are geographic).
+* ``anomalies.kml``: the same placemarks for Google Earth, the best frame's thumbnail in each
+  balloon.
+* ``viame.csv``: VIAME CSV as DIVE reads and writes it, one track per (anomaly, method) and
+  never two boxes of one track in one frame.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from icemap.report.style import method_colour
+from icemap.report.tables import RunTables, lonlat
+
+KML_NS = "http://www.opengis.net/kml/2.2"
+
+VIAME_COLUMNS = ["track_id", "video_or_image", "frame", "tl_x", "tl_y", "br_x", "br_y",
+                 "confidence", "target_length", "class", "score"]
+# DIVE's own header comment (dive_utils/serializers/viame.py), then its metadata line.
+_VIAME_HEADER = ["# 1: Detection or Track-id", "2: Video or Image Identifier",
+                 "3: Unique Frame Identifier", "4-7: Img-bbox(TL_x", "TL_y", "BR_x", "BR_y)",
+                 "8: Detection or Length Confidence", "9: Target Length (0 or -1 if invalid)",
+                 "10-11+: Repeated Species", "Confidence Pairs or Attributes"]
+
+
+def _clean(value: Any) -> Any:
+    """A JSON-safe scalar: NaN -> None, numpy scalars -> Python."""
+    if value is None:
+        return None
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer,)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        f = float(value)
+        if not math.isfinite(f):
+            return None
+        return int(f) if f.is_integer() and abs(f) < 2**53 else f
+    if isinstance(value, str):
+        return value
+    if pd.isna(value):
+        return None
+    return value
+
+
+def _methods(value) -> list[str]:
+    return [m for m in str(value).split(";") if m and m != "nan"] if pd.notna(value) else []
+
+
+def _atomic_write(path: Path, text: str) -> Path:
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text, encoding="utf-8", newline="")
+    os.replace(tmp, path)
+    return path
+
+
+def anomaly_properties(row: Mapping[str, Any], *, utc: str | None = None) -> dict[str, Any]:
+    """The properties every export gives an anomaly (GeoJSON properties, KML ExtendedData)."""
+    props = {
+        "anomaly_id": _clean(row.get("anomaly_id")),
+        "methods": _methods(row.get("methods")),
+        "n_detections": _clean(row.get("n_detections")),
+        "n_frames": _clean(row.get("n_frames")),
+        "first_frame": _clean(row.get("first_frame")),
+        "last_frame": _clean(row.get("last_frame")),
+        "best_frame": _clean(row.get("best_frame")),
+        "first_time_s": _clean(row.get("first_time_s")),
+        "last_time_s": _clean(row.get("last_time_s")),
+        "best_time_s": _clean(row.get("best_time_s")),
+        "size_m": _clean(row.get("size_m")),
+        "world_x_m": _clean(row.get("world_x")),
+        "world_y_m": _clean(row.get("world_y")),
+        "static": bool(row.get("static")) if pd.notna(row.get("static")) else False,
+    }
+    if utc:
+        props["best_utc"] = utc
+    return props
+
+
+def _best_utc(tables: RunTables) -> dict[int, str]:
+    f = tables.frames
+    if "utc" not in f:
+        return {}
+    return {int(k): str(v) for k, v in zip(f["frame"], f["utc"]) if pd.notna(v) and str(v)}
+
+
+def _geo_rows(tables: RunTables):
+    """(row dict, lon, lat) for each anomaly with a finite WGS84 position."""
+    an = tables.anomalies
+    ll = lonlat(tables, an) if len(an) else None
+    if ll is None:
+        return []
+    lon, lat = ll
+    out = []
+    for i, row in enumerate(an.to_dict("records")):
+        if np.isfinite(lon[i]) and np.isfinite(lat[i]):
+            out.append((row, float(lon[i]), float(lat[i])))
+    return out
+
+
+def anomalies_geojson(tables: RunTables) -> dict[str, Any] | None:
+    """RFC 7946 FeatureCollection of the anomalies, or ``None`` when positions are local only."""
+    if not tables.geographic:
+        return None
+    utc = _best_utc(tables)
+    features = []
+    for row, lon, lat in _geo_rows(tables):
+        best = _clean(row.get("best_frame"))
+        features.append({
+            "type": "Feature",
+            "id": _clean(row.get("anomaly_id")),
+            "geometry": {"type": "Point", "coordinates": [round(lon, 8), round(lat, 8)]},
+            "properties": anomaly_properties(row, utc=utc.get(best) if best is not None
+                                             else None),
+        })
+    return {"type": "FeatureCollection", "features": features}
+
+
+def _kml_colour(hex_colour: str) -> str:
+    c = hex_colour.lstrip("#")
+    return f"ff{c[4:6]}{c[2:4]}{c[0:2]}".lower()  # KML colours are aabbggrr
+
+
+def anomalies_kml(tables: RunTables, *, thumbs: Mapping[int, str] | None = None) -> str | None:
+    """KML 2.2 document of the anomalies (``None`` when positions are local only).
+
+    ``thumbs`` maps anomaly id to an image path relative to the KML file; Google Earth shows it
+    in the placemark's balloon.
+    """
+    if not tables.geographic:
+        return None
+    thumbs = thumbs or {}
+    utc = _best_utc(tables)
+    ET.register_namespace("", KML_NS)
+    q = f"{{{KML_NS}}}"
+    kml = ET.Element(f"{q}kml")
+    doc = ET.SubElement(kml, f"{q}Document")
+    name = Path(str(tables.source.get("path") or "icemap run")).name
+    ET.SubElement(doc, f"{q}name").text = f"icemap anomalies: {name}"
+    ET.SubElement(doc, f"{q}description").text = (
+        "Unique anomalies found by icemap; positions are the mean world positions of their "
+        "detections (anomalies.csv has all columns).")
+    for m in tables.methods:
+        style = ET.SubElement(doc, f"{q}Style", id=f"method-{m}")
+        icon = ET.SubElement(style, f"{q}IconStyle")
+        ET.SubElement(icon, f"{q}color").text = _kml_colour(method_colour(m))
+        ET.SubElement(icon, f"{q}scale").text = "1.1"
+    for row, lon, lat in _geo_rows(tables):
+        aid = int(row["anomaly_id"])
+        best = _clean(row.get("best_frame"))
+        props = anomaly_properties(row, utc=utc.get(best) if best is not None else None)
+        pm = ET.SubElement(doc, f"{q}Placemark", id=f"anomaly-{aid}")
+        ET.SubElement(pm, f"{q}name").text = f"Anomaly {aid}"
+        ET.SubElement(pm, f"{q}description").text = _balloon(props, thumbs.get(aid))
+        if props.get("best_utc"):
+            ts = ET.SubElement(pm, f"{q}TimeStamp")
+            ET.SubElement(ts, f"{q}when").text = props["best_utc"]
+        if props["methods"]:
+            ET.SubElement(pm, f"{q}styleUrl").text = f"#method-{props['methods'][0]}"
+        ext = ET.SubElement(pm, f"{q}ExtendedData")
+        for key, value in props.items():
+            data = ET.SubElement(ext, f"{q}Data", name=key)
+            text = ";".join(value) if isinstance(value, list) else ("" if value is None
+                                                                     else str(value))
+            ET.SubElement(data, f"{q}value").text = text
+        point = ET.SubElement(pm, f"{q}Point")
+        ET.SubElement(point, f"{q}coordinates").text = f"{lon:.8f},{lat:.8f},0"
+    ET.indent(kml, space="  ")
+    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(kml, encoding="unicode") + "\n"
+
+
+def _balloon(props: dict[str, Any], thumb: str | None) -> str:
+    # HTML inside <description>; ElementTree escapes it and Google Earth unescapes it again.
+    from html import escape
+
+    def fmt(v):
+        if isinstance(v, float):
+            return f"{v:.3f}"
+        return escape(str(v))
+
+    rows = [("methods", ", ".join(props["methods"])),
+            ("frames", f"{props['first_frame']}–{props['last_frame']} (best {props['best_frame']})"),
+            ("best time", f"{fmt(props['best_time_s'])} s"),
+            ("size", "" if props["size_m"] is None else f"{fmt(props['size_m'])} m"),
+            ("detections", props["n_detections"])]
+    if props.get("best_utc"):
+        rows.append(("UTC", props["best_utc"]))
+    table = "".join(f"<tr><th align='left'>{escape(k)}</th><td>{escape(str(v))}</td></tr>"
+                    for k, v in rows)
+    img = f"<img src='{escape(thumb)}' width='320'/><br/>" if thumb else ""
+    return f"{img}<table>{table}</table>"
+
+
+def viame_tracks(detections: pd.DataFrame) -> pd.Series:
+    """Track id of each detection: one track per (anomaly, method), split so that no track has
+    two boxes in one frame; detections of no anomaly each get a track of their own.
+
+    Ids are 0, 1, ... in order of each track's first detection (frame, then method).
+    """
+    n = len(detections)
+    if n == 0:
+        return pd.Series([], dtype=int, index=detections.index)
+    d = detections.copy()
+    aid = pd.to_numeric(d["anomaly_id"], errors="coerce") if "anomaly_id" in d else \
+        pd.Series(np.nan, index=d.index)
+    # Unlinked detections: a unique negative key each, so they never share a track.
+    d["_aid"] = aid.where(aid.notna(), -1 - np.arange(n)).astype(float)
+    score = pd.to_numeric(d.get("score"), errors="coerce").fillna(0.0) if "score" in d else 0.0
+    d["_score"] = score
+    d = d.sort_values(["_aid", "method", "frame", "_score"], ascending=[True, True, True, False],
+                      kind="stable")
+    # The k-th box of a (anomaly, method) in one frame goes to that group's k-th sub-track.
+    d["_sub"] = d.groupby(["_aid", "method", "frame"], sort=False).cumcount()
+    keys = d[["_aid", "method", "_sub"]].apply(tuple, axis=1)
+    first = d.assign(_key=keys).groupby("_key", sort=False)[["frame", "method"]].first()
+    order = first.sort_values(["frame", "method"], kind="stable").index
+    ids = {k: i for i, k in enumerate(order)}
+    return keys.map(ids).reindex(detections.index).astype(int)
+
+
+def viame_csv(tables: RunTables, *, fps: float | None = None) -> str:
+    """The detections as VIAME CSV text (DIVE's header and ``# metadata,fps: N`` line first).
+
+    Columns: track id, video or image name, frame, TL-x, TL-y, BR-x, BR-y (the half-open box's
+    corners), confidence (= score), target length (-1), class (= method), score.
+    """
+    d = tables.detections
+    fps = fps if fps is not None else tables.fps
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(_VIAME_HEADER)
+    meta = ["# metadata"]
+    if fps:
+        meta.append(f"fps: {json.dumps(round(float(fps), 6))}")
+    meta.append('exported_by: "icemap"')
+    w.writerow(meta)
+    if not len(d):
+        return buf.getvalue()
+    tracks = viame_tracks(d)
+    names = _frame_names(tables)
+    default = Path(str(tables.source.get("path") or "")).name
+    d = d.assign(_track=tracks).sort_values(["frame", "_track"], kind="stable")
+    for row in d.to_dict("records"):
+        score = _clean(row.get("score"))
+        score = 1.0 if score is None else float(score)
+        w.writerow([int(row["_track"]), names.get(int(row["frame"]), default), int(row["frame"]),
+                    int(row["x0"]), int(row["y0"]), int(row["x1"]), int(row["y1"]),
+                    f"{score:.6g}", -1, row["method"], f"{score:.6g}"])
+    return buf.getvalue()
+
+
+def _frame_names(tables: RunTables) -> dict[int, str]:
+    """Image name per frame for image folders (frames.csv ``image`` column, when present)."""
+    for col in ("image", "image_name", "file"):
+        if col in tables.frames:
+            f = tables.frames
+            return {int(k): Path(str(v)).name for k, v in zip(f["frame"], f[col]) if pd.notna(v)}
+    return {}
+
+
+def write_exports(tables: RunTables, *, thumbs: Mapping[int, str] | None = None
+                  ) -> dict[str, Path | None]:
+    """Write viame.csv always, anomalies.geojson/.kml when positions are geographic.
+
+    Returns the written paths by name (``None`` for an export that does not apply; a stale one
+    from an earlier build is removed so OUT never contradicts itself).
+    """
+    out = tables.out_dir
+    written: dict[str, Path | None] = {
+        "viame.csv": _atomic_write(out / "viame.csv", viame_csv(tables))}
+    gj = anomalies_geojson(tables)
+    kml = anomalies_kml(tables, thumbs=thumbs)
+    for name, text in (("anomalies.geojson", None if gj is None else
+                        json.dumps(gj, indent=1, allow_nan=False) + "\n"),
+                       ("anomalies.kml", kml)):
+        path = out / name
+        if text is None:
+            path.unlink(missing_ok=True)
+            written[name] = None
+        else:
+            written[name] = _atomic_write(path, text)
+    return written

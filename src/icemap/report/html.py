@@ -1,0 +1,398 @@
+"""``report.html``: one offline page (inline CSS, no scripts, no external URL) over the run.
+
+Everything a user typed or named (file names, column names, the command line) reaches the page
+only through Jinja2 with autoescape on, so ``<script>alert(1)</script>.mp4`` shows as text.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+from urllib.parse import quote
+
+import jinja2
+import numpy as np
+import pandas as pd
+
+from icemap import __version__
+from icemap.report.frames import Gallery
+from icemap.report.style import (GFTT_COLOUR, NONICE_LABEL, SURF_COLOUR, TEXTURE_LABEL,
+                                 method_colour, method_label)
+from icemap.report.tables import RunTables, lonlat
+
+
+@dataclass
+class Figure:
+    """One picture in the report: path relative to the report, caption, optional alt text."""
+
+    src: str
+    caption: str
+    alt: str = ""
+
+
+@dataclass
+class Artifacts:
+    """What the build produced for the page to show."""
+
+    maps: list[Figure] = field(default_factory=list)
+    overview: Figure | None = None
+    truth_map: Figure | None = None
+    series: Figure | None = None
+    gallery: Gallery = field(default_factory=Gallery)
+    exports: dict[str, Path | None] = field(default_factory=dict)
+    evaluation: dict[str, Any] | None = None
+    evaluation_md: str | None = None
+    notes: list[str] = field(default_factory=list)
+
+
+# ------------------------------------------------------------------ formatting
+def _num(value: Any, digits: int = 3) -> str:
+    """Compact number: integers as such, floats to ``digits`` significant decimals; '' for NaN."""
+    if value is None:
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return "yes" if value else "no"
+    if isinstance(value, (int, np.integer)):
+        return f"{int(value):,}".replace(",", "\u2009")
+    if isinstance(value, (float, np.floating)):
+        f = float(value)
+        if not math.isfinite(f):
+            return ""
+        if f.is_integer() and abs(f) < 1e15:
+            return f"{int(f):,}".replace(",", "\u2009")
+        if abs(f) >= 100:
+            return f"{f:.1f}"
+        return f"{f:.{digits}g}" if abs(f) < 1e-3 else f"{f:.{digits}f}".rstrip("0").rstrip(".")
+    return str(value)
+
+
+def _fixed(value: Any, digits: int = 2) -> str:
+    """Fixed decimals (coordinates, times): columns line up and no precision is dropped."""
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        return "" if value is None else str(value)
+    return f"{f:.{digits}f}" if math.isfinite(f) else ""
+
+
+def _duration(seconds: Any) -> str:
+    if seconds is None or not np.isfinite(float(seconds)):
+        return ""
+    s = float(seconds)
+    if s < 60:
+        return f"{s:.1f} s"
+    m, sec = divmod(s, 60)
+    h, m = divmod(int(m), 60)
+    return f"{h}:{m:02d}:{sec:04.1f}" if h else f"{m}:{sec:04.1f} min"
+
+
+def _size(n: Any) -> str:
+    if not n:
+        return ""
+    n = float(n)
+    for unit in ("B", "kB", "MB", "GB", "TB"):
+        if n < 1000 or unit == "TB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000
+    return ""
+
+
+def _href(path: str) -> str:
+    return quote(str(path).replace("\\", "/"), safe="/._-~")
+
+
+def _env() -> jinja2.Environment:
+    env = jinja2.Environment(
+        loader=jinja2.PackageLoader("icemap.report", "templates"),
+        autoescape=True,  # every user string is escaped; nothing here is marked safe
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+    env.filters["num"] = _num
+    env.filters["fixed"] = _fixed
+    env.filters["duration"] = _duration
+    env.filters["href"] = _href
+    env.filters["mcolour"] = method_colour
+    env.filters["mlabel"] = method_label
+    return env
+
+
+# ------------------------------------------------------------------ page content
+def _config_differences(run: Mapping[str, Any]) -> list[dict[str, Any]]:
+    from icemap.config import AnalysisConfig
+
+    default = AnalysisConfig().as_dict()
+    mine = run.get("config") or {}
+    rows = []
+    for section, values in mine.items():
+        if not isinstance(values, Mapping):
+            continue
+        for key, value in values.items():
+            d = default.get(section, {}).get(key, "(not a setting of this version)")
+            if _plain(d) != _plain(value):
+                rows.append(dict(key=f"{section}.{key}", default=_show(d), value=_show(value)))
+    return rows
+
+
+def _plain(v):
+    return list(v) if isinstance(v, tuple) else v
+
+
+def _show(v) -> str:
+    if v is None:
+        return "unset"
+    if isinstance(v, (list, tuple)):
+        return ", ".join(map(str, v))
+    return str(v)
+
+
+def _summary(tables: RunTables) -> dict[str, list[tuple[str, str]]]:
+    run = tables.run
+    inputs = run.get("inputs") or {}
+    src = inputs.get("source") or {}
+    nav = inputs.get("nav") or {}
+    mask = inputs.get("mask") or {}
+    fr = run.get("frames") or {}
+    timing = run.get("timings") or {}
+    coords = tables.coordinates
+    f = tables.frames
+    source_rows = [("video / images", str(src.get("path", ""))),
+                   ("kind", str(src.get("kind", "")))]
+    if src.get("width"):
+        source_rows.append(("frame size", f"{src.get('width')} × {src.get('height')} px"))
+    if src.get("fps"):
+        source_rows.append(("frame rate", f"{_num(src.get('fps'))} frames/s"))
+    if src.get("frame_count"):
+        dur = ""
+        if src.get("fps"):
+            dur = f" ({_duration(src['frame_count'] / src['fps'])})"
+        source_rows.append(("frames in source", f"{_num(src.get('frame_count'))}{dur}"))
+    if src.get("size_bytes"):
+        source_rows.append(("file size", _size(src.get("size_bytes"))))
+    if src.get("sha256"):
+        source_rows.append(("sha256", str(src["sha256"])[:16] + "…"))
+    nav_rows = []
+    if nav:
+        nav_rows = [("navigation", str(nav.get("path", ""))),
+                    ("nav rows", f"{_num(nav.get('rows'))} used, {_num(nav.get('dropped_rows', 0))} "
+                                 f"dropped")]
+    if mask:
+        nav_rows.append(("mask", f"{mask.get('path', '')} ({_num(mask.get('valid_px'))} valid px)"))
+    if coords:
+        desc = str(coords.get("frame", ""))
+        if coords.get("crs"):
+            desc += f", CRS {coords['crs']}"
+        o = coords.get("origin") or {}
+        if o.get("lat") is not None:
+            desc += f", origin {_fixed(o.get('lat'), 6)}°, {_fixed(o.get('lon'), 6)}°"
+        nav_rows.append(("coordinates", desc))
+    t = f["time_s"].to_numpy(float) if len(f) else np.array([])
+    frame_rows = [
+        ("analysed", _num(fr.get("analysed", len(f)))),
+        ("skipped (unreadable)", _num(fr.get("skipped", 0))),
+    ]
+    if fr.get("in_source") is not None:
+        frame_rows.insert(0, ("in source", _num(fr.get("in_source"))))
+    if fr.get("selected") is not None:
+        frame_rows.insert(1, ("selected (--stride/--start/--end)", _num(fr.get("selected"))))
+    skipped = fr.get("skipped_frames") or []
+    if skipped:
+        nums = [str(s.get("frame", s)) if isinstance(s, Mapping) else str(s) for s in skipped]
+        shown = ", ".join(nums[:20]) + (" …" if len(nums) > 20 else "")
+        frame_rows.append(("skipped frames", shown))
+    if nav and fr.get("without_position") is not None:
+        frame_rows.append(("without position", _num(fr.get("without_position"))))
+    if len(t):
+        frame_rows.append(("time analysed", f"{_num(np.nanmin(t))} – {_num(np.nanmax(t))} s "
+                                            f"({_duration(np.nanmax(t) - np.nanmin(t))})"))
+    run_rows = [("icemap", str(run.get("icemap_version", ""))),
+                ("command", str(run.get("command", "")))]
+    if timing.get("wall_s") is not None:
+        run_rows.append(("wall time", _duration(timing.get("wall_s"))))
+    if timing.get("frames_per_s"):
+        run_rows.append(("speed", f"{_num(timing.get('frames_per_s'))} frames/s"))
+    if timing.get("workers"):
+        run_rows.append(("workers", f"{timing.get('workers')} ({timing.get('engine', 'local')})"))
+    time_info = run.get("time") or {}
+    if time_info.get("video_start_utc"):
+        run_rows.append(("video start (UTC)", str(time_info["video_start_utc"])))
+    if time_info.get("nav_offset_s"):
+        run_rows.append(("nav offset", f"{_num(time_info['nav_offset_s'])} s"))
+    return {"Source": source_rows, "Navigation": nav_rows, "Frames": frame_rows,
+            "Run": run_rows}
+
+
+def _counts(tables: RunTables) -> list[dict[str, Any]]:
+    d, a = tables.detections, tables.anomalies
+    rows = []
+    for m in tables.methods:
+        dm = d[d["method"] == m]
+        n_an = int(a["methods"].fillna("").map(lambda s, m=m: m in s.split(";")).sum()) \
+            if "methods" in a and len(a) else 0
+        rows.append(dict(method=m, detections=len(dm), frames=int(dm["frame"].nunique()),
+                         anomalies=n_an))
+    return rows
+
+
+def _anomaly_rows(tables: RunTables, gallery: Gallery) -> list[dict[str, Any]]:
+    a = tables.anomalies
+    if not len(a):
+        return []
+    ll = lonlat(tables, a)
+    rows = []
+    for i, r in enumerate(a.to_dict("records")):
+        aid = int(r["anomaly_id"])
+        best = r.get("best_frame")
+        rows.append(dict(
+            id=aid,
+            methods=[m for m in str(r.get("methods") or "").split(";") if m and m != "nan"],
+            n_detections=r.get("n_detections"), n_frames=r.get("n_frames"),
+            first_frame=r.get("first_frame"), last_frame=r.get("last_frame"),
+            best_frame=best, best_time_s=r.get("best_time_s"),
+            first_time_s=r.get("first_time_s"), last_time_s=r.get("last_time_s"),
+            world_x=r.get("world_x"), world_y=r.get("world_y"), size_m=r.get("size_m"),
+            lat=None if ll is None else ll[1][i], lon=None if ll is None else ll[0][i],
+            static=bool(r.get("static")) if pd.notna(r.get("static")) else False,
+            chip=gallery.anomaly_chips.get(aid), thumb=gallery.anomaly_thumbs.get(aid),
+            in_gallery=pd.notna(best) and int(best) in gallery.frames,
+        ))
+    return rows
+
+
+def _gallery_rows(tables: RunTables, gallery: Gallery) -> list[dict[str, Any]]:
+    foi = tables.foi
+    d = tables.detections
+    f = tables.frames.set_index("frame")
+    f = f[~f.index.duplicated()]
+    rows = []
+    for r in foi.to_dict("records"):
+        frame = int(r["frame"])
+        imgs = gallery.frames.get(frame)
+        if imgs is None:
+            continue
+        dets = d[d["frame"] == frame]
+        by_method = []
+        for m in tables.methods:
+            dm = dets[dets["method"] == m]
+            if len(dm):
+                ids = sorted({int(v) for v in pd.to_numeric(dm.get("anomaly_id"),
+                                                              errors="coerce").dropna()}) \
+                    if "anomaly_id" in dm else []
+                by_method.append(dict(method=m, n=len(dm), ids=ids))
+        fr = f.loc[frame] if frame in f.index else pd.Series(dtype=float)
+
+        def get(col, r=r, fr=fr):
+            v = r.get(col)
+            if v is None or (isinstance(v, float) and not math.isfinite(v)):
+                v = fr.get(col)
+            return v
+
+        rows.append(dict(
+            rank=int(r["rank"]), frame=frame, time_s=r.get("time_s"), score=r.get("score"),
+            reasons=[s for s in str(r.get("reason") or "").split(";") if s and s != "nan"],
+            texture_pct=get("texture_pct"), nonice_pct=get("nonice_pct"),
+            x=get("x"), y=get("y"), lat=get("lat"), lon=get("lon"), utc=fr.get("utc"),
+            detections=by_method, images=imgs))
+    return rows
+
+
+def _eval_blocks(data: Any, title: str = "", depth: int = 0) -> list[dict[str, Any]]:
+    """Turn evaluation.json, whatever its shape, into headed tables.
+
+    A list of objects is a table; an object of scalars is a two-column table; an object whose
+    values are objects of scalars is a table with one row per key; anything else recurses.
+    """
+    def scalar(v):
+        return v is None or isinstance(v, (str, int, float, bool))
+
+    blocks: list[dict[str, Any]] = []
+    if isinstance(data, list) and data and all(isinstance(x, Mapping) for x in data) \
+            and all(all(scalar(v) for v in x.values()) for x in data):
+        cols = list(dict.fromkeys(k for x in data for k in x))
+        blocks.append(dict(title=title, columns=cols,
+                           rows=[[x.get(c) for c in cols] for x in data], depth=depth))
+    elif isinstance(data, Mapping) and data and all(scalar(v) for v in data.values()):
+        blocks.append(dict(title=title, columns=["", "value"],
+                           rows=[[k, v] for k, v in data.items()], depth=depth))
+    elif isinstance(data, Mapping) and data and all(
+            isinstance(v, Mapping) and v and all(scalar(x) for x in v.values())
+            for v in data.values()):
+        cols = list(dict.fromkeys(k for v in data.values() for k in v))
+        blocks.append(dict(title=title, columns=[""] + cols,
+                           rows=[[k] + [v.get(c) for c in cols] for k, v in data.items()],
+                           depth=depth))
+    elif isinstance(data, Mapping):
+        scalars = {k: v for k, v in data.items() if scalar(v)}
+        if scalars:
+            blocks.append(dict(title=title, columns=["", "value"],
+                               rows=[[k, v] for k, v in scalars.items()], depth=depth))
+        for k, v in data.items():
+            if not scalar(v):
+                blocks += _eval_blocks(v, f"{title} › {k}" if title else str(k), depth + 1)
+    elif isinstance(data, list):
+        if all(scalar(x) for x in data):
+            blocks.append(dict(title=title, columns=["values"],
+                               rows=[[", ".join(_num(x) for x in data)]], depth=depth))
+        else:
+            for i, v in enumerate(data):
+                blocks += _eval_blocks(v, f"{title} [{i + 1}]", depth + 1)
+    return blocks
+
+
+def render_report(tables: RunTables, art: Artifacts) -> str:
+    """The text of report.html."""
+    src_name = Path(str(tables.source.get("path") or tables.out_dir.name)).name
+    gallery = art.gallery
+    context = dict(
+        title=src_name,
+        out_name=tables.out_dir.name,
+        version=__version__,
+        built=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        summary=_summary(tables),
+        differences=_config_differences(tables.run),
+        counts=_counts(tables),
+        n_frames=len(tables.frames),
+        n_anomalies=len(tables.anomalies),
+        n_foi=len(tables.foi),
+        methods=tables.methods,
+        has_positions=tables.has_positions,
+        geographic=tables.geographic,
+        overview=art.overview, maps=art.maps, truth_map=art.truth_map, series=art.series,
+        gallery=_gallery_rows(tables, gallery), gallery_problem=gallery.problem,
+        anomalies=_anomaly_rows(tables, gallery),
+        exports=[dict(name=k, exists=v is not None) for k, v in art.exports.items()],
+        evaluation=_eval_blocks(art.evaluation) if art.evaluation is not None else None,
+        evaluation_md=art.evaluation_md,
+        notes=art.notes,
+        cover_radius=((tables.run.get("config") or {}).get("texture") or {}).get("radius_px", 20),
+        texture_label=TEXTURE_LABEL, nonice_label=NONICE_LABEL,
+        gftt_colour=GFTT_COLOUR, surf_colour=SURF_COLOUR,
+        tables_present=[n for n in ("frames.csv", "frames.parquet", "detections.csv",
+                                    "anomalies.csv", "frames_of_interest.csv", "run.json",
+                                    "evaluation.json", "evaluation.md")
+                        if (tables.out_dir / n).exists()],
+    )
+    return _env().get_template("report.html").render(**context)
+
+
+def load_evaluation(out_dir: Path) -> tuple[dict[str, Any] | None, str | None]:
+    """``evaluation.json`` (parsed) and ``evaluation.md`` (name) when ``icemap evaluate`` ran."""
+    data = None
+    p = out_dir / "evaluation.json"
+    if p.is_file():
+        try:
+            data = json.loads(p.read_text(encoding="utf-8"))
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            data = {"note": f"{p.name} could not be read as JSON"}
+    md = "evaluation.md" if (out_dir / "evaluation.md").is_file() else None
+    return data, md
+
+
+def figure_list(items: Sequence[tuple[str, str]]) -> list[Figure]:
+    return [Figure(src=s, caption=c) for s, c in items]

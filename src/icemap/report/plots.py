@@ -1,0 +1,459 @@
+"""Maps along the trajectory and time series of one run, as PNGs (paper Fig. 9, 10, 14, 16).
+
+Every function takes the run's DataFrames (docs/outputs.md), draws one figure with matplotlib's
+Agg backend and writes it to ``path``.  Maps are in the run's local metric frame (x east, y north,
+metres, or the declared CRS's grid) with a north arrow and a scale bar; colour bars carry units.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")  # never a GUI: reports are built on servers and in workers
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+import pandas as pd  # noqa: E402
+from matplotlib.collections import EllipseCollection, PolyCollection  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar  # noqa: E402
+
+from icemap.report.style import NONICE_LABEL, TEXTURE_LABEL, method_colour, method_label  # noqa: E402
+
+DPI = 130
+_TRACK_COLOUR = "#4d4d4d"
+_BLOB_COLOUR = "#1f5fd6"  # paper Fig. 10/14: detections are blue blobs
+_DETECTED = "#1a9641"     # paper Fig. 14: green = anomaly detected ...
+_NOT_DETECTED = "#d7301f"  # ... red = nothing detected
+_RC = {
+    "font.size": 10,
+    "axes.titlesize": 12,
+    "axes.labelsize": 10,
+    "figure.facecolor": "white",
+    "savefig.facecolor": "white",
+}
+
+_DIRECTIONS = {"forward": 0.0, "starboard": 90.0, "aft": 180.0, "port": 270.0}
+
+
+@dataclass(frozen=True)
+class MapFrame:
+    """How the run's x/y frame relates to the world.
+
+    ``north_deg`` is the grid angle of true north, clockwise from +y (0 for the local east/north
+    frame; the meridian convergence in a projected CRS such as EPSG:3031).
+    """
+
+    north_deg: float = 0.0
+    xlabel: str = "east (m)"
+    ylabel: str = "north (m)"
+
+
+def _positions(frames: pd.DataFrame) -> pd.DataFrame:
+    ok = pd.to_numeric(frames.get("x"), errors="coerce").notna() & \
+        pd.to_numeric(frames.get("y"), errors="coerce").notna()
+    return frames[ok]
+
+
+def _nice_length(span: float) -> float:
+    """A 1/2/5 x 10^k length close to a fifth of ``span``."""
+    if not np.isfinite(span) or span <= 0:
+        return 1.0
+    target = span / 5
+    base = 10 ** math.floor(math.log10(target))
+    for m in (5, 2, 1):
+        if m * base <= target:
+            return m * base
+    return base
+
+
+def _fmt_length(metres: float) -> str:
+    if metres >= 1000:
+        return f"{metres / 1000:g} km"
+    if metres < 1:
+        return f"{metres * 100:g} cm"
+    return f"{metres:g} m"
+
+
+_BAND = 0.16  # top share of a map kept free for the north arrow and the scale bar
+
+
+def _extent(xs, ys) -> tuple[float, float, float, float]:
+    """Map limits around the data, with a margin and a free band at the top."""
+    xs = np.asarray(xs, float)
+    ys = np.asarray(ys, float)
+    xs, ys = xs[np.isfinite(xs)], ys[np.isfinite(ys)]
+    if not len(xs) or not len(ys):
+        return 0.0, 1.0, 0.0, 1.0
+    span = max(np.ptp(xs), np.ptp(ys), 1.0)
+    pad = 0.05 * span
+    x0, x1 = xs.min() - pad, xs.max() + pad
+    y0, y1 = ys.min() - pad, ys.max() + pad
+    band = max((y1 - y0) * _BAND / (1 - _BAND), 0.1 * (x1 - x0))
+    return x0, x1, y0, y1 + band
+
+
+def _new_map(title: str, mapframe: MapFrame, extent, *, colourbar: bool = True):
+    """Figure sized to the map's shape, so there is no empty paper above or beside it."""
+    x0, x1, y0, y1 = extent
+    aspect = (y1 - y0) / max(x1 - x0, 1e-9)
+    axw = 6.4
+    axh = float(np.clip(axw * aspect, 2.6, 7.6))
+    if axw * aspect > 7.6:
+        axw = 7.6 / aspect if aspect > 0 else axw
+        axw = max(axw, 3.2)
+    fig = plt.figure(figsize=(axw + 1.3 + (1.3 if colourbar else 0.0), axh + 1.9), dpi=DPI,
+                     layout="constrained")
+    ax = fig.add_subplot()
+    ax.set_title(title)
+    ax.set_xlabel(mapframe.xlabel)
+    ax.set_ylabel(mapframe.ylabel)
+    ax.set_xlim(x0, x1)
+    ax.set_ylim(y0, y1)
+    ax.set_aspect("equal", adjustable="box")
+    ax.set_facecolor("#f5f6f8")
+    ax.grid(True, color="white", linewidth=1.0)
+    ax.set_axisbelow(True)
+    return fig, ax
+
+
+def _legend(fig, handles=None, ncol: int = 3) -> None:
+    kw = {} if handles is None else {"handles": handles}
+    if handles is None:
+        handles, _ = fig.axes[0].get_legend_handles_labels()
+    fig.legend(loc="outside lower center", ncol=min(ncol, max(len(handles), 1)), fontsize=8.5,
+               frameon=False, **kw)
+
+
+def _finish_map(fig, ax, mapframe: MapFrame, path: Path) -> Path:
+    x0, x1 = ax.get_xlim()
+    length = _nice_length(x1 - x0)
+    y0, y1 = ax.get_ylim()
+    bar = AnchoredSizeBar(ax.transData, length, _fmt_length(length), "upper right",
+                          pad=0.4, borderpad=0.5, sep=3, frameon=False,
+                          size_vertical=(y1 - y0) * 0.008, fontproperties={"size": 9})
+    ax.add_artist(bar)
+    _north_arrow(ax, mapframe.north_deg)
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
+def _north_arrow(ax, north_deg: float) -> None:
+    # Offsets in points are isotropic, so the arrow points north whatever the axes' shape.
+    a = math.radians(north_deg)
+    dx, dy = math.sin(a), math.cos(a)
+    tip = (0.05, 0.965)
+    if dy < 0.5:  # a tilted arrow needs room on its side, not below
+        tip = (0.06, 0.93)
+    ax.annotate("", xy=tip, xycoords="axes fraction", xytext=(-22 * dx, -22 * dy),
+                textcoords="offset points",
+                arrowprops=dict(arrowstyle="-|>,head_width=0.45,head_length=0.9", color="black",
+                                linewidth=1.8, shrinkA=0, shrinkB=0))
+    ax.annotate("N", xy=tip, xycoords="axes fraction", xytext=(12 + 3 * dx, -8 - 3 * dy),
+                textcoords="offset points", ha="center", va="center", fontsize=11,
+                fontweight="bold")
+
+
+def _track(ax, pos: pd.DataFrame, *, colour=_TRACK_COLOUR, width=1.0, zorder=1, label=None):
+    ax.plot(pos["x"], pos["y"], color=colour, linewidth=width, zorder=zorder, label=label)
+    if len(pos):
+        ax.plot(pos["x"].iloc[0], pos["y"].iloc[0], marker="^", markersize=9, color="black",
+                markerfacecolor="white", zorder=6, linestyle="none", label="start")
+        ax.plot(pos["x"].iloc[-1], pos["y"].iloc[-1], marker="s", markersize=8, color="black",
+                markerfacecolor="white", zorder=6, linestyle="none", label="end")
+
+
+def value_map(frames: pd.DataFrame, path: str | Path, *, column: str, label: str, title: str,
+              cmap: str = "viridis", mapframe: MapFrame = MapFrame()) -> Path:
+    """Trajectory coloured by a per-frame value (Fig. 9: texture; Fig. 16: non-ice colour).
+
+    High values are drawn last so that a few bright frames are not hidden under dull ones.
+    """
+    path = Path(path)
+    pos = _positions(frames)
+    with plt.rc_context(_RC):
+        fig, ax = _new_map(title, mapframe, _extent(pos["x"], pos["y"]))
+        _track(ax, pos, colour="#9a9a9a", width=0.8)
+        vals = pd.to_numeric(pos[column], errors="coerce")
+        order = np.argsort(vals.fillna(-np.inf).to_numpy(), kind="stable")
+        p = pos.iloc[order]
+        v = vals.iloc[order]
+        vmax = float(np.nanmax(v)) if v.notna().any() else 1.0
+        cm = matplotlib.colormaps[cmap].with_extremes(bad="#bbbbbb")
+        sc = ax.scatter(p["x"], p["y"], c=v, cmap=cm, vmin=0.0, vmax=max(vmax, 1e-6), s=24,
+                        edgecolors="none", zorder=3, plotnonfinite=True)
+        cb = fig.colorbar(sc, ax=ax, shrink=0.9, pad=0.02, aspect=30)
+        cb.set_label(label)
+        _legend(fig)
+        return _finish_map(fig, ax, mapframe, path)
+
+
+def texture_map(frames, path, *, mapframe: MapFrame = MapFrame()) -> Path:
+    """Fig. 9: the trajectory coloured by the texture estimate (bright = textured)."""
+    return value_map(frames, path, column="texture_pct", label=TEXTURE_LABEL,
+                     title="Texture along the trajectory (cf. paper Fig. 9)", cmap="viridis",
+                     mapframe=mapframe)
+
+
+def colour_map(frames, path, *, mapframe: MapFrame = MapFrame()) -> Path:
+    """Fig. 16: the trajectory coloured by the non-ice colour estimate (bright = colourful)."""
+    return value_map(frames, path, column="nonice_pct", label=NONICE_LABEL,
+                     title="Non-ice colour along the trajectory (cf. paper Fig. 16)",
+                     cmap="magma", mapframe=mapframe)
+
+
+def _blob_sizes(dets: pd.DataFrame, frames: pd.DataFrame, frame_size, floor_m: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Width and height of each detection on the ice, m (its box scaled by the footprint)."""
+    n = len(dets)
+    w = np.full(n, floor_m)
+    h = np.full(n, floor_m)
+    if frame_size and {"footprint_w_m", "footprint_h_m"} <= set(frames.columns):
+        fp = frames.set_index("frame")[["footprint_w_m", "footprint_h_m"]]
+        fp = fp[~fp.index.duplicated()]
+        j = fp.reindex(dets["frame"].to_numpy())
+        W, H = frame_size
+        bw = (dets["x1"] - dets["x0"]).to_numpy(float) * j["footprint_w_m"].to_numpy(float) / W
+        bh = (dets["y1"] - dets["y0"]).to_numpy(float) * j["footprint_h_m"].to_numpy(float) / H
+        w = np.where(np.isfinite(bw), np.maximum(bw, floor_m), floor_m)
+        h = np.where(np.isfinite(bh), np.maximum(bh, floor_m), floor_m)
+    return w, h
+
+
+def _world(dets: pd.DataFrame, xcol: str = "world_x", ycol: str = "world_y") -> pd.DataFrame:
+    if not {xcol, ycol} <= set(dets.columns):
+        return dets.iloc[0:0].assign(**{xcol: [], ycol: []})
+    ok = pd.to_numeric(dets[xcol], errors="coerce").notna() & \
+        pd.to_numeric(dets[ycol], errors="coerce").notna()
+    return dets[ok]
+
+
+def detection_map(frames: pd.DataFrame, detections: pd.DataFrame, path: str | Path, *,
+                  method: str, frame_size: tuple[int, int] | None = None,
+                  mapframe: MapFrame = MapFrame()) -> Path:
+    """Fig. 10 / 14 for one method: trajectory green where it detected, red where not; blobs.
+
+    The blobs sit at the detections' world positions and have their size on the ice (never
+    smaller than about 1 % of the map, so single detections stay visible).
+    """
+    path = Path(path)
+    pos = _positions(frames)
+    dets = detections[detections["method"] == method]
+    hit = pos["frame"].isin(set(dets["frame"]))
+    wd = _world(dets)
+    extent = _extent(np.r_[pos["x"], wd["world_x"]], np.r_[pos["y"], wd["world_y"]])
+    with plt.rc_context(_RC):
+        fig, ax = _new_map(f"Detections: {method_label(method)}", mapframe, extent,
+                           colourbar=False)
+        ax.plot(pos["x"], pos["y"], color="#c8c8c8", linewidth=0.6, zorder=1)
+        ax.scatter(pos.loc[~hit, "x"], pos.loc[~hit, "y"], s=8, color=_NOT_DETECTED,
+                   edgecolors="none", zorder=2)
+        ax.scatter(pos.loc[hit, "x"], pos.loc[hit, "y"], s=22, color=_DETECTED,
+                   edgecolors="none", zorder=3)
+        if len(wd):
+            span = max(extent[1] - extent[0], extent[3] - extent[2])
+            bw, bh = _blob_sizes(wd, frames, frame_size, floor_m=span * 0.012)
+            ax.add_collection(EllipseCollection(
+                bw, bh, np.zeros(len(wd)), units="xy",
+                offsets=np.c_[wd["world_x"], wd["world_y"]], offset_transform=ax.transData,
+                facecolors=_BLOB_COLOUR, edgecolors="#0b2f73", linewidths=0.4, alpha=0.55,
+                zorder=4))
+        handles = [
+            Line2D([], [], marker="o", linestyle="none", color=_DETECTED, markersize=6,
+                   label=f"frame with a detection ({int(hit.sum())})"),
+            Line2D([], [], marker="o", linestyle="none", color=_NOT_DETECTED, markersize=4,
+                   label=f"nothing detected ({int((~hit).sum())})"),
+            Line2D([], [], marker="o", linestyle="none", color=_BLOB_COLOUR, alpha=0.6,
+                   markersize=9, label=f"detection on the ice ({len(dets)})"),
+        ]
+        _legend(fig, handles)
+        return _finish_map(fig, ax, mapframe, path)
+
+
+def anomaly_map(frames: pd.DataFrame, anomalies: pd.DataFrame, path: str | Path, *,
+                methods: list[str], mapframe: MapFrame = MapFrame(),
+                max_labels: int = 60) -> Path:
+    """Overview: the trajectory and every unique anomaly, numbered and coloured by method."""
+    path = Path(path)
+    pos = _positions(frames)
+    an = _world(anomalies)
+    extent = _extent(np.r_[pos["x"], an["world_x"]], np.r_[pos["y"], an["world_y"]])
+    with plt.rc_context(_RC):
+        fig, ax = _new_map("Unique anomalies along the trajectory", mapframe, extent,
+                           colourbar=False)
+        _track(ax, pos, colour="#8a8a8a", width=1.0)
+        used = []
+        for row in an.itertuples(index=False):
+            ms = [m for m in str(getattr(row, "methods", "") or "").split(";") if m]
+            first = next((m for m in methods if m in ms), ms[0] if ms else "points")
+            static = bool(getattr(row, "static", False))
+            used.append(first)
+            ax.scatter([row.world_x], [row.world_y], s=120 if len(ms) > 1 else 80,
+                       marker="X" if static else "o", color=method_colour(first),
+                       edgecolors="black", linewidths=1.8 if len(ms) > 1 else 0.6, zorder=5)
+        if len(an) <= max_labels:
+            for row in an.itertuples(index=False):
+                ax.annotate(str(int(row.anomaly_id)), (row.world_x, row.world_y),
+                            xytext=(7, 6), textcoords="offset points", fontsize=9,
+                            fontweight="bold", zorder=7,
+                            bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none",
+                                      alpha=0.8))
+        handles = [Line2D([], [], marker="o", linestyle="none", color=method_colour(m),
+                          markeredgecolor="black", markersize=8,
+                          label=method_label(m))
+                   for m in methods if m in used]
+        handles.append(Line2D([], [], marker="o", linestyle="none", color="white",
+                              markeredgecolor="black", markeredgewidth=1.8, markersize=9,
+                              label="thick edge: found by several methods"))
+        if "static" in an and an["static"].astype(bool).any():
+            handles.append(Line2D([], [], marker="X", linestyle="none", color="#777777",
+                                  markersize=8, label="static (same pixels all run)"))
+        handles += [Line2D([], [], color="#8a8a8a", label="trajectory"),
+                    Line2D([], [], marker="^", linestyle="none", color="black",
+                           markerfacecolor="white", markersize=8, label="start"),
+                    Line2D([], [], marker="s", linestyle="none", color="black",
+                           markerfacecolor="white", markersize=7, label="end")]
+        _legend(fig, handles)
+        return _finish_map(fig, ax, mapframe, path)
+
+
+def footprint_polygons(frames: pd.DataFrame, *, image_top: str = "forward",
+                       image_right: str = "port", north_deg: float = 0.0) -> np.ndarray:
+    """(N, 4, 2) corners of each frame's footprint on the ice, in map x/y (upward camera).
+
+    The footprint is ``footprint_w_m`` along the direction the image's right side shows and
+    ``footprint_h_m`` along the image top's direction (SPEC 2), both turned by the heading.
+    """
+    x = frames["x"].to_numpy(float)
+    y = frames["y"].to_numpy(float)
+    w = frames["footprint_w_m"].to_numpy(float)
+    h = frames["footprint_h_m"].to_numpy(float)
+    heading = frames["heading_deg"].to_numpy(float) if "heading_deg" in frames else \
+        np.zeros(len(frames))
+    heading = np.where(np.isfinite(heading), heading, 0.0) + north_deg
+    top = np.radians(heading + _DIRECTIONS[image_top])
+    right = np.radians(heading + _DIRECTIONS[image_right])
+    tv = np.stack([np.sin(top), np.cos(top)], axis=-1) * (h / 2)[:, None]
+    rv = np.stack([np.sin(right), np.cos(right)], axis=-1) * (w / 2)[:, None]
+    c = np.stack([x, y], axis=-1)
+    return np.stack([c + tv - rv, c + tv + rv, c - tv + rv, c - tv - rv], axis=1)
+
+
+def footprint_map(frames: pd.DataFrame, path: str | Path, *, image_top: str = "forward",
+                  image_right: str = "port", mapframe: MapFrame = MapFrame(),
+                  max_footprints: int = 1500) -> Path:
+    """Where the camera looked: each frame's footprint on the ice, coloured by time.
+
+    Long runs are thinned to ``max_footprints`` evenly spaced frames (noted in the title).
+    """
+    path = Path(path)
+    pos = _positions(frames)
+    pos = pos[pd.to_numeric(pos.get("footprint_w_m"), errors="coerce").notna()
+              & pd.to_numeric(pos.get("footprint_h_m"), errors="coerce").notna()]
+    step = max(1, math.ceil(len(pos) / max_footprints))
+    shown = pos.iloc[::step]
+    polys = footprint_polygons(shown, image_top=image_top, image_right=image_right,
+                               north_deg=mapframe.north_deg)
+    title = "Camera footprints on the ice"
+    if step > 1:
+        title += f" (every {step}th frame)"
+    xs = polys[..., 0].ravel() if len(polys) else pos["x"]
+    ys = polys[..., 1].ravel() if len(polys) else pos["y"]
+    with plt.rc_context(_RC):
+        fig, ax = _new_map(title, mapframe, _extent(xs, ys))
+        t = shown["time_s"].to_numpy(float)
+        coll = PolyCollection(polys, array=t, cmap="cividis", alpha=0.35, edgecolors="face",
+                              linewidths=0.3, zorder=2)
+        ax.add_collection(coll)
+        _track(ax, pos, colour="black", width=0.8, zorder=4)
+        cb = fig.colorbar(coll, ax=ax, shrink=0.9, pad=0.02, aspect=30)
+        cb.set_label("time since start of video (s)")
+        cb.solids.set_alpha(1.0)
+        _legend(fig)
+        return _finish_map(fig, ax, mapframe, path)
+
+
+def _time_unit(span_s: float) -> tuple[float, str]:
+    if span_s > 2 * 3600:
+        return 3600.0, "h"
+    if span_s > 20 * 60:
+        return 60.0, "min"
+    return 1.0, "s"
+
+
+def time_series(frames: pd.DataFrame, detections: pd.DataFrame, foi: pd.DataFrame,
+                path: str | Path, *, methods: list[str], max_rank_labels: int = 12) -> Path:
+    """Texture and non-ice colour over the dive, frames of interest marked, detection ticks.
+
+    Needs no navigation (the time version of Fig. 9 and the curve of Fig. 16).
+    """
+    path = Path(path)
+    t = frames["time_s"].to_numpy(float)
+    span = float(np.nanmax(t) - np.nanmin(t)) if len(t) else 0.0
+    scale, unit = _time_unit(span)
+    rows = max(len(methods), 1)
+    with plt.rc_context(_RC):
+        fig, axes = plt.subplots(
+            3, 1, sharex=True, figsize=(11, 6.2 + 0.25 * rows), dpi=DPI, layout="constrained",
+            gridspec_kw={"height_ratios": [3, 3, 0.55 * rows + 0.4]})
+        series = [("texture_pct", "texture (% cover)", "#1b4f72", TEXTURE_LABEL),
+                  ("nonice_pct", "non-ice colour (%)", "#9c2a5b", NONICE_LABEL)]
+        top = foi[foi["rank"] <= max_rank_labels] if len(foi) else foi
+        for ax, (col, ylabel, colour, _) in zip(axes[:2], series):
+            v = pd.to_numeric(frames[col], errors="coerce").to_numpy(float)
+            ax.plot(t / scale, v, color=colour, linewidth=1.0)
+            ax.fill_between(t / scale, 0, np.nan_to_num(v), color=colour, alpha=0.12,
+                            linewidth=0)
+            ax.set_ylabel(ylabel)
+            ax.set_ylim(bottom=0)
+            ax.grid(True, color="#e6e6e6")
+            if len(foi):
+                ft = foi["time_s"].to_numpy(float) / scale
+                fv = np.interp(ft, t / scale, np.nan_to_num(v)) if len(t) else ft * 0
+                ax.scatter(ft, fv, marker="v", s=22, color="black", zorder=4,
+                           label="frame of interest")
+        for row in top.itertuples(index=False):
+            for ax in axes[:2]:
+                ax.axvline(row.time_s / scale, color="#444444", linewidth=0.6, linestyle=":",
+                           zorder=1)
+            axes[0].annotate(str(int(row.rank)), (row.time_s / scale, 1.0),
+                             xycoords=("data", "axes fraction"), xytext=(0, -3),
+                             textcoords="offset points", ha="center", va="top", fontsize=8,
+                             zorder=6,
+                             bbox=dict(boxstyle="round,pad=0.12", fc="#fff3b0", ec="#888888",
+                                       lw=0.5))
+        for ax in axes[:2]:
+            ax.set_ylim(0, ax.get_ylim()[1] * 1.12)  # room for the rank labels
+        axes[0].set_title("Texture and non-ice colour over the dive  (\u25bc frames of interest; "
+                          "numbers: their rank)")
+        ax = axes[2]
+        for i, m in enumerate(methods):
+            dt = detections.loc[detections["method"] == m, "time_s"].to_numpy(float) / scale
+            ax.eventplot([dt], lineoffsets=[rows - 1 - i], linelengths=[0.75], linewidths=1.0,
+                         colors=[method_colour(m)])
+        ax.set_yticks(range(rows))
+        ax.set_yticklabels([m for m in reversed(methods)] if methods else [""])
+        ax.set_ylim(-0.6, rows - 0.4)
+        ax.set_ylabel("detections")
+        ax.grid(True, axis="x", color="#e6e6e6")
+        ax.set_xlabel(f"time since start of video ({unit})")
+        if len(t):
+            ax.set_xlim(np.nanmin(t) / scale, np.nanmax(t) / scale)
+            f = frames["frame"].to_numpy(float)
+            if len(t) >= 2 and t[-1] > t[0] and f[-1] > f[0]:
+                # Linear in both directions (constant frame rate); np.interp would clamp.
+                rate = (f[-1] - f[0]) / (t[-1] - t[0]) * scale
+                t0, f0 = t[0] / scale, f[0]
+                sec = axes[0].secondary_xaxis(
+                    "top", functions=(lambda x: f0 + (np.asarray(x) - t0) * rate,
+                                      lambda fr: t0 + (np.asarray(fr) - f0) / rate))
+                sec.set_xlabel("frame", fontsize=8)
+                sec.tick_params(labelsize=8)
+        fig.savefig(path, dpi=DPI)
+        plt.close(fig)
+    return path

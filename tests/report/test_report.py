@@ -1,0 +1,204 @@
+import json
+import logging
+import re
+from html.parser import HTMLParser
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from icemap.errors import InputError
+from icemap.report import build_report
+
+from conftest import HOSTILE, make_out
+
+
+class _Page(HTMLParser):
+    """Collects what the tests look at; fails on unbalanced tags."""
+
+    VOID = {"meta", "img", "br", "link", "input", "hr", "source", "wbr"}
+
+    def __init__(self):
+        super().__init__(convert_charrefs=True)
+        self.stack, self.images, self.links, self.ids, self.text = [], [], [], set(), []
+        self.rows = 0
+        self.scripts = 0
+
+    def handle_starttag(self, tag, attrs):
+        a = dict(attrs)
+        if tag == "img":
+            self.images.append(a.get("src"))
+        if tag == "a" and "href" in a:
+            self.links.append(a["href"])
+        if tag == "script":
+            self.scripts += 1
+        if "id" in a:
+            self.ids.add(a["id"])
+        if tag not in self.VOID:
+            self.stack.append(tag)
+
+    def handle_endtag(self, tag):
+        if tag in self.VOID:
+            return
+        assert self.stack and self.stack[-1] == tag, f"</{tag}> closes <{self.stack[-1:]}>"
+        self.stack.pop()
+
+    def handle_data(self, data):
+        self.text.append(data)
+
+
+def _parse(page):
+    html = page.read_text(encoding="utf-8")
+    p = _Page()
+    p.feed(html)
+    p.close()
+    assert p.stack == [], f"unclosed tags {p.stack}"
+    return html, p, " ".join(" ".join(p.text).split())
+
+
+def test_build_report_writes_everything(tmp_path, fast_features):
+    out = make_out(tmp_path / "out", nav="geographic")
+    page = build_report(out)
+    assert page == out / "report.html"
+    for name in ("texture", "colour", "detections_points", "detections_hue-peaks",
+                 "detections_hue-threshold", "footprints", "anomalies", "time_series"):
+        png = out / "assets" / "maps" / f"{name}.png"
+        assert png.stat().st_size > 10_000, name
+        assert cv2.imread(str(png)).std() > 15
+    for f in (out / "anomalies.geojson", out / "anomalies.kml", out / "viame.csv"):
+        assert f.is_file()
+    html, p, text = _parse(page)
+    # every image is a local file inside OUT
+    assert p.images and all((out / src).is_file() for src in p.images)
+    assert not re.search(r"https?://", html)
+    assert p.scripts == 0
+    # the gallery in rank order, with full-size images behind the thumbnails
+    foi = pd.read_csv(out / "frames_of_interest.csv")
+    cards = [int(m) for m in re.findall(r'id="frame-(\d+)"', html)]
+    assert cards == list(foi.sort_values("rank")["frame"])
+    for f in cards:
+        assert (out / "assets" / "foi" / f"frame_{f:07d}.jpg").is_file()
+        assert (out / "assets" / "foi" / f"frame_{f:07d}_cover.png").is_file()
+    # the table of unique anomalies with their world coordinates
+    an = pd.read_csv(out / "anomalies.csv")
+    assert {f"anomaly-{i}" for i in an["anomaly_id"]} <= p.ids
+    assert "Unique anomalies" in text
+    assert f"{an['lat'][0]:.6f}" in html and f"{an['world_x'][1]:.2f}" in html
+    # summary: inputs, frames, settings that differ from the defaults
+    assert "gftt.min_distance" in text and "frames analysed" in text
+    # links to the exports and tables
+    assert {"anomalies.geojson", "anomalies.kml", "viame.csv", "anomalies.csv"} <= set(p.links)
+
+
+def test_full_frames_are_not_copied_wholesale(tmp_path, fast_features):
+    out = make_out(tmp_path / "out", nav="geographic")
+    build_report(out, max_gallery=2)
+    full = [f for f in (out / "assets" / "foi").glob("frame_*.jpg") if "_" not in f.stem[6:]]
+    assert len(full) == 2
+    assert len(list((out / "assets" / "foi").glob("*_thumb.jpg"))) == 2
+
+
+def test_hostile_file_name_is_escaped(tmp_path, fast_features):
+    out = make_out(tmp_path / "out", nav="local", source_name=HOSTILE, write_source=False)
+    html, p, text = _parse(build_report(out))
+    assert "<script>" not in html and p.scripts == 0
+    assert "&lt;script&gt;alert(1)&lt;/script&gt;.mp4" in html
+    assert HOSTILE in text
+
+
+def test_hostile_names_in_evaluation_tables_are_escaped(tmp_path, fast_features):
+    out = make_out(tmp_path / "out", nav="local", write_source=False)
+    (out / "evaluation.json").write_text(json.dumps({
+        "truth": {"path": "truth/truth.json"},
+        "frame_accuracy": {"first-year": {"points": 93.89, "hue-peaks": 98.33},
+                           "<img src=x onerror=alert(1)>": {"points": 1.0}},
+        "recall": [{"method": "points", "detected": 18, "of": 24}],
+    }), encoding="utf-8")
+    (out / "evaluation.md").write_text("# eval\n", encoding="utf-8")
+    html, p, text = _parse(build_report(out))
+    assert "<img src=x" not in html and "&lt;img src=x onerror=alert(1)&gt;" in html
+    assert "evaluation" in p.ids
+    assert "93.89" in text and "98.33" in text and "18" in text
+    assert "evaluation.md" in p.links
+
+
+def test_truth_map_is_shown_beside_the_maps(tmp_path, fast_features):
+    out = make_out(tmp_path / "out", nav="geographic", write_source=False)
+    truth = tmp_path / "truth"
+    truth.mkdir()
+    img = np.zeros((100, 160, 3), np.uint8)
+    img[:, :80] = (200, 120, 40)
+    cv2.imwrite(str(truth / "truth_map.png"), img)
+    (truth / "truth.json").write_text("{}")
+    html, p, _ = _parse(build_report(out, truth=truth / "truth.json"))
+    assert "assets/maps/truth_map.png" in p.images
+    assert (out / "assets" / "maps" / "truth_map.png").is_file()
+
+
+def test_local_positions_say_why_there_is_no_geojson(tmp_path, fast_features):
+    out = make_out(tmp_path / "out", nav="local", write_source=False)
+    html, p, text = _parse(build_report(out))
+    assert not (out / "anomalies.geojson").exists() and not (out / "anomalies.kml").exists()
+    assert "No anomalies.geojson or anomalies.kml" in text
+    assert "local metric frame" in text and "anomalies.csv" in text
+    assert "anomalies.geojson" not in p.links
+    assert (out / "assets" / "maps" / "texture.png").is_file()
+
+
+def test_without_navigation_there_are_no_maps_but_a_time_series(tmp_path, fast_features):
+    out = make_out(tmp_path / "out", nav=None)
+    html, p, text = _parse(build_report(out))
+    assert not (out / "assets" / "maps" / "texture.png").exists()
+    assert "assets/maps/time_series.png" in p.images
+    assert "No navigation was given" in text
+    assert "the run has no navigation" in text
+    assert len(re.findall(r'id="frame-\d+"', html)) > 0
+
+
+def test_missing_source_still_builds_with_one_warning(tmp_path, fast_features, caplog):
+    out = make_out(tmp_path / "out", nav="geographic", source_name="gone/dive.mp4",
+                   write_source=False)
+    with caplog.at_level(logging.WARNING, logger="icemap"):
+        html, p, text = _parse(build_report(out))
+    warnings = [r for r in caplog.records if r.levelno >= logging.WARNING]
+    assert len(warnings) == 1 and "gone/dive.mp4" in warnings[0].getMessage()
+    assert "could not be drawn" in text and "gone/dive.mp4" in text
+    assert not re.findall(r'id="frame-\d+"', html)
+    assert "Unique anomalies" in text  # the tables are still there
+
+
+def test_rebuild_replaces_old_assets(tmp_path, fast_features):
+    out = make_out(tmp_path / "out", nav="geographic")
+    build_report(out)
+    stale = out / "assets" / "foi" / "frame_9999999.jpg"
+    stale.write_bytes(b"old")
+    build_report(out)
+    assert not stale.exists()
+    assert not (out / ".report-build").exists() and not (out / "assets.old").exists()
+
+
+def test_real_frame_algorithms_draw_keypoints_and_cover(tmp_path):
+    # No fake: the core's analyze_frame recomputes keypoints and the point cover.
+    out = make_out(tmp_path / "out", nav="local", n=12)
+    build_report(out, max_gallery=1)
+    covers = list((out / "assets" / "foi").glob("*_cover.png"))
+    assert len(covers) == 1
+    cover = cv2.imread(str(covers[0]), cv2.IMREAD_GRAYSCALE)
+    assert 0 < (cover > 127).mean() < 1
+
+
+def test_missing_or_malformed_out_is_an_input_error(tmp_path):
+    with pytest.raises(InputError, match="does not exist"):
+        build_report(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(InputError, match="run.json is missing.*icemap analyze"):
+        build_report(tmp_path / "empty")
+    out = make_out(tmp_path / "out", nav="local", write_source=False)
+    pd.read_csv(out / "frames.csv").drop(columns="texture_pct").to_csv(out / "frames.csv",
+                                                                      index=False)
+    with pytest.raises(InputError, match="frames.csv lacks column.*texture_pct"):
+        build_report(out)
+    (out / "run.json").write_text("{not json")
+    with pytest.raises(InputError, match="run.json is not valid JSON"):
+        build_report(out)
