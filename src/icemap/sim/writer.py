@@ -1,0 +1,261 @@
+"""Writes a simulated mission to a folder: video, navigation, camera config, truth and truth map.
+
+This is the only module of :mod:`icemap.sim` that touches files; the world and the frames come
+from the pure functions of :mod:`icemap.sim.world` and :mod:`icemap.sim.render`.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import cv2
+import numpy as np
+
+from icemap import __version__
+from icemap.errors import OutputError
+from icemap.sim.mission import ICE_TYPES, MissionParams, Trajectory, trajectory
+from icemap.sim.render import Camera, Optics, View
+from icemap.sim.truth import frame_truth
+from icemap.sim.world import World, build_world
+
+log = logging.getLogger(__name__)
+
+OUTPUTS = ("mission.mp4", "nav.csv", "camera.toml", "truth.json", "truth_map.png",
+           "vehicle_mask.png")
+TRUTH_FORMAT = "icemap-sim-truth"
+TRUTH_VERSION = 1
+
+
+@dataclass(frozen=True)
+class SimulationSummary:
+    """What :func:`simulate` wrote, and how long it took."""
+
+    out_dir: Path
+    files: tuple[str, ...]
+    frames: int
+    size: tuple[int, int]
+    n_anomalies: int
+    n_nonblue: int
+    world_s: float
+    render_s: float
+    total_s: float
+
+
+def aeqd_crs(lat: float, lon: float) -> str:
+    """The azimuthal equidistant projection centred on the origin (SPEC 2's local frame)."""
+    return f"+proj=aeqd +lat_0={lat} +lon_0={lon} +datum=WGS84 +units=m +no_defs"
+
+
+def xy_to_latlon(x, y, lat0: float, lon0: float):
+    """Local x (east) / y (north) metres around the origin to WGS84 latitude, longitude."""
+    from pyproj import Transformer
+
+    tr = Transformer.from_crs(aeqd_crs(lat0, lon0), "EPSG:4326", always_xy=True)
+    lon, lat = tr.transform(np.asarray(x, float), np.asarray(y, float))
+    return np.asarray(lat), np.asarray(lon)
+
+
+def camera_toml(params: MissionParams) -> str:
+    """The ``[camera]`` table that ``icemap analyze --config`` reads (SPEC 2)."""
+    return (
+        "# Camera of a mission simulated by icemap simulate: pass it to icemap analyze with\n"
+        "#   icemap analyze mission.mp4 --nav nav.csv --config camera.toml -o RUN\n"
+        "[camera]\n"
+        'model = "up"\n'
+        f"hfov_deg = {float(params.hfov_deg)!r}\n"
+        f"vfov_deg = {float(params.vfov_deg)!r}\n"
+        'image_top = "forward"\n'
+        'image_right = "port"\n'
+    )
+
+
+def _prepare_out(out_dir: Path, overwrite: bool) -> None:
+    if out_dir.exists() and not out_dir.is_dir():
+        raise OutputError(f"{out_dir} exists and is not a folder: choose another OUT")
+    if out_dir.is_dir() and any(out_dir.iterdir()):
+        if not overwrite:
+            raise OutputError(f"{out_dir} is not empty: choose a new folder or pass --overwrite")
+        for name in OUTPUTS:
+            (out_dir / name).unlink(missing_ok=True)
+    try:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OutputError(f"cannot create {out_dir}: {exc.strerror}") from None
+
+
+def simulate(out_dir: str | Path, params: MissionParams = MissionParams(), *,
+             overwrite: bool = False, optics: Optics = Optics(),
+             progress: Callable[[int, int], None] | None = None) -> SimulationSummary:
+    """Simulate a mission and write its files into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : path
+        Folder to create (or an empty one; with ``overwrite`` a used one).
+    params : MissionParams
+    overwrite : bool
+        Replace the mission files of a non-empty folder.
+    optics : Optics
+        Water and camera effects.
+    progress : callable, optional
+        Called as ``progress(done, total)`` after each frame.
+
+    Returns
+    -------
+    SimulationSummary
+    """
+    t0 = time.perf_counter()
+    out_dir = Path(out_dir)
+    _prepare_out(out_dir, overwrite)
+    world = build_world(params)
+    t_world = time.perf_counter() - t0
+    traj = trajectory(params)
+    camera = Camera(world, params.size, optics=optics, seed=params.seed,
+                    vehicle=params.vehicle_mask)
+    by_id = {a["id"]: a for a in world.anomalies}
+    lat, lon = xy_to_latlon(traj.x, traj.y, params.origin_lat, params.origin_lon)
+
+    t1 = time.perf_counter()
+    frames = []
+    tmp_video = out_dir / "mission.mp4.part"
+    with av.open(str(tmp_video), "w", format="mp4") as container:
+        stream = _video_stream(container, params)
+        for i in range(len(traj)):
+            view = View(float(traj.a[i]), float(traj.b[i]), float(traj.range_m[i]),
+                        float(traj.footprint_w_m[i]), float(traj.footprint_h_m[i]))
+            image = camera.render(view, i)
+            frame = av.VideoFrame.from_ndarray(image, format="bgr24")
+            frame.pts = i
+            for packet in stream.encode(frame):
+                container.mux(packet)
+            ice, ids = camera.labels(view)
+            px_area = (view.footprint_w / params.width_px) * (view.footprint_h / params.height_px)
+            truth = frame_truth(ice, ids, anomalies=by_id, px_area_m2=px_area,
+                                world_cell_m2=world.res ** 2, valid=camera.valid)
+            frames.append(_frame_record(i, traj, lat, lon, truth))
+            if progress is not None:
+                progress(i + 1, len(traj))
+        for packet in stream.encode():
+            container.mux(packet)
+    os.replace(tmp_video, out_dir / "mission.mp4")
+    t_render = time.perf_counter() - t1
+
+    _write_nav(out_dir / "nav.csv", traj, lat, lon)
+    (out_dir / "camera.toml").write_text(camera_toml(params), encoding="utf-8")
+    written = ["mission.mp4", "nav.csv", "camera.toml"]
+    if camera.vehicle_mask is not None:
+        cv2.imwrite(str(out_dir / "vehicle_mask.png"),
+                    np.where(camera.vehicle_mask, 0, 255).astype(np.uint8))
+        written.append("vehicle_mask.png")
+    doc = truth_document(params, world, traj, frames)
+    _write_json(out_dir / "truth.json", doc)
+    written.append("truth.json")
+    from icemap.sim.truthmap import draw_truth_map
+
+    draw_truth_map(out_dir / "truth_map.png", world, traj, params)
+    written.append("truth_map.png")
+    total = time.perf_counter() - t0
+    log.info("simulated %d frames in %.1f s (world %.1f s, frames %.1f s)", len(traj), total,
+             t_world, t_render)
+    return SimulationSummary(
+        out_dir=out_dir, files=tuple(written), frames=len(traj), size=params.size,
+        n_anomalies=len(world.anomalies),
+        n_nonblue=sum(a["color_class"] == "non-blue" for a in world.anomalies),
+        world_s=t_world, render_s=t_render, total_s=total)
+
+
+def _video_stream(container, params: MissionParams):
+    rate = Fraction(params.fps).limit_denominator(1001)
+    stream = container.add_stream("libx264", rate=rate)
+    stream.width, stream.height = params.size
+    stream.pix_fmt = "yuv420p"
+    stream.time_base = 1 / rate
+    # A camera-like stream: constant quality, a keyframe every two seconds. One thread and no
+    # macroblock tree (which camera encoders lack anyway): with it, libx264 output for frame
+    # heights that are not a multiple of 16 changed from run to run; without, the same seed
+    # gives the same file byte for byte.
+    stream.options = {"crf": str(params.crf), "preset": "veryfast",
+                      "g": str(max(1, round(2 * params.fps))), "threads": "1",
+                      "x264-params": "mbtree=0"}
+    stream.codec_context.thread_count = 1
+    return stream
+
+
+def _frame_record(i: int, traj: Trajectory, lat, lon, truth: dict) -> dict:
+    pose = dict(x=round(float(traj.x[i]), 5), y=round(float(traj.y[i]), 5),
+                lat=round(float(lat[i]), 9), lon=round(float(lon[i]), 9),
+                range_m=round(float(traj.range_m[i]), 5),
+                heading_deg=round(float(traj.heading_deg[i]), 5),
+                footprint_w_m=round(float(traj.footprint_w_m[i]), 5),
+                footprint_h_m=round(float(traj.footprint_h_m[i]), 5))
+    return dict(frame=i, time_s=round(float(traj.time_s[i]), 6), **truth, pose=pose)
+
+
+def truth_document(params: MissionParams, world: World, traj: Trajectory, frames: list[dict]
+                   ) -> dict:
+    """The content of ``truth.json`` (schema: docs/simulator.md)."""
+    seen: dict[int, list[int]] = {}
+    best: dict[int, tuple[int, int]] = {}
+    for f in frames:
+        for a in f["anomalies"]:
+            seen.setdefault(a["id"], []).append(f["frame"])
+            if a["visible_px"] > best.get(a["id"], (0, -1))[0]:
+                best[a["id"]] = (a["visible_px"], f["frame"])
+    anomalies = []
+    for a in world.anomalies:
+        rec = {k: v for k, v in a.items() if k not in ("a", "b")}
+        rec["mission_ab"] = [a["a"], a["b"]]
+        frames_seen = seen.get(a["id"], [])
+        rec["frames_seen"] = _ranges(frames_seen)
+        rec["n_frames_seen"] = len(frames_seen)
+        rec["best_frame"] = best[a["id"]][1] if a["id"] in best else None
+        anomalies.append(rec)
+    mission = asdict(params)
+    mission.update(world_res_m=world.res, duration_s=params.duration_s)
+    return dict(
+        format=TRUTH_FORMAT, version=TRUTH_VERSION, icemap_version=__version__,
+        mission=mission,
+        frame_size=[params.width_px, params.height_px],
+        camera=dict(model="up", hfov_deg=params.hfov_deg, vfov_deg=params.vfov_deg,
+                    image_top="forward", image_right="port"),
+        coordinates=dict(frame="local", crs=aeqd_crs(params.origin_lat, params.origin_lon),
+                         origin=dict(lat=params.origin_lat, lon=params.origin_lon)),
+        ice_types=list(ICE_TYPES),
+        color_classes=["non-blue", "achromatic", "texture-only"],
+        anomalies=anomalies,
+        frames=frames,
+    )
+
+
+def _ranges(frames: list[int]) -> list[list[int]]:
+    """[[first, last], ...] runs of consecutive frame numbers."""
+    out: list[list[int]] = []
+    for f in frames:
+        if out and f == out[-1][1] + 1:
+            out[-1][1] = f
+        else:
+            out.append([f, f])
+    return out
+
+
+def _write_nav(path: Path, traj: Trajectory, lat, lon) -> None:
+    lines = ["time,x,y,lat,lon,range_m,heading_deg"]
+    for i in range(len(traj)):
+        lines.append(f"{traj.time_s[i]:.6f},{traj.x[i]:.5f},{traj.y[i]:.5f},{lat[i]:.9f},"
+                     f"{lon[i]:.9f},{traj.range_m[i]:.5f},{traj.heading_deg[i]:.5f}")
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def _write_json(path: Path, doc: dict) -> None:
+    tmp = path.with_name(path.name + ".part")
+    with open(tmp, "w", encoding="utf-8") as fh:
+        json.dump(doc, fh, separators=(",", ":"))
+    os.replace(tmp, path)
