@@ -27,6 +27,9 @@ _ALIASES = {"time": ("taken_at",), "lon": ("lng",), "heading": ("yaw",)}
 _WGS84 = "EPSG:4326"
 
 
+_TIME_SLACK_S = 1e-6
+
+
 def load_nav(path, *, params: NavParams | None = None, video_start=None,
              nav_offset_s: float = 0.0, video_times=None) -> Navigation:
     """Read a navigation CSV and put its fixes on the video's clock.
@@ -269,7 +272,9 @@ class Navigation:
         """True for each video time that lies within the log (and ``max_gap_s`` of a fix)."""
         t = np.asarray(times_s, dtype=float).reshape(-1)
         ts = self.time_s
-        inside = np.isfinite(t) & (t >= ts[0]) & (t <= ts[-1])
+        # Frame times come from pts x time_base and carry rounding (29.900000000000002): a
+        # microsecond of slack keeps the last frame of a log that ends on it.
+        inside = np.isfinite(t) & (t >= ts[0] - _TIME_SLACK_S) & (t <= ts[-1] + _TIME_SLACK_S)
         if self.max_gap_s is not None and len(t):
             i = np.searchsorted(ts, t)  # ts[i - 1] < t <= ts[i]
             before = np.abs(t - ts[np.clip(i - 1, 0, len(ts) - 1)])

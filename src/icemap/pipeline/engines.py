@@ -11,8 +11,10 @@ import logging
 import multiprocessing
 import os
 import queue as queue_module
+import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from multiprocessing.managers import SyncManager
 from typing import Any
 
 from icemap.pipeline.chunks import ChunkTask, init_worker, run_chunk, tune_allocator
@@ -59,7 +61,8 @@ def run_local(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames, 
     saved = {k: os.environ.get(k) for k in _THREAD_VARS}
     os.environ.update({k: "1" for k in _THREAD_VARS})
     ctx = multiprocessing.get_context("spawn")
-    manager = ctx.Manager()
+    manager = SyncManager(ctx=ctx)
+    manager.start(_ignore_sigint)
     ticks = manager.Queue()
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
                                initargs=(ticks,))
@@ -81,8 +84,9 @@ def run_local(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames, 
                     running.add(pool.submit(run_chunk, task))
         _drain(ticks, on_frames)
     except BaseException:
+        procs = list((getattr(pool, "_processes", None) or {}).values())
         pool.shutdown(wait=False, cancel_futures=True)
-        for proc in list(getattr(pool, "_processes", {}).values()):
+        for proc in procs:
             proc.terminate()
         raise
     else:
@@ -94,6 +98,11 @@ def run_local(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames, 
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
+
+
+def _ignore_sigint() -> None:
+    # The progress queue's server process must outlive a Ctrl-C until the parent closes it.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _drain(ticks, on_frames: OnFrames) -> None:
