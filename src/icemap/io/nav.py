@@ -129,7 +129,9 @@ class Navigation:
         ycol = _column(found, params.y, "y", NavParams.y)
         latcol = _column(found, params.lat, "lat", NavParams.lat)
         loncol = _column(found, params.lon, "lon", NavParams.lon)
-        if xcol and ycol:
+        # Local x/y next to lat/lon: lat/lon wins, since it also gives geographic outputs;
+        # x/y in a declared CRS are geographic already and win.
+        if xcol and ycol and (params.crs is not None or not (latcol and loncol)):
             mode, cols["x"], cols["y"] = "xy", xcol, ycol
         elif latcol and loncol:
             mode, cols["lat"], cols["lon"] = "latlon", latcol, loncol

@@ -183,7 +183,8 @@ def _add_navigation(frames: pd.DataFrame, det: pd.DataFrame, nav, config: Analys
                                   world_y=pd.Series(dtype=float),
                                   m_per_px=pd.Series(dtype=float))
     at = frames.set_index("frame").reindex(det["frame"])
-    heading = at["heading_deg"].fillna(0.0).to_numpy(float) if "heading_deg" in at else 0.0
+    # Without a heading the image axes cannot be put on the ice: no world position.
+    heading = at["heading_deg"].to_numpy(float) if "heading_deg" in at else np.nan
     rng = at["range_m"].to_numpy(float) if "range_m" in at else np.full(len(det), np.nan)
     wx, wy = pixel_to_world(det["cx"].to_numpy(float), det["cy"].to_numpy(float),
                             width=width, height=height, x=at["x"].to_numpy(float),
