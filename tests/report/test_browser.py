@@ -10,10 +10,9 @@ import urllib.error
 import urllib.request
 
 import pytest
+from conftest import make_out
 
 from icemap.report import build_report
-
-from conftest import make_out
 
 pytestmark = pytest.mark.chromium
 

@@ -1,8 +1,7 @@
 from click.testing import CliRunner
+from conftest import make_out
 
 from icemap.cli.main import cli
-
-from conftest import make_out
 
 
 def test_report_command_rebuilds_from_the_tables(tmp_path, fast_features):

@@ -6,11 +6,11 @@ import geojson
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import ORIGIN, make_out
 from pyproj import Transformer
 
 from icemap.report import write_exports
 from icemap.report.exports import KML_NS, VIAME_COLUMNS, viame_tracks
-from conftest import ORIGIN, make_out
 
 K = {"k": KML_NS}
 
@@ -78,7 +78,7 @@ def test_kml_parses_and_has_the_placemarks(tmp_path):
         ["Anomaly 1", "Anomaly 2", "Anomaly 3"]
     gj = json.loads((out / "anomalies.geojson").read_text())["features"]
     for pm, f in zip(pms, gj):
-        lon, lat, alt = map(float, pm.findtext("k:Point/k:coordinates", namespaces=K).split(","))
+        lon, lat, _alt = map(float, pm.findtext("k:Point/k:coordinates", namespaces=K).split(","))
         assert [lon, lat] == pytest.approx(f["geometry"]["coordinates"], abs=1e-7)
         data = {d.get("name"): d.findtext("k:value", namespaces=K)
                 for d in pm.findall("k:ExtendedData/k:Data", K)}

@@ -4,11 +4,10 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import make_out
 
 from icemap.report import plots
 from icemap.report.tables import load_run
-
-from conftest import make_out
 
 
 def _check_png(path, min_kb=8):

@@ -7,17 +7,16 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from conftest import HOSTILE, make_out
 
 from icemap.errors import InputError
 from icemap.report import build_report
-
-from conftest import HOSTILE, make_out
 
 
 class _Page(HTMLParser):
     """Collects what the tests look at; fails on unbalanced tags."""
 
-    VOID = {"meta", "img", "br", "link", "input", "hr", "source", "wbr"}
+    VOID = frozenset({"meta", "img", "br", "link", "input", "hr", "source", "wbr"})
 
     def __init__(self):
         super().__init__(convert_charrefs=True)
@@ -131,14 +130,14 @@ def test_truth_map_is_shown_beside_the_maps(tmp_path, fast_features):
     img[:, :80] = (200, 120, 40)
     cv2.imwrite(str(truth / "truth_map.png"), img)
     (truth / "truth.json").write_text("{}")
-    html, p, _ = _parse(build_report(out, truth=truth / "truth.json"))
+    _html, p, _ = _parse(build_report(out, truth=truth / "truth.json"))
     assert "assets/maps/truth_map.png" in p.images
     assert (out / "assets" / "maps" / "truth_map.png").is_file()
 
 
 def test_local_positions_say_why_there_is_no_geojson(tmp_path, fast_features):
     out = make_out(tmp_path / "out", nav="local", write_source=False)
-    html, p, text = _parse(build_report(out))
+    _html, p, text = _parse(build_report(out))
     assert not (out / "anomalies.geojson").exists() and not (out / "anomalies.kml").exists()
     assert "No anomalies.geojson or anomalies.kml" in text
     assert "local metric frame" in text and "anomalies.csv" in text
@@ -160,7 +159,7 @@ def test_missing_source_still_builds_with_one_warning(tmp_path, fast_features, c
     out = make_out(tmp_path / "out", nav="geographic", source_name="gone/dive.mp4",
                    write_source=False)
     with caplog.at_level(logging.WARNING, logger="icemap"):
-        html, p, text = _parse(build_report(out))
+        html, _p, text = _parse(build_report(out))
     warnings = [r for r in caplog.records if r.levelno >= logging.WARNING]
     assert len(warnings) == 1 and "gone/dive.mp4" in warnings[0].getMessage()
     assert "could not be drawn" in text and "gone/dive.mp4" in text

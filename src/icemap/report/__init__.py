@@ -23,7 +23,7 @@ from icemap.report.html import Artifacts, Figure, load_evaluation, render_report
 from icemap.report.style import method_label
 from icemap.report.tables import RunTables, load_run
 
-__all__ = ["build_report", "write_exports", "load_run", "RunTables"]
+__all__ = ["RunTables", "build_report", "load_run", "write_exports"]
 
 log = logging.getLogger(__name__)
 
@@ -213,6 +213,8 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
     if progress:
         progress("exports", 0, 1)
     exported = _exports.write_exports(tables, thumbs=gallery.anomaly_thumbs)
+    if progress:
+        progress("exports", 1, 1)
     if not tables.geographic:
         why = ("the positions are in a local metric frame only" if tables.has_positions
                else "the run has no navigation")

@@ -193,7 +193,8 @@ def _balloon(props: dict[str, Any], thumb: str | None) -> str:
         return escape(str(v))
 
     rows = [("methods", ", ".join(props["methods"])),
-            ("frames", f"{props['first_frame']}–{props['last_frame']} (best {props['best_frame']})"),
+            ("frames", (f"{props['first_frame']}–{props['last_frame']} "
+                        f"(best {props['best_frame']})")),
             ("best time", f"{fmt(props['best_time_s'])} s"),
             ("size", "" if props["size_m"] is None else f"{fmt(props['size_m'])} m"),
             ("detections", props["n_detections"])]

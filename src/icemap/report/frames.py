@@ -118,6 +118,7 @@ def annotate(frame: np.ndarray, boxes: pd.DataFrame, *, features: FrameFeatures 
         img[m == 0] = (img[m == 0] * 0.35).astype(np.uint8)
     unit = max(1.0, w / 640)  # drawing unit: 1 px at 640 px wide, more on big frames
     if features is not None:
+        base = img.copy()
         if features.gftt is not None and len(features.gftt):
             r = max(1, round(1.6 * unit))
             for x, y in np.round(features.gftt * s).astype(int):
@@ -127,6 +128,8 @@ def annotate(frame: np.ndarray, boxes: pd.DataFrame, *, features: FrameFeatures 
             for x, y in np.round(features.surf * s).astype(int):
                 cv2.circle(img, (int(x), int(y)), r, hex_to_bgr(SURF_COLOUR),
                            max(1, round(unit)), cv2.LINE_AA)
+        # Keypoints at 70 % opacity: the ice and the anomaly stay visible through them.
+        img = cv2.addWeighted(img, 0.7, base, 0.3, 0)
     thick = max(2, round(2 * unit))
     font_scale = 0.42 * unit
     order = {m: i for i, m in enumerate(dict.fromkeys(methods or ()))}

@@ -21,8 +21,14 @@ import pandas as pd
 
 from icemap import __version__
 from icemap.report.frames import Gallery
-from icemap.report.style import (GFTT_COLOUR, NONICE_LABEL, SURF_COLOUR, TEXTURE_LABEL,
-                                 method_colour, method_label)
+from icemap.report.style import (
+    GFTT_COLOUR,
+    NONICE_LABEL,
+    SURF_COLOUR,
+    TEXTURE_LABEL,
+    method_colour,
+    method_label,
+)
 from icemap.report.tables import RunTables, lonlat
 
 
@@ -179,9 +185,9 @@ def _summary(tables: RunTables) -> dict[str, list[tuple[str, str]]]:
         source_rows.append(("sha256", str(src["sha256"])[:16] + "…"))
     nav_rows = []
     if nav:
+        used, dropped = _num(nav.get("rows")), _num(nav.get("dropped_rows", 0))
         nav_rows = [("navigation", str(nav.get("path", ""))),
-                    ("nav rows", f"{_num(nav.get('rows'))} used, {_num(nav.get('dropped_rows', 0))} "
-                                 f"dropped")]
+                    ("nav rows", f"{used} used, {dropped} dropped")]
     if mask:
         nav_rows.append(("mask", f"{mask.get('path', '')} ({_num(mask.get('valid_px'))} valid px)"))
     if coords:
@@ -209,8 +215,8 @@ def _summary(tables: RunTables) -> dict[str, list[tuple[str, str]]]:
     if nav and fr.get("without_position") is not None:
         frame_rows.append(("without position", _num(fr.get("without_position"))))
     if len(t):
-        frame_rows.append(("time analysed", f"{_num(np.nanmin(t))} – {_num(np.nanmax(t))} s "
-                                            f"({_duration(np.nanmax(t) - np.nanmin(t))})"))
+        t0, t1 = np.nanmin(t), np.nanmax(t)
+        frame_rows.append(("time analysed", f"{_num(t0)} – {_num(t1)} s ({_duration(t1 - t0)})"))
     run_rows = [("icemap", str(run.get("icemap_version", ""))),
                 ("command", str(run.get("command", "")))]
     if timing.get("wall_s") is not None:
@@ -353,7 +359,7 @@ def render_report(tables: RunTables, art: Artifacts) -> str:
         title=src_name,
         out_name=tables.out_dir.name,
         version=__version__,
-        built=_dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+        built=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         summary=_summary(tables),
         differences=_config_differences(tables.run),
         counts=_counts(tables),

@@ -15,14 +15,14 @@ import matplotlib
 
 matplotlib.use("Agg")  # never a GUI: reports are built on servers and in workers
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-import pandas as pd  # noqa: E402
-from matplotlib.collections import EllipseCollection, PolyCollection  # noqa: E402
-from matplotlib.lines import Line2D  # noqa: E402
-from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+from matplotlib.collections import EllipseCollection, PolyCollection
+from matplotlib.lines import Line2D
+from mpl_toolkits.axes_grid1.anchored_artists import AnchoredSizeBar
 
-from icemap.report.style import NONICE_LABEL, TEXTURE_LABEL, method_colour, method_label  # noqa: E402
+from icemap.report.style import NONICE_LABEL, TEXTURE_LABEL, method_colour, method_label
 
 DPI = 130
 _TRACK_COLOUR = "#4d4d4d"
@@ -169,10 +169,12 @@ def _track(ax, pos: pd.DataFrame, *, colour=_TRACK_COLOUR, width=1.0, zorder=1, 
 
 
 def value_map(frames: pd.DataFrame, path: str | Path, *, column: str, label: str, title: str,
-              cmap: str = "viridis", mapframe: MapFrame = MapFrame()) -> Path:
+              cmap: str = "viridis", mapframe: MapFrame = MapFrame(),
+              size_by_value: bool = False) -> Path:
     """Trajectory coloured by a per-frame value (Fig. 9: texture; Fig. 16: non-ice colour).
 
-    High values are drawn last so that a few bright frames are not hidden under dull ones.
+    High values are drawn last so that a few bright frames are not hidden under dull ones;
+    with ``size_by_value`` they are also drawn larger (for sparse peaks such as colour).
     """
     path = Path(path)
     pos = _positions(frames)
@@ -185,8 +187,12 @@ def value_map(frames: pd.DataFrame, path: str | Path, *, column: str, label: str
         v = vals.iloc[order]
         vmax = float(np.nanmax(v)) if v.notna().any() else 1.0
         cm = matplotlib.colormaps[cmap].with_extremes(bad="#bbbbbb")
-        sc = ax.scatter(p["x"], p["y"], c=v, cmap=cm, vmin=0.0, vmax=max(vmax, 1e-6), s=24,
-                        edgecolors="none", zorder=3, plotnonfinite=True)
+        size = 24.0
+        if size_by_value and vmax > 0:
+            size = 14.0 + 90.0 * np.nan_to_num(v.to_numpy(float)) / vmax
+        # A thin dark edge keeps the pale end of the colour scale visible on a light map.
+        sc = ax.scatter(p["x"], p["y"], c=v, cmap=cm, vmin=0.0, vmax=max(vmax, 1e-6), s=size,
+                        edgecolors="#30303a", linewidths=0.35, zorder=3, plotnonfinite=True)
         cb = fig.colorbar(sc, ax=ax, shrink=0.9, pad=0.02, aspect=30)
         cb.set_label(label)
         _legend(fig)
@@ -204,7 +210,7 @@ def colour_map(frames, path, *, mapframe: MapFrame = MapFrame()) -> Path:
     """Fig. 16: the trajectory coloured by the non-ice colour estimate (bright = colourful)."""
     return value_map(frames, path, column="nonice_pct", label=NONICE_LABEL,
                      title="Non-ice colour along the trajectory (cf. paper Fig. 16)",
-                     cmap="magma", mapframe=mapframe)
+                     cmap="magma", mapframe=mapframe, size_by_value=True)
 
 
 def _blob_sizes(dets: pd.DataFrame, frames: pd.DataFrame, frame_size, floor_m: float
@@ -297,12 +303,7 @@ def anomaly_map(frames: pd.DataFrame, anomalies: pd.DataFrame, path: str | Path,
                        marker="X" if static else "o", color=method_colour(first),
                        edgecolors="black", linewidths=1.8 if len(ms) > 1 else 0.6, zorder=5)
         if len(an) <= max_labels:
-            for row in an.itertuples(index=False):
-                ax.annotate(str(int(row.anomaly_id)), (row.world_x, row.world_y),
-                            xytext=(7, 6), textcoords="offset points", fontsize=9,
-                            fontweight="bold", zorder=7,
-                            bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none",
-                                      alpha=0.8))
+            _place_labels(fig, ax, an)
         handles = [Line2D([], [], marker="o", linestyle="none", color=method_colour(m),
                           markeredgecolor="black", markersize=8,
                           label=method_label(m))
@@ -320,6 +321,34 @@ def anomaly_map(frames: pd.DataFrame, anomalies: pd.DataFrame, path: str | Path,
                            markerfacecolor="white", markersize=7, label="end")]
         _legend(fig, handles)
         return _finish_map(fig, ax, mapframe, path)
+
+
+def _place_labels(fig, ax, an: pd.DataFrame) -> None:
+    """Number the anomalies, moving a label to another side of its marker where it would
+    cover an earlier label (greedy; enough for the dozens an overview map shows)."""
+    fig.canvas.draw()
+    px = fig.dpi / 72.0
+    offsets = [(7, 6), (7, -15), (-16, 6), (-16, -15), (12, -4), (-22, -4), (-4, 12),
+               (-4, -22)]
+    taken: list[tuple[float, float, float, float]] = []
+    pts = ax.transData.transform(np.c_[an["world_x"].to_numpy(float),
+                                       an["world_y"].to_numpy(float)])
+    for (x, y), aid in zip(pts, an["anomaly_id"]):
+        text = str(int(aid))
+        w, h = (6.0 * len(text) + 4) * px, 12.0 * px
+        choice = offsets[0]
+        for dx, dy in offsets:
+            box = (x + dx * px, y + dy * px, x + dx * px + w, y + dy * px + h)
+            if all(box[2] < b[0] or box[0] > b[2] or box[3] < b[1] or box[1] > b[3]
+                   for b in taken):
+                choice = (dx, dy)
+                break
+        dx, dy = choice
+        taken.append((x + dx * px, y + dy * px, x + dx * px + w, y + dy * px + h))
+        ax.annotate(text, ax.transData.inverted().transform((x, y)), xytext=(dx, dy),
+                    textcoords="offset points", fontsize=9, fontweight="bold", zorder=7,
+                    va="bottom", ha="left",
+                    bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.8))
 
 
 def footprint_polygons(frames: pd.DataFrame, *, image_top: str = "forward",

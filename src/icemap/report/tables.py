@@ -170,10 +170,11 @@ def lonlat(tables: RunTables, df: pd.DataFrame, *, x: str = "world_x", y: str = 
     crs = tables.coordinates.get("crs")
     if todo.any() and crs and x in df and y in df and tables.geographic:
         from pyproj import Transformer  # slow import: only for runs that need it
+        from pyproj.exceptions import CRSError
 
         try:
             to_wgs84 = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
-        except Exception as exc:  # pyproj raises its own CRSError for any bad definition
+        except CRSError as exc:
             raise InputError(f"run.json coordinates.crs {crs!r} is not a CRS pyproj knows "
                              f"({exc})") from None
         xs = pd.to_numeric(df[x], errors="coerce").to_numpy(float)[todo]
