@@ -207,8 +207,10 @@ def _add_latlon(table: pd.DataFrame, nav, xcol: str, ycol: str) -> pd.DataFrame:
 
 # --------------------------------------------------------------------------- output
 def _write_csv(df: pd.DataFrame, path: Path) -> None:
+    # Six decimals everywhere (micro-units: um, 1e-6 %), eight for degrees (~1 mm).
+    digits = {c: 8 if c in ("lat", "lon") else 6 for c in df.select_dtypes("float").columns}
     tmp = path.with_name(f".{path.name}.tmp")
-    df.to_csv(tmp, index=False, float_format="%.6g")
+    df.round(digits).to_csv(tmp, index=False)
     os.replace(tmp, path)
 
 
