@@ -20,6 +20,7 @@ COMMANDS = {
     "analyze": "icemap.cli.analyze:analyze",
     "analyze-frame": "icemap.cli.analyze_frame:analyze_frame",
     "config": "icemap.cli.config_cmd:config",
+    "evaluate": "icemap.cli.evaluate:evaluate",
     "demo": "icemap.cli.demo:demo",
     "report": "icemap.cli.report:report",
     "simulate": "icemap.cli.simulate:simulate",

@@ -1,0 +1,53 @@
+"""``icemap evaluate RUN --truth TRUTH``: score an analysis against ground truth."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import click
+
+from icemap.cli.options import setup_logging, verbosity_options
+
+
+@click.command("evaluate")
+@click.argument("run", type=click.Path(path_type=Path))
+@click.option("--truth", "truth_path", required=True, type=click.Path(path_type=Path),
+              help="truth.json of icemap simulate, or annotations in VIAME CSV (DIVE export).")
+@click.option("-o", "--out", type=click.Path(path_type=Path),
+              help="Folder for evaluation.json and evaluation.md (default: RUN).")
+@click.option("--nonblue-class", "nonblue", multiple=True, metavar="CLASS",
+              help="VIAME truth: an annotation class that is coloured (repeatable; default: "
+                   "every class not named as a crack, hole, deformation, white or black).")
+@click.option("--grow", type=int, default=15, show_default=True,
+              help="A detection matches pixels of an anomaly this close, px (SPEC 4).")
+@verbosity_options
+@click.pass_context
+def evaluate(ctx, run, truth_path, out, nonblue, grow, verbose, quiet):
+    """Score the icemap analyze output in RUN against TRUTH; write evaluation.json and .md.
+
+    Example: icemap evaluate RUN --truth mission/truth.json
+    """
+    setup_logging(ctx, verbose, quiet)
+    from icemap.evaluate import MatchRules, evaluate_run
+
+    if grow < 0:
+        raise click.BadParameter(f"must be >= 0, got {grow}", param_hint="--grow")
+    result = evaluate_run(run, truth_path, out_dir=out, rules=MatchRules(grow_px=grow),
+                          nonblue_classes=tuple(nonblue) or None)
+    if quiet:
+        return
+    where = out or run
+    click.echo(f"icemap evaluate: {result['frames']['evaluated']} frames against "
+               f"{result['truth']['kind']} truth -> {where}/evaluation.md")
+    for name, s in result["methods"].items():
+        acc = s["frame_accuracy_pct"]
+        click.echo(f"  {name:14s} frames correct {'n/a' if acc is None else f'{acc:.1f} %'}, "
+                   f"anomalies {s['anomalies']['detected']}/{s['anomalies']['total']}, "
+                   f"false detections {s['detections']['false']} "
+                   f"in {s['frames']['with_false_detection']} frames")
+    tex, col = result.get("texture"), result.get("colour")
+    if tex and tex.get("consistency_pct") is not None:
+        click.echo(f"  texture consistency {tex['consistency_pct']:.1f} %, ranking "
+                   f"{' < '.join(tex['ranking'])}")
+    if col and col.get("within_pct") is not None:
+        click.echo(f"  colour estimate within {col['tolerance_pp']} pp: {col['within_pct']:.1f} %")

@@ -1,0 +1,116 @@
+"""``evaluation.md``: the evaluation's figures beside the paper's (SPEC 4)."""
+
+from __future__ import annotations
+
+from icemap.evaluate.paper import PAPER
+from icemap.sim.mission import ICE_TYPES
+
+
+def _f(value, suffix=" %") -> str:
+    return "n/a" if value is None else f"{value:.2f}{suffix}"
+
+
+def _paper(value, suffix=" %") -> str:
+    return "-" if value is None else f"{value:g}{suffix}"
+
+
+def evaluation_markdown(result: dict) -> str:
+    """The evaluation as a Markdown page."""
+    lines = ["# icemap evaluation", ""]
+    fr = result["frames"]
+    truth = result["truth"]
+    lines += [
+        f"- run: `{result.get('run', {}).get('path', '')}`",
+        f"- truth: `{truth['path']}` ({'simulator' if truth['kind'] == 'sim' else 'annotations'}"
+        f", {truth['anomalies']} anomalies: "
+        + ", ".join(f"{n} {c}" for c, n in truth["anomalies_by_class"].items()) + ")",
+        f"- frames evaluated: {fr['evaluated']} of {fr['frame_size'][0]}x{fr['frame_size'][1]}"
+        + (f" ({fr['straddling']} straddle two ice types)" if fr.get("straddling") is not None
+           else ""),
+        "- rules (docs/evaluation.md): visible when >= "
+        f"{result['rules']['min_visible_fraction']} of the frame; a detection matches when its "
+        f"box meets the visible pixels grown by {result['rules']['grow_px']} px; hue methods "
+        "are scored on non-blue anomalies, the others on all.",
+        "",
+        "The paper's figures are quoted as published; they are not all consistent with each "
+        "other (SPEC 4), so compare shapes and orders of magnitude.",
+        "",
+    ]
+    tex = result.get("texture")
+    if tex and tex.get("frames"):
+        lines += ["## Texture (Table I)", "",
+                  "| ice type | frames | median point cover, % | paper (Table I), % | "
+                  "median SURF points | median GFTT points |",
+                  "|---|---:|---:|---:|---:|---:|"]
+        for t, row in tex["per_type"].items():
+            lines.append(f"| {t} | {row['frames']} | {row['median_texture_pct']:.3f} | "
+                         f"{_paper(PAPER['texture_pct'].get(t), '')} | "
+                         f"{_num(row.get('median_n_surf'))} | {_num(row.get('median_n_gftt'))} |")
+        lines += ["",
+                  f"- texture consistency (frames nearest their own type's median): "
+                  f"**{_f(tex['consistency_pct'])}** (paper {PAPER['texture_consistency_pct']} %)"
+                  + (f"; {_f(tex.get('consistency_pct_not_straddling'))} without straddling "
+                     "frames" if "consistency_pct_not_straddling" in tex else ""),
+                  f"- ranking by median: {' < '.join(tex['ranking'])} "
+                  f"({'as' if tex['ranking_as_paper'] else 'NOT as'} the paper: "
+                  f"{' < '.join(PAPER['texture_ranking'])})", ""]
+    methods = result["methods"]
+    names = list(methods)
+    if any(methods[m]["frame_accuracy_by_ice_pct"] for m in names):
+        lines += ["## Frame detection accuracy (Table IV)", "",
+                  "A frame is correct when 'any detection' equals 'a truth anomaly visible'.", "",
+                  "| ice type | " + " | ".join(f"{m} | paper" for m in names) + " |",
+                  "|---|" + "---:|---:|" * len(names)]
+        rows = [t for t in ICE_TYPES if any(t in methods[m]["frame_accuracy_by_ice_pct"]
+                                            for m in names)]
+        for t in rows + ["straddling", "not straddling"]:
+            cells = []
+            for m in names:
+                by = methods[m]["frame_accuracy_by_ice_pct"].get(t)
+                cells.append(_f(by["pct"]) + f" ({by['frames']})" if by else "n/a")
+                cells.append(_paper(PAPER["frame_accuracy_by_ice_pct"].get(m, {}).get(t)))
+            lines.append(f"| {t} | " + " | ".join(cells) + " |")
+        cells = []
+        for m in names:
+            cells += [_f(methods[m]["frame_accuracy_pct"]),
+                      _paper(PAPER["frame_accuracy_pct"].get(m))]
+        lines += ["| **whole mission** | " + " | ".join(cells) + " |", ""]
+    else:
+        lines += ["## Frame detection accuracy", "", "| method | correct frames |", "|---|---:|"]
+        for m in names:
+            lines.append(f"| {m} | {_f(methods[m]['frame_accuracy_pct'])} |")
+        lines.append("")
+    lines += ["## Anomalies and false detections (Fig. 10, Fig. 14)", "",
+              "| method | scored on | anomalies detected | paper | false detections | paper | "
+              "frames with a false detection | frames with a miss | precision | "
+              "anomaly-frame recall |",
+              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for m in names:
+        s = methods[m]
+        pa = PAPER["anomalies"].get(m)
+        paper_found = f"{pa['detected']} / {pa['total']}" if pa else "-"
+        lines.append(
+            f"| {m} | {', '.join(s['scored_on'])} | {s['anomalies']['detected']} / "
+            f"{s['anomalies']['total']} | {paper_found} | "
+            f"{s['detections']['false']} | {_paper(PAPER['false_detections'].get(m), '')} | "
+            f"{s['frames']['with_false_detection']} | {s['frames']['missed']} | "
+            f"{_f(s['detections']['precision_pct'])} | {_f(s['anomaly_frames']['recall_pct'])} |")
+    lines.append("")
+    for m in names:
+        missed = methods[m]["anomalies"]["missed_ids"]
+        if missed:
+            lines.append(f"- {m} missed anomalies: {', '.join(str(i) for i in missed)}")
+    lines.append("")
+    col = result.get("colour")
+    if col and col.get("frames"):
+        lines += ["## Colour estimate (section V.D)", "",
+                  f"- frames whose `nonice_pct` is within {col['tolerance_pp']} pp of the true "
+                  f"non-ice share: **{_f(col['within_pct'])}** (paper "
+                  f"{PAPER['colour_within_1pp_pct']} %)",
+                  f"- mean absolute error {col['mean_abs_error_pp']:.3f} pp, largest "
+                  f"{col['max_abs_error_pp']:.3f} pp", ""]
+    return "\n".join(lines)
+
+
+def _num(v) -> str:
+    return "n/a" if v is None else f"{v:.0f}"

@@ -1,0 +1,178 @@
+"""Reads an ``icemap analyze`` output folder, scores it against a truth and writes the result."""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from icemap import __version__
+from icemap.config import ANOMALY_METHOD_NAMES
+from icemap.errors import InputError, OutputError
+from icemap.evaluate.paper import PAPER
+from icemap.evaluate.scoring import (MatchRules, colour_accuracy, score_method, straddling,
+                                     texture_consistency)
+from icemap.evaluate.truth import Truth, load_truth
+
+log = logging.getLogger(__name__)
+
+_DET_COLUMNS = ("frame", "method", "x0", "y0", "x1", "y1")
+_FRAME_COLUMNS = ("frame",)
+
+
+def load_run(run_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
+    """``frames.csv``, ``detections.csv`` and ``run.json`` of an analysis folder."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError(f"run folder {run_dir} does not exist: pass the OUT folder of "
+                         "icemap analyze")
+    tables = []
+    for name, needed in (("frames.csv", _FRAME_COLUMNS), ("detections.csv", _DET_COLUMNS)):
+        path = run_dir / name
+        if not path.is_file():
+            raise InputError(f"{path} is missing: is {run_dir} the OUT folder of a finished "
+                             "icemap analyze?")
+        try:
+            df = pd.read_csv(path)
+        except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
+            raise InputError(f"{path} is not a readable CSV: {exc}") from None
+        missing = [c for c in needed if c not in df.columns]
+        if missing:
+            raise InputError(f"{path} lacks the column(s) {', '.join(missing)} "
+                             "(docs/outputs.md lists them)")
+        tables.append(df)
+    frames, det = tables
+    info: dict[str, Any] = {}
+    if (run_dir / "run.json").is_file():
+        try:
+            info = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
+        except json.JSONDecodeError as exc:
+            raise InputError(f"{run_dir / 'run.json'} is not valid JSON: {exc}") from None
+    for c in ("frame", "x0", "y0", "x1", "y1"):
+        det[c] = det[c].astype(np.int64)
+    frames["frame"] = frames["frame"].astype(np.int64)
+    det["method"] = det["method"].astype(str)
+    return frames, det, info
+
+
+def run_methods(det: pd.DataFrame, info: dict) -> list[str]:
+    """Methods to score: those the run used (run.json) and any seen in its detections."""
+    ran = (info.get("config", {}).get("pipeline", {}).get("methods")
+           or list(ANOMALY_METHOD_NAMES))
+    names = [m for m in ANOMALY_METHOD_NAMES if m in ran]
+    names += [m for m in ran if m not in names]
+    names += sorted(set(det["method"]) - set(names))
+    return names
+
+
+def frame_size(info: dict, truth: Truth) -> tuple[int, int]:
+    """(W, H) of the analysed frames: from run.json, else from the truth."""
+    src = info.get("inputs", {}).get("source", {})
+    run_size = (int(src["width"]), int(src["height"])) if src.get("width") else None
+    if run_size and truth.frame_size and tuple(truth.frame_size) != run_size:
+        raise InputError(f"the run analysed {run_size[0]}x{run_size[1]} frames but the truth "
+                         f"is for {truth.frame_size[0]}x{truth.frame_size[1]}: evaluate against "
+                         "the truth of the same mission, unresized")
+    size = run_size or truth.frame_size
+    if size is None:
+        raise InputError("the frame size is unknown: run.json of the run has no "
+                         "inputs.source width/height and VIAME truth does not say it")
+    return size
+
+
+def evaluate(frames: pd.DataFrame, det: pd.DataFrame, truth: Truth, *, size: tuple[int, int],
+             methods: list[str], rules: MatchRules = MatchRules()) -> dict:
+    """All figures of SPEC 4 for one run (pure: tables in, a dict out)."""
+    frame_area = int(size[0]) * int(size[1])
+    analysed = pd.Index(frames["frame"].unique(), name="frame")
+    if truth.kind == "sim":
+        known = analysed.intersection(truth.frames.index)
+        not_in_truth = len(analysed) - len(known)
+    else:
+        known, not_in_truth = analysed, 0
+    if len(known) == 0:
+        raise InputError("no analysed frame is in the truth: is the truth for this video?")
+    fr = frames.set_index("frame").loc[known]
+    ice_type = truth.frames["ice_type"].reindex(known) if truth.kind == "sim" else None
+    straddle = straddling(truth.frames, rules).reindex(known) if truth.kind == "sim" else None
+    out: dict[str, Any] = dict(
+        icemap_version=__version__,
+        truth=dict(path=truth.path, kind=truth.kind, anomalies=len(truth.anomalies),
+                   anomalies_by_class={c: int((truth.anomalies["color_class"] == c).sum())
+                                       for c in ("non-blue", "achromatic", "texture-only")}),
+        frames=dict(evaluated=len(known), not_in_truth=int(not_in_truth),
+                    straddling=int(straddle.sum()) if straddle is not None else None,
+                    frame_size=list(size)),
+        rules=rules.as_dict(),
+        methods={},
+    )
+    for m in methods:
+        out["methods"][m] = score_method(det, truth, known, method=m, frame_area=frame_area,
+                                         rules=rules, ice_type=ice_type, straddle=straddle)
+    if truth.kind == "sim":
+        out["ice_types"] = {t: int(n) for t, n in ice_type.value_counts().items()}
+        if "texture_pct" in fr:
+            tex = texture_consistency(fr["texture_pct"], ice_type, straddle)
+            for t, row in tex["per_type"].items():
+                sel = (ice_type == t).to_numpy()
+                for col in ("texture_px", "n_surf", "n_gftt"):
+                    if col in fr:
+                        row[f"median_{col}"] = float(np.nanmedian(fr[col].to_numpy(float)[sel]))
+            out["texture"] = tex
+        if "nonice_pct" in fr:
+            out["colour"] = colour_accuracy(fr["nonice_pct"], truth.frames["nonice_fraction"]
+                                            .reindex(known), tolerance_pp=rules.colour_tolerance_pp)
+    out["paper"] = PAPER
+    return out
+
+
+def evaluate_run(run_dir: str | Path, truth_path: str | Path, *, out_dir: str | Path | None = None,
+                 rules: MatchRules = MatchRules(),
+                 nonblue_classes: tuple[str, ...] | None = None) -> dict:
+    """Score the analysis in ``run_dir`` against ``truth_path``; write evaluation.json and .md.
+
+    Parameters
+    ----------
+    run_dir : path
+        The OUT folder of ``icemap analyze``.
+    truth_path : path
+        ``truth.json`` of ``icemap simulate``, or a VIAME CSV of annotations.
+    out_dir : path, optional
+        Where to write (default: ``run_dir``).
+    rules : MatchRules
+    nonblue_classes : tuple of str, optional
+        VIAME truth: the annotation classes that are coloured (non-blue).
+
+    Returns
+    -------
+    dict
+        The content of ``evaluation.json``.
+    """
+    from icemap.evaluate.report import evaluation_markdown
+
+    frames, det, info = load_run(run_dir)
+    truth = load_truth(truth_path, nonblue_classes=nonblue_classes)
+    size = frame_size(info, truth)
+    result = evaluate(frames, det, truth, size=size, methods=run_methods(det, info), rules=rules)
+    result["run"] = dict(path=str(run_dir), run_id=info.get("run_id"),
+                         command=info.get("command"))
+    out = Path(out_dir) if out_dir is not None else Path(run_dir)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        _atomic_write(out / "evaluation.json", json.dumps(result, indent=2) + "\n")
+        _atomic_write(out / "evaluation.md", evaluation_markdown(result))
+    except OSError as exc:
+        raise OutputError(f"cannot write the evaluation into {out}: {exc.strerror}") from None
+    log.info("evaluation written to %s", out)
+    return result
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)

@@ -1,0 +1,256 @@
+"""Scores of an analysis against ground truth, with the matching rules of SPEC 4.
+
+Pure functions on pandas tables (``frames.csv``, ``detections.csv`` and a
+:class:`~icemap.evaluate.truth.Truth`); docs/evaluation.md states every rule.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import pandas as pd
+
+from icemap.evaluate.truth import COLOR_CLASSES, Truth
+from icemap.sim.mission import ICE_TYPES
+from icemap.sim.truth import rle_decode
+
+# Which anomalies each method is scored on (SPEC 4): hue methods see colour only.
+SCORED_ON = {
+    "points": COLOR_CLASSES,
+    "hue-peaks": ("non-blue",),
+    "hue-threshold": ("non-blue",),
+}
+
+
+def scored_classes(method: str) -> tuple[str, ...]:
+    """Colour classes a method is scored on: hue-based methods non-blue only, others all."""
+    if method in SCORED_ON:
+        return SCORED_ON[method]
+    return ("non-blue",) if method.startswith("hue") else COLOR_CLASSES
+
+
+@dataclass(frozen=True)
+class MatchRules:
+    """SPEC 4's matching rules; each value is SPEC's choice."""
+
+    min_visible_fraction: float = 0.0003   # of the frame; smaller slivers are "don't care"
+    grow_px: int = 15                      # a box matches pixels this close (square growth)
+    straddle_min_share: float = 0.1        # 2nd ice type covering this much: frame straddles
+    colour_tolerance_pp: float = 1.0       # nonice_pct within this of the truth is right
+
+    def as_dict(self) -> dict:
+        return asdict(self)
+
+
+# --------------------------------------------------------------------------- matching
+def match_detections(detections: pd.DataFrame, truth: Truth, *, method: str,
+                     frame_area: int, rules: MatchRules = MatchRules()
+                     ) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Classify one method's detections as true, false or don't care.
+
+    A detection is *true* when its box meets the grown visible pixels of a visible anomaly of a
+    class the method is scored on; *don't care* when it meets only slivers or anomalies the
+    method is not scored on; *false* otherwise.
+
+    Returns
+    -------
+    detections : DataFrame
+        The method's rows with ``outcome`` (``true`` | ``false`` | ``dont-care``) and
+        ``truth_id`` (the matched anomaly with the most visible pixels, or -1).
+    hits : DataFrame
+        Every (detection row, frame, anomaly) pair that meets, with ``counted`` (visible and of
+        a scored class).
+    """
+    det = detections[detections["method"] == method].copy()
+    det["_row"] = np.arange(len(det))
+    vis = _visible_with_flags(truth, method, frame_area, rules)
+    pairs = det[["_row", "frame", "x0", "y0", "x1", "y1"]].merge(
+        vis.rename(columns={"x0": "ax0", "y0": "ay0", "x1": "ax1", "y1": "ay1"}),
+        on="frame", how="inner")
+    g = rules.grow_px
+    near = ((pairs["ax0"] < pairs["x1"] + g) & (pairs["x0"] - g < pairs["ax1"])
+            & (pairs["ay0"] < pairs["y1"] + g) & (pairs["y0"] - g < pairs["ay1"]))
+    pairs = pairs[near]
+    if len(pairs):
+        meets = [_meets(r, g) for r in pairs.itertuples(index=False)]
+        pairs = pairs[np.asarray(meets, bool)]
+    hits = pairs[["_row", "frame", "anomaly_id", "visible_px", "counted"]].reset_index(drop=True)
+    outcome = np.full(len(det), "false", dtype=object)
+    truth_id = np.full(len(det), -1, np.int64)
+    if len(hits):
+        outcome[hits["_row"].unique()] = "dont-care"
+        good = hits[hits["counted"]].sort_values("visible_px", ascending=False)
+        first = good.drop_duplicates("_row")
+        outcome[first["_row"].to_numpy()] = "true"
+        truth_id[first["_row"].to_numpy()] = first["anomaly_id"].to_numpy()
+    det["outcome"] = outcome
+    det["truth_id"] = truth_id
+    return det.drop(columns="_row"), hits
+
+
+def _visible_with_flags(truth: Truth, method: str, frame_area: int, rules: MatchRules):
+    """Truth's visible regions with ``visible`` (not a sliver) and ``counted`` for a method."""
+    vis = truth.visible.merge(truth.anomalies[["anomaly_id", "color_class"]], on="anomaly_id",
+                              how="left")
+    vis["color_class"] = vis["color_class"].fillna("non-blue")
+    vis["visible"] = vis["visible_px"] >= rules.min_visible_fraction * frame_area
+    vis["counted"] = vis["visible"] & vis["color_class"].isin(scored_classes(method))
+    return vis
+
+
+def _meets(r, g: int) -> bool:
+    """Does the detection box, grown by g px, contain a visible pixel of the anomaly?"""
+    if r.rle is None or (isinstance(r.rle, float) and np.isnan(r.rle)):
+        return True  # the whole box is visible and the boxes already meet
+    mask = rle_decode(r.rle, (r.ay1 - r.ay0, r.ax1 - r.ax0))
+    c0, c1 = max(r.x0 - g, r.ax0) - r.ax0, min(r.x1 + g, r.ax1) - r.ax0
+    r0, r1 = max(r.y0 - g, r.ay0) - r.ay0, min(r.y1 + g, r.ay1) - r.ay0
+    return bool(mask[r0:r1, c0:c1].any())
+
+
+# --------------------------------------------------------------------------- method scores
+def score_method(detections: pd.DataFrame, truth: Truth, frames: pd.Series, *, method: str,
+                 frame_area: int, rules: MatchRules = MatchRules(),
+                 ice_type: pd.Series | None = None, straddle: pd.Series | None = None) -> dict:
+    """Frame accuracy, anomaly recall, false detections and precision of one method.
+
+    Parameters
+    ----------
+    detections : DataFrame
+        ``detections.csv`` (all methods).
+    truth : Truth
+    frames : Series of int
+        The frames that were analysed (and that the truth covers).
+    method : str
+    frame_area : int
+        Pixels of a frame, for the visible threshold.
+    ice_type, straddle : Series indexed by frame, optional
+        Majority ice type and whether the frame straddles two types, for per-type accuracy.
+    """
+    frames = pd.Index(np.asarray(frames, np.int64), name="frame")
+    det = detections[detections["frame"].isin(frames)]
+    scored, hits = match_detections(det, truth, method=method, frame_area=frame_area,
+                                    rules=rules)
+    vis = _visible_with_flags(truth, method, frame_area, rules)
+    vis = vis[vis["frame"].isin(frames)]
+    counted = vis[vis["counted"]]
+
+    truth_pos = pd.Series(False, index=frames)
+    truth_pos[counted["frame"].unique()] = True
+    decided = scored[scored["outcome"] != "dont-care"]
+    detected = pd.Series(False, index=frames)
+    detected[decided["frame"].unique()] = True
+    true_frames = pd.Series(False, index=frames)
+    true_frames[scored.loc[scored["outcome"] == "true", "frame"].unique()] = True
+    false_frames = pd.Series(False, index=frames)
+    false_frames[scored.loc[scored["outcome"] == "false", "frame"].unique()] = True
+    correct = truth_pos == detected
+
+    hit_pairs = hits[hits["counted"]][["frame", "anomaly_id"]].drop_duplicates()
+    found_ids = sorted(int(a) for a in hit_pairs["anomaly_id"].unique())
+    all_ids = sorted(int(a) for a in counted["anomaly_id"].unique())
+    n_pairs = len(counted[["frame", "anomaly_id"]].drop_duplicates())
+
+    n_true = int((scored["outcome"] == "true").sum())
+    n_false = int((scored["outcome"] == "false").sum())
+    out = dict(
+        scored_on=list(scored_classes(method)),
+        frames=dict(
+            total=len(frames), correct=int(correct.sum()),
+            with_truth=int(truth_pos.sum()), with_detection=int(detected.sum()),
+            missed=int((truth_pos & ~true_frames).sum()),
+            with_false_detection=int(false_frames.sum()),
+        ),
+        frame_accuracy_pct=_pct(correct.sum(), len(frames)),
+        frame_accuracy_by_ice_pct={},
+        anomalies=dict(total=len(all_ids), detected=len(found_ids),
+                       recall_pct=_pct(len(found_ids), len(all_ids)),
+                       detected_ids=found_ids,
+                       missed_ids=sorted(set(all_ids) - set(found_ids))),
+        anomaly_frames=dict(total=n_pairs, detected=len(hit_pairs),
+                            recall_pct=_pct(len(hit_pairs), n_pairs)),
+        detections=dict(total=len(scored), true=n_true, false=n_false,
+                        dont_care=int((scored["outcome"] == "dont-care").sum()),
+                        precision_pct=_pct(n_true, n_true + n_false)),
+        false_frames=[int(f) for f in false_frames[false_frames].index],
+        missed_frames=[int(f) for f in (truth_pos & ~true_frames)[truth_pos & ~true_frames].index],
+    )
+    if ice_type is not None:
+        types = ice_type.reindex(frames)
+        by = {}
+        for t in [t for t in ICE_TYPES if (types == t).any()] + sorted(
+                set(types.dropna()) - set(ICE_TYPES)):
+            sel = (types == t).to_numpy()
+            by[t] = dict(frames=int(sel.sum()), correct=int(correct[sel].sum()),
+                         pct=_pct(correct[sel].sum(), sel.sum()))
+        if straddle is not None:
+            st = straddle.reindex(frames).fillna(False).astype(bool).to_numpy()
+            by["straddling"] = dict(frames=int(st.sum()), correct=int(correct[st].sum()),
+                                    pct=_pct(correct[st].sum(), st.sum()))
+            clean = ~st
+            by["not straddling"] = dict(frames=int(clean.sum()),
+                                        correct=int(correct[clean].sum()),
+                                        pct=_pct(correct[clean].sum(), clean.sum()))
+        out["frame_accuracy_by_ice_pct"] = by
+    return out
+
+
+# --------------------------------------------------------------------------- per-frame figures
+def texture_consistency(texture: pd.Series, ice_type: pd.Series,
+                        straddle: pd.Series | None = None) -> dict:
+    """Share of frames whose texture is nearest the median of their own ice type (Table I).
+
+    Parameters
+    ----------
+    texture : Series indexed by frame
+        ``texture_pct`` of each frame.
+    ice_type : Series indexed by frame
+        The truth's majority ice type.
+    straddle : Series of bool, optional
+        Frames that straddle two types; reported apart.
+    """
+    df = pd.DataFrame({"texture": texture, "ice": ice_type}).dropna()
+    if df.empty:
+        return dict(frames=0, consistency_pct=None, ranking=[], per_type={})
+    medians = df.groupby("ice")["texture"].median()
+    types = medians.index.to_numpy()
+    dist = np.abs(df["texture"].to_numpy()[:, None] - medians.to_numpy()[None, :])
+    nearest = types[np.argmin(dist, axis=1)]
+    ok = nearest == df["ice"].to_numpy()
+    ranking = [str(t) for t in medians.sort_values(kind="stable").index]
+    expected = [t for t in ICE_TYPES if t in medians.index]
+    out = dict(frames=len(df), consistent=int(ok.sum()), consistency_pct=_pct(ok.sum(), len(df)),
+               ranking=ranking, ranking_as_paper=ranking == expected,
+               per_type={str(t): dict(frames=int((df["ice"] == t).sum()),
+                                      median_texture_pct=float(m))
+                         for t, m in medians.reindex(expected + sorted(
+                             set(medians.index) - set(expected))).items()})
+    if straddle is not None:
+        st = straddle.reindex(df.index).fillna(False).astype(bool).to_numpy()
+        out["consistency_pct_not_straddling"] = _pct(ok[~st].sum(), (~st).sum())
+        out["consistency_pct_straddling"] = _pct(ok[st].sum(), st.sum())
+    return out
+
+
+def colour_accuracy(nonice_pct: pd.Series, nonice_fraction: pd.Series, *,
+                    tolerance_pp: float = 1.0) -> dict:
+    """Share of frames whose ``nonice_pct`` is within ``tolerance_pp`` of the truth's."""
+    df = pd.DataFrame({"est": nonice_pct, "true": 100.0 * nonice_fraction}).dropna()
+    if df.empty:
+        return dict(frames=0, within_pct=None)
+    err = (df["est"] - df["true"]).abs()
+    within = err <= tolerance_pp + 1e-9
+    return dict(frames=len(df), within=int(within.sum()), within_pct=_pct(within.sum(), len(df)),
+                tolerance_pp=tolerance_pp, mean_abs_error_pp=round(float(err.mean()), 4),
+                max_abs_error_pp=round(float(err.max()), 4),
+                bad_frames=[int(f) for f in df.index[~within]])
+
+
+def straddling(truth_frames: pd.DataFrame, rules: MatchRules = MatchRules()) -> pd.Series:
+    """Frames whose second ice type covers at least ``straddle_min_share`` of the view."""
+    return truth_frames["second_share"] >= rules.straddle_min_share
+
+
+def _pct(num, den) -> float | None:
+    return None if not den else round(100.0 * float(num) / float(den), 2)
