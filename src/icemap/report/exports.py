@@ -246,8 +246,9 @@ def viame_csv(tables: RunTables, *, fps: float | None = None) -> str:
     w.writerow(_VIAME_HEADER)
     meta = ["# metadata"]
     if fps:
-        meta.append(f"fps: {json.dumps(round(float(fps), 6))}")
-    meta.append('exported_by: "icemap"')
+        f = round(float(fps), 6)
+        meta.append(f"fps: {int(f) if f.is_integer() else f}")
+    meta.append("exported_by: icemap")
     w.writerow(meta)
     if not len(d):
         return buf.getvalue()

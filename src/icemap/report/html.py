@@ -251,13 +251,15 @@ def _anomaly_rows(tables: RunTables, gallery: Gallery) -> list[dict[str, Any]]:
     if not len(a):
         return []
     ll = lonlat(tables, a)
+    rank = {m: i for i, m in enumerate(tables.methods)}
     rows = []
     for i, r in enumerate(a.to_dict("records")):
         aid = int(r["anomaly_id"])
         best = r.get("best_frame")
+        found = [m for m in str(r.get("methods") or "").split(";") if m and m != "nan"]
         rows.append(dict(
             id=aid,
-            methods=[m for m in str(r.get("methods") or "").split(";") if m and m != "nan"],
+            methods=sorted(found, key=lambda m: rank.get(m, len(rank))),
             n_detections=r.get("n_detections"), n_frames=r.get("n_frames"),
             first_frame=r.get("first_frame"), last_frame=r.get("last_frame"),
             best_frame=best, best_time_s=r.get("best_time_s"),
