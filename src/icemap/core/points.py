@@ -32,6 +32,31 @@ def cluster_points(points_xy: np.ndarray, k: int, params: PointAnomalyParams
     return labels, means
 
 
+def densest_box_bound(points_xy: np.ndarray, box_px: float) -> int:
+    """An upper bound on the points inside any ``box_px`` square of the plane.
+
+    The points are binned into square cells of side ``box_px + 1``: a box of side ``box_px``
+    (even with the rounding of the inside test) meets at most 2 x 2 such cells, so the largest
+    count of a 2 x 2 block of cells bounds what any box can hold.
+
+    Examples
+    --------
+    >>> densest_box_bound(np.array([[0, 0], [5, 5], [100, 100]], np.float32), 30)
+    2
+    """
+    pts = np.asarray(points_xy, np.float64)
+    if len(pts) == 0:
+        return 0
+    cell = float(box_px) + 1.0
+    ij = np.floor((pts - pts.min(axis=0)) / cell).astype(np.int64)
+    width = int(ij[:, 0].max()) + 2  # a column of empty cells on the right and at the bottom
+    height = int(ij[:, 1].max()) + 2
+    counts = np.bincount(ij[:, 1] * width + ij[:, 0], minlength=width * height)
+    counts = counts.reshape(height, width)
+    blocks = counts[:-1, :-1] + counts[1:, :-1] + counts[:-1, 1:] + counts[1:, 1:]
+    return int(blocks.max())
+
+
 def point_anomalies(points_xy: np.ndarray, /, *, shape: tuple[int, int],
                     params: PointAnomalyParams = PointAnomalyParams()) -> tuple[Detection, ...]:
     """Clusters of keypoints dense enough to be an anomaly candidate.
@@ -60,6 +85,11 @@ def point_anomalies(points_xy: np.ndarray, /, *, shape: tuple[int, int],
     n = len(pts)
     k = n // params.corners_per_cluster
     if k < 1:
+        return ()
+    if (params.rule == "paper"
+            and densest_box_bound(pts, params.box_px) <= k * params.pct_per_cluster):
+        # No box of the frame holds more than k * pct points, so no cluster can pass Eq. 2:
+        # the answer is known without clustering (textured frames, where k-means costs most).
         return ()
     labels, means = cluster_points(pts, k, params)
     half = params.box_px / 2.0
