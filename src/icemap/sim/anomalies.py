@@ -62,11 +62,11 @@ class AnomalySpec:
 # is the top-left corner, the path runs clockwise seen from below... and from above).
 _DEFAULT = [
     # kind, colour, a, b, size, angle
-    ("algae", "green", 16.0, 0.3, 2.4, 0),           # top middle, multi-year, frames ~50-90
-    ("anemone", "pink", 8.6, -0.1, 0.30, 0),         # anemone group, top mid-left
-    ("anemone", "pink", 9.15, -0.7, 0.26, 40),
-    ("anemone", "pink", 9.6, 0.25, 0.28, 80),
-    ("anemone", "pink", 8.95, 0.6, 0.24, 120),
+    ("algae", "green", 17.5, 0.3, 2.4, 0),           # top middle, multi-year, frames ~55-90
+    ("anemone", "pink", 12.1, -0.1, 0.30, 0),        # anemone group, top mid-left
+    ("anemone", "pink", 12.65, -0.7, 0.26, 40),
+    ("anemone", "pink", 13.1, 0.25, 0.28, 80),
+    ("anemone", "pink", 12.45, 0.6, 0.24, 120),
     ("white-feature", "white", 37.0, 0.6, 0.45, 0),  # first-year after the frazil
     ("shrimp", "orange", 41.0, -0.5, 0.32, 25),
     ("deformation", "ice", 47.6, -3.5, 1.6, 0),      # right side
@@ -192,8 +192,10 @@ def draw_anomaly(spec: AnomalySpec, res: float, base_b: np.ndarray, base_w: np.n
         tent_a = tent.astype(np.float32) / 255
         alpha = np.maximum(alpha_disc, tent_a)
         ring = np.clip(1 - np.abs(rho - r_px * 0.3) / max(r_px * 0.08, 1), 0, 1)
-        shade = np.where(alpha_disc > 0.5, 0.75 + 0.25 * ring, 1.0).astype(np.float32)
-        bgr = _colour(spec.color, shade, np.where(alpha_disc > 0.5, 0.0, 0.15).astype(np.float32))
+        # a dark disc with a pale ring among pale tentacles: strong corners, as real anemones
+        disc = alpha_disc > 0.5
+        shade = np.where(disc, 0.55 + 0.45 * ring, 1.1).astype(np.float32)
+        bgr = _colour(spec.color, shade, np.where(disc, 0.3 * ring, 0.35).astype(np.float32))
     elif kind in ("shrimp", "sea-slug"):
         length = spec.size_m / res
         width = length * (0.22 if kind == "shrimp" else 0.42)

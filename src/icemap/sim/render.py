@@ -31,8 +31,9 @@ class Optics:
     vignetting: float = 0.3                         # brightness lost in the corners
     hotspot: float = 0.12                           # extra light of the lamps' offset hot spot
     blur_px_at_1280: float = 0.7                    # Gaussian sigma, scaled with frame width
-    read_noise: float = 1.2                         # DN
-    shot_noise: float = 0.015                       # DN^2 per DN of signal
+    lateral_colour: float = 0.0015                  # red magnified, blue shrunk by this share
+    read_noise: float = 0.6                         # DN
+    shot_noise: float = 0.006                       # DN^2 per DN of signal
 
 
 @dataclass(frozen=True)
@@ -147,11 +148,26 @@ class Camera:
             img[self.vehicle_mask] = self.vehicle_bgr[self.vehicle_mask]
         if self.blur > 0.3:
             img = cv2.GaussianBlur(img, (0, 0), self.blur)
+        if o.lateral_colour:
+            img = self._lateral_colour(img, o.lateral_colour)
         # signal-dependent sensor noise: sigma^2 = read^2 + shot * signal
         sigma = cv2.sqrt(cv2.add(cv2.multiply(cv2.max(img, 0.0), o.shot_noise),
                                  o.read_noise ** 2))
         img = cv2.add(img, cv2.multiply(self._noise(frame_index), sigma))
         return cv2.convertScaleAbs(cv2.max(img, 0.0))  # rounds and saturates to 0..255
+
+    def _lateral_colour(self, img: np.ndarray, k: float) -> np.ndarray:
+        """Lateral chromatic aberration: colour fringes that grow toward the frame's edges."""
+        width, height = self.size
+        cx, cy = (width - 1) / 2, (height - 1) / 2
+        b, g, r = cv2.split(img)
+        out = []
+        for chan, s in ((b, 1 - k), (r, 1 + k)):
+            # inverse map: output pixel p samples the channel at centre + (p - centre) / s
+            m = np.array([[1 / s, 0, cx * (1 - 1 / s)], [0, 1 / s, cy * (1 - 1 / s)]])
+            out.append(cv2.warpAffine(chan, m, self.size, flags=cv2.INTER_LINEAR,
+                                      borderMode=cv2.BORDER_REPLICATE))
+        return cv2.merge([out[0], g, out[1]])
 
     def _noise(self, frame_index: int) -> np.ndarray:
         """Unit Gaussian noise for one frame: a random window of a bank drawn once per camera.

@@ -143,9 +143,10 @@ def _first_year(rng, shape, res):
     return (b + 0.16 * s).astype(np.float32), (0.05 + 0.4 * s).astype(np.float32)
 
 
-def _multi_year(rng, shape, res):
+def _multi_year(rng, shape, res, cell=0.8, groove=0.09, groove_w=0.035, relief=0.06,
+                soften=0.05, dome=0.35):
     """Old ice: smooth domes of ~0.8 m between soft grooves (Voronoi cells), broad shading."""
-    spacing = 0.8 / res
+    spacing = cell / res
     gy = np.arange(0, shape[0] + spacing, spacing)
     gx = np.arange(0, shape[1] + spacing, spacing)
     sy, sx = np.meshgrid(gy, gx, indexing="ij")
@@ -160,14 +161,15 @@ def _multi_year(rng, shape, res):
     border[:, :-1] |= labels[:, :-1] != labels[:, 1:]
     border[:-1, :] |= labels[:-1, :] != labels[1:, :]
     db = cv2.distanceTransform(np.where(border, 0, 255).astype(np.uint8), cv2.DIST_L2, 5) * res
-    height = np.sqrt(np.clip(db / 0.3, 0, 1))
-    height = cv2.GaussianBlur(height, (0, 0), 0.02 / res)
+    height = np.clip(db / dome, 0, 1)
+    height = height * (2 - height)
+    height = cv2.GaussianBlur(height, (0, 0), soften / res)
     gx_ = cv2.Sobel(height, cv2.CV_32F, 1, 0, ksize=3) / (8 * res)
     gy_ = cv2.Sobel(height, cv2.CV_32F, 0, 1, ksize=3) / (8 * res)
-    shade = -(gx_ + gy_) * 0.06
-    groove = np.exp(-(db / 0.025) ** 2)
-    b = (0.74 + np.clip(shade, -0.2, 0.2) - 0.16 * groove
-         + 0.05 * value_noise(rng, shape, 2.5 / res) + 0.01 * value_noise(rng, shape, 0.3 / res))
+    shade = -(gx_ + gy_) * relief
+    groove_ = np.exp(-(db / groove_w) ** 2)
+    b = (0.74 + np.clip(shade, -0.2, 0.2) - groove * groove_
+         + 0.05 * value_noise(rng, shape, 2.5 / res))
     w = 0.08 + 0.14 * height
     return b.astype(np.float32), w.astype(np.float32)
 
