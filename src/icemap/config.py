@@ -1,9 +1,10 @@
 """Every tunable of icemap, with the paper's defaults, in one place.
 
 Each algorithm has a frozen parameter dataclass; :class:`AnalysisConfig` groups them and loads
-from TOML (one table per section: ``[gftt]``, ``[surf]``, ``[texture]``, ``[points]``, ``[color]``,
-``[hue]``, ``[camera]``, ``[nav]``, ``[pipeline]``).  Every field names where its default comes
-from: a paper section/figure/equation, or "SPEC" where SPEC.md decided what the paper leaves open.
+from TOML (one table per section: ``[gftt]``, ``[surf]``, ``[texture]``, ``[points]``,
+``[color]``, ``[hue]``, ``[fusion]``, ``[camera]``, ``[nav]``, ``[pipeline]``). Every field names
+where its default comes from: a paper section/figure/equation, or "SPEC" where SPEC.md decided
+what the paper leaves open.
 An unknown key or an out-of-range value raises :class:`~icemap.errors.ConfigError` naming the key
 and what is allowed.
 """
@@ -251,6 +252,22 @@ class HueAnomalyParams(_Section):
             raise ConfigError("hue.min_peak_fraction must be <= hue.max_peak_fraction")
 
 
+@dataclass(frozen=True)
+class FusionParams(_Section):
+    """icemap's fusion of colour and texture detections (beyond the paper: its section V.C
+    future work; SPEC 1.6). Not one of the paper's methods: they stay unchanged beside it."""
+
+    section = "fusion"
+    hue_method: str = _choice("hue-peaks", ("hue-peaks", "hue-threshold"), source="SPEC 1.6",
+                              doc="hue method whose detections are always kept")
+    max_texture_pct: float = _num(
+        15.0, 0.0, 100.0, source="SPEC 1.6, measured on the simulator (docs/results.md)",
+        doc="point-feature detections count only in frames whose point cover is at most this, "
+            "%: in textured ice the texture hides anomalies (paper V.C)")
+    min_points_score: float = _num(0.0, 0.0, 1.0, source="SPEC 1.6",
+                                   doc="point-feature detections need at least this score")
+
+
 # --------------------------------------------------------------------------- mapping
 @dataclass(frozen=True)
 class CameraParams(_Section):
@@ -303,6 +320,8 @@ class NavParams(_Section):
 
 # --------------------------------------------------------------------------- pipeline
 ANOMALY_METHOD_NAMES = ("points", "hue-peaks", "hue-threshold")
+# Methods of icemap's own beside the paper's (SPEC 1.6).
+EXTRA_METHOD_NAMES = ("fusion",)
 
 
 @dataclass(frozen=True)
@@ -310,8 +329,10 @@ class PipelineParams(_Section):
     """How a mission is analysed: which methods, chunking, frames of interest (SPEC 3)."""
 
     section = "pipeline"
-    methods: tuple = _choice(ANOMALY_METHOD_NAMES, ANOMALY_METHOD_NAMES, multi=True,
-                             source="SPEC 3", doc="anomaly detection methods that run")
+    methods: tuple = _choice(ANOMALY_METHOD_NAMES, ANOMALY_METHOD_NAMES + EXTRA_METHOD_NAMES,
+                             multi=True, source="SPEC 3",
+                             doc="anomaly detection methods that run (the paper's three; add "
+                                 "'fusion' for icemap's combination)")
     chunk_frames: int = _num(120, 1, 100_000, integer=True, source="SPEC",
                              doc="frames per work unit (written atomically, resumable)")
     foi_height_sigma: float = _num(5.0, 0.0, None, source="SPEC",
@@ -342,6 +363,7 @@ _SECTIONS = {
     "points": PointAnomalyParams,
     "color": ColorParams,
     "hue": HueAnomalyParams,
+    "fusion": FusionParams,
     "camera": CameraParams,
     "nav": NavParams,
     "pipeline": PipelineParams,
@@ -358,6 +380,7 @@ class AnalysisConfig:
     points: PointAnomalyParams = field(default_factory=PointAnomalyParams)
     color: ColorParams = field(default_factory=ColorParams)
     hue: HueAnomalyParams = field(default_factory=HueAnomalyParams)
+    fusion: FusionParams = field(default_factory=FusionParams)
     camera: CameraParams = field(default_factory=CameraParams)
     nav: NavParams = field(default_factory=NavParams)
     pipeline: PipelineParams = field(default_factory=PipelineParams)

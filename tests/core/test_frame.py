@@ -25,7 +25,10 @@ def scene(seed=0):
 
 
 def test_registry_lists_the_configured_methods():
-    assert tuple(ANOMALY_METHODS) == AnalysisConfig().pipeline.methods
+    from icemap.config import ANOMALY_METHOD_NAMES, EXTRA_METHOD_NAMES
+
+    assert tuple(ANOMALY_METHODS) == ANOMALY_METHOD_NAMES + EXTRA_METHOD_NAMES
+    assert AnalysisConfig().pipeline.methods == ANOMALY_METHOD_NAMES
 
 
 def test_plain_blue_frame():
@@ -70,3 +73,39 @@ def test_methods_can_be_chosen():
     result = analyze_frame(scene(), config=config)
     assert list(result.detections) == ["hue-threshold"]
     assert "n_points_anomalies" not in result.as_record()
+
+
+def fusion_config(**fusion):
+    methods = ["points", "hue-peaks", "fusion"]
+    return AnalysisConfig().with_values(pipeline__methods=methods,
+                                        **{f"fusion__{k}": v for k, v in fusion.items()})
+
+
+def test_fusion_keeps_hue_and_points_on_smooth_ice():
+    frame = scene()
+    result = analyze_frame(frame, config=fusion_config(max_texture_pct=100.0))
+    hue, points, fused = (result.detections[m] for m in ("hue-peaks", "points", "fusion"))
+    assert all(d.method == "fusion" for d in fused)
+    # Every hue box is in the fusion; a points box overlapping one merges into it.
+    hue_boxes = {(d.x0, d.y0, d.x1, d.y1) for d in hue}
+    assert hue_boxes <= {(d.x0, d.y0, d.x1, d.y1) for d in fused}
+    alone = [p for p in points if not any(p.x0 < h.x1 and h.x0 < p.x1 and p.y0 < h.y1
+                                          and h.y0 < p.y1 for h in hue)]
+    assert len(fused) == len(hue) + len(alone)
+
+
+def test_fusion_drops_points_in_textured_frames():
+    frame = scene()
+    result = analyze_frame(frame, config=fusion_config(max_texture_pct=0.0))
+    assert result.texture.texture_pct > 0
+    fused = result.detections["fusion"]
+    assert [(d.x0, d.y0, d.x1, d.y1) for d in fused] == [
+        (d.x0, d.y0, d.x1, d.y1) for d in result.detections["hue-peaks"]]
+    assert all(d.extra["sources"] == "hue-peaks" for d in fused)
+
+
+def test_fusion_alone_runs_its_inputs_without_reporting_them():
+    config = AnalysisConfig().with_values(pipeline__methods=["fusion"])
+    result = analyze_frame(scene(), config=config)
+    assert list(result.detections) == ["fusion"]
+    assert "n_fusion_anomalies" in result.as_record()

@@ -29,11 +29,13 @@ logger = logging.getLogger(__name__)
 FRAME_COLUMNS = ["frame", "time_s", "texture_px", "texture_pct", "texture_spread", "n_gftt",
                  "n_surf", "nonice_pct"]
 DETECTION_COLUMNS = ["frame", "time_s", "method", "x0", "y0", "x1", "y1", "cx", "cy", "area_px",
-                     "score", "n_box_points", "cluster_size", "mean_hue"]
+                     "score", "n_box_points", "cluster_size", "mean_hue", "sources"]
 
 # Set in a worker process by ``init_worker``: where to report frames done, for the progress bar.
 _progress_queue = None
 _TICK_FRAMES = 4
+# Tests: once this file exists in OUT/.icemap, ``fail_after_frames`` no longer kills a worker.
+KILL_ONCE_MARKER = "test-kill-once"
 
 
 @dataclass(frozen=True)
@@ -61,7 +63,7 @@ class ChunkTask:
     config: AnalysisConfig
     mask: str | None
     work_dir: str
-    fail_after_frames: int | None = None  # tests: the worker process dies mid-chunk
+    fail_after_frames: int | None = None  # tests: the worker process dies mid-chunk, once
 
 
 def plan_chunks(start: int, stop: int, *, stride: int, chunk_frames: int) -> list[Chunk]:
@@ -151,8 +153,8 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
         mask = _load_mask(task.mask, (src.height, src.width))
         for n, (index, time_s, frame) in enumerate(src.read_range(chunk.start, chunk.stop,
                                                                    task.stride)):
-            if task.fail_after_frames is not None and n >= task.fail_after_frames:
-                os._exit(17)  # tests only: a worker dying mid-chunk
+            if task.fail_after_frames is not None and n == task.fail_after_frames:
+                _die_once(task.work_dir)
             result = analyze_frame(frame, mask=mask, config=task.config)
             frames.append(dict(frame=index, time_s=time_s, **result.as_record()))
             for rec in result.detection_records():
@@ -174,6 +176,17 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
                    detections=len(detections), skipped=skipped)
     _atomic_json(summary, paths["done"])
     return summary
+
+
+def _die_once(work_dir: str | Path) -> None:
+    """Tests only: end this process abruptly, like a worker killed mid-chunk - but only the
+    first time in this output folder (a marker in ``OUT/.icemap``), so the retry succeeds."""
+    marker = Path(work_dir).parent / KILL_ONCE_MARKER
+    try:
+        marker.open("x").close()
+    except FileExistsError:
+        return
+    os._exit(17)
 
 
 def load_chunk(work_dir: str | Path, chunk: Chunk) -> tuple[pd.DataFrame, pd.DataFrame, dict]:

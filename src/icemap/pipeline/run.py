@@ -76,13 +76,17 @@ class Progress:
 
 
 # --------------------------------------------------------------------------- preparation
-def _prepare_out(out: Path, opts: AnalyzeOptions) -> None:
+def _check_out(out: Path, opts: AnalyzeOptions) -> None:
     if out.exists() and not out.is_dir():
         raise OutputError(f"output {out} is a file: give a folder for -o")
     busy = out.exists() and any(out.iterdir())
     if busy and not (opts.resume or opts.overwrite):
         raise OutputError(f"output folder {out} is not empty: add --resume to continue the run "
                           f"in it, or --overwrite to replace its results")
+
+
+def _prepare_out(out: Path, opts: AnalyzeOptions) -> None:
+    _check_out(out, opts)
     if opts.overwrite and not opts.resume:
         shutil.rmtree(out / STATE_DIR, ignore_errors=True)
         for name in OUTPUT_FILES:
@@ -111,6 +115,15 @@ def _fingerprint(source_desc: dict, config: AnalysisConfig, opts: AnalyzeOptions
 
 
 def _check_resume(state: Path, fingerprint: dict, resume: bool) -> None:
+    _resume_conflict(state, fingerprint, resume)
+    plan = state / "plan.json"
+    tmp = plan.with_suffix(".tmp")
+    tmp.write_text(json.dumps(fingerprint, indent=1))
+    os.replace(tmp, plan)
+
+
+def _resume_conflict(state: Path, fingerprint: dict, resume: bool) -> None:
+    """Refuse to resume a run made with other settings (reads only)."""
     plan = state / "plan.json"
     if plan.exists() and resume:
         before = json.loads(plan.read_text())
@@ -120,9 +133,6 @@ def _check_resume(state: Path, fingerprint: dict, resume: bool) -> None:
             raise OutputError(
                 f"cannot resume: the run in {state.parent} used other {', '.join(changed)}; "
                 f"repeat its settings, or use --overwrite to start again")
-    tmp = plan.with_suffix(".tmp")
-    tmp.write_text(json.dumps(fingerprint, indent=1))
-    os.replace(tmp, plan)
 
 
 def _file_digest(path: Path) -> str:
@@ -232,7 +242,7 @@ def _frames_columns(frames: pd.DataFrame) -> list[str]:
 def _detection_columns(det: pd.DataFrame) -> list[str]:
     first = ["frame", "time_s", "method", "x0", "y0", "x1", "y1", "cx", "cy", "area_px",
              "score", "anomaly_id"]
-    extra = ["n_box_points", "cluster_size", "mean_hue"]
+    extra = ["n_box_points", "cluster_size", "mean_hue", "sources"]
     world = [c for c in ("world_x", "world_y", "lat", "lon") if c in det]
     return first + world + [c for c in extra if c in det]
 
@@ -246,13 +256,50 @@ def analyze_mission(source_path: str | Path, out: str | Path, *,
     Returns the ``run.json`` content. Raises :class:`Interrupted` when stopped early (the
     finished chunks stay on disk for ``resume=True``).
     """
+    opts = options or AnalyzeOptions()
+    t0 = time.perf_counter()
+    plan = plan_mission(open_mission(source_path, out, config=config, options=opts))
+    run_missions([plan], opts, progress or Progress())
+    return finish_mission(plan, t0=t0, t_analysis=time.perf_counter() - t0)
+
+
+@dataclass
+class MissionPlan:
+    """One input of a run: opened and checked, then (after :func:`plan_mission`) its chunks."""
+
+    source_path: Path
+    out: Path
+    config: AnalysisConfig
+    opts: AnalyzeOptions
+    source: Any            # the FrameSource, closed once planned; its size and rate remain
+    source_desc: dict[str, Any]
+    source_options: dict[str, Any]
+    nav: Any
+    video_start: datetime | None
+    start: int
+    stop: int
+    selected: int
+    fingerprint: dict[str, Any]
+    chunks: list[Chunk] = field(default_factory=list)
+    tasks: list[ChunkTask] = field(default_factory=list)
+    done_frames: int = 0
+
+    @property
+    def work(self) -> Path:
+        return self.out / STATE_DIR / "chunks"
+
+
+def open_mission(source_path: str | Path, out: str | Path, *, config: AnalysisConfig,
+                 options: AnalyzeOptions) -> MissionPlan:
+    """Open and check one input (source, mask, navigation) and its output folder.
+
+    Writes nothing, so a batch can check all its inputs before it starts any of them.
+    """
     from icemap.io.masks import load_mask
     from icemap.io.sources import open_source
 
-    opts = options or AnalyzeOptions()
-    progress = progress or Progress()
+    opts = options
     out = Path(out)
-    t0 = time.perf_counter()
     if opts.stride < 1:
         raise InputError(f"--stride must be >= 1, got {opts.stride}")
     source_options = {}
@@ -278,52 +325,83 @@ def analyze_mission(source_path: str | Path, out: str | Path, *,
     start, stop = _select_frames(times, opts)
     if nav is not None:
         nav.check_overlap(times[_first_multiple(start, opts.stride):stop:opts.stride])
-    _prepare_out(out, opts)
-    state = out / STATE_DIR
-    work = state / "chunks"
+    _check_out(out, opts)
     source_desc = source.describe(hash=True)
-    _check_resume(state, _fingerprint(source_desc, config, opts, start, stop, mask_digest),
-                  opts.resume)
+    fingerprint = _fingerprint(source_desc, config, opts, start, stop, mask_digest)
+    _resume_conflict(out / STATE_DIR, fingerprint, opts.resume)
+    return MissionPlan(source_path=Path(source_path), out=out, config=config, opts=opts,
+                       source=source, source_desc=source_desc, source_options=source_options,
+                       nav=nav, video_start=video_start, start=start, stop=stop,
+                       selected=_count_selected(start, stop, opts.stride),
+                       fingerprint=fingerprint)
 
-    chunks = plan_chunks(start, stop, stride=opts.stride,
-                         chunk_frames=config.pipeline.chunk_frames)
-    index = source.index_state()
-    source.close()
+
+def plan_mission(plan: MissionPlan) -> MissionPlan:
+    """Prepare the output folder and list the chunk tasks still to do (all but finished ones
+    when resuming)."""
+    opts = plan.opts
+    _prepare_out(plan.out, opts)
+    _check_resume(plan.out / STATE_DIR, plan.fingerprint, opts.resume)
+    work = plan.work
+    chunks = plan_chunks(plan.start, plan.stop, stride=opts.stride,
+                         chunk_frames=plan.config.pipeline.chunk_frames)
+    index = plan.source.index_state()
+    plan.source.close()
     todo = [c for c in chunks if not (opts.resume and chunk_done(work, c))]
-    selected = _count_selected(start, stop, opts.stride)
-    tasks = [ChunkTask(chunk=c, source=str(source_path), source_options=source_options,
-                       index=index, stride=opts.stride, config=config,
-                       mask=None if opts.mask is None else str(opts.mask), work_dir=str(work),
-                       fail_after_frames=3 if (opts.fail_first_chunk_once and c.id == 0)
-                       else None)
-             for c in todo]
-    done_frames = sum(_count_selected(c.start, c.stop, opts.stride) for c in chunks
-                      if c not in todo)
-    finished = len(chunks) - len(todo)
+    plan.chunks = chunks
+    plan.tasks = [ChunkTask(chunk=c, source=str(plan.source_path),
+                            source_options=plan.source_options, index=index,
+                            stride=opts.stride, config=plan.config,
+                            mask=None if opts.mask is None else str(opts.mask),
+                            work_dir=str(work),
+                            fail_after_frames=3 if (opts.fail_first_chunk_once and c.id == 0)
+                            else None)
+                  for c in todo]
+    plan.done_frames = sum(_count_selected(c.start, c.stop, opts.stride) for c in chunks
+                           if c not in todo)
+    return plan
+
+
+def run_missions(plans: list[MissionPlan], opts: AnalyzeOptions, progress: Progress) -> None:
+    """Run the tasks of every plan through one engine call (one pool or cluster for a batch).
+
+    ``opts`` gives the engine settings and the tests' abort setting.
+    """
+    tasks = [task for plan in plans for task in plan.tasks]
+    total = sum(len(plan.chunks) for plan in plans)
+    before = total - len(tasks)
+    finished = before
 
     def on_done(summary):
         nonlocal finished
         finished += 1
-        if opts.abort_after_chunks is not None and finished - (len(chunks) - len(todo)) >= \
-                opts.abort_after_chunks and finished < len(chunks):
-            raise Interrupted(finished, len(chunks))
+        if opts.abort_after_chunks is not None and finished - before >= \
+                opts.abort_after_chunks and finished < total:
+            raise Interrupted(finished, total)
 
-    progress.start(selected, done_frames)
+    progress.start(sum(plan.selected for plan in plans),
+                   sum(plan.done_frames for plan in plans))
     try:
         _run_engine(tasks, opts, on_done, progress.advance)
     except KeyboardInterrupt:
-        raise Interrupted(sum(chunk_done(work, c) for c in chunks), len(chunks)) from None
+        raise Interrupted(sum(chunk_done(plan.work, c) for plan in plans for c in plan.chunks),
+                          total) from None
     finally:
         progress.stop()
-    t_analysis = time.perf_counter() - t0
 
-    frames, det, skipped = _merge(work, chunks)
+
+def finish_mission(plan: MissionPlan, *, t0: float, t_analysis: float) -> dict[str, Any]:
+    """Merge the chunks of a planned and run input, map, link, rank; write its outputs.
+
+    ``t0`` is when the run started and ``t_analysis`` the seconds spent analysing this input,
+    for ``run.json``'s timings. Returns the ``run.json`` content.
+    """
+    frames, det, skipped = _merge(plan.work, plan.chunks)
     if frames.empty:
-        raise InputError(f"no frame of {source_path} could be decoded "
+        raise InputError(f"no frame of {plan.source_path} could be decoded "
                          f"({len(skipped)} skipped): check the file with ffprobe")
-    run_info = _finish(out, frames, det, skipped, source, source_desc, nav, config, opts,
-                       video_start, selected, t0, t_analysis)
-    return run_info
+    return _finish(plan.out, frames, det, skipped, plan.source, plan.source_desc, plan.nav,
+                   plan.config, plan.opts, plan.video_start, plan.selected, t0, t_analysis)
 
 
 def _first_multiple(start: int, stride: int) -> int:
