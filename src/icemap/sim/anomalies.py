@@ -19,7 +19,7 @@ ALBEDO = {
     "yellow": (0.10, 0.75, 1.00),
     "orange": (0.08, 0.45, 1.00),
     "orange-yellow": (0.15, 0.60, 1.00),
-    "purple": (0.60, 0.15, 1.00),
+    "purple": (0.52, 0.13, 1.00),
     "pink": (0.42, 0.18, 1.00),
 }
 COLOR_CLASS = {**{c: "non-blue" for c in ALBEDO}, "white": "achromatic", "black": "achromatic",
@@ -188,14 +188,15 @@ def draw_anomaly(spec: AnomalySpec, res: float, base_b: np.ndarray, base_w: np.n
             length = r_px * rng.uniform(0.8, 1.0)
             end = (c[0] + length * np.cos(ang), c[1] + length * np.sin(ang))
             cv2.line(tent, (int(c[0] * 16), int(c[1] * 16)), (int(end[0] * 16), int(end[1] * 16)),
-                     255, max(2, int(round(0.022 / res))), cv2.LINE_AA, 4)
+                     255, max(2, int(round(0.028 / res))), cv2.LINE_AA, 4)
         tent_a = tent.astype(np.float32) / 255
         alpha = np.maximum(alpha_disc, tent_a)
         ring = np.clip(1 - np.abs(rho - r_px * 0.3) / max(r_px * 0.08, 1), 0, 1)
-        # a dark disc with a pale ring among pale tentacles: strong corners, as real anemones
+        # dark tentacles round a lighter disc with a dark mouth: strong corners, as real anemones
         disc = alpha_disc > 0.5
-        shade = np.where(disc, 0.55 + 0.45 * ring, 1.1).astype(np.float32)
-        bgr = _colour(spec.color, shade, np.where(disc, 0.3 * ring, 0.35).astype(np.float32))
+        mouth = np.clip(1 - rho / max(r_px * 0.15, 1), 0, 1)
+        shade = np.where(disc, 0.85 + 0.3 * ring - 0.5 * mouth, 0.5).astype(np.float32)
+        bgr = _colour(spec.color, shade, np.zeros(shape, np.float32))
     elif kind in ("shrimp", "sea-slug"):
         length = spec.size_m / res
         width = length * (0.22 if kind == "shrimp" else 0.42)
