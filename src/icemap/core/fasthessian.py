@@ -29,6 +29,8 @@ DXY_PATTERN = ((1, 1, 4, 4, 1), (5, 1, 8, 4, -1), (1, 5, 4, 8, -1), (5, 5, 8, 8,
 # Columns of the table the search kernel returns.
 _X, _Y, _SIZE, _RESPONSE, _OCTAVE, _LAYER_SIZE, _LEFT, _TOP = range(8)
 _N_COLS = 8
+# Samples per block of the search's quick test (a compile-time constant, so it vectorises).
+_BLOCK = 16
 
 
 def layer_sizes(n_octaves: int, n_octave_layers: int) -> np.ndarray:
@@ -110,13 +112,18 @@ def _split_phases(integral, phased):
 @numba.njit(cache=True, nogil=True)
 def _layer_det(phased, rows, cols, size, step, edge_rows, edge_cols, w, det):
     # surf.cpp calcLayerDetAndTrace: the sample whose filter starts at integral row i*step,
-    # column j*step is stored at det[i + margin, j + margin]; other cells stay untouched (zero).
+    # column j*step is stored at det[i + margin, j + margin]; every other cell is set to 0.
     # ``rows, cols`` is the image shape; see _layer_geometry for the edges.
     if size > rows or size > cols:
+        det[:, :] = 0
         return
     n_i = 1 + (rows - size) // step
     n_j = 1 + (cols - size) // step
     margin = (size // 2) // step
+    det[:margin, :] = 0
+    det[margin + n_i:, :] = 0
+    det[margin:margin + n_i, :margin] = 0
+    det[margin:margin + n_i, margin + n_j:] = 0
     ph = edge_cols % step
     sh = edge_cols // step
     k081 = np.float32(0.81)
@@ -195,12 +202,62 @@ def _layer_det(phased, rows, cols, size, step, edge_rows, edge_cols, w, det):
 
 
 def _octave_dets(phased, shape, sizes, step) -> np.ndarray:
-    dets = np.zeros((len(sizes), shape[0] // step, shape[1] // step), np.float32)
+    dets = np.empty((len(sizes), shape[0] // step, shape[1] // step), np.float32)
     for layer, size in enumerate(sizes):
         edge_rows, edge_cols, weights = _layer_geometry(int(size))
         _layer_det(phased, shape[0], shape[1], int(size), step, edge_rows, edge_cols, weights,
                    dets[layer])
     return dets
+
+
+@numba.njit(cache=True, nogil=True)
+def _det_at(phased, rows, cols, size, step, edge_rows, ph, sh, w, r, c):
+    # One cell det[r, c] of the layer _layer_det would compute, by the same arithmetic: the
+    # outermost layers of an octave are only read around candidates, so only those cells are
+    # worked out (OpenCV computes them all). ``ph, sh``: phase and shift of the edge columns.
+    if size > rows or size > cols:
+        return np.float32(0.0)
+    margin = (size // 2) // step
+    i = r - margin
+    j = c - margin
+    if i < 0 or j < 0 or i > (rows - size) // step or j > (cols - size) // step:
+        return np.float32(0.0)
+    y = i * step
+    k081 = np.float32(0.81)
+    ra = y + edge_rows[0]
+    rb = y + edge_rows[1]
+    s0 = np.int32(phased[ph[0], rb, sh[0] + j] - phased[ph[0], ra, sh[0] + j])
+    s1 = np.int32(phased[ph[1], rb, sh[1] + j] - phased[ph[1], ra, sh[1] + j])
+    s2 = np.int32(phased[ph[2], rb, sh[2] + j] - phased[ph[2], ra, sh[2] + j])
+    s3 = np.int32(phased[ph[3], rb, sh[3] + j] - phased[ph[3], ra, sh[3] + j])
+    d = np.float64(np.float32(np.int32(s1 - s0)) * w[0])
+    d += np.float64(np.float32(np.int32(s2 - s1)) * w[1])
+    d += np.float64(np.float32(np.int32(s3 - s2)) * w[2])
+    dxx = np.float32(d)
+    r0, r1, r2, r3 = y + edge_rows[2], y + edge_rows[3], y + edge_rows[4], y + edge_rows[5]
+    t0 = np.int32(phased[ph[5], r0, sh[5] + j] - phased[ph[4], r0, sh[4] + j])
+    t1 = np.int32(phased[ph[5], r1, sh[5] + j] - phased[ph[4], r1, sh[4] + j])
+    t2 = np.int32(phased[ph[5], r2, sh[5] + j] - phased[ph[4], r2, sh[4] + j])
+    t3 = np.int32(phased[ph[5], r3, sh[5] + j] - phased[ph[4], r3, sh[4] + j])
+    d = np.float64(np.float32(np.int32(t1 - t0)) * w[3])
+    d += np.float64(np.float32(np.int32(t2 - t1)) * w[4])
+    d += np.float64(np.float32(np.int32(t3 - t2)) * w[5])
+    dyy = np.float32(d)
+    e0, e1, e2, e3 = y + edge_rows[6], y + edge_rows[7], y + edge_rows[8], y + edge_rows[9]
+    c00 = np.int32(phased[ph[6], e0, sh[6] + j] + phased[ph[7], e1, sh[7] + j]
+                   - phased[ph[6], e1, sh[6] + j] - phased[ph[7], e0, sh[7] + j])
+    c10 = np.int32(phased[ph[8], e0, sh[8] + j] + phased[ph[9], e1, sh[9] + j]
+                   - phased[ph[8], e1, sh[8] + j] - phased[ph[9], e0, sh[9] + j])
+    c01 = np.int32(phased[ph[6], e2, sh[6] + j] + phased[ph[7], e3, sh[7] + j]
+                   - phased[ph[6], e3, sh[6] + j] - phased[ph[7], e2, sh[7] + j])
+    c11 = np.int32(phased[ph[8], e2, sh[8] + j] + phased[ph[9], e3, sh[9] + j]
+                   - phased[ph[8], e3, sh[8] + j] - phased[ph[9], e2, sh[9] + j])
+    d = np.float64(np.float32(c00) * w[6])
+    d += np.float64(np.float32(c10) * w[7])
+    d += np.float64(np.float32(c01) * w[8])
+    d += np.float64(np.float32(c11) * w[9])
+    dxy = np.float32(d)
+    return dxx * dyy - k081 * dxy * dxy
 
 
 @numba.njit(cache=True, nogil=True)
@@ -231,71 +288,166 @@ def _interpolate(n9):
 
 
 @numba.njit(cache=True, nogil=True)
-def _find_maxima(dets, sizes, step, octave, rows, cols, threshold, found, n_found):
-    # surf.cpp findMaximaInLayer over the middle layers of one octave. ``found`` is a growing
-    # table (see _X ... _TOP); returns it and the number of rows used.
+def _candidates(here, margin, threshold):
+    # Samples of a layer above the threshold and strictly above their 8 neighbours in the
+    # layer, in row-major order, as (row, column) arrays.
+    n_rows, n_cols = here.shape
+    cap = 1024
+    ci = np.empty(cap, np.int64)
+    cj = np.empty(cap, np.int64)
+    n = 0
+    end = n_cols - margin
+    for i in range(margin, n_rows - margin):
+        up = here[i - 1]
+        row = here[i]
+        dn = here[i + 1]
+        for j0 in range(margin, end, _BLOCK):
+            j1 = min(j0 + _BLOCK, end)
+            # Most blocks of 16 samples hold none above the threshold; the maximum of a full
+            # block is a fixed-length, vectorised loop, far cheaper than the test below.
+            top = row[j0]
+            if j1 - j0 == _BLOCK:
+                for t in range(1, _BLOCK):
+                    top = max(top, row[j0 + t])
+            else:
+                for j in range(j0 + 1, j1):
+                    top = max(top, row[j])
+            if not top > threshold:
+                continue
+            for j in range(j0, j1):
+                val = row[j]
+                if not (val > threshold and val > row[j - 1] and val > row[j + 1]
+                        and val > up[j - 1] and val > up[j] and val > up[j + 1]
+                        and val > dn[j - 1] and val > dn[j] and val > dn[j + 1]):
+                    continue
+                if n == cap:
+                    cap *= 2
+                    ci2 = np.empty(cap, np.int64)
+                    cj2 = np.empty(cap, np.int64)
+                    ci2[:n] = ci[:n]
+                    cj2[:n] = cj[:n]
+                    ci, cj = ci2, cj2
+                ci[n] = i
+                cj[n] = j
+                n += 1
+    return ci[:n], cj[:n]
+
+
+@numba.njit(cache=True, nogil=True)
+def _above_all(val, plane, i, j):
+    for di in range(-1, 2):
+        for dj in range(-1, 2):
+            if not val > plane[i + di, j + dj]:
+                return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _outer_layer(phased, rows, cols, size, step, edge_rows, edge_cols, w, ci, cj, keep):
+    # An outer layer of the octave (the first or the last), needed only around the candidates
+    # that are still kept: worked out cell by cell when they are few, densely when they are many
+    # (one cell alone costs about as much as 30 in the vectorised loop). Either way the cells
+    # are the same numbers. Returns the cells around each candidate as an (n, 3, 3) array
+    # (zeros for candidates no longer kept).
+    n = len(ci)
+    n_keep = 0
+    for c in range(n):
+        n_keep += keep[c]
+    cells = np.zeros((n, 3, 3), np.float32)
+    n_samples = max(1, (rows // step) * (cols // step))
+    if 9 * 32 * n_keep > n_samples:
+        plane = np.empty((rows // step, cols // step), np.float32)
+        _layer_det(phased, rows, cols, size, step, edge_rows, edge_cols, w, plane)
+        for c in range(n):
+            if keep[c]:
+                for di in range(3):
+                    for dj in range(3):
+                        cells[c, di, dj] = plane[ci[c] + di - 1, cj[c] + dj - 1]
+        return cells
+    ph = edge_cols % step
+    sh = edge_cols // step
+    for c in range(n):
+        if keep[c]:
+            for di in range(3):
+                for dj in range(3):
+                    cells[c, di, dj] = _det_at(phased, rows, cols, size, step, edge_rows, ph, sh,
+                                               w, ci[c] + di - 1, cj[c] + dj - 1)
+    return cells
+
+
+@numba.njit(cache=True, nogil=True)
+def _find_maxima(dets, phased, sizes, step, octave, rows, cols, threshold, geo, found, n_found):
+    # surf.cpp findMaximaInLayer over the middle layers of one octave. ``dets`` holds the
+    # middle layers 1 .. n_mid; layers 0 and n_mid + 1 are only read around candidates (see
+    # _outer_layer; ``geo`` = edge rows, edge columns and weights of both, see _layer_geometry).
+    # ``found`` is a growing table (see _X ... _TOP); returns it and the number of rows used.
     n9 = np.empty((3, 3, 3), np.float64)
-    layer_rows = rows // step
-    layer_cols = cols // step
-    for layer in range(1, dets.shape[0] - 1):
+    n_mid = dets.shape[0]
+    lo_rows, lo_cols, lo_w, hi_rows, hi_cols, hi_w = geo
+    for layer in range(1, n_mid + 1):
         size = sizes[layer]
         # Samples need a full 3x3x3 neighbourhood in the (larger) layer above.
         margin = (sizes[layer + 1] // 2) // step + 1
         ds = size - sizes[layer - 1]
-        below = dets[layer - 1]
-        here = dets[layer]
-        above = dets[layer + 1]
-        for i in range(margin, layer_rows - margin):
-            row = here[i]
-            # Most rows hold no response above the threshold; a branch-free count finds them
-            # at a fraction of the cost of the search loop below.
-            n_above = 0
-            for j in range(margin, layer_cols - margin):
-                n_above += row[j] > threshold
-            if n_above == 0:
+        here = dets[layer - 1]
+        ci, cj = _candidates(here, margin, threshold)
+        n = len(ci)
+        keep = np.ones(n, np.bool_)
+        # The stored neighbour layers first: they are cheap to read.
+        for c in range(n):
+            val = here[ci[c], cj[c]]
+            if layer > 1 and not _above_all(val, dets[layer - 2], ci[c], cj[c]):
+                keep[c] = False
+            elif layer < n_mid and not _above_all(val, dets[layer], ci[c], cj[c]):
+                keep[c] = False
+        below = np.empty((0, 3, 3), np.float32)
+        above = np.empty((0, 3, 3), np.float32)
+        if layer == 1:
+            below = _outer_layer(phased, rows, cols, sizes[0], step, lo_rows, lo_cols, lo_w,
+                                 ci, cj, keep)
+            for c in range(n):
+                if keep[c] and not _above_all(here[ci[c], cj[c]], below[c], 1, 1):
+                    keep[c] = False
+        if layer == n_mid:
+            above = _outer_layer(phased, rows, cols, sizes[n_mid + 1], step, hi_rows, hi_cols,
+                                 hi_w, ci, cj, keep)
+            for c in range(n):
+                if keep[c] and not _above_all(here[ci[c], cj[c]], above[c], 1, 1):
+                    keep[c] = False
+        for c in range(n):
+            if not keep[c]:
                 continue
-            for j in range(margin, layer_cols - margin):
-                val = row[j]
-                if not val > threshold:
-                    continue
-                is_max = True
-                for di in range(-1, 2):
-                    for dj in range(-1, 2):
-                        if (not val > below[i + di, j + dj] or not val > above[i + di, j + dj]
-                                or ((di != 0 or dj != 0) and not val > here[i + di, j + dj])):
-                            is_max = False
-                            break
-                    if not is_max:
-                        break
-                if not is_max:
-                    continue
-                for di in range(3):
-                    for dj in range(3):
-                        n9[0, di, dj] = below[i + di - 1, j + dj - 1]
-                        n9[1, di, dj] = here[i + di - 1, j + dj - 1]
-                        n9[2, di, dj] = above[i + di - 1, j + dj - 1]
-                ox, oy, os = _interpolate(n9)
-                # OpenCV drops points whose offset leaves the neighbourhood (or is exactly 0).
-                if (ox == 0.0 and oy == 0.0 and os == 0.0) or (
-                        abs(ox) > 1.0 or abs(oy) > 1.0 or abs(os) > 1.0):
-                    continue
-                # Top-left pixel of the filter; integer division kept as in surf.cpp.
-                top = step * (i - (size // 2) // step)
-                left = step * (j - (size // 2) // step)
-                if n_found == found.shape[0]:
-                    grown = np.empty((2 * found.shape[0], found.shape[1]), found.dtype)
-                    grown[:n_found] = found
-                    found = grown
-                out = found[n_found]
-                out[_X] = np.float32(left + (size - 1) * 0.5) + np.float32(ox * step)
-                out[_Y] = np.float32(top + (size - 1) * 0.5) + np.float32(oy * step)
-                out[_SIZE] = np.rint(np.float32(size) + np.float32(os * ds))
-                out[_RESPONSE] = val
-                out[_OCTAVE] = octave
-                out[_LAYER_SIZE] = size
-                out[_LEFT] = left
-                out[_TOP] = top
-                n_found += 1
+            i, j = ci[c], cj[c]
+            val = here[i, j]
+            for di in range(3):
+                for dj in range(3):
+                    n9[0, di, dj] = below[c, di, dj] if layer == 1 else dets[layer - 2][
+                        i + di - 1, j + dj - 1]
+                    n9[1, di, dj] = here[i + di - 1, j + dj - 1]
+                    n9[2, di, dj] = above[c, di, dj] if layer == n_mid else dets[layer][
+                        i + di - 1, j + dj - 1]
+            ox, oy, os = _interpolate(n9)
+            # OpenCV drops points whose offset leaves the neighbourhood (or is exactly 0).
+            if (ox == 0.0 and oy == 0.0 and os == 0.0) or (
+                    abs(ox) > 1.0 or abs(oy) > 1.0 or abs(os) > 1.0):
+                continue
+            # Top-left pixel of the filter; integer division kept as in surf.cpp.
+            top = step * (i - (size // 2) // step)
+            left = step * (j - (size // 2) // step)
+            if n_found == found.shape[0]:
+                grown = np.empty((2 * found.shape[0], found.shape[1]), found.dtype)
+                grown[:n_found] = found
+                found = grown
+            out = found[n_found]
+            out[_X] = np.float32(left + (size - 1) * 0.5) + np.float32(ox * step)
+            out[_Y] = np.float32(top + (size - 1) * 0.5) + np.float32(oy * step)
+            out[_SIZE] = np.rint(np.float32(size) + np.float32(os * ds))
+            out[_RESPONSE] = val
+            out[_OCTAVE] = octave
+            out[_LAYER_SIZE] = size
+            out[_LEFT] = left
+            out[_TOP] = top
+            n_found += 1
     return found, n_found
 
 
@@ -382,9 +534,12 @@ def fast_hessian(gray, /, *, hessian_threshold: float = 400.0, n_octaves: int = 
         if sizes[2] > min(rows, cols):
             # Not even the first middle layer has a neighbourhood above it, here or higher up.
             break
-        dets = _octave_dets(_phased_integral(integral, step), gray.shape, sizes, step)
-        found, n_found = _find_maxima(dets, sizes, step, octave, rows, cols, threshold,
-                                      found, n_found)
+        phased = _phased_integral(integral, step)
+        # Only the middle layers are needed everywhere; the outer two only around candidates.
+        dets = _octave_dets(phased, gray.shape, sizes[1:-1], step)
+        geo = _layer_geometry(int(sizes[0])) + _layer_geometry(int(sizes[-1]))
+        found, n_found = _find_maxima(dets, phased, sizes, step, octave, rows, cols, threshold,
+                                      geo, found, n_found)
     found = found[:n_found]
     if valid is not None and n_found:
         found = found[_support_is_valid(found, valid)]
