@@ -263,3 +263,16 @@ def test_cli_user_errors_are_one_line(tmp_path, case):
     result = CliRunner().invoke(cli, ["evaluate", str(run), "--truth", str(truth)])
     assert result.exit_code == 2, result.output
     assert result.output.count("\n") == 1 and "error" in result.output
+
+
+def test_no_detections_and_a_strided_run(tmp_path):
+    """An empty detections.csv scores every truth frame as missed; only analysed frames count."""
+    frames, det = perfect_tables()
+    frames = frames[frames["frame"] % 2 == 0]          # as with --stride 2
+    res = run_eval(tmp_path, frames, det.iloc[0:0])
+    assert res["frames"]["evaluated"] == 5
+    s = res["methods"]["points"]
+    assert s["detections"]["total"] == 0 and s["detections"]["precision_pct"] is None
+    # frames 2 (sponge), 6 (crack), 8 (algae) show anomalies; 0 and 4 are empty
+    assert s["frames"]["with_truth"] == 3 and s["frame_accuracy_pct"] == 40.0
+    assert s["anomalies"]["recall_pct"] == 0.0
