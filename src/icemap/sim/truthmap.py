@@ -55,7 +55,8 @@ def draw_truth_map(path: str | Path, world: World, traj: Trajectory, params: Mis
                     xytext=(4, -9), textcoords="offset points")
     for cls, colour in CLASS_COLOURS.items():
         ax.plot([], [], "s", mfc="none", mec=colour, label=f"anomaly: {cls}")
-    xs, ys = mission_to_xy(np.array(extent[:2]), np.array(extent[2:][::-1]), params.heading_deg)
+    xs, ys = mission_to_xy(np.array(extent[:2])[[0, 1, 0, 1]], np.array(extent[2:])[[0, 0, 1, 1]],
+                           params.heading_deg)
     ax.set_xlim(max(xs), min(xs))  # seen from below: east is on the left
     ax.set_ylim(min(ys), max(ys))
     ax.set_aspect("equal")
