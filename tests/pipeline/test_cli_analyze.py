@@ -159,3 +159,69 @@ def test_bad_inputs(mission, tmp_path):
     (busy / "x.txt").write_text("mine")
     one_line_error(run([mission["video"], "-o", busy]), "not empty", "--overwrite")
     assert (busy / "x.txt").read_text() == "mine"
+
+
+def test_truncated_video_keeps_the_frames_before_the_damage(mission, tmp_path):
+    data = mission["video"].read_bytes()
+    cut = tmp_path / "cut.mp4"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    out = tmp_path / "out"
+    result = run([cut, "-o", out, "--workers", 1, "-q", "--no-report"])
+    if result.exit_code == 2:  # the container's index sits past the cut: unreadable, said so
+        assert "\n" not in result.output.strip()
+        return
+    assert result.exit_code == 0, result.output
+    info = json.loads((out / "run.json").read_text())
+    frames = pd.read_csv(out / "frames.csv")
+    assert 0 < info["frames"]["analysed"] < 48 and info["frames"]["skipped"] > 0
+    assert info["frames"]["analysed"] + info["frames"]["skipped"] == 48
+    assert list(frames["frame"]) == list(range(len(frames)))
+
+
+def test_unreadable_image_in_a_folder_is_skipped_and_counted(mission, tmp_path):
+    import shutil
+
+    folder = tmp_path / "stills"
+    shutil.copytree(mission["images"], folder)
+    (folder / "img5.png").write_bytes(b"not a png")
+    out = tmp_path / "out"
+    result = run([folder, "-o", out, "--fps", 1, "--workers", 1, "-q", "--no-report"])
+    assert result.exit_code == 0, result.output
+    info = json.loads((out / "run.json").read_text())
+    assert info["frames"]["skipped"] == 1 and info["frames"]["analysed"] == 11
+    assert info["frames"]["skipped_frames"][0]["frame"] == 5
+
+
+def test_nav_problems(mission, tmp_path):
+    out = tmp_path / "out"
+    nav = tmp_path / "nav.csv"
+    nav.write_text("time,x,y,range_m,heading_deg\n100,0,0,2,0\n101,1,0,2,0\n")
+    one_line_error(run([mission["video"], "--nav", nav, "-o", out]), "do not overlap",
+                   "100.000", "4.700")
+    nav.write_text("time,lat\n0,1\n")
+    one_line_error(run([mission["video"], "--nav", nav, "-o", out]), "expected", "found")
+    nav.write_text("time,x,y\n2024-01-01T00:00:00Z,0,0\n2024-01-01T00:00:05Z,1,1\n")
+    one_line_error(run([mission["video"], "--nav", nav, "-o", out]), "--video-start")
+    ok = run([mission["video"], "--nav", nav, "--video-start", "2024-01-01T00:00:00Z", "-o", out,
+              "--workers", 1, "-q", "--no-report"])
+    assert ok.exit_code == 0, ok.output
+    frames = pd.read_csv(out / "frames.csv")
+    assert frames["utc"].iloc[10].startswith("2024-01-01T00:00:01")
+    assert frames["x"].iloc[25] == pytest.approx(0.5)
+
+
+def test_messy_nav_rows_are_cleaned_with_a_warning(mission, tmp_path):
+    nav = tmp_path / "nav.csv"
+    nav.write_text("time,x,y,range_m,heading_deg\n0,0,0,2,0\n3,3,0,2,0\n1,1,0,2,0\n1,9,9,2,0\n"
+                   "2,,0,2,0\n5,5,0,2,0\n")
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli, ["analyze", str(mission["video"]), "--nav", str(nav),
+                                      "-o", str(out), "--workers", "1", "--no-report"])
+    assert result.exit_code == 0, result.output
+    info = json.loads((out / "run.json").read_text())["inputs"]["nav"]
+    assert (info["rows"], info["rows_used"], info["dropped_rows"]) == (6, 4, 2)
+    assert (info["nan_rows"], info["duplicate_rows"], info["unordered_rows"]) == (1, 1, 1)
+    assert "repeat an earlier time" in result.output and "not in order" in result.output
+    frames = pd.read_csv(out / "frames.csv")
+    # Fixes kept: t = 0, 1 (the first of the two), 3, 5, all at x = t.
+    assert frames["x"].iloc[20] == pytest.approx(2.0)
