@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test demo bench clean
+.PHONY: install test demo bench reproduce clean
 
 install: $(STAMP)
 
@@ -24,5 +24,14 @@ demo: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/algorithms.py
 
+# The paper's Tables I-IV on the simulated mission at the paper's frame size (docs/results.md).
+reproduce: $(STAMP)
+	$(VENV)/bin/icemap simulate repro/mission --frames 600 --size 1600x900 --seed 0 --overwrite
+	cat repro/mission/camera.toml benchmarks/reproduce.toml > repro/config.toml
+	$(VENV)/bin/icemap analyze repro/mission/mission.mp4 --nav repro/mission/nav.csv \
+		--config repro/config.toml -o repro/run --overwrite
+	$(VENV)/bin/icemap evaluate repro/run --truth repro/mission/truth.json
+	$(VENV)/bin/icemap report repro/run --truth repro/mission/truth.json
+
 clean:
-	rm -rf $(VENV) icemap-demo
+	rm -rf $(VENV) icemap-demo repro
