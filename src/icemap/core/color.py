@@ -6,6 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import cv2
+import numba
 import numpy as np
 
 from icemap.config import ColorParams, HueAnomalyParams
@@ -24,6 +25,34 @@ class HuePlanes:
     nonice: np.ndarray    # (H, W) uint8 0/255: counted and outside the blue band
     valid: np.ndarray | None
     area: int             # valid pixels: the image area of every percentage
+    n_nonice: int = 0     # non-zero pixels of ``nonice``
+    nonice_box: tuple = (0, 0, 0, 0)  # their bounding box x0, y0, x1, y1 (empty: all 0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _nonice_mask(hue, counted, lo, hi, out):
+    # out = counted where the hue is outside lo..hi, else 0; returns the number of such pixels.
+    rows, cols = hue.shape
+    n = 0
+    for y in range(rows):
+        h = hue[y]
+        c = counted[y]
+        o = out[y]
+        row_n = 0
+        for x in range(cols):
+            m = c[x] & (np.uint8(255) * ((h[x] < lo) | (h[x] > hi)))
+            o[x] = m
+            row_n += m != 0
+        n += row_n
+    return n
+
+
+def _box(mask: np.ndarray, n: int) -> tuple[int, int, int, int]:
+    """Bounding box x0, y0, x1, y1 of the non-zero pixels (all 0 when there are none)."""
+    if not n:
+        return (0, 0, 0, 0)
+    x, y, w, h = cv2.boundingRect(mask)
+    return (x, y, x + w, y + h)
 
 
 def hue_planes(frame: np.ndarray, valid: np.ndarray | None, params: ColorParams) -> HuePlanes:
@@ -32,12 +61,14 @@ def hue_planes(frame: np.ndarray, valid: np.ndarray | None, params: ColorParams)
     counted = cv2.inRange(hsv, lo, (255, 255, 255))
     if valid is not None:
         counted = cv2.bitwise_and(counted, counted, mask=valid)
-    hue = hsv[:, :, 0].copy()
+    hue = cv2.extractChannel(hsv, 0)
     # Non-ice: hue below the band's low end or above its high end (paper Fig. 4).
-    blue = cv2.inRange(hue, params.hue_low, params.hue_high)
-    nonice = cv2.bitwise_and(counted, cv2.bitwise_not(blue))
+    nonice = np.empty_like(hue)
+    n = int(_nonice_mask(hue, counted, np.uint8(params.hue_low), np.uint8(params.hue_high),
+                         nonice))
     return HuePlanes(hue=hue, counted=counted, nonice=nonice, valid=valid,
-                     area=valid_area(valid, frame.shape[:2]))
+                     area=valid_area(valid, frame.shape[:2]), n_nonice=n,
+                     nonice_box=_box(nonice, n))
 
 
 def nonice_fraction(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
@@ -71,13 +102,26 @@ def nonice_fraction(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
 
 
 def _nonice_pct(planes: HuePlanes) -> float:
-    return 100.0 * cv2.countNonZero(planes.nonice) / planes.area
+    return 100.0 * planes.n_nonice / planes.area
+
+
+@numba.njit(cache=True, nogil=True)
+def _hue_counts(hue, counted):
+    # Four interleaved histograms break the store-to-load chain of repeated hues; uncounted
+    # pixels go to bin 255.
+    counts = np.zeros((4, 256), np.int64)
+    rows, cols = hue.shape
+    for y in range(rows):
+        h = hue[y]
+        c = counted[y]
+        for x in range(cols):
+            counts[x & 3, h[x] if c[x] else 255] += 1
+    return counts[0, :180] + counts[1, :180] + counts[2, :180] + counts[3, :180]
 
 
 def hue_histogram(planes: HuePlanes) -> np.ndarray:
     """180-bin histogram of the counted pixels' hues, normalised by the valid image area."""
-    hist = cv2.calcHist([planes.hue], [0], planes.counted, [180], [0, 180]).ravel()
-    return hist.astype(np.float64) / planes.area
+    return _hue_counts(planes.hue, planes.counted).astype(np.float64) / planes.area
 
 
 def peak_hues(hist: np.ndarray, params: HueAnomalyParams = HueAnomalyParams()) -> np.ndarray:
@@ -138,24 +182,49 @@ def hue_anomalies(frame: np.ndarray, /, *, method: str = "hue-peaks",
 
 
 def hue_peak_mask(planes: HuePlanes, params: HueAnomalyParams) -> np.ndarray:
-    lut = np.where(peak_hues(hue_histogram(planes), params), 255, 0).astype(np.uint8)
-    lut = np.concatenate([lut, np.zeros(256 - 180, np.uint8)])
-    return cv2.bitwise_and(cv2.LUT(planes.hue, lut), planes.counted)
+    return _peak_mask(planes, params)[0]
+
+
+def _peak_mask(planes: HuePlanes, params: HueAnomalyParams):
+    # The mask of the peak hues, its pixel count and bounding box.
+    lut = np.zeros(256, np.uint8)
+    lut[:180][peak_hues(hue_histogram(planes), params)] = 255
+    if not lut.any():
+        return np.zeros_like(planes.hue), 0, (0, 0, 0, 0)
+    out = cv2.LUT(planes.hue, lut)
+    cv2.bitwise_and(out, planes.counted, dst=out)
+    n = cv2.countNonZero(out)
+    return out, n, _box(out, n)
 
 
 def _hue_anomalies(planes: HuePlanes, method: str, params: HueAnomalyParams
                    ) -> tuple[Detection, ...]:
-    raw = hue_peak_mask(planes, params) if method == "hue-peaks" else planes.nonice
-    if not cv2.countNonZero(raw):
+    if method == "hue-peaks":
+        raw, n_raw, (bx0, by0, bx1, by1) = _peak_mask(planes, params)
+    else:
+        raw, n_raw, (bx0, by0, bx1, by1) = planes.nonice, planes.n_nonice, planes.nonice_box
+    if not n_raw:
         return ()
-    grown = cv2.dilate(raw, _KERNEL, iterations=params.morph_iterations)
-    closed = cv2.erode(grown, _KERNEL, iterations=params.morph_iterations,
+    # The closing and the labelling only see the raw pixels' bounding box, grown by twice the
+    # closing's reach: beyond it the closed mask is 0 whether computed there or not (the dilation
+    # reaches ``it`` px out, and any pixel the erosion's border could touch is farther than that
+    # from every raw pixel). The box starts on even coordinates, so the labelling's 2x2 blocks
+    # line up with the whole frame's and components are numbered as on the whole frame.
+    it = params.morph_iterations
+    rows, cols = raw.shape
+    x0, y0 = max(bx0 - 2 * it, 0) & ~1, max(by0 - 2 * it, 0) & ~1
+    x1, y1 = min(bx1 + 2 * it, cols), min(by1 + 2 * it, rows)
+    roi = (slice(y0, y1), slice(x0, x1))
+    raw = raw[roi]
+    grown = cv2.dilate(raw, _KERNEL, iterations=it)
+    closed = cv2.erode(grown, _KERNEL, iterations=it,
                        borderType=cv2.BORDER_CONSTANT, borderValue=255)
     if planes.valid is not None:
-        closed = cv2.bitwise_and(closed, closed, mask=planes.valid)
+        closed = cv2.bitwise_and(closed, closed, mask=planes.valid[roi])
     n, labels, stats, centroids = cv2.connectedComponentsWithStatsWithAlgorithm(
         closed, 8, cv2.CV_32S, cv2.CCL_GRANA)
     min_area = params.min_area_fraction * planes.area
+    hue = planes.hue[roi]
     found = []
     for i in range(1, n):
         x, y, w, h, area = (int(v) for v in stats[i])
@@ -163,11 +232,15 @@ def _hue_anomalies(planes: HuePlanes, method: str, params: HueAnomalyParams
             continue
         box = (slice(y, y + h), slice(x, x + w))
         own = (labels[box] == i) & (raw[box] != 0)
-        hues = planes.hue[box][own].astype(np.float64)
+        hues = hue[box][own].astype(np.float64)
+        # OpenCV's centroid is the pixel coordinates' integer sum / area: recover the sum in
+        # the box, shift it to frame coordinates and divide again, for the same double.
+        sum_x = np.rint(centroids[i, 0] * area) + x0 * area
+        sum_y = np.rint(centroids[i, 1] * area) + y0 * area
         found.append(Detection(
-            method=method, x0=x, y0=y, x1=x + w, y1=y + h, cx=float(centroids[i, 0]),
-            cy=float(centroids[i, 1]), area_px=area, score=float(own.sum() / area),
-            extra=dict(mean_hue=_circular_mean_hue(hues))))
+            method=method, x0=x + x0, y0=y + y0, x1=x + x0 + w, y1=y + y0 + h,
+            cx=float(sum_x / area), cy=float(sum_y / area), area_px=area,
+            score=float(own.sum() / area), extra=dict(mean_hue=_circular_mean_hue(hues))))
     found.sort(key=lambda det: (det.y0, det.x0))
     return tuple(found)
 
