@@ -105,3 +105,20 @@ def test_frames_of_interest_rank_detections_and_peaks():
     assert set(foi.loc[0, "reason"].split(";")) == {"colour-peak", "detection:points"}
     assert 70 not in set(foi["frame"])  # static anomalies are not frames of interest
     assert foi.loc[0, "anomaly_ids"] == "1" and foi.loc[0, "n_detections"] == 1
+
+
+def test_anomalies_seen_together_share_one_frame_of_interest():
+    frames = pd.DataFrame({"frame": np.arange(100), "time_s": np.arange(100) / 10.0,
+                           "texture_pct": 1.0, "nonice_pct": 0.0})
+    anomalies = pd.DataFrame({"anomaly_id": [1, 2, 3], "methods": ["hue-peaks"] * 3,
+                              "best_frame": [40, 42, 90], "best_score": [0.9, 0.8, 0.7],
+                              "static": [False, False, False]})
+    detections = pd.DataFrame({"frame": [39, 40, 41, 40, 41, 42, 90],
+                               "anomaly_id": [1, 1, 1, 2, 2, 2, 3]})
+    foi = frames_of_interest(frames, anomalies, fps=10, detections=detections)
+    assert list(foi["frame"]) == [40, 90]
+    assert foi.loc[0, "anomaly_ids"] == "1;2"
+    # Not detected in frame 40, anomaly 2 keeps its own frame.
+    alone = frames_of_interest(frames, anomalies, fps=10,
+                               detections=detections[detections.frame != 40])
+    assert list(alone["frame"]) == [40, 42, 90]

@@ -57,18 +57,47 @@ def series_peaks(values: np.ndarray, *, distance: int, baseline: int, params: Pi
     return peaks, height / (height + threshold)
 
 
+def anomaly_views(anomalies: pd.DataFrame, detections: pd.DataFrame | None, *,
+                  window: int) -> dict[int, int]:
+    """The frame in which to show each non-static anomaly: ``{anomaly_id: frame}``.
+
+    An anomaly is shown in its best frame, unless a stronger anomaly's chosen frame within
+    ``window`` source frames shows it too (it has a detection there): then it joins that one,
+    so a group of sponges seen together becomes one frame of interest, not five neighbours.
+    """
+    moving = anomalies[~anomalies["static"].astype(bool)]
+    moving = moving.sort_values(["best_score", "anomaly_id"], ascending=[False, True])
+    seen = ({} if detections is None or detections.empty
+            else detections.groupby("anomaly_id")["frame"].agg(set).to_dict())
+    chosen: list[int] = []
+    view: dict[int, int] = {}
+    for row in moving.itertuples():
+        best = int(row.best_frame)
+        frames = seen.get(row.anomaly_id, set())
+        shared = [g for g in chosen if abs(g - best) <= window and g in frames]
+        if shared:
+            view[int(row.anomaly_id)] = min(shared, key=lambda g: abs(g - best))
+        else:
+            chosen.append(best)
+            view[int(row.anomaly_id)] = best
+    return view
+
+
 def frames_of_interest(frames: pd.DataFrame, anomalies: pd.DataFrame, *, fps: float,
-                       frame_step: int = 1, params: PipelineParams = PipelineParams()
-                       ) -> pd.DataFrame:
+                       frame_step: int = 1, params: PipelineParams = PipelineParams(),
+                       detections: pd.DataFrame | None = None) -> pd.DataFrame:
     """Rank the frames worth a look (docs/outputs.md, ``frames_of_interest.csv``).
 
     ``score`` is the strongest reason's strength (a peak's 0.5..1, an anomaly's best detection
-    score) plus 0.1 for every further reason the frame has.
+    score) plus 0.1 for every further reason the frame has. With ``detections`` (their
+    ``frame`` and ``anomaly_id``), anomalies seen together share one frame
+    (:func:`anomaly_views`).
     """
     reasons: dict[int, list[tuple[str, float]]] = {}
     ids: dict[int, list[int]] = {}
+    per_s = fps / max(frame_step, 1)
+    window = int(round(params.foi_min_separation_s * fps))
     if len(frames):
-        per_s = fps / max(frame_step, 1)
         distance = int(round(params.foi_min_separation_s * per_s))
         baseline = int(round(params.foi_baseline_s * per_s))
         for reason, column in _SERIES.items():
@@ -76,13 +105,14 @@ def frames_of_interest(frames: pd.DataFrame, anomalies: pd.DataFrame, *, fps: fl
                                            baseline=baseline, params=params)
             for p, s in zip(frames["frame"].to_numpy()[peaks], strength):
                 reasons.setdefault(int(p), []).append((reason, float(s)))
+    view = anomaly_views(anomalies, detections, window=window) if len(anomalies) else {}
     for row in anomalies.itertuples():
         if row.static:
             continue
+        frame = view[int(row.anomaly_id)]
         for method in row.methods.split(";"):
-            reasons.setdefault(int(row.best_frame), []).append(
-                (f"detection:{method}", float(row.best_score)))
-        ids.setdefault(int(row.best_frame), []).append(int(row.anomaly_id))
+            reasons.setdefault(frame, []).append((f"detection:{method}", float(row.best_score)))
+        ids.setdefault(frame, []).append(int(row.anomaly_id))
     columns = ["rank", "frame", "time_s", "score", "reason", "n_detections", "anomaly_ids"]
     if not reasons:
         return pd.DataFrame(columns=columns + ["texture_pct", "nonice_pct"])

@@ -434,7 +434,7 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
     if geographic and "world_x" in anomalies:
         anomalies = _add_latlon(anomalies, nav, "world_x", "world_y")
     fps = source.fps or 1.0
-    foi = frames_of_interest(frames, anomalies, fps=fps, frame_step=opts.stride,
+    foi = frames_of_interest(frames, anomalies, fps=fps, frame_step=opts.stride, detections=det,
                              params=config.pipeline)
 
     for column in [c for c in config.pipeline.methods]:
