@@ -1,4 +1,8 @@
-"""``icemap analyze INPUT -o OUT``: analyse a dive's video (or images) and write its tables."""
+"""``icemap analyze INPUT... -o OUT``: analyse dives' videos (or images) and write their tables.
+
+One input writes into OUT; several inputs, or a ``--manifest``, write one sub-folder each
+(docs/scaling.md).
+"""
 
 from __future__ import annotations
 
@@ -70,10 +74,12 @@ def _parse_time(value: str | None) -> datetime | None:
 
 
 @click.command("analyze")
-@click.argument("inputs", nargs=-1, required=True, type=click.Path(path_type=Path),
-                metavar="INPUT")
+@click.argument("inputs", nargs=-1, type=click.Path(path_type=Path), metavar="INPUT...")
 @click.option("-o", "--out", type=click.Path(path_type=Path), required=True,
               help="Output folder (created; must be empty unless --resume/--overwrite).")
+@click.option("--manifest", type=click.Path(path_type=Path),
+              help="Batch: CSV of input,nav,mask,nav_offset (one row per input) instead of "
+                   "INPUT arguments.")
 @click.option("--nav", type=click.Path(path_type=Path),
               help="Navigation CSV: time and x/y or lat/lon, range_m, heading_deg.")
 @click.option("--nav-offset", type=float, default=0.0, show_default=True,
@@ -106,26 +112,36 @@ def _parse_time(value: str | None) -> datetime | None:
               help="Build report.html, maps and exports at the end.")
 @verbosity_options
 @click.pass_context
-def analyze(ctx, inputs, out, nav, nav_offset, video_start, config_path, mask, camera, hfov,
-            vfov, stride, start_s, end_s, fps, times, workers, engine, scheduler, resume,
+def analyze(ctx, inputs, out, manifest, nav, nav_offset, video_start, config_path, mask, camera,
+            hfov, vfov, stride, start_s, end_s, fps, times, workers, engine, scheduler, resume,
             overwrite, report, verbose, quiet):
     """Analyse INPUT (a video, a folder of images, or one image) into OUT.
 
     Writes frames.csv/.parquet, detections.csv, anomalies.csv, frames_of_interest.csv and
     run.json (docs/outputs.md), then the report. Ctrl-C stops cleanly; --resume continues.
+    Several INPUTs (or --manifest) write one sub-folder of OUT each, named after the input,
+    and share the workers; --nav/--mask/--nav-offset then apply to inputs whose manifest
+    cells are empty.
 
-    Example: icemap analyze dive.mp4 --nav nav.csv --mask vehicle.png -o dive-out
+    \b
+    Examples:
+      icemap analyze dive.mp4 --nav nav.csv --mask vehicle.png -o dive-out
+      icemap analyze dive1.mp4 dive2.mp4 --mask vehicle.png -o season-out
+      icemap analyze --manifest dives.csv --engine dask --scheduler tcp://head:8786 -o out
     """
     setup_logging(ctx, verbose, quiet)
     from icemap.config import load_config
     from icemap.errors import InputError
     from icemap.pipeline.run import AnalyzeOptions, Interrupted, analyze_mission
 
-    if len(inputs) > 1:
-        raise InputError("several inputs need batch mode, which is not available yet: "
-                         "run icemap analyze once per input")
+    if manifest is not None and inputs:
+        raise InputError("give the inputs either as INPUT arguments or in --manifest, not both")
+    if manifest is None and not inputs:
+        raise InputError("no input: give a video, image folder or image (or --manifest CSV)")
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
+    if scheduler is not None and engine != "dask":
+        raise InputError("--scheduler is the address of a Dask cluster: add --engine dask")
     config = load_config(config_path).with_values(camera__model=camera, camera__hfov_deg=hfov,
                                                   camera__vfov_deg=vfov)
     command = "icemap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
@@ -134,23 +150,35 @@ def analyze(ctx, inputs, out, nav, nav_offset, video_start, config_path, mask, c
         stride=stride, start_s=start_s, end_s=end_s, fps=fps, times=times, workers=workers,
         engine=engine, scheduler=scheduler, resume=resume, overwrite=overwrite,
         command=command,
-        abort_after_chunks=_int_env("ICEMAP_TEST_ABORT_AFTER_CHUNKS"))
+        abort_after_chunks=_int_env("ICEMAP_TEST_ABORT_AFTER_CHUNKS"),
+        fail_first_chunk_once=bool(_int_env("ICEMAP_TEST_KILL_WORKER_ONCE")))
+
+    def finished(folder: Path, info: dict) -> None:
+        if report:
+            _build_report(folder, quiet)
+        if not quiet:
+            f = info["frames"]
+            click.echo(f"analysed {f['analysed']} frames ({f['skipped']} skipped) at "
+                       f"{info['timings']['frames_per_s']} frames/s; "
+                       f"{info['anomalies']['unique']} unique anomalies; results in {folder}",
+                       err=True)
+
     try:
-        info = analyze_mission(inputs[0], out, config=config, options=options,
-                               progress=BarProgress(quiet))
+        if manifest is None and len(inputs) == 1:
+            finished(out, analyze_mission(inputs[0], out, config=config, options=options,
+                                          progress=BarProgress(quiet)))
+        else:
+            from icemap.pipeline.batch import BatchInput, analyze_batch, read_manifest
+
+            items = (read_manifest(manifest) if manifest is not None
+                     else [BatchInput(source=p) for p in inputs])
+            analyze_batch(items, out, config=config, options=options,
+                          progress=BarProgress(quiet), on_finished=finished)
     except Interrupted as stop:
-        resume_cmd = _resume_command(sys.argv[1:] if sys.argv else [], inputs[0], out)
+        resume_cmd = _resume_command(sys.argv[1:] if sys.argv else [], inputs, manifest, out)
         click.echo(f"icemap: interrupted, {stop.done} of {stop.total} chunks are saved in "
                    f"{out}. Resume with:\n  {resume_cmd}", err=True)
         sys.exit(130)
-    if report:
-        _build_report(out, quiet)
-    if not quiet:
-        f = info["frames"]
-        click.echo(f"analysed {f['analysed']} frames ({f['skipped']} skipped) at "
-                   f"{info['timings']['frames_per_s']} frames/s; "
-                   f"{info['anomalies']['unique']} unique anomalies; results in {out}",
-                   err=True)
 
 
 def _int_env(name: str) -> int | None:
@@ -158,10 +186,12 @@ def _int_env(name: str) -> int | None:
     return int(value) if value else None
 
 
-def _resume_command(argv: list[str], source: Path, out: Path) -> str:
+def _resume_command(argv: list[str], inputs: tuple[Path, ...], manifest: Path | None,
+                    out: Path) -> str:
     args = [a for a in argv if a not in ("--overwrite", "--resume")]
     if not args or args[0] != "analyze":
-        args = ["analyze", str(source), "-o", str(out)]
+        given = ["--manifest", str(manifest)] if manifest is not None else list(map(str, inputs))
+        args = ["analyze", *given, "-o", str(out)]
     return "icemap " + " ".join(shlex.quote(a) for a in args) + " --resume"
 
 

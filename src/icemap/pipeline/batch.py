@@ -1,0 +1,178 @@
+"""Several inputs in one run: one output sub-folder each, one pool or Dask cluster for them all.
+
+Inputs come from the command line or from a manifest CSV that gives each input its own
+navigation, mask and time offset (docs/scaling.md). Every input is opened and checked before any
+is started, then the chunks of all inputs run through a single engine call.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import logging
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from icemap.config import AnalysisConfig
+from icemap.errors import InputError, OutputError
+from icemap.pipeline.run import (AnalyzeOptions, Progress, finish_mission, open_mission,
+                                 plan_mission, run_missions)
+
+logger = logging.getLogger(__name__)
+
+MANIFEST_COLUMNS = ("input", "nav", "mask", "nav_offset")
+
+
+@dataclass(frozen=True)
+class BatchInput:
+    """One input of a batch; ``None`` fields fall back to the command line's options."""
+
+    source: Path
+    nav: Path | None = None
+    mask: Path | None = None
+    nav_offset_s: float | None = None
+
+
+def read_manifest(path: str | Path) -> list[BatchInput]:
+    """The inputs listed in a manifest CSV with columns ``input,nav,mask,nav_offset``.
+
+    Only ``input`` is required; empty cells mean "as on the command line". Relative paths are
+    relative to the manifest's folder. Every listed file must exist.
+
+    Examples
+    --------
+    >>> # manifest.csv:  input,nav,mask,nav_offset
+    >>> #                dive1.mp4,nav1.csv,vehicle.png,0
+    >>> #                dive2.mp4,nav2.csv,,-1.5
+    >>> read_manifest("manifest.csv")[1].nav_offset_s  # doctest: +SKIP
+    -1.5
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"manifest {path} does not exist: give a CSV with columns "
+                         f"{','.join(MANIFEST_COLUMNS)}")
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"manifest {path} cannot be read ({exc}): save it as UTF-8 CSV") from None
+    reader = csv.DictReader(text.splitlines())
+    header = [(name or "").strip() for name in (reader.fieldnames or [])]
+    if not any(header):
+        raise InputError(f"manifest {path} is empty: write the header "
+                         f"{','.join(MANIFEST_COLUMNS)} and one row per input")
+    unknown = [name for name in header if name not in MANIFEST_COLUMNS]
+    if "input" not in header or unknown:
+        what = (f"unknown column {unknown[0]!r}" if unknown else "no 'input' column")
+        raise InputError(f"manifest {path} has {what}: its columns are "
+                         f"{', '.join(MANIFEST_COLUMNS)} (only input is required)")
+    reader.fieldnames = header
+    base = path.parent
+    items = []
+    for row in reader:
+        where = f"manifest {path} line {reader.line_num}"
+        cells = {k: (v or "").strip() for k, v in row.items() if k is not None}
+        if not any(cells.values()):
+            continue
+        if not cells.get("input"):
+            raise InputError(f"{where}: the input cell is empty")
+        items.append(BatchInput(source=_existing(base, cells["input"], "input", where),
+                                nav=_existing(base, cells.get("nav"), "nav", where),
+                                mask=_existing(base, cells.get("mask"), "mask", where),
+                                nav_offset_s=_seconds(cells.get("nav_offset"), where)))
+    if not items:
+        raise InputError(f"manifest {path} lists no input: add one row per video or folder")
+    return items
+
+
+def _existing(base: Path, cell: str | None, column: str, where: str) -> Path | None:
+    if not cell:
+        return None
+    path = base / Path(cell).expanduser()
+    if not path.exists():
+        raise InputError(f"{where}: {column} {path} does not exist (relative paths are relative "
+                         f"to the manifest's folder)")
+    return path
+
+
+def _seconds(cell: str | None, where: str) -> float | None:
+    if not cell:
+        return None
+    try:
+        return float(cell)
+    except ValueError:
+        raise InputError(f"{where}: nav_offset {cell!r} is not a number of seconds") from None
+
+
+def output_names(sources: Sequence[str | Path]) -> list[str]:
+    """One sub-folder name per input: its file stem (folder name), made unique in order.
+
+    >>> output_names(["a/dive.mp4", "b/dive.mp4", "stills/", "Dive.MOV"])
+    ['dive', 'dive-2', 'stills', 'Dive-3']
+    """
+    names: list[str] = []
+    taken: set[str] = set()  # lower case: macOS and Windows file systems ignore case
+    for source in sources:
+        path = Path(source)
+        stem = (path.name if path.is_dir() or not path.suffix else path.stem) or \
+            path.resolve().name or "input"
+        name, n = stem, 1
+        while name.lower() in taken:
+            n += 1
+            name = f"{stem}-{n}"
+        taken.add(name.lower())
+        names.append(name)
+    return names
+
+
+def analyze_batch(inputs: Sequence[BatchInput], out: str | Path, *,
+                  config: AnalysisConfig = AnalysisConfig(),
+                  options: AnalyzeOptions | None = None,
+                  progress: Progress | None = None,
+                  on_finished: Callable[[Path, dict[str, Any]], None] | None = None
+                  ) -> list[dict[str, Any]]:
+    """Analyse every input into ``out/<name>`` (see :func:`output_names`), sharing the engine.
+
+    ``options`` apply to every input (``resume``/``overwrite`` per sub-folder); an input's own
+    ``nav``, ``mask`` and ``nav_offset_s`` replace them. ``on_finished(folder, run_info)`` is
+    called as each input's outputs are written. Returns the ``run.json`` contents in input order;
+    raises :class:`~icemap.pipeline.run.Interrupted` when stopped early.
+    """
+    opts = options or AnalyzeOptions()
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputError(f"output {out} is a file: give a folder for -o")
+    if not inputs:
+        raise InputError("a batch needs at least one input")
+    t0 = time.perf_counter()
+    plans = [open_mission(item.source, out / name, config=config, options=_options_for(item, opts))
+             for item, name in zip(inputs, output_names([i.source for i in inputs]))]
+    for plan in plans:
+        plan_mission(plan)
+    run_missions(plans, opts, progress or Progress())
+    # One engine ran every input: each is charged a share of the time by its number of frames,
+    # so frames_per_s in every run.json is the batch's throughput.
+    elapsed = time.perf_counter() - t0
+    total = sum(plan.selected for plan in plans)
+    infos = []
+    for plan in plans:
+        info = finish_mission(plan, t0=t0, t_analysis=elapsed * plan.selected / total)
+        logger.info("%s: %d frames analysed, results in %s", plan.source_path.name,
+                    info["frames"]["analysed"], plan.out)
+        if on_finished is not None:
+            on_finished(plan.out, info)
+        infos.append(info)
+    return infos
+
+
+def _options_for(item: BatchInput, opts: AnalyzeOptions) -> AnalyzeOptions:
+    changes: dict[str, Any] = {}
+    if item.nav is not None:
+        changes["nav"] = item.nav
+    if item.mask is not None:
+        changes["mask"] = item.mask
+    if item.nav_offset_s is not None:
+        changes["nav_offset_s"] = item.nav_offset_s
+    return dataclasses.replace(opts, **changes)
