@@ -8,17 +8,9 @@ from pathlib import Path
 
 import click
 
-from icemap.cli.options import setup_logging, verbosity_options
+from icemap.cli.options import parse_size, setup_logging, verbosity_options
 
 _MARKER = "icemap-demo.json"
-
-
-def _size(ctx, param, value: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise click.BadParameter(f"expected WIDTHxHEIGHT such as 1280x720, got {value!r}")
-    return w, h
 
 
 def _prepare(out: Path) -> None:
@@ -36,7 +28,7 @@ def _prepare(out: Path) -> None:
 @click.argument("out", type=click.Path(path_type=Path), default="icemap-demo")
 @click.option("--frames", type=int, default=300, show_default=True,
               help="Frames of the simulated mission.")
-@click.option("--size", default="1280x720", show_default=True, callback=_size,
+@click.option("--size", default="1280x720", show_default=True, callback=parse_size,
               help="Frame size WIDTHxHEIGHT.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Simulation seed.")
 @click.option("--workers", type=int, default=lambda: os.cpu_count() or 1,

@@ -25,3 +25,14 @@ def setup_logging(ctx: click.Context, verbose: int, quiet: bool) -> None:
     if quiet:
         level = logging.ERROR
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s", force=True)
+
+
+def parse_size(ctx, param, value: str) -> tuple[int, int]:
+    """Click callback: ``WIDTHxHEIGHT`` -> ``(width, height)``."""
+    try:
+        w, h = (int(v) for v in value.lower().split("x"))
+    except ValueError:
+        raise click.BadParameter(f"expected WIDTHxHEIGHT such as 1280x720, got {value!r}")
+    if w <= 0 or h <= 0:
+        raise click.BadParameter(f"width and height must be positive, got {value!r}")
+    return w, h

@@ -6,22 +6,14 @@ from pathlib import Path
 
 import click
 
-from icemap.cli.options import setup_logging, verbosity_options
-
-
-def _size(ctx, param, value: str) -> tuple[int, int]:
-    try:
-        w, h = (int(v) for v in value.lower().split("x"))
-    except ValueError:
-        raise click.BadParameter(f"expected WIDTHxHEIGHT such as 1280x720, got {value!r}")
-    return w, h
+from icemap.cli.options import parse_size, setup_logging, verbosity_options
 
 
 @click.command("simulate")
 @click.argument("out", type=click.Path(path_type=Path))
 @click.option("--frames", type=int, default=600, show_default=True,
               help="Frames of the mission (the rectangle is flown once in this many).")
-@click.option("--size", default="1280x720", show_default=True, callback=_size,
+@click.option("--size", default="1280x720", show_default=True, callback=parse_size,
               help="Frame size WIDTHxHEIGHT (the paper's tables use 1600x900).")
 @click.option("--fps", type=float, default=10.0, show_default=True, help="Frame rate.")
 @click.option("--seed", type=int, default=0, show_default=True,
