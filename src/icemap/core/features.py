@@ -56,12 +56,21 @@ def detect_gftt(gray: np.ndarray, /, *, mask: np.ndarray | None = None,
 def _gftt(gray: np.ndarray, valid: np.ndarray | None, params: GFTTParams) -> Keypoints:
     radius = gftt_support_radius(params)
     search = None if valid is None else erode_valid(valid, radius)
-    corners = cv2.goodFeaturesToTrack(
-        gray, maxCorners=params.max_corners, qualityLevel=params.quality_level,
-        minDistance=params.min_distance, mask=search, blockSize=params.block_size)
-    if corners is None:
+    if params.block_size == 3:
+        # OpenCV's arithmetic in one numba pass, bit-identical and about twice as fast
+        from icemap.core.gftt import good_features
+
+        xy = good_features(gray, max_corners=params.max_corners,
+                           quality_level=params.quality_level,
+                           min_distance=params.min_distance, mask=search)
+    else:
+        corners = cv2.goodFeaturesToTrack(
+            gray, maxCorners=params.max_corners, qualityLevel=params.quality_level,
+            minDistance=params.min_distance, mask=search, blockSize=params.block_size)
+        xy = np.empty((0, 2), np.float32) if corners is None else corners.reshape(-1, 2)
+    if not len(xy):
         return Keypoints.empty()
-    xy = corners.reshape(-1, 2).astype(np.float32)
+    xy = xy.astype(np.float32)
     n = len(xy)
     return Keypoints(xy, np.full(n, 2 * radius + 1, np.float32), np.zeros(n, np.float32))
 
