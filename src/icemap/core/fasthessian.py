@@ -29,8 +29,6 @@ DXY_PATTERN = ((1, 1, 4, 4, 1), (5, 1, 8, 4, -1), (1, 5, 4, 8, -1), (5, 5, 8, 8,
 # Columns of the table the search kernel returns.
 _X, _Y, _SIZE, _RESPONSE, _OCTAVE, _LAYER_SIZE, _LEFT, _TOP = range(8)
 _N_COLS = 8
-# Samples per block of the search's quick test (a compile-time constant, so it vectorises).
-_BLOCK = 16
 
 
 def layer_sizes(n_octaves: int, n_octave_layers: int) -> np.ndarray:
@@ -296,40 +294,37 @@ def _candidates(here, margin, threshold):
     ci = np.empty(cap, np.int64)
     cj = np.empty(cap, np.int64)
     n = 0
+    # One flag byte per sample, tested 8 at a time: the test below is branch-free, so it
+    # vectorises, and candidates are rare, so most words of flags are 0.
+    flags = np.zeros((n_cols + 15) // 8 * 8, np.uint8)
+    words = flags.view(np.uint64)
     end = n_cols - margin
+    out = flags[margin:end]
     for i in range(margin, n_rows - margin):
-        up = here[i - 1]
-        row = here[i]
-        dn = here[i + 1]
-        for j0 in range(margin, end, _BLOCK):
-            j1 = min(j0 + _BLOCK, end)
-            # Most blocks of 16 samples hold none above the threshold; the maximum of a full
-            # block is a fixed-length, vectorised loop, far cheaper than the test below.
-            top = row[j0]
-            if j1 - j0 == _BLOCK:
-                for t in range(1, _BLOCK):
-                    top = max(top, row[j0 + t])
-            else:
-                for j in range(j0 + 1, j1):
-                    top = max(top, row[j])
-            if not top > threshold:
+        # views that start at the first sample's neighbours, indexed from 0: no negative
+        # index is possible, so numba adds no wrap-around test and the loop vectorises
+        u0, u1, u2 = here[i - 1, margin - 1:], here[i - 1, margin:], here[i - 1, margin + 1:]
+        r0, r1, r2 = here[i, margin - 1:], here[i, margin:], here[i, margin + 1:]
+        d0, d1, d2 = here[i + 1, margin - 1:], here[i + 1, margin:], here[i + 1, margin + 1:]
+        for j in range(end - margin):
+            v = r1[j]
+            out[j] = ((v > threshold) & (v > r0[j]) & (v > r2[j]) & (v > u0[j]) & (v > u1[j])
+                      & (v > u2[j]) & (v > d0[j]) & (v > d1[j]) & (v > d2[j]))
+        if cap - n < n_cols:  # room for a whole row, so the loop below needs no test
+            cap = 2 * cap + n_cols
+            ci2 = np.empty(cap, np.int64)
+            cj2 = np.empty(cap, np.int64)
+            ci2[:n] = ci[:n]
+            cj2[:n] = cj[:n]
+            ci, cj = ci2, cj2
+        for w in range(len(words)):
+            if words[w] == 0:
                 continue
-            for j in range(j0, j1):
-                val = row[j]
-                if not (val > threshold and val > row[j - 1] and val > row[j + 1]
-                        and val > up[j - 1] and val > up[j] and val > up[j + 1]
-                        and val > dn[j - 1] and val > dn[j] and val > dn[j + 1]):
-                    continue
-                if n == cap:
-                    cap *= 2
-                    ci2 = np.empty(cap, np.int64)
-                    cj2 = np.empty(cap, np.int64)
-                    ci2[:n] = ci[:n]
-                    cj2[:n] = cj[:n]
-                    ci, cj = ci2, cj2
-                ci[n] = i
-                cj[n] = j
-                n += 1
+            for j in range(8 * w, 8 * w + 8):
+                if flags[j]:
+                    ci[n] = i
+                    cj[n] = j
+                    n += 1
     return ci[:n], cj[:n]
 
 

@@ -161,34 +161,36 @@ def _candidates(eig, bits, mask, has_mask, thr):
     n = 0
     flags = np.zeros((cols + 15) // 8 * 8, np.uint8)
     words = flags.view(np.uint64)
+    out = flags[1:cols - 1]
     for y in range(1, rows - 1):
-        up = eig[y - 1]
-        row = eig[y]
-        dn = eig[y + 1]
         # Above thr, and no neighbour larger (neighbours at or below thr become 0 in OpenCV's
-        # thresholded image, below v): branch-free, so the loop vectorises.
-        for x in range(1, cols - 1):
-            v = row[x]
-            flags[x] = ((v > thr) & (v >= up[x - 1]) & (v >= up[x]) & (v >= up[x + 1])
-                        & (v >= row[x - 1]) & (v >= row[x + 1]) & (v >= dn[x - 1])
-                        & (v >= dn[x]) & (v >= dn[x + 1]))
+        # thresholded image, below v): branch-free on views indexed from 0 (so without
+        # wrap-around tests), the loop vectorises.
+        u0, u1, u2 = eig[y - 1, :], eig[y - 1, 1:], eig[y - 1, 2:]
+        r0, r1, r2 = eig[y, :], eig[y, 1:], eig[y, 2:]
+        d0, d1, d2 = eig[y + 1, :], eig[y + 1, 1:], eig[y + 1, 2:]
+        for x in range(cols - 2):
+            v = r1[x]
+            out[x] = ((v > thr) & (v >= u0[x]) & (v >= u1[x]) & (v >= u2[x]) & (v >= r0[x])
+                      & (v >= r2[x]) & (v >= d0[x]) & (v >= d1[x]) & (v >= d2[x]))
         if has_mask:
             m = mask[y]
             for x in range(1, cols - 1):
                 flags[x] &= m[x] != 0
+        if cap - n < cols:  # room for a whole row, so the loop below needs no test
+            cap = 2 * cap + cols
+            grown = np.empty(cap, np.int64)
+            grown[:n] = keys[:n]
+            keys = grown
+        b = bits[y]
+        base = y * cols
         for w in range(len(words)):
             if words[w] == 0:
                 continue
             for x in range(8 * w, 8 * w + 8):
-                if not flags[x]:
-                    continue
-                if n == cap:
-                    cap *= 2
-                    grown = np.empty(cap, np.int64)
-                    grown[:n] = keys[:n]
-                    keys = grown
-                keys[n] = (np.int64(bits[y, x]) << 32) | (y * cols + x)
-                n += 1
+                if flags[x]:
+                    keys[n] = (np.int64(b[x]) << 32) | (base + x)
+                    n += 1
     return keys[:n]
 
 
