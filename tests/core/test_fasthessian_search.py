@@ -89,3 +89,14 @@ def test_outer_layer_cells_equal_the_full_layer(step, n_cand):
     for c in range(n_cand):
         want = full[ci[c] - 1:ci[c] + 2, cj[c] - 1:cj[c] + 2] if keep[c] else np.zeros((3, 3))
         np.testing.assert_array_equal(cells[c], want)
+
+
+@pytest.mark.parametrize("cols", [64, 77, 130, 131])
+def test_halved_phases_equal_the_direct_split(cols):
+    from icemap.core.fasthessian import _halved_phases
+
+    integral = _integral(np.random.default_rng(2).integers(0, 256, (21, cols), dtype=np.uint8))
+    phased = integral[None]
+    for step in (2, 4, 8, 16, 32):
+        phased = _halved_phases(phased)
+        np.testing.assert_array_equal(phased, _phased_integral(integral, step))

@@ -95,6 +95,36 @@ def _phased_integral(integral: np.ndarray, step: int) -> np.ndarray:
     return phased
 
 
+def _halved_phases(phased: np.ndarray) -> np.ndarray:
+    """The phase split for twice the step of ``phased`` (a split for ``step``), from it.
+
+    Phase ``p + step * q`` of the doubled step holds phase ``p`` at even (q = 0) or odd (q = 1)
+    positions, so each doubling is one pass over contiguous memory with a fixed stride of 2.
+    """
+    step, rows, width = phased.shape
+    out = np.empty((2 * step, rows, -(-width // 2)), phased.dtype)
+    _halve(phased, out)
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _halve(phased, out):
+    step, rows, width = phased.shape
+    full = width // 2
+    for p in range(step):
+        for r in range(rows):
+            src = phased[p, r]
+            even = out[p, r]
+            odd = out[p + step, r]
+            for k in range(full):
+                even[k] = src[2 * k]
+                odd[k] = src[2 * k + 1]
+            if width % 2:
+                # past the last column: the padding the phase split leaves at 0
+                even[full] = src[width - 1]
+                odd[full] = 0
+
+
 @numba.njit(cache=True, nogil=True)
 def _split_phases(integral, phased):
     step = phased.shape[0]
@@ -529,7 +559,7 @@ def fast_hessian(gray, /, *, hessian_threshold: float = 400.0, n_octaves: int = 
         if sizes[2] > min(rows, cols):
             # Not even the first middle layer has a neighbourhood above it, here or higher up.
             break
-        phased = _phased_integral(integral, step)
+        phased = integral[None] if octave == 0 else _halved_phases(phased)
         # Only the middle layers are needed everywhere; the outer two only around candidates.
         dets = _octave_dets(phased, gray.shape, sizes[1:-1], step)
         geo = _layer_geometry(int(sizes[0])) + _layer_geometry(int(sizes[-1]))
