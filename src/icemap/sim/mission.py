@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from icemap.core.geometry import footprint
 from icemap.errors import ConfigError
 
 ICE_TYPES = ("first-year", "multi-year", "platelet", "frazil")
@@ -85,12 +86,6 @@ class MissionParams:
         return self.frames / self.fps
 
 
-def footprint(range_m, hfov_deg: float, vfov_deg: float):
-    """Footprint (width, height) on the ice, m: 2 d tan(fov / 2) (SPEC 2)."""
-    return (2 * np.asarray(range_m) * math.tan(math.radians(hfov_deg) / 2),
-            2 * np.asarray(range_m) * math.tan(math.radians(vfov_deg) / 2))
-
-
 @dataclass(frozen=True)
 class Trajectory:
     """Vehicle poses, one per frame; ``a``, ``b`` in the mission frame, ``x``, ``y`` east/north."""
@@ -141,7 +136,7 @@ def trajectory(params: MissionParams) -> Trajectory:
         2 * np.pi * t / 7.7 + 1.0)
     rng = params.range_m + rng
     x, y = mission_to_xy(a, b, params.heading_deg)
-    fw, fh = footprint(rng, params.hfov_deg, params.vfov_deg)
+    fw, fh = footprint(rng, hfov_deg=params.hfov_deg, vfov_deg=params.vfov_deg)
     return Trajectory(time_s=t, a=a, b=b, x=x, y=y, range_m=rng,
                       heading_deg=np.full(n, params.heading_deg % 360.0),
                       footprint_w_m=fw, footprint_h_m=fh)

@@ -17,7 +17,8 @@ import cv2
 import numpy as np
 
 from icemap.sim.anomalies import ICE_LIKE, AnomalySpec, default_anomalies, draw_anomaly, patch_shape
-from icemap.sim.mission import ICE_TYPES, MissionParams, footprint, mission_to_xy
+from icemap.core.geometry import footprint
+from icemap.sim.mission import ICE_TYPES, MissionParams, mission_to_xy
 
 log = logging.getLogger(__name__)
 
@@ -77,14 +78,14 @@ def value_noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: float
 # --------------------------------------------------------------------------- layout
 def _extent(params: MissionParams) -> tuple[float, float, float, float]:
     """a_min, a_max, b_min, b_max of the world: the rectangle plus the widest footprint."""
-    fw, fh = footprint(params.range_max, params.hfov_deg, params.vfov_deg)
+    fw, fh = footprint(params.range_max, hfov_deg=params.hfov_deg, vfov_deg=params.vfov_deg)
     ma, mb = float(fw) / 2 + 1.0, float(fh) / 2 + 1.0
     return -ma, params.rect_w_m + ma, -params.rect_h_m - mb, mb
 
 
 def world_resolution(params: MissionParams) -> float:
     """Raster cell: ``world_res_m``, or the frame's own pixel size when frames are coarser."""
-    fw, _ = footprint(params.range_min, params.hfov_deg, params.vfov_deg)
+    fw, _ = footprint(params.range_min, hfov_deg=params.hfov_deg, vfov_deg=params.vfov_deg)
     return max(params.world_res_m, 0.9 * float(fw) / params.width_px)
 
 
