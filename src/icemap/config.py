@@ -143,7 +143,7 @@ class GFTTParams(_Section):
 
     section = "gftt"
     max_corners: int = _num(3000, 1, 1_000_000, integer=True, source="SPEC 1.1",
-                            doc="most corners kept per frame (high, so frazil ice reaches ~95 % cover)")
+                            doc="most corners kept per frame (high: frazil reaches ~95 % cover)")
     quality_level: float = _num(0.01, 0.0, 1.0, lo_open=True, source="SPEC 1.1",
                                 doc="minimum corner quality relative to the best corner")
     min_distance: float = _num(10.0, 0.0, 1000.0, source="SPEC 1.1",
@@ -200,7 +200,7 @@ class PointAnomalyParams(_Section):
                                source="paper III.B (Table IV says SURF)",
                                doc="which keypoints are clustered")
     kmeans_max_iter: int = _num(100, 1, 10_000, integer=True, source="SPEC",
-                                doc="k-means iterations at most (k-means++ seeding, seeded per frame)")
+                                doc="k-means iterations at most (k-means++, seeded per frame)")
     kmeans_epsilon: float = _num(0.01, 0.0, None, source="SPEC",
                                  doc="k-means stops when no centre moves more than this, px")
 
@@ -275,7 +275,7 @@ class CameraParams(_Section):
 
     section = "camera"
     model: str = _choice("up", ("up", "forward"), source="SPEC 2",
-                         doc="'up': pinhole looking up at the ice; 'forward': values at the vehicle")
+                         doc="'up': pinhole looking up at the ice; 'forward': at the vehicle")
     hfov_deg: float = _num(80.0, 0.0, 179.0, lo_open=True, source="SPEC 2",
                            doc="horizontal field of view, degrees")
     vfov_deg: float = _num(50.0, 0.0, 179.0, lo_open=True, source="SPEC 2",
@@ -308,14 +308,16 @@ class NavParams(_Section):
     lon: str = _text("lon", source="SPEC 2", doc="longitude column, WGS84 degrees")
     range: str = _text("range_m", source="SPEC 2", doc="range from camera to ice column, m")
     heading: str = _text("heading_deg", source="SPEC 2", doc="heading column, deg clockwise from N")
-    depth: str = _text("depth_m", source="SPEC 2", doc="vehicle depth column, m (range = depth - draft)")
+    depth: str = _text("depth_m", source="SPEC 2",
+                       doc="vehicle depth column, m (range = depth - draft)")
     draft: str = _text("ice_draft_m", source="SPEC 2", doc="per-row ice draft column, m")
     ice_draft_m: float = _num(None, 0.0, None, optional=True, source="SPEC 2",
                               doc="constant ice draft when the nav has no draft column, m")
     crs: str = _text(None, optional=True, source="SPEC 2",
                      doc="CRS of x/y (e.g. 'EPSG:3031'); unset = local metric frame")
     max_gap_s: float = _num(None, 0.0, None, lo_open=True, optional=True, source="SPEC",
-                            doc="frames farther than this from any fix get no position (unset = no limit)")
+                            doc="frames farther than this from any fix get no position "
+                                "(unset = no limit)")
 
 
 # --------------------------------------------------------------------------- pipeline
@@ -343,7 +345,7 @@ class PipelineParams(_Section):
     foi_min_separation_s: float = _num(2.0, 0.0, None, source="SPEC",
                                        doc="peaks of one series closer than this are merged, s")
     link_max_gap_frames: int = _num(3, 0, 10_000, integer=True, source="SPEC",
-                                    doc="detections this many frames apart may still be one anomaly")
+                                    doc="detections this many frames apart may be one anomaly")
     link_max_distance_px: float = _num(10.0, 0.0, None, source="SPEC",
                                        doc="without positions: boxes whose centres are closer "
                                            "than their half-diagonals plus this link, px")
@@ -391,7 +393,8 @@ class AnalysisConfig:
         """Build a config from nested ``{section: {key: value}}``, on top of ``base``."""
         base = base or cls()
         if not isinstance(data, Mapping):
-            raise ConfigError(f"configuration must be a table of sections, got {type(data).__name__}")
+            raise ConfigError(
+                f"configuration must be a table of sections, got {type(data).__name__}")
         sections = {}
         for name, values in data.items():
             if name not in _SECTIONS:

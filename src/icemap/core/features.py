@@ -1,4 +1,4 @@
-"""Point features of a frame: Shi-Tomasi GFTT (OpenCV) and the SURF detector (paper III.A-B, SPEC 1.1)."""
+"""Point features of a frame: Shi-Tomasi GFTT and the SURF detector (paper III.A-B, SPEC 1.1)."""
 
 from __future__ import annotations
 

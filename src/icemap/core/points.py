@@ -1,4 +1,4 @@
-"""Point-feature anomaly detection: dense k-means groups of keypoints (paper III.B, Eq. 1-2, Fig. 2)."""
+"""Point-feature anomaly detection: dense k-means groups of keypoints (paper III.B, Eq. 1-2)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Texture estimate by point cover: the share of the frame within r px of a keypoint (paper III.A, Fig. 1)."""
+"""Texture by point cover: the share of the frame within r px of a keypoint (paper III.A)."""
 
 from __future__ import annotations
 

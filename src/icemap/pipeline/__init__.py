@@ -1,1 +1,1 @@
-"""Mission analysis: chunked, resumable execution of the core over a whole video, then the tables."""
+"""Mission analysis: chunked, resumable runs of the core over a whole video, then the tables."""
