@@ -507,7 +507,10 @@ def _positions(mode: str, numbers: dict, params: NavParams, path: Path):
         coords = {"frame": "projected", "crs": params.crs, "geographic": True, "origin": None}
         target = crs
     else:
-        lat0, lon0 = float(lat[0]), float(((lon[0] + 180.0) % 360.0) - 180.0)
+        lon0 = float(lon[0])
+        if not -180.0 <= lon0 <= 180.0:  # wrap only when needed: the modulo adds float noise
+            lon0 = ((lon0 + 180.0) % 360.0) - 180.0
+        lat0 = float(lat[0])
         target = (f"+proj=aeqd +lat_0={lat0!r} +lon_0={lon0!r} +x_0=0 +y_0=0 +datum=WGS84 "
                   f"+units=m +no_defs +type=crs")
         coords = {"frame": "local", "crs": target, "geographic": True,
