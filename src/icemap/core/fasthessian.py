@@ -8,6 +8,8 @@ See ``docs/surf.md`` for the layout and where it departs from surf.cpp.
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numba
 import numpy as np
@@ -57,7 +59,9 @@ def resize_haar_pattern(pattern, size: int) -> tuple[np.ndarray, np.ndarray]:
     return boxes, (src[:, 4].astype(np.float32) / area).astype(np.float32)
 
 
+@functools.lru_cache(maxsize=256)
 def _layer_geometry(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # Cached (read-only arrays): the same few sizes come back every frame.
     # The three patterns reduced to the box edges they use. The Dxx (Dyy) lobes share their
     # rows (columns) and abut, so 4 column (row) edges and 2 row (column) edges describe them,
     # and the 4 Dxy boxes sit on a 4x4 grid of corners: 32 integral look-ups instead of 40.
@@ -70,6 +74,8 @@ def _layer_geometry(size: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     cols = np.array([dxx[0, 0], dxx[1, 0], dxx[2, 0], dxx[2, 2], dyy[0, 0], dyy[0, 2], *quad],
                     np.int64)
     weights = np.concatenate([wxx, wyy, wxy]).astype(np.float32)
+    for a in (rows, cols, weights):
+        a.flags.writeable = False
     return rows, cols, weights
 
 
