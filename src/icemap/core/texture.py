@@ -24,18 +24,17 @@ def disk_half_widths(radius: int) -> np.ndarray:
 @numba.njit(cache=True, nogil=True)
 def _stamp_disks(cover, xs, ys, half_widths):
     # Each disk is a set of row spans: far cheaper than a distance transform or a dilation.
+    # The rows are clipped before the loop and each span is a slice of a row view: no index
+    # can be negative, so numba adds no wrap-around tests and the span becomes a memset.
     h, w = cover.shape
     r = (len(half_widths) - 1) // 2
     for i in range(len(xs)):
         px, py = xs[i], ys[i]
-        for k in range(len(half_widths)):
-            y = py - r + k
-            if y < 0 or y >= h:
-                continue
+        for k in range(max(0, r - py), min(len(half_widths), h + r - py)):
+            row = cover[py - r + k]
             x0 = max(px - half_widths[k], 0)
             x1 = min(px + half_widths[k] + 1, w)
-            for x in range(x0, x1):
-                cover[y, x] = 1
+            row[x0:x1] = 1
 
 
 def cover_mask(points_xy: np.ndarray, shape: tuple[int, int], radius: int) -> np.ndarray:
