@@ -158,8 +158,8 @@ def analyze(ctx, inputs, out, manifest, nav, nav_offset, video_start, config_pat
             _build_report(folder, quiet)
         if not quiet:
             f = info["frames"]
-            click.echo(f"analysed {f['analysed']} frames ({f['skipped']} skipped) at "
-                       f"{info['timings']['frames_per_s']} frames/s; "
+            click.echo(f"analysed {f['analysed']} frames ({f['skipped']} skipped) in "
+                       f"{info['timings']['analysis_s']:.1f} s, start-up included; "
                        f"{info['anomalies']['unique']} unique anomalies; results in {folder}",
                        err=True)
 

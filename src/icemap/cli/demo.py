@@ -84,8 +84,8 @@ def demo(ctx, out, frames, size, seed, workers, verbose, quiet):
 
     if not quiet:
         f = info["frames"]
-        click.echo(f"\nanalysed {f['analysed']} frames at {info['timings']['frames_per_s']} "
-                   f"frames/s; {info['anomalies']['unique']} unique anomalies")
+        click.echo(f"\nanalysed {f['analysed']} frames in {info['timings']['analysis_s']:.1f} s "
+                   f"(start-up included); {info['anomalies']['unique']} unique anomalies")
         for line in _headline(evaluation):
             click.echo(f"  {line}")
         click.echo(f"\nopen the report:    {page}")
