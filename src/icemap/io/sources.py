@@ -421,6 +421,11 @@ class VideoSource(FrameSource):
         self._fresh = False
         self._first_index: dict[int, int] | None = None
 
+    def keyframe_indices(self) -> np.ndarray:
+        """Frame indices of the keyframes (where decoding can start), sorted."""
+        idx = self._index
+        return np.searchsorted(idx.pts, idx.keyframe_pts).astype(np.int64)
+
     def index_state(self) -> VideoIndex:
         return self._index
 

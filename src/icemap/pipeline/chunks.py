@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import pandas as pd
 
 from icemap.config import AnalysisConfig
@@ -66,19 +67,33 @@ class ChunkTask:
     fail_after_frames: int | None = None  # tests: the worker process dies mid-chunk, once
 
 
-def plan_chunks(start: int, stop: int, *, stride: int, chunk_frames: int) -> list[Chunk]:
+def plan_chunks(start: int, stop: int, *, stride: int, chunk_frames: int,
+                keyframes=None) -> list[Chunk]:
     """Cut ``[start, stop)`` into chunks of ``chunk_frames`` selected frames.
 
     Boundaries are multiples of ``chunk_frames * stride`` in source frames, so they depend on
     neither the number of workers nor where a resumed run restarts.
+
+    ``keyframes`` (sorted source frame indices where decoding can start, e.g.
+    ``VideoSource.keyframe_indices()``) moves each boundary forward to the first keyframe at
+    or after it, when there is one before the next multiple: a chunk that starts between
+    keyframes first decodes the frames since the last keyframe just to reach its start (half
+    a GOP on average, about a quarter more decoding for 120-frame chunks of a 2 s GOP). The
+    boundaries still depend on the video alone.
     """
     span = chunk_frames * stride
+    edges = list(range((start // span) * span, stop, span)) + [stop]
+    if keyframes is not None and len(keyframes):
+        kf = np.asarray(keyframes, np.int64)
+        for k in range(1, len(edges) - 1):
+            at = kf[np.searchsorted(kf, edges[k])] if edges[k] <= kf[-1] else None
+            if at is not None and at < edges[k] + span:
+                edges[k] = int(min(at, stop))
     chunks = []
-    edge = (start // span) * span
-    while edge < stop:
-        lo, hi = max(edge, start), min(edge + span, stop)
-        chunks.append(Chunk(len(chunks), lo, hi))
-        edge += span
+    for lo, hi in zip(edges[:-1], edges[1:]):
+        lo, hi = max(lo, start), min(hi, stop)
+        if lo < hi:
+            chunks.append(Chunk(len(chunks), lo, hi))
     return chunks
 
 
