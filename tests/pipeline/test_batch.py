@@ -7,32 +7,10 @@ import json
 
 import pandas as pd
 import pytest
-from click.testing import CliRunner
 
-from icemap.cli.main import cli
 from icemap.pipeline.batch import output_names
 from icemap.pipeline.run import OUTPUT_FILES
-
-TABLES = ("frames.csv", "detections.csv", "anomalies.csv", "frames_of_interest.csv")
-
-
-def run(args, env=None):
-    return CliRunner().invoke(cli, ["analyze", *map(str, args)], env=env,
-                              catch_exceptions=False)
-
-
-def assert_same_tables(a, b):
-    for name in TABLES:
-        pd.testing.assert_frame_equal(pd.read_csv(a / name), pd.read_csv(b / name), obj=name)
-
-
-def one_line_error(result, *needles):
-    assert result.exit_code == 2, result.output
-    text = result.output.strip()
-    assert "\n" not in text and "Traceback" not in text, text
-    for needle in needles:
-        assert needle in text, text
-
+from helpers import assert_same_tables, one_line_error, run
 
 @pytest.fixture(scope="module")
 def config(tmp_path_factory):

@@ -9,6 +9,7 @@ import pytest
 from click.testing import CliRunner
 
 from icemap.cli.main import cli
+from helpers import one_line_error, run, tables
 
 FAST = ["--config", None]  # filled per test with a small-chunk config
 
@@ -18,16 +19,6 @@ def small_chunks(tmp_path):
     path = tmp_path / "chunks.toml"
     path.write_text("[pipeline]\nchunk_frames = 10\n")
     return str(path)
-
-
-def run(args, env=None):
-    return CliRunner().invoke(cli, ["analyze", *map(str, args)], env=env,
-                              catch_exceptions=False)
-
-
-def tables(out):
-    return {name: pd.read_csv(out / name) for name in
-            ("frames.csv", "detections.csv", "anomalies.csv", "frames_of_interest.csv")}
 
 
 def test_video_with_nav_writes_every_table(mission, tmp_path, small_chunks):
@@ -123,14 +114,6 @@ def test_image_folder(mission, tmp_path):
     assert result.exit_code == 0, result.output
     frames = pd.read_csv(out / "frames.csv")
     assert len(frames) == 12 and frames["time_s"].iloc[3] == pytest.approx(1.5)
-
-
-def one_line_error(result, *needles):
-    assert result.exit_code == 2, result.output
-    text = result.output.strip()
-    assert "\n" not in text and "Traceback" not in text, text
-    for needle in needles:
-        assert needle in text, text
 
 
 def test_bad_inputs(mission, tmp_path):

@@ -6,30 +6,12 @@ from __future__ import annotations
 import json
 import logging
 
-import pandas as pd
 import psutil
 import pytest
-from click.testing import CliRunner
 
-from icemap.cli.main import cli
+from helpers import assert_same_tables, run
 
 pytest.importorskip("distributed")
-
-
-def run(args, env=None):
-    return CliRunner().invoke(cli, ["analyze", *map(str, args)], env=env,
-                              catch_exceptions=False)
-
-
-def tables(out):
-    return {name: pd.read_csv(out / name) for name in
-            ("frames.csv", "detections.csv", "anomalies.csv", "frames_of_interest.csv")}
-
-
-def assert_same_tables(a, b):
-    ta, tb = tables(a), tables(b)
-    for name in ta:
-        pd.testing.assert_frame_equal(ta[name], tb[name], obj=name)
 
 
 def listening_ports() -> set[int]:
