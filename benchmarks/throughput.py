@@ -1,17 +1,18 @@
 """End-to-end throughput of ``icemap analyze`` on simulated camera video; prints one table.
 
-    python benchmarks/throughput.py [--work DIR] [--long] [--workers 1 2]
+    python benchmarks/throughput.py [--work DIR] [--long] [--repeat N] [--workers 1 2]
 
 Makes its own test videos with icemap's simulator (``benchmarks/clips.py``): a 150-frame clip at
 30 frames/s for 1920x1080 (H.264, 16 Mbit/s) and 1280x720 (8 Mbit/s), whose poses are spread
-along the whole simulated mission, looped to 1 minute (and, with ``--long``, 1080p to 10
-minutes) by remuxing. Then measures, on the 1-minute videos:
+along the whole simulated mission, looped to 1 minute (and, with ``--long``, to 10 minutes) by
+remuxing. Then measures, on the 1-minute videos:
 
 - decode-only frames/s: PyAV through icemap's frame source (seek, decode, convert to BGR, one
   decoding thread per process), the frames split between 1 or 2 processes;
 - each algorithm's ms per frame, one thread, averaged over 30 frames of the clip;
 - pipeline frames/s of ``icemap analyze VIDEO --workers N --no-report -q``, from its run.json
-  (the analysis, decode included) and from the wall time of the whole command;
+  (the analysis, decode included) and from the wall time of the whole command; once more with
+  chunk boundaries not moved onto keyframes (to show what that saves);
 - the peak RSS of all the command's processes together (sampled every 0.2 s) and of the largest.
 
 The clips are kept in ``--work`` (default: a folder under the system's temporary directory).
@@ -53,10 +54,11 @@ def ensure_videos(work: Path, long: bool) -> dict[str, Path]:
             loop_clip(clip, minute, repeats=round(60 * FPS / CLIP_FRAMES))
         videos[name] = minute
     if long:
-        ten = work / "1080p-10min.mp4"
-        if not ten.exists():
-            loop_clip(work / "clip-1080p.mp4", ten, repeats=round(600 * FPS / CLIP_FRAMES))
-        videos["1080p-10min"] = ten
+        for name in SIZES:
+            ten = work / f"{name}-10min.mp4"
+            if not ten.exists():
+                loop_clip(work / f"clip-{name}.mp4", ten, repeats=round(600 * FPS / CLIP_FRAMES))
+            videos[f"{name}-10min"] = ten
     return videos
 
 
@@ -142,10 +144,25 @@ def algorithm_ms(path: Path, n_frames: int = 30) -> dict[str, float]:
 
 
 # ----------------------------------------------------------------------------- pipeline
-def pipeline(path: Path, workers: int, out: Path) -> dict[str, float]:
+# Runs the CLI with chunk boundaries not moved onto keyframes (as before issue 6), to show what
+# that saves: such a chunk first decodes the frames since the keyframe before its start.
+_ALIGNED_CHUNKS = """
+import icemap.pipeline.run as run
+plan = run.plan_chunks
+def planned(*args, **kwargs):
+    kwargs["keyframes"] = None
+    return plan(*args, **kwargs)
+run.plan_chunks = planned
+from icemap.cli.main import cli
+cli()
+"""
+
+
+def pipeline(path: Path, workers: int, out: Path, aligned: bool = False) -> dict[str, float]:
     import psutil
 
-    cmd = [sys.executable, "-c", "from icemap.cli.main import cli; cli()", "analyze", str(path),
+    code = _ALIGNED_CHUNKS if aligned else "from icemap.cli.main import cli; cli()"
+    cmd = [sys.executable, "-c", code, "analyze", str(path),
            "-o", str(out), "--workers", str(workers), "--no-report", "-q", "--overwrite"]
     t = time.perf_counter()
     proc = subprocess.Popen(cmd)
@@ -174,33 +191,53 @@ def pipeline(path: Path, workers: int, out: Path) -> dict[str, float]:
 
 
 # ----------------------------------------------------------------------------- table
+def _best(repeat: int):
+    # The fastest of ``repeat`` runs (frames/s; for a pipeline run, by its frames/s).
+    def run(measure):
+        results = [measure() for _ in range(repeat)]
+        return max(results, key=lambda r: r["fps"] if isinstance(r, dict) else r)
+
+    return run
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path,
                         default=Path(tempfile.gettempdir()) / "icemap-throughput")
     parser.add_argument("--long", action="store_true",
-                        help="also the 10-minute 1080p video (peak RSS; about 12 minutes)")
+                        help="also 10-minute videos (sustained rate, peak RSS; ~15 minutes)")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="run each decode and 1-minute pipeline measurement this many times "
+                             "and keep the fastest (the machine's other load only slows down)")
+    parser.add_argument("--only", choices=("short", "long"),
+                        help="only the 1-minute or only the 10-minute measurements")
     args = parser.parse_args()
+    best = _best(args.repeat)
     load_before = os.getloadavg()
-    videos = ensure_videos(args.work, args.long)
+    videos = ensure_videos(args.work, args.long or args.only == "long")
     cols = {}
+    w = max(args.workers)
     for name in SIZES:
         path = videos[name]
         col = {"bitrate": bitrate_of(path) / 1e6}
-        for w in args.workers:
-            col[f"decode {w}"] = decode_fps(path, w)
-        col.update(algorithm_ms(path))
-        for w in args.workers:
-            res = pipeline(path, w, args.work / f"run-{name}-w{w}")
-            col[f"pipe {w}"], col[f"wall {w}"] = res["fps"], res["fps_wall"]
-            col[f"rss {w}"], col[f"rssmax {w}"] = res["rss_sum_mib"], res["rss_max_mib"]
-        cols[name] = col
-    if args.long:
-        w = max(args.workers)
-        res = pipeline(videos["1080p-10min"], w, args.work / "run-1080p-10min")
-        cols["1080p 10 min"] = {f"pipe {w}": res["fps"], f"wall {w}": res["fps_wall"],
-                                f"rss {w}": res["rss_sum_mib"], f"rssmax {w}": res["rss_max_mib"]}
+        for n in args.workers:
+            col[f"decode {n}"] = best(lambda: decode_fps(path, n))
+        if args.only != "long":
+            col.update(algorithm_ms(path))
+            for n in args.workers:
+                res = best(lambda: pipeline(path, n, args.work / f"run-{name}-w{n}"))
+                col[f"pipe {n}"], col[f"wall {n}"] = res["fps"], res["fps_wall"]
+                col[f"rss {n}"], col[f"rssmax {n}"] = res["rss_sum_mib"], res["rss_max_mib"]
+            col[f"pipe al {w}"] = best(
+                lambda: pipeline(path, w, args.work / f"run-{name}-aligned", True))["fps"]
+            cols[name] = col
+        if args.long or args.only == "long":
+            res = pipeline(videos[f"{name}-10min"], w, args.work / f"run-{name}-10min")
+            cols[f"{name} 10 min"] = {
+                f"pipe {w}": res["fps"], f"wall {w}": res["fps_wall"],
+                f"rss {w}": res["rss_sum_mib"], f"rssmax {w}": res["rss_max_mib"],
+                f"decode {w}": col[f"decode {w}"]}
     load_after = os.getloadavg()
 
     rows = [("video bitrate, Mbit/s", "bitrate", "{:.1f}")]
@@ -215,7 +252,8 @@ def main() -> None:
         rows += [(f"pipeline fps, --workers {w}", f"pipe {w}", "{:.1f}"),
                  ("  whole command (wall time)", f"wall {w}", "{:.1f}")]
     w = max(args.workers)
-    rows += [(f"pipeline / decode-only, {w} proc.", "ratio", "{:.2f}")]
+    rows += [(f"  chunks not on keyframes, --workers {w}", f"pipe al {w}", "{:.1f}"),
+             (f"pipeline / decode-only, {w} proc.", "ratio", "{:.2f}")]
     for name, col in cols.items():
         if f"pipe {w}" in col and f"decode {w}" in col:
             col["ratio"] = col[f"pipe {w}"] / col[f"decode {w}"]

@@ -9,6 +9,8 @@ import pytest
 from click.testing import CliRunner
 
 from icemap.cli.main import cli
+from icemap.io.sources import open_source
+from icemap.pipeline.chunks import Chunk, chunk_done
 from helpers import one_line_error, run, tables
 
 FAST = ["--config", None]  # filled per test with a small-chunk config
@@ -86,6 +88,36 @@ def test_resume_after_interruption_equals_uninterrupted(mission, tmp_path, small
     assert again.exit_code == 2 and "--resume" in again.output
     resumed = run([mission["video"], "-o", part, *base, "--resume"])
     assert resumed.exit_code == 0, resumed.output
+    a, b = tables(full), tables(part)
+    for name in a:
+        pd.testing.assert_frame_equal(a[name], b[name])
+
+
+def test_chunks_start_on_keyframes(mission, tmp_path, small_chunks):
+    out = tmp_path / "out"
+    assert run([mission["video"], "-o", out, "--config", small_chunks, "--workers", 1, "-q",
+                "--no-report"]).exit_code == 0
+    with open_source(mission["video"]) as src:
+        assert list(src.keyframe_indices()) == [0, 11, 22, 33, 44]  # x264 -g 12 -bf 2
+    markers = sorted((out / ".icemap" / "chunks").glob("*.done.json"))
+    ranges = [(m["start"], m["stop"]) for m in (json.loads(p.read_text()) for p in markers)]
+    # the boundaries of 10-frame chunks (10, 20, 30, 40) move to the next keyframe
+    assert ranges == [(0, 11), (11, 22), (22, 33), (33, 44), (44, 48)]
+
+
+def test_resume_ignores_chunks_of_another_plan(mission, tmp_path, small_chunks):
+    full, part = tmp_path / "full", tmp_path / "part"
+    base = ["--config", small_chunks, "--workers", 1, "-q", "--no-report"]
+    assert run([mission["video"], "-o", full, *base]).exit_code == 0
+    assert run([mission["video"], "-o", part, *base],
+               env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "2"}).exit_code == 130
+    # as if an older icemap had cut chunk 1 elsewhere: its marker no longer counts
+    marker = part / ".icemap" / "chunks" / "chunk-000001.done.json"
+    summary = json.loads(marker.read_text())
+    marker.write_text(json.dumps({**summary, "start": 10, "stop": 20}))
+    assert not chunk_done(part / ".icemap" / "chunks", Chunk(1, 11, 22))
+    assert run([mission["video"], "-o", part, *base, "--resume"]).exit_code == 0
+    assert json.loads(marker.read_text())["start"] == 11
     a, b = tables(full), tables(part)
     for name in a:
         pd.testing.assert_frame_equal(a[name], b[name])

@@ -422,8 +422,11 @@ class VideoSource(FrameSource):
         self._first_index: dict[int, int] | None = None
 
     def keyframe_indices(self) -> np.ndarray:
-        """Frame indices of the keyframes (where decoding can start), sorted."""
+        """Frame indices of the keyframes (where decoding can start), sorted; empty for a
+        stream without timestamps, which is always read from its start."""
         idx = self._index
+        if not idx.timed:
+            return np.zeros(0, np.int64)
         return np.searchsorted(idx.pts, idx.keyframe_pts).astype(np.int64)
 
     def index_state(self) -> VideoIndex:

@@ -141,7 +141,14 @@ def chunk_paths(work_dir: str | Path, chunk: Chunk) -> dict[str, Path]:
 
 
 def chunk_done(work_dir: str | Path, chunk: Chunk) -> bool:
-    return chunk_paths(work_dir, chunk)["done"].exists()
+    """Whether this chunk's tables are complete: its marker exists and covers the same frames
+    (a marker from a run planned differently, e.g. by another icemap version, does not count)."""
+    marker = chunk_paths(work_dir, chunk)["done"]
+    try:
+        summary = json.loads(marker.read_text())
+    except (OSError, ValueError):
+        return False
+    return (summary.get("start"), summary.get("stop")) == (chunk.start, chunk.stop)
 
 
 def _atomic_parquet(df: pd.DataFrame, path: Path) -> None:

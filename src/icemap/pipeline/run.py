@@ -342,8 +342,11 @@ def plan_mission(plan: MissionPlan) -> MissionPlan:
     _prepare_out(plan.out, opts)
     _check_resume(plan.out / STATE_DIR, plan.fingerprint, opts.resume)
     work = plan.work
+    # chunk boundaries on keyframes: no chunk decodes frames before its start just to reach it
+    keyframes = getattr(plan.source, "keyframe_indices", None)
     chunks = plan_chunks(plan.start, plan.stop, stride=opts.stride,
-                         chunk_frames=plan.config.pipeline.chunk_frames)
+                         chunk_frames=plan.config.pipeline.chunk_frames,
+                         keyframes=None if keyframes is None else keyframes())
     index = plan.source.index_state()
     plan.source.close()
     todo = [c for c in chunks if not (opts.resume and chunk_done(work, c))]
