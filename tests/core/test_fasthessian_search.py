@@ -9,8 +9,10 @@ import cv2
 import numpy as np
 import pytest
 
-from icemap.core.fasthessian import (_integral, _interpolate, _layer_geometry, _outer_layer,
-                                     _phased_integral, fast_hessian, hessian_layer, layer_sizes)
+from icemap.core.fasthessian import (QUIET, _TILE_COLS, _TILE_ROWS, _block_ranges, _integral,
+                                     _interpolate, _layer_geometry, _mid_geometry,
+                                     _octave_dets, _outer_layer, _phased_integral, _quiet_tiles,
+                                     _stored_det, fast_hessian, hessian_layer, layer_sizes)
 
 
 def plain_search(gray, threshold, n_octaves, n_layers):
@@ -100,3 +102,68 @@ def test_halved_phases_equal_the_direct_split(cols):
     for step in (2, 4, 8, 16, 32):
         phased = _halved_phases(phased)
         np.testing.assert_array_equal(phased, _phased_integral(integral, step))
+
+
+def smooth_ice(seed, shape=(190, 300), noise=2):
+    """Grey levels 100..100 + noise (smooth ice) with a few blobs and a textured patch."""
+    rng = np.random.default_rng(seed)
+    gray = 100.0 + rng.integers(0, noise + 1, shape)
+    yy, xx = np.mgrid[:shape[0], :shape[1]]
+    for _ in range(6):
+        cy, cx = rng.uniform(10, shape[0] - 10), rng.uniform(10, shape[1] - 10)
+        sigma, amp = rng.uniform(1.5, 6), rng.choice([-1, 1]) * rng.uniform(20, 90)
+        gray += amp * np.exp(-((yy - cy) ** 2 + (xx - cx) ** 2) / (2 * sigma ** 2))
+    y0, x0 = rng.integers(0, shape[0] - 40), rng.integers(0, shape[1] - 60)
+    gray[y0:y0 + 40, x0:x0 + 60] = rng.integers(60, 200, (40, 60))
+    return np.clip(gray, 0, 255).astype(np.uint8)
+
+
+@pytest.mark.parametrize("threshold", [5.0, 50.0, 400.0])
+@pytest.mark.parametrize("step", [1, 2])
+def test_quiet_tiles_hold_no_response_above_the_threshold(threshold, step):
+    for seed in range(4):
+        gray = smooth_ice(seed, noise=1 if threshold == 5.0 else 2)
+        blocks = _block_ranges(gray)
+        n_quiet = 0
+        for size in layer_sizes(2, 3)[step - 1][1:-1]:
+            quiet = _quiet_tiles(*blocks, *gray.shape, step, int(size), np.float32(threshold))
+            full = hessian_layer(gray, size=int(size), step=step)
+            for a, b in zip(*np.nonzero(quiet)):
+                tile = full[a * _TILE_ROWS:(a + 1) * _TILE_ROWS,
+                            b * _TILE_COLS:(b + 1) * _TILE_COLS]
+                assert tile.max() < threshold
+            n_quiet += quiet.sum()
+            assert not quiet.all()  # the blobs and the patch are never quiet
+        assert n_quiet > 0
+
+
+@pytest.mark.parametrize("threshold", [5.0, 50.0, 400.0])
+def test_search_skipping_quiet_tiles_equals_plain_search(threshold):
+    for seed in range(4):
+        gray = smooth_ice(seed, noise=1 if threshold == 5.0 else 2)
+        assert _quiet_tiles(*_block_ranges(gray), *gray.shape, 1, 15,
+                            np.float32(threshold)).any()
+        got = fast_hessian(gray, hessian_threshold=threshold, n_octaves=2)
+        want = plain_search(gray, threshold, 2, 3)
+        assert len(got) == len(want) > 0
+        assert as_tuples(got) == [(r, s, y, x) for r, s, _, y, x in want]
+        dense = fast_hessian(gray, hessian_threshold=threshold, n_octaves=2, skip_quiet=False)
+        assert as_tuples(got) == as_tuples(dense)
+
+
+@pytest.mark.parametrize("step", [1, 2])
+def test_a_quiet_cell_is_worked_out_when_read(step):
+    gray = smooth_ice(7)
+    sizes = layer_sizes(2, 3)[step - 1]
+    phased = _phased_integral(_integral(gray), step)
+    dets = _octave_dets(phased, gray.shape, sizes[1:-1], step)
+    full = dets.copy()
+    rng = np.random.default_rng(1)
+    cells = [(int(k), int(rng.integers(0, dets.shape[1])), int(rng.integers(0, dets.shape[2])))
+             for k in rng.integers(0, 3, 50)]
+    for k, r, c in cells:
+        dets[k, r, c] = QUIET
+    geo = _mid_geometry(tuple(int(v) for v in sizes[1:-1]))
+    for k, r, c in cells:
+        got = _stored_det(dets, k, r, c, phased, *gray.shape, sizes, step, geo)
+        assert got == full[k, r, c]

@@ -28,6 +28,14 @@ DXX_PATTERN = ((0, 2, 3, 7, 1), (3, 2, 6, 7, -2), (6, 2, 9, 7, 1))
 DYY_PATTERN = ((2, 0, 7, 3, 1), (2, 3, 7, 6, -2), (2, 6, 7, 9, 1))
 DXY_PATTERN = ((1, 1, 4, 4, 1), (5, 1, 8, 4, -1), (1, 5, 4, 8, -1), (5, 5, 8, 8, 1))
 
+# Quiet tiles (see _quiet_tiles): cells of a middle layer in tiles of this many rows and columns
+# are skipped together where the grey range bounds every det(H) below the threshold; they hold
+# QUIET instead, which is below every candidate, so the search sees the same maxima.
+_TILE_ROWS, _TILE_COLS = 8, 32
+QUIET = np.float32(-np.inf)
+_NO_TILES = np.zeros((0, 0), np.uint8)
+_NO_LAYER_TILES = np.zeros((0, 0, 0), np.uint8)
+
 # Columns of the table the search kernel returns.
 _X, _Y, _SIZE, _RESPONSE, _OCTAVE, _LAYER_SIZE, _LEFT, _TOP = range(8)
 _N_COLS = 8
@@ -143,11 +151,118 @@ def _split_phases(integral, phased):
                 dst[k] = src[k * step + p]
 
 
+# Grey minimum and maximum are first taken over blocks of this many rows and columns.
+_BLOCK_ROWS, _BLOCK_COLS = 8, 4
+
+
 @numba.njit(cache=True, nogil=True)
-def _layer_det(phased, rows, cols, size, step, edge_rows, edge_cols, w, det):
+def _block_ranges(gray):
+    """Minimum and maximum grey level of every ``_BLOCK_ROWS x _BLOCK_COLS`` block."""
+    rows, cols = gray.shape
+    n_br = -(-rows // _BLOCK_ROWS)
+    n_bc = -(-cols // _BLOCK_COLS)
+    block_min = np.empty((n_br, n_bc), np.uint8)
+    block_max = np.empty((n_br, n_bc), np.uint8)
+    col_min = np.empty(cols, np.uint8)
+    col_max = np.empty(cols, np.uint8)
+    for br in range(n_br):
+        y0 = br * _BLOCK_ROWS
+        col_min[:] = gray[y0]
+        col_max[:] = gray[y0]
+        for y in range(y0 + 1, min(y0 + _BLOCK_ROWS, rows)):
+            g = gray[y]
+            for x in range(cols):  # vectorised: a select per byte
+                v = g[x]
+                col_min[x] = v if v < col_min[x] else col_min[x]
+                col_max[x] = v if v > col_max[x] else col_max[x]
+        out_min = block_min[br]
+        out_max = block_max[br]
+        out_min[:] = col_min[::_BLOCK_COLS]
+        out_max[:] = col_max[::_BLOCK_COLS]
+        for k in range(1, _BLOCK_COLS):
+            part_min = col_min[k::_BLOCK_COLS]
+            part_max = col_max[k::_BLOCK_COLS]
+            for bc in range(len(part_min)):  # the last block may be short of column k
+                v = part_min[bc]
+                out_min[bc] = v if v < out_min[bc] else out_min[bc]
+                v = part_max[bc]
+                out_max[bc] = v if v > out_max[bc] else out_max[bc]
+    return block_min, block_max
+
+
+@numba.njit(cache=True, nogil=True)
+def _quiet_tiles(block_min, block_max, rows, cols, step, size, threshold):
+    """Which tiles of ``_TILE_ROWS x _TILE_COLS`` cells of a layer (filter side ``size``,
+    sampling ``step``, image ``rows x cols``) cannot hold a det(H) above ``threshold``, as a
+    uint8 array (1 = quiet); ``block_min, block_max`` from :func:`_block_ranges`.
+
+    Every Haar response is a weighted sum of box means with weights (1, -2, 1) for Dxx and Dyy
+    and (1, -1, -1, 1) for Dxy, so with R the grey range (max - min) over the filter,
+    |Dxx|, |Dyy|, |Dxy| <= 2R and det = Dxx Dyy - 0.81 Dxy^2 <= 4 R^2. A tile is quiet when that
+    bound, taken over the blocks that hold the filters of all its cells, with room for the
+    float rounding, is below the threshold: smooth ice, most of a first-year ice frame.
+    """
+    n_cr, n_cc = rows // step, cols // step
+    n_tr = -(-n_cr // _TILE_ROWS)
+    n_tc = -(-n_cc // _TILE_COLS)
+    quiet = np.zeros((n_tr, n_tc), np.uint8)
+    if not threshold > 0:
+        return quiet
+    # The filter of cell c (along either axis) covers pixels (c - m) * step .. + size - 1.
+    m = (size // 2) // step
+    band_min = np.empty(block_min.shape[1], np.uint8)
+    band_max = np.empty(block_min.shape[1], np.uint8)
+    for a in range(n_tr):
+        y0 = max((a * _TILE_ROWS - m) * step, 0)
+        y1 = min((min((a + 1) * _TILE_ROWS, n_cr) - 1 - m) * step + size, rows)
+        if y0 >= y1:
+            continue
+        br0, br1 = y0 // _BLOCK_ROWS, (y1 - 1) // _BLOCK_ROWS
+        band_min[:] = block_min[br0]
+        band_max[:] = block_max[br0]
+        for br in range(br0 + 1, br1 + 1):
+            for bc in range(len(band_min)):
+                v = block_min[br, bc]
+                band_min[bc] = v if v < band_min[bc] else band_min[bc]
+                v = block_max[br, bc]
+                band_max[bc] = v if v > band_max[bc] else band_max[bc]
+        for b in range(n_tc):
+            x0 = max((b * _TILE_COLS - m) * step, 0)
+            x1 = min((min((b + 1) * _TILE_COLS, n_cc) - 1 - m) * step + size, cols)
+            if x0 >= x1:
+                continue
+            lo = np.int64(255)
+            hi = np.int64(0)
+            for bc in range(x0 // _BLOCK_COLS, (x1 - 1) // _BLOCK_COLS + 1):
+                lo = min(lo, np.int64(band_min[bc]))
+                hi = max(hi, np.int64(band_max[bc]))
+            # 2R plus far more than the rounding of weights, products and sums can add
+            bound = 2.0 * (hi - lo) + 0.01
+            quiet[a, b] = bound * bound * 1.001 < threshold
+    return quiet
+
+
+@numba.njit(cache=True, nogil=True)
+def _tile_run(quiet, row, start, stop, offset):
+    # The samples start .. end (< stop) of a row of cells, sample k being cell k + offset,
+    # that lie in a run of tiles all quiet or all not: returns (end, quiet).
+    if not quiet.shape[0]:
+        return stop, False
+    tile_row = row // _TILE_ROWS
+    tile_col = (start + offset) // _TILE_COLS
+    is_quiet = quiet[tile_row, tile_col] != 0
+    tile_col += 1
+    while tile_col < quiet.shape[1] and (quiet[tile_row, tile_col] != 0) == is_quiet:
+        tile_col += 1
+    return min(stop, tile_col * _TILE_COLS - offset), is_quiet
+
+
+@numba.njit(cache=True, nogil=True)
+def _layer_det(phased, rows, cols, size, step, edge_rows, edge_cols, w, quiet, det):
     # surf.cpp calcLayerDetAndTrace: the sample whose filter starts at integral row i*step,
     # column j*step is stored at det[i + margin, j + margin]; every other cell is set to 0.
-    # ``rows, cols`` is the image shape; see _layer_geometry for the edges.
+    # ``rows, cols`` is the image shape; see _layer_geometry for the edges. Cells in tiles
+    # marked in ``quiet`` (_quiet_tiles; an empty array for none) are set to QUIET instead.
     if size > rows or size > cols:
         det[:, :] = 0
         return
@@ -195,45 +310,58 @@ def _layer_det(phased, rows, cols, size, step, edge_rows, edge_cols, w, det):
         q20, q21, q22, q23 = e2 + col[6], e2 + col[7], e2 + col[8], e2 + col[9]
         q30, q31, q32, q33 = e3 + col[6], e3 + col[7], e3 + col[8], e3 + col[9]
         o = np.uint64((i + margin) * out_width + margin)
-        for jj in range(n_j):
-            j = np.uint64(jj)
-            # Column sums between the two Dxx rows at the four lobe edges; lobe k is the
-            # difference of neighbours. OpenCV multiplies each integer box sum by a float
-            # weight in float and accumulates in double: keep both precisions to match it.
-            s0 = np.int32(flat[b0 + j] - flat[a0 + j])
-            s1 = np.int32(flat[b1 + j] - flat[a1 + j])
-            s2 = np.int32(flat[b2 + j] - flat[a2 + j])
-            s3 = np.int32(flat[b3 + j] - flat[a3 + j])
-            d = np.float64(np.float32(np.int32(s1 - s0)) * w0)
-            d += np.float64(np.float32(np.int32(s2 - s1)) * w1)
-            d += np.float64(np.float32(np.int32(s3 - s2)) * w2)
-            dxx = np.float32(d)
-            t0 = np.int32(flat[y0b + j] - flat[y0a + j])
-            t1 = np.int32(flat[y1b + j] - flat[y1a + j])
-            t2 = np.int32(flat[y2b + j] - flat[y2a + j])
-            t3 = np.int32(flat[y3b + j] - flat[y3a + j])
-            d = np.float64(np.float32(np.int32(t1 - t0)) * w3)
-            d += np.float64(np.float32(np.int32(t2 - t1)) * w4)
-            d += np.float64(np.float32(np.int32(t3 - t2)) * w5)
-            dyy = np.float32(d)
-            c00 = np.int32(flat[q00 + j] + flat[q11 + j] - flat[q10 + j] - flat[q01 + j])
-            c10 = np.int32(flat[q02 + j] + flat[q13 + j] - flat[q12 + j] - flat[q03 + j])
-            c01 = np.int32(flat[q20 + j] + flat[q31 + j] - flat[q30 + j] - flat[q21 + j])
-            c11 = np.int32(flat[q22 + j] + flat[q33 + j] - flat[q32 + j] - flat[q23 + j])
-            d = np.float64(np.float32(c00) * w6)
-            d += np.float64(np.float32(c10) * w7)
-            d += np.float64(np.float32(c01) * w8)
-            d += np.float64(np.float32(c11) * w9)
-            dxy = np.float32(d)
-            out_flat[o + j] = dxx * dyy - k081 * dxy * dxy
+        seg = 0
+        while seg < n_j:
+            seg_end, is_quiet = _tile_run(quiet, i + margin, seg, n_j, margin)
+            if is_quiet:
+                for jj in range(seg, seg_end):
+                    out_flat[o + np.uint64(jj)] = QUIET
+            else:
+                for jj in range(seg, seg_end):
+                    j = np.uint64(jj)
+                    # Column sums between the two Dxx rows at the four lobe edges; lobe k is
+                    # the difference of neighbours. OpenCV multiplies each integer box sum by a
+                    # float weight in float and accumulates in double: keep both precisions.
+                    s0 = np.int32(flat[b0 + j] - flat[a0 + j])
+                    s1 = np.int32(flat[b1 + j] - flat[a1 + j])
+                    s2 = np.int32(flat[b2 + j] - flat[a2 + j])
+                    s3 = np.int32(flat[b3 + j] - flat[a3 + j])
+                    d = np.float64(np.float32(np.int32(s1 - s0)) * w0)
+                    d += np.float64(np.float32(np.int32(s2 - s1)) * w1)
+                    d += np.float64(np.float32(np.int32(s3 - s2)) * w2)
+                    dxx = np.float32(d)
+                    t0 = np.int32(flat[y0b + j] - flat[y0a + j])
+                    t1 = np.int32(flat[y1b + j] - flat[y1a + j])
+                    t2 = np.int32(flat[y2b + j] - flat[y2a + j])
+                    t3 = np.int32(flat[y3b + j] - flat[y3a + j])
+                    d = np.float64(np.float32(np.int32(t1 - t0)) * w3)
+                    d += np.float64(np.float32(np.int32(t2 - t1)) * w4)
+                    d += np.float64(np.float32(np.int32(t3 - t2)) * w5)
+                    dyy = np.float32(d)
+                    c00 = np.int32(flat[q00 + j] + flat[q11 + j]
+                                    - flat[q10 + j] - flat[q01 + j])
+                    c10 = np.int32(flat[q02 + j] + flat[q13 + j]
+                                    - flat[q12 + j] - flat[q03 + j])
+                    c01 = np.int32(flat[q20 + j] + flat[q31 + j]
+                                    - flat[q30 + j] - flat[q21 + j])
+                    c11 = np.int32(flat[q22 + j] + flat[q33 + j]
+                                    - flat[q32 + j] - flat[q23 + j])
+                    d = np.float64(np.float32(c00) * w6)
+                    d += np.float64(np.float32(c10) * w7)
+                    d += np.float64(np.float32(c01) * w8)
+                    d += np.float64(np.float32(c11) * w9)
+                    dxy = np.float32(d)
+                    out_flat[o + j] = dxx * dyy - k081 * dxy * dxy
+            seg = seg_end
 
 
-def _octave_dets(phased, shape, sizes, step) -> np.ndarray:
+def _octave_dets(phased, shape, sizes, step, quiet=_NO_LAYER_TILES) -> np.ndarray:
+    # ``quiet``: each layer's quiet tiles (_quiet_tiles), or an empty array for none
     dets = np.empty((len(sizes), shape[0] // step, shape[1] // step), np.float32)
     for layer, size in enumerate(sizes):
         edge_rows, edge_cols, weights = _layer_geometry(int(size))
         _layer_det(phased, shape[0], shape[1], int(size), step, edge_rows, edge_cols, weights,
-                   dets[layer])
+                   quiet[layer] if len(quiet) else _NO_TILES, dets[layer])
     return dets
 
 
@@ -315,9 +443,10 @@ def _interpolate(n9):
 
 
 @numba.njit(cache=True, nogil=True)
-def _candidates(here, margin, threshold):
+def _candidates(here, margin, threshold, quiet):
     # Samples of a layer above the threshold and strictly above their 8 neighbours in the
-    # layer, in row-major order, as (row, column) arrays.
+    # layer, in row-major order, as (row, column) arrays. Cells in ``quiet`` tiles (or an
+    # empty array) are below the threshold and not looked at.
     n_rows, n_cols = here.shape
     cap = 1024
     ci = np.empty(cap, np.int64)
@@ -330,15 +459,26 @@ def _candidates(here, margin, threshold):
     end = n_cols - margin
     out = flags[margin:end]
     for i in range(margin, n_rows - margin):
-        # views that start at the first sample's neighbours, indexed from 0: no negative
-        # index is possible, so numba adds no wrap-around test and the loop vectorises
-        u0, u1, u2 = here[i - 1, margin - 1:], here[i - 1, margin:], here[i - 1, margin + 1:]
-        r0, r1, r2 = here[i, margin - 1:], here[i, margin:], here[i, margin + 1:]
-        d0, d1, d2 = here[i + 1, margin - 1:], here[i + 1, margin:], here[i + 1, margin + 1:]
-        for j in range(end - margin):
-            v = r1[j]
-            out[j] = ((v > threshold) & (v > r0[j]) & (v > r2[j]) & (v > u0[j]) & (v > u1[j])
-                      & (v > u2[j]) & (v > d0[j]) & (v > d1[j]) & (v > d2[j]))
+        seg = 0
+        while seg < end - margin:
+            seg_end, is_quiet = _tile_run(quiet, i, seg, end - margin, margin)
+            if is_quiet:
+                out[seg:seg_end] = 0
+                seg = seg_end
+                continue
+            # views that start at the first sample's neighbours, indexed from 0: no negative
+            # index is possible, so numba adds no wrap-around test and the loop vectorises
+            a = margin + seg
+            u0, u1, u2 = here[i - 1, a - 1:], here[i - 1, a:], here[i - 1, a + 1:]
+            r0, r1, r2 = here[i, a - 1:], here[i, a:], here[i, a + 1:]
+            d0, d1, d2 = here[i + 1, a - 1:], here[i + 1, a:], here[i + 1, a + 1:]
+            flag = out[seg:]
+            for j in range(seg_end - seg):
+                v = r1[j]
+                flag[j] = ((v > threshold) & (v > r0[j]) & (v > r2[j]) & (v > u0[j])
+                           & (v > u1[j]) & (v > u2[j]) & (v > d0[j]) & (v > d1[j])
+                           & (v > d2[j]))
+            seg = seg_end
         if cap - n < n_cols:  # room for a whole row, so the loop below needs no test
             cap = 2 * cap + n_cols
             ci2 = np.empty(cap, np.int64)
@@ -381,7 +521,7 @@ def _outer_layer(phased, rows, cols, size, step, edge_rows, edge_cols, w, ci, cj
     n_samples = max(1, (rows // step) * (cols // step))
     if 9 * 32 * n_keep > n_samples:
         plane = np.empty((rows // step, cols // step), np.float32)
-        _layer_det(phased, rows, cols, size, step, edge_rows, edge_cols, w, plane)
+        _layer_det(phased, rows, cols, size, step, edge_rows, edge_cols, w, _NO_TILES, plane)
         for c in range(n):
             if keep[c]:
                 for di in range(3):
@@ -400,10 +540,25 @@ def _outer_layer(phased, rows, cols, size, step, edge_rows, edge_cols, w, ci, cj
 
 
 @numba.njit(cache=True, nogil=True)
-def _find_maxima(dets, phased, sizes, step, octave, rows, cols, threshold, geo, found, n_found):
+def _stored_det(dets, k, r, c, phased, rows, cols, sizes, step, mid_geo):
+    # Cell (r, c) of stored middle layer k (layer k + 1 of the octave); a QUIET cell is worked
+    # out, for the interpolation, which needs the real numbers around a keypoint.
+    val = dets[k, r, c]
+    if val != QUIET:
+        return val
+    mid_rows, mid_cols, mid_w = mid_geo
+    return _det_at(phased, rows, cols, sizes[k + 1], step, mid_rows[k], mid_cols[k] % step,
+                   mid_cols[k] // step, mid_w[k], r, c)
+
+
+@numba.njit(cache=True, nogil=True)
+def _find_maxima(dets, quiet, phased, sizes, step, octave, rows, cols, threshold, geo, mid_geo,
+                 found, n_found):
     # surf.cpp findMaximaInLayer over the middle layers of one octave. ``dets`` holds the
     # middle layers 1 .. n_mid; layers 0 and n_mid + 1 are only read around candidates (see
-    # _outer_layer; ``geo`` = edge rows, edge columns and weights of both, see _layer_geometry).
+    # _outer_layer; ``geo`` = edge rows, edge columns and weights of both, see _layer_geometry;
+    # ``mid_geo`` those of the middle layers, stacked, for their QUIET cells; ``quiet`` their
+    # quiet tiles, or an empty array).
     # ``found`` is a growing table (see _X ... _TOP); returns it and the number of rows used.
     n9 = np.empty((3, 3, 3), np.float64)
     n_mid = dets.shape[0]
@@ -414,7 +569,8 @@ def _find_maxima(dets, phased, sizes, step, octave, rows, cols, threshold, geo, 
         margin = (sizes[layer + 1] // 2) // step + 1
         ds = size - sizes[layer - 1]
         here = dets[layer - 1]
-        ci, cj = _candidates(here, margin, threshold)
+        ci, cj = _candidates(here, margin, threshold,
+                             quiet[layer - 1] if len(quiet) else _NO_TILES)
         n = len(ci)
         keep = np.ones(n, np.bool_)
         # The stored neighbour layers first: they are cheap to read.
@@ -450,6 +606,14 @@ def _find_maxima(dets, phased, sizes, step, octave, rows, cols, threshold, geo, 
                     n9[1, di, dj] = here[i + di - 1, j + dj - 1]
                     n9[2, di, dj] = above[c, di, dj] if layer == n_mid else dets[layer][
                         i + di - 1, j + dj - 1]
+            # QUIET cells next to the keypoint: the interpolation needs their real numbers
+            for s in range(3):
+                for di in range(3):
+                    for dj in range(3):
+                        if n9[s, di, dj] == QUIET:
+                            n9[s, di, dj] = _stored_det(dets, layer - 2 + s, i + di - 1,
+                                                        j + dj - 1, phased, rows, cols, sizes,
+                                                        step, mid_geo)
             ox, oy, os = _interpolate(n9)
             # OpenCV drops points whose offset leaves the neighbourhood (or is exactly 0).
             if (ox == 0.0 and oy == 0.0 and os == 0.0) or (
@@ -498,8 +662,18 @@ def hessian_layer(gray: np.ndarray, /, *, size: int, step: int = 1) -> np.ndarra
     return _octave_dets(phased, gray.shape, [int(size)], int(step))[0]
 
 
+@functools.lru_cache(maxsize=64)
+def _mid_geometry(sizes: tuple[int, ...]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    # _layer_geometry of each middle layer, stacked (for _find_maxima)
+    geo = [_layer_geometry(size) for size in sizes]
+    stacked = tuple(np.stack([g[k] for g in geo]) for k in range(3))
+    for a in stacked:
+        a.flags.writeable = False
+    return stacked
+
+
 def fast_hessian(gray, /, *, hessian_threshold: float = 400.0, n_octaves: int = 4,
-                 n_octave_layers: int = 3, mask=None) -> Keypoints:
+                 n_octave_layers: int = 3, mask=None, skip_quiet: bool = True) -> Keypoints:
     """SURF keypoints (fast-Hessian detector) of a grey image, as OpenCV's ``SURF::detect``.
 
     Parameters
@@ -516,6 +690,9 @@ def fast_hessian(gray, /, *, hessian_threshold: float = 400.0, n_octaves: int = 
     mask : (H, W) array or None
         Non-zero = valid pixel. Keypoints whose support (see Notes) holds an invalid pixel are
         dropped, so the mask outline creates no keypoints (SPEC 1.1).
+    skip_quiet : bool
+        Skip the cells whose grey range proves det(H) below the threshold (``_quiet_tiles``).
+        The keypoints are the same either way; ``False`` is for tests and benchmarks.
 
     Returns
     -------
@@ -553,17 +730,30 @@ def fast_hessian(gray, /, *, hessian_threshold: float = 400.0, n_octaves: int = 
     threshold = np.float32(hessian_threshold)
     found = np.empty((256, _N_COLS), np.float64)
     n_found = 0
+    blocks = _block_ranges(gray) if skip_quiet else None
     for octave, sizes in enumerate(layer_sizes(int(n_octaves), int(n_octave_layers))):
         step = 1 << octave
         if sizes[2] > min(rows, cols):
             # Not even the first middle layer has a neighbourhood above it, here or higher up.
             break
         phased = integral[None] if octave == 0 else _halved_phases(phased)
-        # Only the middle layers are needed everywhere; the outer two only around candidates.
-        dets = _octave_dets(phased, gray.shape, sizes[1:-1], step)
+        # Only the middle layers are needed everywhere (and not in quiet tiles); the outer two
+        # only around candidates.
+        quiet = _NO_LAYER_TILES
+        if blocks is not None:
+            # A larger filter's tile holds a smaller one's pixels: when the first middle layer
+            # has no quiet tile, no later layer or octave has one either (or hardly).
+            first = _quiet_tiles(*blocks, rows, cols, step, int(sizes[1]), threshold)
+            if first.any():
+                quiet = np.stack([first] + [_quiet_tiles(*blocks, rows, cols, step, int(size),
+                                                         threshold) for size in sizes[2:-1]])
+            else:
+                blocks = None
+        dets = _octave_dets(phased, gray.shape, sizes[1:-1], step, quiet)
         geo = _layer_geometry(int(sizes[0])) + _layer_geometry(int(sizes[-1]))
-        found, n_found = _find_maxima(dets, phased, sizes, step, octave, rows, cols, threshold,
-                                      geo, found, n_found)
+        found, n_found = _find_maxima(dets, quiet, phased, sizes, step, octave, rows, cols, threshold,
+                                      geo, _mid_geometry(tuple(int(v) for v in sizes[1:-1])),
+                                      found, n_found)
     found = found[:n_found]
     if valid is not None and n_found:
         found = found[_support_is_valid(found, valid)]
