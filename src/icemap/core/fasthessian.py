@@ -751,9 +751,9 @@ def fast_hessian(gray, /, *, hessian_threshold: float = 400.0, n_octaves: int = 
                 blocks = None
         dets = _octave_dets(phased, gray.shape, sizes[1:-1], step, quiet)
         geo = _layer_geometry(int(sizes[0])) + _layer_geometry(int(sizes[-1]))
-        found, n_found = _find_maxima(dets, quiet, phased, sizes, step, octave, rows, cols, threshold,
-                                      geo, _mid_geometry(tuple(int(v) for v in sizes[1:-1])),
-                                      found, n_found)
+        mid_geo = _mid_geometry(tuple(int(v) for v in sizes[1:-1]))
+        found, n_found = _find_maxima(dets, quiet, phased, sizes, step, octave, rows, cols,
+                                      threshold, geo, mid_geo, found, n_found)
     found = found[:n_found]
     if valid is not None and n_found:
         found = found[_support_is_valid(found, valid)]
