@@ -24,17 +24,41 @@ def test_plan_without_keyframes_is_unchanged():
 
 
 def test_boundaries_move_to_the_next_keyframe():
-    kf = [0, 33, 92, 150, 183, 242, 300]
-    chunks = plan_chunks(0, 330, stride=1, chunk_frames=120, keyframes=kf)
-    assert [(c.id, c.start, c.stop) for c in chunks] == [(0, 0, 150), (1, 150, 242),
-                                                         (2, 242, 330)]
+    kf = [0, 8, 23, 37, 45, 60, 75]
+    chunks = plan_chunks(0, 82, stride=1, chunk_frames=30, keyframes=kf)
+    assert [(c.id, c.start, c.stop) for c in chunks] == [(0, 0, 37), (1, 37, 60), (2, 60, 82)]
 
 
 def test_boundary_stays_when_no_keyframe_before_the_next_one():
-    # no keyframe in [100, 200): the boundary at 100 stays; 200 moves to 250
-    chunks = plan_chunks(0, 400, stride=1, chunk_frames=100, keyframes=[0, 250, 260])
-    assert [(c.start, c.stop) for c in chunks] == [(0, 100), (100, 250), (250, 300),
-                                                   (300, 400)]
+    # no keyframe in [25, 50): the boundary at 25 stays; 50 moves to 62
+    chunks = plan_chunks(0, 100, stride=1, chunk_frames=25, keyframes=[0, 62, 65])
+    assert [(c.start, c.stop) for c in chunks] == [(0, 25), (25, 62), (62, 75), (75, 100)]
+
+
+def test_the_last_two_spans_are_cut_four_times_finer():
+    chunks = plan_chunks(0, 1000, stride=1, chunk_frames=120)
+    assert [(c.start, c.stop) for c in chunks] == (
+        [(k, k + 120) for k in range(0, 840, 120)]
+        + [(840, 870), (870, 900), (900, 930), (930, 960), (960, 990), (990, 1000)])
+    # with a stride, in selected frames: 40 a chunk, 10 at the end
+    chunks = plan_chunks(0, 800, stride=2, chunk_frames=40)
+    assert [(c.start, c.stop) for c in chunks][-9:] == [
+        (560, 640)] + [(k, k + 20) for k in range(640, 800, 20)]
+    # a run of at most two spans, or with fine chunks under 10 frames, is not cut finer
+    assert len(plan_chunks(0, 240, stride=1, chunk_frames=120)) == 2
+    assert len(plan_chunks(0, 1000, stride=1, chunk_frames=36)) == 28
+
+
+def test_fine_tail_boundaries_move_onto_keyframes():
+    kf = list(range(0, 1000, 60))  # a 2 s GOP at 30 frames/s
+    chunks = plan_chunks(0, 1000, stride=1, chunk_frames=120, keyframes=kf)
+    # 870 and 930 have no keyframe before the next boundary; 900 and 960 are keyframes
+    assert [(c.start, c.stop) for c in chunks][-6:] == [
+        (840, 870), (870, 900), (900, 930), (930, 960), (960, 990), (990, 1000)]
+    kf = [0, 845, 880, 899, 931, 995]
+    chunks = plan_chunks(0, 1000, stride=1, chunk_frames=120, keyframes=kf)
+    assert [(c.start, c.stop) for c in chunks][-6:] == [
+        (845, 880), (880, 900), (900, 931), (931, 960), (960, 995), (995, 1000)]
 
 
 def test_aligned_chunks_cover_every_frame_once():

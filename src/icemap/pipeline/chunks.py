@@ -67,28 +67,39 @@ class ChunkTask:
     fail_after_frames: int | None = None  # tests: the worker process dies mid-chunk, once
 
 
+# The end of a run is cut this much finer, into chunks of at least this many frames.
+_TAIL_SPLIT, _MIN_TAIL_FRAMES = 4, 10
+
+
 def plan_chunks(start: int, stop: int, *, stride: int, chunk_frames: int,
                 keyframes=None) -> list[Chunk]:
     """Cut ``[start, stop)`` into chunks of ``chunk_frames`` selected frames.
 
     Boundaries are multiples of ``chunk_frames * stride`` in source frames, so they depend on
-    neither the number of workers nor where a resumed run restarts.
+    neither the number of workers nor where a resumed run restarts. The last two such spans
+    are cut four times finer (when that leaves at least 10 frames a chunk): the workers then
+    run out of work at about the same time, instead of one of them finishing a whole chunk
+    alone while the others wait.
 
     ``keyframes`` (sorted source frame indices where decoding can start, e.g.
     ``VideoSource.keyframe_indices()``) moves each boundary forward to the first keyframe at
-    or after it, when there is one before the next multiple: a chunk that starts between
+    or after it, when there is one before the next boundary: a chunk that starts between
     keyframes first decodes the frames since the last keyframe just to reach its start (half
     a GOP on average, about a quarter more decoding for 120-frame chunks of a 2 s GOP). The
     boundaries still depend on the video alone.
     """
     span = chunk_frames * stride
     edges = list(range((start // span) * span, stop, span)) + [stop]
+    fine = chunk_frames // _TAIL_SPLIT
+    if len(edges) > 3 and fine >= _MIN_TAIL_FRAMES:
+        edges = edges[:-3] + list(range(edges[-3], stop, fine * stride)) + [stop]
     if keyframes is not None and len(keyframes):
         kf = np.asarray(keyframes, np.int64)
+        nominal = list(edges)
         for k in range(1, len(edges) - 1):
-            at = kf[np.searchsorted(kf, edges[k])] if edges[k] <= kf[-1] else None
-            if at is not None and at < edges[k] + span:
-                edges[k] = int(min(at, stop))
+            at = kf[np.searchsorted(kf, nominal[k])] if nominal[k] <= kf[-1] else None
+            if at is not None and at < nominal[k + 1]:
+                edges[k] = int(at)
     chunks = []
     for lo, hi in zip(edges[:-1], edges[1:]):
         lo, hi = max(lo, start), min(hi, stop)

@@ -11,10 +11,8 @@ import logging
 import multiprocessing
 import os
 import queue as queue_module
-import signal
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from multiprocessing.managers import SyncManager
 from typing import Any
 
 from icemap.pipeline.chunks import ChunkTask, init_worker, run_chunk, tune_allocator
@@ -61,9 +59,8 @@ def run_local(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames, 
     saved = {k: os.environ.get(k) for k in _THREAD_VARS}
     os.environ.update({k: "1" for k in _THREAD_VARS})
     ctx = multiprocessing.get_context("spawn")
-    manager = SyncManager(ctx=ctx)
-    manager.start(_ignore_sigint)
-    ticks = manager.Queue()
+    # handed to each worker when it starts (a plain queue cannot travel with a task)
+    ticks = ctx.Queue()
     pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
                                initargs=(ticks,))
     try:
@@ -90,19 +87,15 @@ def run_local(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames, 
             proc.terminate()
         raise
     else:
-        pool.shutdown(wait=True)
+        # Every chunk is on disk: the workers can exit while the caller merges them.
+        pool.shutdown(wait=False)
     finally:
-        manager.shutdown()
+        ticks.close()
         for k, v in saved.items():
             if v is None:
                 os.environ.pop(k, None)
             else:
                 os.environ[k] = v
-
-
-def _ignore_sigint() -> None:
-    # The progress queue's server process must outlive a Ctrl-C until the parent closes it.
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _drain(ticks, on_frames: OnFrames) -> None:
