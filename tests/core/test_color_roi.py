@@ -19,6 +19,15 @@ from icemap.core.results import Detection
 KERNEL = np.ones((3, 3), np.uint8)
 
 
+def direct_mean_hue(hues):
+    """The circular mean hue computed pixel by pixel (no look-up table)."""
+    if hues.size == 0:
+        return float("nan")
+    angle = hues.astype(np.float64) * (2 * np.pi / 180.0)
+    mean = np.arctan2(np.sin(angle).mean(), np.cos(angle).mean())
+    return float(np.round((mean * 180.0 / (2 * np.pi)) % 180.0, 3))
+
+
 def whole_frame(planes, method, params):
     """The closing, labelling and detections computed on the whole frame."""
     raw = hue_peak_mask(planes, params) if method == "hue-peaks" else planes.nonice
@@ -42,7 +51,7 @@ def whole_frame(planes, method, params):
         found.append(Detection(
             method=method, x0=x, y0=y, x1=x + w, y1=y + h, cx=float(centroids[i, 0]),
             cy=float(centroids[i, 1]), area_px=area, score=float(own.sum() / area),
-            extra={"mean_hue": _circular_mean_hue(planes.hue[box][own].astype(np.float64))}))
+            extra={"mean_hue": direct_mean_hue(planes.hue[box][own])}))
     found.sort(key=lambda det: (det.y0, det.x0))
     return tuple(found)
 
@@ -105,3 +114,11 @@ def test_planes_equal_the_opencv_formulation(seed):
         assert planes.nonice_box == (x, y, x + w, y + h)
     hist = cv2.calcHist([hue], [0], counted, [180], [0, 180]).ravel().astype(float) / planes.area
     np.testing.assert_array_equal(hue_histogram(planes), hist)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.integers(0, 179), min_size=1, max_size=3000), st.integers(0, 179))
+def test_mean_hue_by_table_equals_pixel_by_pixel(hues, shift):
+    hues = (np.array(hues, np.uint8) + shift) % 180
+    assert _circular_mean_hue(hues) == direct_mean_hue(hues)
+    assert _circular_mean_hue(np.repeat(hues, 7)) == direct_mean_hue(np.repeat(hues, 7))

@@ -232,7 +232,7 @@ def _hue_anomalies(planes: HuePlanes, method: str, params: HueAnomalyParams
             continue
         box = (slice(y, y + h), slice(x, x + w))
         own = (labels[box] == i) & (raw[box] != 0)
-        hues = hue[box][own].astype(np.float64)
+        hues = hue[box][own]
         # OpenCV's centroid is the pixel coordinates' integer sum / area: recover the sum in
         # the box, shift it to frame coordinates and divide again, for the same double.
         sum_x = np.rint(centroids[i, 0] * area) + x0 * area
@@ -245,10 +245,16 @@ def _hue_anomalies(planes: HuePlanes, method: str, params: HueAnomalyParams
     return tuple(found)
 
 
+# Sine and cosine of each OpenCV hue's angle, looked up instead of computed per pixel.
+_HUE_ANGLE = np.arange(180) * (2 * np.pi / 180.0)
+_HUE_SIN, _HUE_COS = np.sin(_HUE_ANGLE), np.cos(_HUE_ANGLE)
+
+
 def _circular_mean_hue(hues: np.ndarray) -> float:
-    """Mean of OpenCV hues on their 180-step circle (so 175 and 5 average to 0, not 90)."""
+    """Mean of OpenCV hues (integers 0..179) on their 180-step circle (so 175 and 5 average to
+    0, not 90)."""
     if hues.size == 0:
         return float("nan")
-    angle = hues * (2 * np.pi / 180.0)
-    mean = np.arctan2(np.sin(angle).mean(), np.cos(angle).mean())
+    hues = np.asarray(hues).astype(np.intp, copy=False)
+    mean = np.arctan2(_HUE_SIN[hues].mean(), _HUE_COS[hues].mean())
     return float(np.round((mean * 180.0 / (2 * np.pi)) % 180.0, 3))
