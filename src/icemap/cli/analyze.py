@@ -130,9 +130,7 @@ def analyze(ctx, inputs, out, manifest, nav, nav_offset, video_start, config_pat
       icemap analyze --manifest dives.csv --engine dask --scheduler tcp://head:8786 -o out
     """
     setup_logging(ctx, verbose, quiet)
-    from icemap.config import load_config
     from icemap.errors import InputError
-    from icemap.pipeline.run import AnalyzeOptions, Interrupted, analyze_mission
 
     if manifest is not None and inputs:
         raise InputError("give the inputs either as INPUT arguments or in --manifest, not both")
@@ -142,43 +140,60 @@ def analyze(ctx, inputs, out, manifest, nav, nav_offset, video_start, config_pat
         raise InputError(f"--workers must be >= 1, got {workers}")
     if scheduler is not None and engine != "dask":
         raise InputError("--scheduler is the address of a Dask cluster: add --engine dask")
-    config = load_config(config_path).with_values(camera__model=camera, camera__hfov_deg=hfov,
-                                                  camera__vfov_deg=vfov)
-    command = "icemap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
-    options = AnalyzeOptions(
-        nav=nav, nav_offset_s=nav_offset, video_start=_parse_time(video_start), mask=mask,
-        stride=stride, start_s=start_s, end_s=end_s, fps=fps, times=times, workers=workers,
-        engine=engine, scheduler=scheduler, resume=resume, overwrite=overwrite,
-        command=command,
-        abort_after_chunks=_int_env("ICEMAP_TEST_ABORT_AFTER_CHUNKS"),
-        fail_first_chunk_once=bool(_int_env("ICEMAP_TEST_KILL_WORKER_ONCE")))
+    with _early_pool(engine, workers) as pool:
+        from icemap.config import load_config
+        from icemap.pipeline.run import AnalyzeOptions, Interrupted, analyze_mission
 
-    def finished(folder: Path, info: dict) -> None:
-        if report:
-            _build_report(folder, quiet)
-        if not quiet:
-            f = info["frames"]
-            click.echo(f"analysed {f['analysed']} frames ({f['skipped']} skipped) in "
-                       f"{info['timings']['analysis_s']:.1f} s, start-up included; "
-                       f"{info['anomalies']['unique']} unique anomalies; results in {folder}",
-                       err=True)
+        config = load_config(config_path).with_values(
+            camera__model=camera, camera__hfov_deg=hfov, camera__vfov_deg=vfov)
+        command = "icemap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
+        options = AnalyzeOptions(
+            nav=nav, nav_offset_s=nav_offset, video_start=_parse_time(video_start), mask=mask,
+            stride=stride, start_s=start_s, end_s=end_s, fps=fps, times=times, workers=workers,
+            engine=engine, scheduler=scheduler, resume=resume, overwrite=overwrite,
+            command=command,
+            abort_after_chunks=_int_env("ICEMAP_TEST_ABORT_AFTER_CHUNKS"),
+            fail_first_chunk_once=bool(_int_env("ICEMAP_TEST_KILL_WORKER_ONCE")))
 
-    try:
-        if manifest is None and len(inputs) == 1:
-            finished(out, analyze_mission(inputs[0], out, config=config, options=options,
-                                          progress=BarProgress(quiet)))
-        else:
-            from icemap.pipeline.batch import BatchInput, analyze_batch, read_manifest
+        def finished(folder: Path, info: dict) -> None:
+            if report:
+                _build_report(folder, quiet)
+            if not quiet:
+                f = info["frames"]
+                click.echo(f"analysed {f['analysed']} frames ({f['skipped']} skipped) in "
+                           f"{info['timings']['analysis_s']:.1f} s, start-up included; "
+                           f"{info['anomalies']['unique']} unique anomalies; "
+                           f"results in {folder}", err=True)
 
-            items = (read_manifest(manifest) if manifest is not None
-                     else [BatchInput(source=p) for p in inputs])
-            analyze_batch(items, out, config=config, options=options,
-                          progress=BarProgress(quiet), on_finished=finished)
-    except Interrupted as stop:
-        resume_cmd = _resume_command(sys.argv[1:] if sys.argv else [], inputs, manifest, out)
-        click.echo(f"icemap: interrupted, {stop.done} of {stop.total} chunks are saved in "
-                   f"{out}. Resume with:\n  {resume_cmd}", err=True)
-        sys.exit(130)
+        try:
+            if manifest is None and len(inputs) == 1:
+                finished(out, analyze_mission(inputs[0], out, config=config, options=options,
+                                              progress=BarProgress(quiet), pool=pool))
+            else:
+                from icemap.pipeline.batch import BatchInput, analyze_batch, read_manifest
+
+                items = (read_manifest(manifest) if manifest is not None
+                         else [BatchInput(source=p) for p in inputs])
+                analyze_batch(items, out, config=config, options=options,
+                              progress=BarProgress(quiet), on_finished=finished, pool=pool)
+        except Interrupted as stop:
+            resume_cmd = _resume_command(sys.argv[1:] if sys.argv else [], inputs, manifest,
+                                         out)
+            click.echo(f"icemap: interrupted, {stop.done} of {stop.total} chunks are saved in "
+                       f"{out}. Resume with:\n  {resume_cmd}", err=True)
+            sys.exit(130)
+
+
+def _early_pool(engine: str, workers: int):
+    """The local engine's worker processes, started before anything else so that they set up
+    while the inputs are read (a no-op context for other engines or one worker)."""
+    from contextlib import nullcontext
+
+    if engine != "local" or workers < 2:
+        return nullcontext()
+    from icemap.pipeline.engines import LocalPool
+
+    return LocalPool(workers)
 
 
 def _int_env(name: str) -> int | None:

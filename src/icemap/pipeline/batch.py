@@ -131,14 +131,15 @@ def analyze_batch(inputs: Sequence[BatchInput], out: str | Path, *,
                   config: AnalysisConfig = AnalysisConfig(),
                   options: AnalyzeOptions | None = None,
                   progress: Progress | None = None,
-                  on_finished: Callable[[Path, dict[str, Any]], None] | None = None
-                  ) -> list[dict[str, Any]]:
+                  on_finished: Callable[[Path, dict[str, Any]], None] | None = None,
+                  pool=None) -> list[dict[str, Any]]:
     """Analyse every input into ``out/<name>`` (see :func:`output_names`), sharing the engine.
 
     ``options`` apply to every input (``resume``/``overwrite`` per sub-folder); an input's own
     ``nav``, ``mask`` and ``nav_offset_s`` replace them. ``on_finished(folder, run_info)`` is
-    called as each input's outputs are written. Returns the ``run.json`` contents in input order;
-    raises :class:`~icemap.pipeline.run.Interrupted` when stopped early.
+    called as each input's outputs are written; ``pool`` is a local pool started earlier (see
+    :func:`~icemap.pipeline.run.analyze_mission`). Returns the ``run.json`` contents in input
+    order; raises :class:`~icemap.pipeline.run.Interrupted` when stopped early.
     """
     opts = options or AnalyzeOptions()
     out = Path(out)
@@ -151,7 +152,7 @@ def analyze_batch(inputs: Sequence[BatchInput], out: str | Path, *,
              for item, name in zip(inputs, output_names([i.source for i in inputs]))]
     for plan in plans:
         plan_mission(plan)
-    run_missions(plans, opts, progress or Progress())
+    run_missions(plans, opts, progress or Progress(), pool=pool)
     # One engine ran every input: each is charged a share of the time by its number of frames,
     # so frames_per_s in every run.json is the batch's throughput.
     elapsed = time.perf_counter() - t0

@@ -17,12 +17,14 @@ import signal
 import sys
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 
 from icemap.config import AnalysisConfig
+
+if TYPE_CHECKING:
+    import pandas as pd
 
 logger = logging.getLogger(__name__)
 
@@ -108,8 +110,9 @@ def plan_chunks(start: int, stop: int, *, stride: int, chunk_frames: int,
     return chunks
 
 
-def init_worker(queue=None) -> None:
-    """Process set-up: one thread per library, allocator settings, progress reporting."""
+def init_worker(queue=None, warm: bool = True) -> None:
+    """Process set-up: one thread per library, allocator settings, progress reporting; with
+    ``warm``, everything a chunk needs is loaded now (see :func:`warm_up`)."""
     global _progress_queue
     _progress_queue = queue
     # Ctrl-C reaches the whole process group: the parent stops the run, workers just end.
@@ -118,6 +121,26 @@ def init_worker(queue=None) -> None:
 
     cv2.setNumThreads(1)
     tune_allocator()
+    if warm:
+        warm_up()
+
+
+def warm_up() -> None:
+    """Import what a chunk needs and load the numba kernels from their cache (about 1 s in
+    all), by analysing a small synthetic frame: a worker started early does this while the
+    parent still reads its inputs, instead of on its first chunk."""
+    import pandas  # noqa: F401
+    import pyarrow.parquet  # noqa: F401
+
+    import icemap.io.sources  # noqa: F401
+    from icemap.core.frame import analyze_frame
+
+    rng = np.random.default_rng(0)
+    frame = np.empty((240, 320, 3), np.uint8)
+    frame[:] = (200, 110, 30)
+    frame[:120, :160] = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)  # texture
+    frame[150:190, 200:240] = (20, 210, 230)  # a yellow patch
+    analyze_frame(frame)
 
 
 def tune_allocator() -> None:
@@ -199,6 +222,8 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
         skipped = [(int(i), str(why)) for i, why in src.skipped]
     if _progress_queue is not None and done_since_tick:
         _progress_queue.put(done_since_tick)
+    import pandas as pd
+
     paths = chunk_paths(task.work_dir, chunk)
     frame_df = pd.DataFrame(frames)
     frame_df = frame_df.reindex(columns=list(dict.fromkeys(FRAME_COLUMNS + list(frame_df))))
@@ -223,6 +248,8 @@ def _die_once(work_dir: str | Path) -> None:
 
 
 def load_chunk(work_dir: str | Path, chunk: Chunk) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
+    import pandas as pd
+
     paths = chunk_paths(work_dir, chunk)
     summary = json.loads(paths["done"].read_text())
     return (pd.read_parquet(paths["frames"]), pd.read_parquet(paths["detections"]), summary)

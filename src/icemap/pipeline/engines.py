@@ -51,51 +51,84 @@ class _CallbackQueue:
         self.callback(n)
 
 
+class LocalPool:
+    """``workers`` spawned processes with one OpenCV/numba/BLAS thread each, started now.
+
+    Each worker imports and loads what a chunk needs as it starts (``init_worker``, about 1 s),
+    so a pool started before the caller reads its inputs is ready when the first chunk comes.
+    ``close`` is idempotent; :func:`run_local` closes the pool it was given when it is done.
+    """
+
+    def __init__(self, workers: int):
+        self.workers = workers
+        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+        os.environ.update({k: "1" for k in _THREAD_VARS})  # inherited by the processes
+        try:
+            ctx = multiprocessing.get_context("spawn")
+            # handed to each worker when it starts (a plain queue cannot travel with a task)
+            self.ticks = ctx.Queue()
+            self.executor = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
+                                                initializer=init_worker, initargs=(self.ticks,))
+            for _ in range(workers):  # each submit starts one more process
+                self.executor.submit(os.getpid)
+        finally:
+            for k, v in saved.items():
+                if v is None:
+                    os.environ.pop(k, None)
+                else:
+                    os.environ[k] = v
+        self.closed = False
+
+    def close(self, *, kill: bool = False) -> None:
+        """Let the workers exit (they finish nothing more), or with ``kill`` end them now."""
+        if self.closed:
+            return
+        self.closed = True
+        procs = list((getattr(self.executor, "_processes", None) or {}).values())
+        self.executor.shutdown(wait=False, cancel_futures=True)
+        if kill:
+            for proc in procs:
+                proc.terminate()
+        self.ticks.close()
+
+    def __enter__(self) -> LocalPool:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        self.close(kill=exc_type is not None)
+
+
 def run_local(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames, *,
-              workers: int) -> None:
-    """A pool of ``workers`` spawned processes, each with one OpenCV/numba/BLAS thread."""
-    if workers <= 1 or len(tasks) <= 1:
-        return run_serial(tasks, on_done, on_frames)
-    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-    os.environ.update({k: "1" for k in _THREAD_VARS})
-    ctx = multiprocessing.get_context("spawn")
-    # handed to each worker when it starts (a plain queue cannot travel with a task)
-    ticks = ctx.Queue()
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=init_worker,
-                               initargs=(ticks,))
+              workers: int, pool: LocalPool | None = None) -> None:
+    """Run the tasks on ``pool`` (a :class:`LocalPool`, closed afterwards), or on a new pool of
+    ``workers`` processes; in this process when there is one worker or one task and no pool."""
+    if pool is None:
+        if workers <= 1 or len(tasks) <= 1:
+            return run_serial(tasks, on_done, on_frames)
+        pool = LocalPool(workers)
+    executor = pool.executor
     try:
         # Keep only a few chunks in flight so memory stays bounded on very long videos.
         pending = iter(tasks)
         running = set()
         for task in pending:
-            running.add(pool.submit(run_chunk, task))
-            if len(running) >= 2 * workers:
+            running.add(executor.submit(run_chunk, task))
+            if len(running) >= 2 * pool.workers:
                 break
         while running:
             done, running = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
-            _drain(ticks, on_frames)
+            _drain(pool.ticks, on_frames)
             for future in done:
                 on_done(future.result())
                 task = next(pending, None)
                 if task is not None:
-                    running.add(pool.submit(run_chunk, task))
-        _drain(ticks, on_frames)
+                    running.add(executor.submit(run_chunk, task))
+        _drain(pool.ticks, on_frames)
     except BaseException:
-        procs = list((getattr(pool, "_processes", None) or {}).values())
-        pool.shutdown(wait=False, cancel_futures=True)
-        for proc in procs:
-            proc.terminate()
+        pool.close(kill=True)
         raise
-    else:
-        # Every chunk is on disk: the workers can exit while the caller merges them.
-        pool.shutdown(wait=False)
-    finally:
-        ticks.close()
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    # Every chunk is on disk: the workers can exit while the caller merges them.
+    pool.close()
 
 
 def _drain(ticks, on_frames: OnFrames) -> None:

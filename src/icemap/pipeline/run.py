@@ -141,7 +141,8 @@ def _file_digest(path: Path) -> str:
 
 
 # --------------------------------------------------------------------------- execution
-def _run_engine(tasks: list[ChunkTask], opts: AnalyzeOptions, on_done, on_frames) -> None:
+def _run_engine(tasks: list[ChunkTask], opts: AnalyzeOptions, on_done, on_frames,
+                pool=None) -> None:
     from icemap.pipeline import engines
 
     if opts.engine == "dask":
@@ -152,7 +153,7 @@ def _run_engine(tasks: list[ChunkTask], opts: AnalyzeOptions, on_done, on_frames
     if opts.engine != "local":
         raise InputError(f"--engine {opts.engine!r} is unknown: use one of "
                          f"{', '.join(engines.ENGINES)}")
-    return engines.run_local(tasks, on_done, on_frames, workers=opts.workers)
+    return engines.run_local(tasks, on_done, on_frames, workers=opts.workers, pool=pool)
 
 
 def _merge(work: Path, chunks: list[Chunk]) -> tuple[pd.DataFrame, pd.DataFrame, list]:
@@ -249,16 +250,17 @@ def _detection_columns(det: pd.DataFrame) -> list[str]:
 def analyze_mission(source_path: str | Path, out: str | Path, *,
                     config: AnalysisConfig = AnalysisConfig(),
                     options: AnalyzeOptions | None = None,
-                    progress: Progress | None = None) -> dict[str, Any]:
+                    progress: Progress | None = None, pool=None) -> dict[str, Any]:
     """Analyse a video, image folder or image; write the tables of docs/outputs.md into ``out``.
 
     Returns the ``run.json`` content. Raises :class:`Interrupted` when stopped early (the
-    finished chunks stay on disk for ``resume=True``).
+    finished chunks stay on disk for ``resume=True``). ``pool``: an
+    :class:`~icemap.pipeline.engines.LocalPool` started earlier, for the local engine.
     """
     opts = options or AnalyzeOptions()
     t0 = time.perf_counter()
     plan = plan_mission(open_mission(source_path, out, config=config, options=opts))
-    run_missions([plan], opts, progress or Progress())
+    run_missions([plan], opts, progress or Progress(), pool=pool)
     return finish_mission(plan, t0=t0, t_analysis=time.perf_counter() - t0)
 
 
@@ -364,10 +366,12 @@ def plan_mission(plan: MissionPlan) -> MissionPlan:
     return plan
 
 
-def run_missions(plans: list[MissionPlan], opts: AnalyzeOptions, progress: Progress) -> None:
+def run_missions(plans: list[MissionPlan], opts: AnalyzeOptions, progress: Progress,
+                 pool=None) -> None:
     """Run the tasks of every plan through one engine call (one pool or cluster for a batch).
 
-    ``opts`` gives the engine settings and the tests' abort setting.
+    ``opts`` gives the engine settings and the tests' abort setting; ``pool`` a local pool
+    started earlier (see :func:`analyze_mission`).
     """
     tasks = [task for plan in plans for task in plan.tasks]
     total = sum(len(plan.chunks) for plan in plans)
@@ -384,7 +388,7 @@ def run_missions(plans: list[MissionPlan], opts: AnalyzeOptions, progress: Progr
     progress.start(sum(plan.selected for plan in plans),
                    sum(plan.done_frames for plan in plans))
     try:
-        _run_engine(tasks, opts, on_done, progress.advance)
+        _run_engine(tasks, opts, on_done, progress.advance, pool=pool)
     except KeyboardInterrupt:
         raise Interrupted(sum(chunk_done(plan.work, c) for plan in plans for c in plan.chunks),
                           total) from None
