@@ -1,1 +1,2 @@
-"""The ``icemap`` command line: one module per subcommand, each parses, calls the library, reports."""
+"""The ``icemap`` command line: one module per subcommand; each parses, calls the library and
+reports."""
