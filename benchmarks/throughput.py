@@ -205,7 +205,8 @@ def main() -> None:
     parser.add_argument("--work", type=Path,
                         default=Path(tempfile.gettempdir()) / "icemap-throughput")
     parser.add_argument("--long", action="store_true",
-                        help="also 10-minute videos (sustained rate, peak RSS; about 15 minutes more)")
+                        help="also 10-minute videos (sustained rate, peak RSS; about 15 "
+                             "minutes more)")
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     parser.add_argument("--repeat", type=int, default=1,
                         help="run each decode and 1-minute pipeline measurement this many times "
