@@ -11,7 +11,7 @@ from click.testing import CliRunner
 from icemap.cli.main import cli
 from icemap.io.sources import open_source
 from icemap.pipeline.chunks import Chunk, chunk_done
-from helpers import one_line_error, run, tables
+from helpers import assert_same_tables, one_line_error, run, tables
 
 FAST = ["--config", None]  # filled per test with a small-chunk config
 
@@ -70,9 +70,7 @@ def test_workers_and_chunking_give_identical_tables(mission, tmp_path, small_chu
                 "--no-report"]).exit_code == 0
     assert run([mission["video"], "-o", two, "--config", small_chunks, "--workers", 2, "-q",
                 "--no-report"]).exit_code == 0
-    a, b = tables(one), tables(two)
-    for name in a:
-        pd.testing.assert_frame_equal(a[name], b[name])
+    assert_same_tables(one, two)
 
 
 def test_resume_after_interruption_equals_uninterrupted(mission, tmp_path, small_chunks):
@@ -88,9 +86,7 @@ def test_resume_after_interruption_equals_uninterrupted(mission, tmp_path, small
     assert again.exit_code == 2 and "--resume" in again.output
     resumed = run([mission["video"], "-o", part, *base, "--resume"])
     assert resumed.exit_code == 0, resumed.output
-    a, b = tables(full), tables(part)
-    for name in a:
-        pd.testing.assert_frame_equal(a[name], b[name])
+    assert_same_tables(full, part)
 
 
 def test_chunks_start_on_keyframes(mission, tmp_path, small_chunks):
@@ -118,9 +114,7 @@ def test_resume_ignores_chunks_of_another_plan(mission, tmp_path, small_chunks):
     assert not chunk_done(part / ".icemap" / "chunks", Chunk(1, 11, 22))
     assert run([mission["video"], "-o", part, *base, "--resume"]).exit_code == 0
     assert json.loads(marker.read_text())["start"] == 11
-    a, b = tables(full), tables(part)
-    for name in a:
-        pd.testing.assert_frame_equal(a[name], b[name])
+    assert_same_tables(full, part)
 
 
 def test_resume_with_other_settings_is_refused(mission, tmp_path, small_chunks):
