@@ -9,6 +9,7 @@ import pytest
 from conftest import decode_pattern, pattern, write_video
 
 from icemap.errors import InputError, VideoError
+from icemap.io.images import read_image
 from icemap.io.sources import open_source, sha256_file
 
 N = 40
@@ -319,3 +320,36 @@ def test_grey_and_16_bit_images_become_8_bit_bgr(tmp_path):
     frames = [f for _, _, f in open_source(folder, fps=1).read_range()]
     assert [(f.dtype, f.shape) for f in frames] == [(np.uint8, (3, 4, 3))] * 2
     assert frames[0].min() == 255 and frames[1].max() == 77
+
+
+def test_16_bit_images_round_to_the_nearest_8_bit_value_in_both_readers(tmp_path):
+    # one rule for analyze (folders, one image) and analyze-frame: round(v * 255 / 65535)
+    folder = tmp_path / "imgs"
+    folder.mkdir()
+    v = np.arange(0, 65536, 257 // 2, dtype=np.uint16)[:512].reshape(16, 32)
+    v[0, :4] = [0, 128, 129, 65535]  # 128 -> 0 and 129 -> 1 (the half-way point is 128.5)
+    colour = np.dstack([v, 65535 - v, v // 2])  # B, G, R
+    cv2.imwrite(str(folder / "grey.png"), v)
+    cv2.imwrite(str(folder / "colour.png"), colour)
+    expected = [np.rint(c.astype(np.float64) * 255 / 65535).astype(np.uint8)
+                for c in (np.dstack([v] * 3), colour)]
+    assert list(expected[0][0, :4, 0]) == [0, 0, 1, 255]
+    from_folder = [f for _, _, f in open_source(folder, fps=1).read_range()]
+    alone = [open_source(folder / name).read_range().__next__()[2]
+             for name in ("colour.png", "grey.png")]
+    assert len(from_folder) == 2
+    for got in (from_folder, alone):
+        np.testing.assert_array_equal(got[0], expected[1])  # natural order: colour, grey
+        np.testing.assert_array_equal(got[1], expected[0])
+    np.testing.assert_array_equal(read_image(folder / "colour.png"), expected[1])
+    # an 8-bit image saved as 16 bits comes back exactly
+    eight = np.arange(256, dtype=np.uint8).reshape(16, 16)
+    cv2.imwrite(str(tmp_path / "x257.png"), eight.astype(np.uint16) * 257)
+    np.testing.assert_array_equal(read_image(tmp_path / "x257.png")[..., 0], eight)
+
+
+def test_image_suffixes_are_one_list():
+    from icemap.io import images, sources
+
+    assert sources.IMAGE_SUFFIXES is images.IMAGE_SUFFIXES
+    assert not hasattr(sources, "IMAGE_EXTENSIONS")

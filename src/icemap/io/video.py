@@ -1,0 +1,435 @@
+"""Video files through PyAV (FFmpeg), read frame-exactly by index in presentation order.
+
+A video is indexed once by demuxing its packets without decoding (frame ``i`` is the packet with
+the ``i``-th smallest timestamp, exact with B-frames and variable frame rate); a range is read by
+seeking to the keyframe at or before its first frame and decoding forward, so any split of a
+video into chunks yields the same frames.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterator, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from fractions import Fraction
+from pathlib import Path
+
+import numpy as np
+
+from icemap.errors import InputError, VideoError
+from icemap.io.base import FrameSource
+from icemap.io.hashing import sha256_file
+
+logger = logging.getLogger(__name__)
+
+_MAX_SEEK_RETRIES = 3  # overshooting seeks stepped back before decoding from the start
+
+
+@dataclass(frozen=True, eq=False)
+class VideoIndex:
+    """Presentation-order index of a video stream, built once by demuxing without decoding.
+
+    ``pts`` holds every frame's timestamp sorted (frame ``i`` has ``pts[i]``); ``keyframe_pts``
+    the sorted timestamps of keyframes; ``corrupt_pts`` those of packets the demuxer flagged as
+    damaged. ``timed`` is False for streams without timestamps (raw H.264), which are then read
+    from the start each time. ``lost`` counts frames the container announces beyond the
+    readable end of a truncated file.
+    """
+
+    path: str
+    size_bytes: int
+    mtime_ns: int
+    stream_index: int
+    time_base: Fraction
+    pts: np.ndarray
+    keyframe_pts: np.ndarray
+    corrupt_pts: frozenset
+    timed: bool
+    lost: int
+    width: int
+    height: int
+    fps: float
+    codec: str
+    creation_time: datetime | None
+
+    @property
+    def frame_count(self) -> int:
+        return len(self.pts) + self.lost
+
+    def matches(self, path: Path) -> bool:
+        st = path.stat()
+        return (Path(self.path) == path and self.size_bytes == st.st_size
+                and self.mtime_ns == st.st_mtime_ns)
+
+
+def _open_container(path: Path):
+    import av
+
+    try:
+        return av.open(str(path), mode="r", metadata_errors="ignore")
+    except av.error.FFmpegError as exc:
+        reason = getattr(exc, "strerror", None) or str(exc)
+        raise VideoError(f"{path} is not a readable video ({reason}): check that the file is a "
+                         f"complete video or image; a truncated mp4/mov whose index was never "
+                         f"written cannot be read") from None
+
+
+def _video_stream(container, path: Path):
+    for stream in container.streams.video:
+        disposition = int(getattr(stream, "disposition", 0) or 0)
+        if not disposition & 0x400:  # AV_DISPOSITION_ATTACHED_PIC: cover art, not video
+            return stream
+    raise VideoError(f"{path} has no video stream: give a video file, an image folder or an image")
+
+
+def _parse_creation_time(container, stream) -> datetime | None:
+    text = container.metadata.get("creation_time") or stream.metadata.get("creation_time")
+    if not text:
+        return None
+    try:
+        value = datetime.fromisoformat(text.strip())
+    except ValueError:
+        logger.warning("creation_time %r in the video is not ISO 8601: ignored", text)
+        return None
+    value = value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
+    if value.year < 1980:  # mp4's unset 1904/1970 epoch
+        return None
+    return value
+
+
+def build_video_index(path) -> VideoIndex:
+    """Demux every packet of the first video stream of ``path`` (no decoding) into a VideoIndex."""
+    import av
+
+    path = Path(path)
+    st = path.stat()
+    if st.st_size == 0:
+        raise VideoError(f"{path} is empty (0 bytes): the recording or copy failed; use the "
+                         f"original file")
+    container = _open_container(path)
+    try:
+        stream = _video_stream(container, path)
+        cc = stream.codec_context
+        pts, kf, corrupt, untimed = [], [], [], 0
+        last_dts = None
+        damaged = False
+        try:
+            for packet in container.demux(stream):
+                if packet.size == 0:
+                    continue
+                t = packet.pts if packet.pts is not None else packet.dts
+                if packet.is_discard:
+                    continue
+                if t is None:
+                    untimed += 1
+                    t = untimed
+                pts.append(t)
+                if packet.dts is not None:
+                    last_dts = packet.dts if last_dts is None else max(last_dts, packet.dts)
+                if packet.is_keyframe:
+                    kf.append(t)
+                if packet.is_corrupt:
+                    corrupt.append(t)
+        except av.error.FFmpegError as exc:
+            damaged = True
+            logger.warning("%s: demuxing stopped after %d frames: %s", path.name, len(pts), exc)
+        timed = untimed == 0
+        if not pts:
+            raise VideoError(f"{path} contains no video frames (truncated or empty stream): use "
+                             f"the original file")
+        if not timed:
+            if untimed != len(pts):
+                raise VideoError(f"{path} has timestamps on some frames only: remux it "
+                                 f"(ffmpeg -i IN -c copy OUT.mkv)")
+            logger.warning("%s has no timestamps (raw stream): every read decodes from the start; "
+                           "remux it to mkv or mp4 for fast seeking", path.name)
+            pts, kf = list(range(len(pts))), [0]
+        pts_arr = np.sort(np.asarray(pts, dtype=np.int64))
+        kf_arr = np.unique(np.asarray(kf or pts[:1], dtype=np.int64))
+        if kf_arr[0] > pts_arr[0]:
+            # frames before the first keyframe (a cut stream) can only come from the start
+            kf_arr = np.concatenate([[pts_arr[0]], kf_arr])
+        n_dup = len(pts_arr) - len(np.unique(pts_arr))
+        if n_dup:
+            logger.warning("%s: %d frames share a timestamp with another; they are numbered in "
+                           "decoding order", path.name, n_dup)
+        time_base = Fraction(stream.time_base) if timed else Fraction(1, 1)
+        fps = _stream_fps(stream, pts_arr, time_base if timed else None)
+        if not timed:
+            time_base = Fraction(1, 1) / Fraction(fps).limit_denominator(100_000)
+        keep, lost = _truncation(container, stream, pts_arr, last_dts if timed else None,
+                                 corrupt, damaged, fps, time_base, path)
+        if keep < len(pts_arr):
+            pts_arr = pts_arr[:keep]
+            kf_arr = kf_arr[kf_arr <= pts_arr[-1]]
+        return VideoIndex(
+            path=str(path), size_bytes=st.st_size, mtime_ns=st.st_mtime_ns,
+            stream_index=stream.index, time_base=time_base, pts=pts_arr, keyframe_pts=kf_arr,
+            corrupt_pts=frozenset(int(c) for c in corrupt), timed=timed, lost=lost,
+            width=int(cc.width), height=int(cc.height), fps=fps, codec=cc.name,
+            creation_time=_parse_creation_time(container, stream),
+        )
+    finally:
+        container.close()
+
+
+def _stream_fps(stream, pts: np.ndarray, time_base: Fraction | None) -> float:
+    for rate in (stream.average_rate, stream.guessed_rate, stream.base_rate):
+        if rate is not None and rate > 0:
+            return float(rate)
+    if time_base is not None and len(pts) > 1 and pts[-1] > pts[0]:
+        return float((len(pts) - 1) / ((pts[-1] - pts[0]) * time_base))
+    logger.warning("%s: no frame rate known; assuming 25 frames/s", stream)
+    return 25.0
+
+
+def _truncation(container, stream, pts, last_dts, corrupt, damaged, fps, time_base, path):
+    """Frames to keep from ``pts`` and frames announced but lost, when the file is cut short.
+
+    Evidence of a cut: the demuxer failed or flagged a damaged packet, the header announces
+    more frames than were found, or (single-stream files) the header's duration runs clearly
+    past the last frame found.
+    """
+    n = len(pts)
+    announced = int(stream.frames or 0)
+    cut = damaged or bool(corrupt) or announced > n
+    span = float((pts[-1] - pts[0]) * time_base) + 1.0 / fps
+    duration = None
+    if stream.duration is not None and stream.time_base is not None:
+        duration = float(stream.duration * stream.time_base)
+    elif container.duration is not None and len(container.streams) == 1:
+        duration = container.duration / 1_000_000
+    missing_time = 0.0 if duration is None else duration - span
+    if missing_time > max(3.0 / fps, 0.25):
+        cut = True
+    if not cut:
+        return n, 0
+    keep = n
+    if last_dts is not None:
+        # a frame lost at the cut has pts >= its dts > the last dts read, so every frame
+        # shown up to the last dts is complete; later ones may have holes (B-frames)
+        keep = max(1, int(np.searchsorted(pts, last_dts, side="right")))
+    by_duration = round(duration * fps) if duration is not None else 0
+    lost = max(announced, by_duration, n) - keep
+    logger.warning("%s is damaged or truncated: frames 0..%d are readable, %d later frame(s) "
+                   "are lost; re-copy the original file if you have it", path.name, keep - 1,
+                   lost)
+    return keep, lost
+
+
+class VideoSource(FrameSource):
+    """Frames of a video file through PyAV, frame-exact by presentation index."""
+
+    kind = "video"
+
+    def __init__(self, path: Path, *, index: VideoIndex | None = None, threads: int = 1):
+        super().__init__()
+        self.path = Path(path)
+        if index is not None and not isinstance(index, VideoIndex):
+            raise InputError(f"index must be a VideoIndex for a video, got {type(index).__name__}")
+        if index is None or not index.matches(self.path):
+            if index is not None:
+                logger.warning("%s changed since it was indexed: indexing again", self.path.name)
+            index = build_video_index(self.path)
+        self._index = index
+        self.threads = threads
+        self.width, self.height = index.width, index.height
+        self.fps = index.fps
+        self.frame_count = index.frame_count
+        self.creation_time = index.creation_time
+        self._container = None
+        self._fresh = False
+        self._first_index: dict[int, int] | None = None
+
+    def keyframe_indices(self) -> np.ndarray:
+        """Frame indices of the keyframes (where decoding can start), sorted; empty for a
+        stream without timestamps, which is always read from its start."""
+        idx = self._index
+        if not idx.timed:
+            return np.zeros(0, np.int64)
+        return np.searchsorted(idx.pts, idx.keyframe_pts).astype(np.int64)
+
+    def index_state(self) -> VideoIndex:
+        return self._index
+
+    @property
+    def codec(self) -> str:
+        return self._index.codec
+
+    def frame_times(self) -> np.ndarray:
+        idx = self._index
+        base = float(idx.time_base)
+        times = (idx.pts - idx.pts[0]).astype(np.float64) * base
+        if idx.lost:
+            # lost frames of a truncated file: times continue at the nominal rate
+            more = times[-1] + np.arange(1, idx.lost + 1) / idx.fps
+            times = np.concatenate([times, more])
+        return times
+
+    def describe(self, *, hash: bool = True) -> dict:
+        out = super().describe(hash=hash)
+        out.update(codec=self.codec, lost_frames=self._index.lost)
+        return out
+
+    def close(self) -> None:
+        if self._container is not None:
+            self._container.close()
+            self._container = None
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        state["_container"] = None
+        state["_first_index"] = None
+        return state
+
+    # ----------------------------------------------------------------- decoding
+    def _size_bytes(self) -> int:
+        return self._index.size_bytes
+
+    def _content_digest(self) -> tuple[int, str]:
+        if self._digest is None:
+            self._digest = (self.path.stat().st_size, sha256_file(self.path))
+        return self._digest
+
+    def _open(self, fresh: bool):
+        """The open container; a newly opened one when ``fresh`` and this one has been read."""
+        if self._container is not None and fresh and not self._fresh:
+            self.close()
+        if self._container is None:
+            self._container = _open_container(self.path)
+            self._fresh = True
+            stream = self._container.streams[self._index.stream_index]
+            stream.thread_count = self.threads
+            stream.thread_type = "AUTO" if self.threads > 1 else "SLICE"
+        return self._container
+
+    def _frame_index_of(self) -> dict[int, int]:
+        if self._first_index is None:
+            pts = self._index.pts
+            # first index of each timestamp (duplicates follow in decoding order)
+            uniq, first = np.unique(pts, return_index=True)
+            self._first_index = dict(zip(uniq.tolist(), first.tolist()))
+        return self._first_index
+
+    def _keyframe_of(self, index: int) -> int:
+        """Position in ``keyframe_pts`` of the keyframe at or before frame ``index``."""
+        kf = self._index.keyframe_pts
+        return max(0, int(np.searchsorted(kf, self._index.pts[index], side="right")) - 1)
+
+    def _read(self, indices: Sequence[int]) -> Iterator[tuple[int, float, np.ndarray]]:
+        n_ok = len(self._index.pts)
+        targets = [i for i in indices if i < n_ok]
+        lost = [i for i in indices if i >= n_ok]
+        times = self.frame_times()
+        pos = 0
+        while pos < len(targets):
+            pos = yield from self._session(targets, pos, times)
+        for i in lost:
+            # announced once when the file was indexed
+            self._skip(i, "lost: the video is truncated", level=logging.DEBUG)
+
+    def _session(self, targets: list[int], pos: int, times: np.ndarray):
+        """Seek for ``targets[pos]``, decode forward; yield frames; return the next position."""
+        import av
+
+        idx = self._index
+        k = self._keyframe_of(targets[pos]) if idx.timed else 0
+        retries = 0
+        while True:
+            container = self._open(fresh=(k == 0))
+            stream = container.streams[idx.stream_index]
+            if k > 0 or not self._fresh:
+                container.seek(int(idx.keyframe_pts[k]), stream=stream, backward=True)
+                stream.codec_context.flush_buffers()
+            self._fresh = False
+            frames = self._decode(container, stream)
+            first = next(frames, None)
+            if (first is not None and k > 0 and first[0] is not None
+                    and first[0] > idx.pts[targets[pos]]):
+                # the demuxer landed after the wanted frame: step back a keyframe, or restart
+                logger.debug("%s: seek to keyframe %d overshot frame %d", self.path.name, k,
+                             targets[pos])
+                frames.close()
+                retries += 1
+                k = k - 1 if retries < _MAX_SEEK_RETRIES else 0
+                continue
+            break
+        to_index = self._frame_index_of()
+        seen: dict[int, int] = {}
+        count = -1
+        last_kf = k
+        corrupt = idx.corrupt_pts
+        item = first
+        while item is not None:
+            p, frame = item
+            item = None
+            count += 1
+            if idx.timed:
+                if p is None or p not in to_index:
+                    logger.debug("%s: decoded a frame with unknown pts %r", self.path.name, p)
+                    item = next(frames, None)
+                    continue
+                i = to_index[p] + seen.get(p, 0)
+                seen[p] = seen.get(p, 0) + 1
+            else:
+                i = count
+            if i >= len(idx.pts):
+                break  # past the readable end of a truncated file
+            last_kf = max(last_kf, self._keyframe_of(i))
+            while pos < len(targets) and targets[pos] < i:
+                self._skip(targets[pos], "could not be decoded")
+                pos += 1
+            if pos < len(targets) and targets[pos] == i:
+                if p in corrupt or frame.is_corrupt:
+                    self._skip(i, "damaged data (corrupt packet)")
+                else:
+                    try:
+                        image = frame.to_ndarray(format="bgr24")
+                    except (av.error.FFmpegError, ValueError) as exc:
+                        self._skip(i, f"cannot convert to BGR ({exc})")
+                    else:
+                        yield i, float(times[i]), image
+                pos += 1
+            if pos == len(targets):
+                frames.close()
+                return pos
+            if idx.timed and self._keyframe_of(targets[pos]) > last_kf + 1:
+                # a whole GOP lies before the next wanted frame: seeking beats decoding it
+                frames.close()
+                return pos
+            item = next(frames, None)
+        frames.close()
+        # the stream ended: wanted frames in the GOPs already passed cannot come any more
+        while pos < len(targets) and (not idx.timed
+                                      or self._keyframe_of(targets[pos]) <= last_kf):
+            self._skip(targets[pos], "could not be decoded")
+            pos += 1
+        return pos
+
+    def _decode(self, container, stream):
+        """Yield ``(pts, frame)`` from the current position; skip undecodable packets."""
+        import av
+
+        name = self.path.name
+        cc = stream.codec_context
+        try:
+            for packet in container.demux(stream):
+                try:
+                    decoded = cc.decode(packet)
+                except av.error.FFmpegError as exc:
+                    logger.debug("%s: packet at pts %s not decodable: %s", name, packet.pts, exc)
+                    continue
+                for frame in decoded:
+                    yield frame.pts, frame
+        except av.error.FFmpegError as exc:
+            logger.warning("%s: demuxing stopped: %s", name, exc)
+            try:
+                for frame in cc.decode(None):
+                    yield frame.pts, frame
+            except av.error.FFmpegError:
+                pass
+
+
+
+__all__ = ["VideoIndex", "VideoSource", "build_video_index"]
