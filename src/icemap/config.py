@@ -301,7 +301,7 @@ class NavParams(_Section):
     """Navigation log columns and coordinate reference (SPEC 2)."""
 
     section = "nav"
-    time: str = _text("time", source="SPEC 2", doc="time column: seconds since video start or ISO")
+    time: str = _text("time", source="SPEC 2", doc="time column: seconds since video start, Unix epoch or ISO")
     x: str = _text("x", source="SPEC 2", doc="easting column, m (local or in nav.crs)")
     y: str = _text("y", source="SPEC 2", doc="northing column, m (local or in nav.crs)")
     lat: str = _text("lat", source="SPEC 2", doc="latitude column, WGS84 degrees")

@@ -1,6 +1,7 @@
 import logging
 import pickle
 from datetime import UTC, datetime
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -197,15 +198,193 @@ def test_nan_duplicate_and_unordered_rows(tmp_path, caplog):
     np.testing.assert_allclose(got["range_m"], [2, 2, 2])  # a missing range is bridged
 
 
-def test_missing_column_lists_expected_and_found(tmp_path):
+def test_every_missing_column_is_reported_at_once(tmp_path):
     with pytest.raises(NavigationError) as exc:
         load_nav(write(tmp_path, "t,east,north\n0,1,2\n"))
     text = one_line(exc)
-    assert "'time'" in text and "t, east, north" in text
+    assert "a time column: time (time, timestamp, datetime, utc, taken_at, time_s)" in text
+    assert ("a position: lat (lat, latitude) with lon (lon, lng, long, longitude), or "
+            "x (x, easting) with y (y, northing)") in text
+    assert "it has t, east, north" in text and "nav.time" in text
     with pytest.raises(NavigationError) as exc:
-        load_nav(write(tmp_path, "time,east,north\n0,1,2\n"))
+        load_nav(write(tmp_path, "time,lat,x\n0,1,2\n"))
     text = one_line(exc)
-    assert "'x' and 'y'" in text and "'lat' and 'lon'" in text and "time, east, north" in text
+    assert "time column" not in text and "a position" in text
+    # a name set in the config is what is expected
+    with pytest.raises(NavigationError) as exc:
+        load_nav(write(tmp_path, "time,lat,lon\n0,1,2\n"), params=NavParams(time="clock"))
+    assert "a time column: time (nav.time = 'clock')" in one_line(exc)
+
+
+def test_header_only_log_says_so(tmp_path):
+    with pytest.raises(NavigationError) as exc:
+        load_nav(write(tmp_path, "timestamp,latitude,longitude,altitude,heading\n"))
+    text = one_line(exc)
+    assert "has a header (timestamp, latitude, longitude, altitude, heading) but no rows" in text
+
+
+TWO_FIXES = {"time": ("0", "10"), "lat": ("-77.85", "-77.84"), "lon": ("166.6", "166.6"),
+             "x": ("0", "10"), "y": ("0", "-20"), "heading": ("90", "100"),
+             "range": ("2", "4"), "depth": ("12", "14"), "draft": ("10", "11")}
+
+
+def fixes_csv(tmp_path, columns: dict) -> Path:
+    """Two fixes with the given ``{column name: role}``; values from TWO_FIXES."""
+    rows = [",".join(columns), *(",".join(TWO_FIXES[role][i] for role in columns.values())
+                                 for i in range(2))]
+    return write(tmp_path, "\n".join(rows) + "\n")
+
+
+@pytest.mark.parametrize("name", ["time", "timestamp", "datetime", "utc", "taken_at", "time_s",
+                                  "Time", "TIMESTAMP", "time (s)"])
+def test_time_aliases(tmp_path, name):
+    nav = load_nav(fixes_csv(tmp_path, {name: "time", "x": "x", "y": "y"}))
+    assert nav.describe()["columns"]["time"] == name
+    assert nav.time_range == (0.0, 10.0)
+
+
+@pytest.mark.parametrize("lat, lon", [("lat", "lon"), ("latitude", "longitude"), ("lat", "lng"),
+                                      ("Latitude", "long"), ("lat_deg", "lon_deg")])
+def test_latlon_aliases(tmp_path, lat, lon):
+    nav = load_nav(fixes_csv(tmp_path, {"time": "time", lat: "lat", lon: "lon"}))
+    assert nav.describe()["columns"] == {"time": "time", "lat": lat, "lon": lon}
+    np.testing.assert_allclose(nav.at([0.0, 10.0])["lat"], [-77.85, -77.84], atol=1e-9)
+
+
+@pytest.mark.parametrize("x, y", [("x", "y"), ("easting", "northing"), ("X", "Y"),
+                                  ("easting_m", "northing_m")])
+def test_xy_aliases(tmp_path, x, y):
+    nav = load_nav(fixes_csv(tmp_path, {"time": "time", x: "x", y: "y"}))
+    assert nav.describe()["columns"] == {"time": "time", "x": x, "y": y}
+    np.testing.assert_allclose(nav.at([5.0])[["x", "y"]].to_numpy(), [[5, -10]])
+
+
+@pytest.mark.parametrize("name", ["heading", "heading_deg", "yaw", "hdg", "Heading (deg)"])
+def test_heading_aliases(tmp_path, name):
+    nav = load_nav(fixes_csv(tmp_path, {"time": "time", "x": "x", "y": "y", name: "heading"}))
+    assert nav.describe()["columns"]["heading"] == name
+    np.testing.assert_allclose(nav.at([5.0])["heading_deg"], [95.0])
+
+
+@pytest.mark.parametrize("name", ["range_m", "range", "distance_to_ice", "ice_range"])
+def test_range_aliases(tmp_path, name):
+    nav = load_nav(fixes_csv(tmp_path, {"time": "time", "x": "x", "y": "y", name: "range"}))
+    assert nav.describe()["columns"]["range"] == name
+    np.testing.assert_allclose(nav.range_m, [2.0, 4.0])
+
+
+@pytest.mark.parametrize("depth, draft", [("depth_m", "ice_draft_m"), ("depth", "draft"),
+                                          ("Depth", "ice_draft")])
+def test_depth_and_draft_aliases(tmp_path, depth, draft):
+    nav = load_nav(fixes_csv(tmp_path, {"time": "time", "x": "x", "y": "y", depth: "depth",
+                                        draft: "draft"}))
+    np.testing.assert_allclose(nav.range_m, [2.0, 3.0])  # depth - draft
+
+
+def test_altitude_is_not_a_range(tmp_path, caplog):
+    path = write(tmp_path, "time,x,y,altitude\n0,0,0,3\n1,1,0,3\n")
+    with caplog.at_level(logging.INFO):
+        nav = load_nav(path)
+    assert np.isnan(nav.range_m).all() and "range" not in nav.describe()["columns"]
+    assert "'altitude' is taken as height above the sea floor" in caplog.text
+    # ... unless the config says it is one
+    nav = load_nav(path, params=NavParams(range="altitude"))
+    np.testing.assert_allclose(nav.range_m, [3.0, 3.0])
+
+
+def test_units_in_column_names(tmp_path):
+    text = ("time_ms,lat_rad,lon_rad,heading_rad,range_m\n"
+            f"0,{np.radians(-77.85):.15f},{np.radians(166.6):.15f},{np.pi / 2:.15f},2\n"
+            f"2500,{np.radians(-77.84):.15f},{np.radians(166.6):.15f},{np.pi:.15f},3\n")
+    nav = load_nav(write(tmp_path, text))
+    assert nav.time_range == (0.0, 2.5)
+    np.testing.assert_allclose(nav.heading_deg, [90.0, 180.0])
+    np.testing.assert_allclose(nav.at([0.0, 2.5])["lat"], [-77.85, -77.84], atol=1e-9)
+
+
+def test_radians_warning_only_without_a_unit(tmp_path, caplog):
+    rows = "0,0,0,0.1\n1,1,0,0.5\n2,2,0,1.0\n"
+    with caplog.at_level(logging.WARNING):
+        load_nav(write(tmp_path, "time,x,y,heading\n" + rows))
+    assert "radians" in caplog.text
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        nav = load_nav(write(tmp_path, "time,x,y,heading_deg\n" + rows))
+    assert "radians" not in caplog.text
+    np.testing.assert_allclose(nav.heading_deg, [0.1, 0.5, 1.0])
+
+
+def test_two_candidates_pick_by_precedence_and_warn(tmp_path, caplog):
+    text = "time,timestamp,x,y,yaw,heading,hdg\n0,100,0,0,10,20,30\n1,101,1,0,10,20,30\n"
+    with caplog.at_level(logging.WARNING):
+        nav = load_nav(write(tmp_path, text))
+    assert nav.describe()["columns"] == {"time": "time", "x": "x", "y": "y",
+                                         "heading": "heading"}
+    np.testing.assert_allclose(nav.heading_deg, [20.0, 20.0])
+    assert "columns 'time', 'timestamp' all fit nav.time: 'time' is used" in caplog.text
+    assert "columns 'heading', 'yaw', 'hdg' all fit nav.heading: 'heading' is used" in \
+        caplog.text
+    # the config's default name comes first: heading_deg before heading
+    caplog.clear()
+    with caplog.at_level(logging.WARNING):
+        nav = load_nav(write(tmp_path, "time,x,y,heading,heading_deg\n0,0,0,1,2\n1,1,0,1,2\n"))
+    assert nav.describe()["columns"]["heading"] == "heading_deg"
+    assert "'heading_deg', 'heading' all fit nav.heading" in caplog.text
+
+
+def test_config_names_win_over_recognised_names(tmp_path, caplog):
+    text = "time,t_sys,x,y,heading,true_heading\n0,5,0,0,10,80\n1,6,1,0,10,80\n"
+    with caplog.at_level(logging.WARNING):
+        nav = load_nav(write(tmp_path, text),
+                       params=NavParams(time="t_sys", heading="true_heading"))
+    assert nav.time_range == (5.0, 6.0)
+    np.testing.assert_allclose(nav.heading_deg, [80.0, 80.0])
+    assert "all fit" not in caplog.text
+
+
+START = "2024-11-02T10:00:00Z"
+EPOCH_S = 1730541600.0  # 2024-11-02T10:00:00Z
+
+
+@pytest.mark.parametrize("scale, kind", [(1, "epoch_s"), (1000, "epoch_ms"),
+                                         (1_000_000_000, "epoch_ns")])
+def test_unix_epoch_times(tmp_path, scale, kind):
+    rows = [f"{int(round((EPOCH_S + t) * scale)) if scale > 1 else EPOCH_S + t!r},{t},0"
+            for t in (2.0, 4.5, 7.0)]
+    path = write(tmp_path, "timestamp,x,y\n" + "\n".join(rows) + "\n")
+    nav = load_nav(path, video_start=START)
+    np.testing.assert_allclose(nav.time_s, [2.0, 4.5, 7.0], atol=1e-6)
+    assert nav.describe()["time"]["kind"] == kind
+    assert nav.describe()["time"]["start_utc"] == "2024-11-02T10:00:02.000Z"
+    with pytest.raises(NavigationError) as exc:
+        load_nav(path)
+    text = one_line(exc)
+    assert "Unix epoch" in text and "2024-11-02T10:00:02.000Z to 2024-11-02T10:00:07.000Z" in text
+    assert "--video-start" in text
+
+
+def test_milliseconds_on_the_video_clock(tmp_path):
+    nav = load_nav(write(tmp_path, "time_ms,x,y\n0,0,0\n1500,1,0\n"))
+    assert nav.time_range == (0.0, 1.5) and nav.describe()["time"]["kind"] == "seconds"
+    # ... and epoch milliseconds when the column's name says ms
+    nav = load_nav(write(tmp_path, f"time_ms,x,y\n{EPOCH_S * 1000:.0f},0,0\n"
+                                   f"{EPOCH_S * 1000 + 1500:.0f},1,0\n"), video_start=START)
+    assert nav.time_range == (0.0, 1.5) and nav.describe()["time"]["kind"] == "epoch_ms"
+
+
+def test_vehicle_log_from_the_issue_needs_no_config(tmp_path):
+    text = ("timestamp,latitude,longitude,altitude,heading\n"
+            "1730541598.0,-77.8500,166.6700,3.1,90\n"
+            "1730541600.0,-77.8500,166.6710,3.2,92\n"
+            "1730541602.0,-77.8500,166.6720,3.3,94\n")
+    nav = load_nav(write(tmp_path, text), video_start=START)
+    assert nav.describe()["columns"] == {"time": "timestamp", "lat": "latitude",
+                                         "lon": "longitude", "heading": "heading"}
+    assert nav.time_range == (-2.0, 2.0)
+    got = nav.at([0.0, 1.0])
+    np.testing.assert_allclose(got["heading_deg"], [92, 93])
+    np.testing.assert_allclose(got["lon"], [166.671, 166.6715], atol=1e-9)
+    assert got["range_m"].isna().all()  # altitude is height above the sea floor
 
 
 def test_configured_column_names(tmp_path):

@@ -208,7 +208,7 @@ def test_nav_problems(mission, tmp_path):
     one_line_error(run([mission["video"], "--nav", nav, "-o", out]), "do not overlap",
                    "100.000", "4.700")
     nav.write_text("time,lat\n0,1\n")
-    one_line_error(run([mission["video"], "--nav", nav, "-o", out]), "expected", "found")
+    one_line_error(run([mission["video"], "--nav", nav, "-o", out]), "lacks a position", "it has time, lat")
     nav.write_text("time,x,y\n2024-01-01T00:00:00Z,0,0\n2024-01-01T00:00:05Z,1,1\n")
     one_line_error(run([mission["video"], "--nav", nav, "-o", out]), "--video-start")
     ok = run([mission["video"], "--nav", nav, "--video-start", "2024-01-01T00:00:00Z", "-o", out,

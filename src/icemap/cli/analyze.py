@@ -81,7 +81,8 @@ def _parse_time(value: str | None) -> datetime | None:
               help="Batch: CSV of input,nav,mask,nav_offset (one row per input) instead of "
                    "INPUT arguments.")
 @click.option("--nav", type=click.Path(path_type=Path),
-              help="Navigation CSV: time and x/y or lat/lon, range_m, heading_deg.")
+              help="Navigation CSV: time, lat/lon or x/y, heading, range (columns "
+                   "recognised by name: docs/inputs.md).")
 @click.option("--nav-offset", type=float, default=0.0, show_default=True,
               help="Seconds added to nav times to align them with the video.")
 @click.option("--video-start", help="UTC start of the video (ISO 8601), for ISO nav times.")

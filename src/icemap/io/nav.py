@@ -9,7 +9,9 @@ every world position can be turned back into lat/lon.
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 
@@ -21,9 +23,6 @@ from icemap.errors import ConfigError, NavigationError
 
 logger = logging.getLogger(__name__)
 
-# Alternative names accepted when a column keeps its default name (BIIGLE metadata CSVs use
-# taken_at, lng, lat, yaw; their distance_to_ground is height above the sea floor: not used)
-_ALIASES = {"time": ("taken_at",), "lon": ("lng",), "heading": ("yaw",)}
 _WGS84 = "EPSG:4326"
 
 
@@ -117,106 +116,24 @@ class Navigation:
     @classmethod
     def _from_table(cls, path: Path, raw: pd.DataFrame, *, params: NavParams, video_start,
                     nav_offset_s: float) -> Navigation:
-        found = list(raw.columns)
-        time_col = _column(found, params.time, "time", NavParams.time)
-        if time_col is None:
-            raise NavigationError(
-                f"nav {path} has no time column: expected '{params.time}'"
-                f"{' (or taken_at)' if params.time == NavParams.time else ''}, found "
-                f"{_listing(found)}: name the column with nav.time in the config")
-        cols = {"time": time_col}
-        xcol = _column(found, params.x, "x", NavParams.x)
-        ycol = _column(found, params.y, "y", NavParams.y)
-        latcol = _column(found, params.lat, "lat", NavParams.lat)
-        loncol = _column(found, params.lon, "lon", NavParams.lon)
-        # Local x/y next to lat/lon: lat/lon wins, since it also gives geographic outputs;
-        # x/y in a declared CRS are geographic already and win.
-        if xcol and ycol and (params.crs is not None or not (latcol and loncol)):
-            mode, cols["x"], cols["y"] = "xy", xcol, ycol
-        elif latcol and loncol:
-            mode, cols["lat"], cols["lon"] = "latlon", latcol, loncol
-        else:
-            raise NavigationError(
-                f"nav {path} has no position columns: expected '{params.x}' and '{params.y}', "
-                f"or '{params.lat}' and '{params.lon}'"
-                f"{' (or lng)' if params.lon == NavParams.lon else ''}, found {_listing(found)}: "
-                f"name them with nav.x/nav.y or nav.lat/nav.lon in the config")
-        for key, name in (("range", params.range), ("heading", params.heading),
-                          ("depth", params.depth), ("draft", params.draft)):
-            col = _column(found, name, key, getattr(NavParams, key))
-            if col is not None:
-                cols[key] = col
-
-        n_rows = len(raw)
+        if raw.empty:
+            raise NavigationError(f"nav {path} has a header ({_listing(raw.columns)}) but no "
+                                  f"rows: give a log with one row per fix")
+        cols = _find_columns(raw.columns, params, path)
         table = raw.copy()
-        seconds, stamps, kind = _parse_times(table[time_col], path, time_col)
-        if kind == "iso":
-            if video_start is None:
-                raise NavigationError(
-                    f"nav {path} has ISO timestamps but the video's start time is unknown (the "
-                    f"file has no creation_time): pass --video-start, e.g. "
-                    f"--video-start {stamps.dropna().iloc[0].strftime('%Y-%m-%dT%H:%M:%SZ')}")
-            seconds = (stamps - pd.Timestamp(video_start)).dt.total_seconds().to_numpy(float)
+        seconds, kind = _times(table[cols["time"].name], cols["time"], path, video_start)
         table["time_s"] = seconds + nav_offset_s
-
-        numbers = {k: _numeric(table[c]) for k, c in cols.items() if k != "time"}
-        if mode == "xy":
-            pos_ok = np.isfinite(numbers["x"]) & np.isfinite(numbers["y"])
-        else:
-            pos_ok = np.isfinite(numbers["lat"]) & np.isfinite(numbers["lon"])
-        keep = np.isfinite(table["time_s"].to_numpy(float)) & pos_ok
-        nan_rows = int(n_rows - keep.sum())
-        if nan_rows:
-            logger.warning("nav %s: %d row(s) with a missing or unreadable time or position "
-                           "dropped", path.name, nan_rows)
-        table = table[keep]
-        numbers = {k: v[keep] for k, v in numbers.items()}
-
-        t = table["time_s"].to_numpy(float)
-        unordered = int(np.count_nonzero(np.diff(t) < 0))
-        order = np.argsort(t, kind="stable")
-        if unordered:
-            logger.warning("nav %s: times are not in order (%d step(s) back): rows sorted by "
-                           "time", path.name, unordered)
-        table = table.iloc[order]
-        numbers = {k: v[order] for k, v in numbers.items()}
-        t = t[order]
-        first = np.ones(len(t), bool)
-        first[1:] = np.diff(t) > 0
-        duplicate_rows = int(np.count_nonzero(~first))
-        if duplicate_rows:
-            logger.warning("nav %s: %d row(s) repeat an earlier time: the first of each is kept",
-                           path.name, duplicate_rows)
-        table = table[first].reset_index(drop=True)
-        numbers = {k: v[first] for k, v in numbers.items()}
-        t = t[first]
-        if len(t) == 0:
-            raise NavigationError(f"nav {path} has no usable row (time and position): check its "
-                                  f"columns {_listing(found)}")
-        if len(t) == 1:
-            logger.warning("nav %s has a single usable fix: only frames at its time get a "
-                           "position", path.name)
-
-        coordinates, x, y = _positions(mode, numbers, params, path)
-        range_m = _range(numbers, params, path)
-        heading = numbers.get("heading")
-        if heading is None:
-            logger.warning("nav %s has no heading column ('%s'): footprints and detections "
-                           "cannot be oriented", path.name, params.heading)
-            heading = np.full(len(t), np.nan)
-        else:
-            finite = heading[np.isfinite(heading)]
-            if len(finite) > 2 and np.abs(finite).max() <= 2 * np.pi + 1e-9 and np.ptp(finite) > 0:
-                logger.warning("nav %s: all headings lie within +-6.3: icemap reads degrees, "
-                               "not radians", path.name)
-            heading = np.mod(heading, 360.0)
-        stats = {"rows": n_rows, "rows_used": len(t), "dropped_rows": nan_rows + duplicate_rows,
-                 "nan_rows": nan_rows, "duplicate_rows": duplicate_rows,
-                 "unordered_rows": unordered}
-        return cls(path=path, time_s=t, x=x, y=y, range_m=range_m, heading_deg=heading,
-                   table=table, coordinates=coordinates,
-                   video_start=video_start, nav_offset_s=nav_offset_s, stats=stats,
-                   columns=cols, time_kind=kind, max_gap_s=params.max_gap_s)
+        numbers = {role: col.values(table[col.name]) for role, col in cols.items()
+                   if role != "time"}
+        table, numbers, stats = _clean(table, numbers, path)
+        coordinates, x, y = _positions(numbers, params, path)
+        return cls(path=path, time_s=table["time_s"].to_numpy(float), x=x, y=y,
+                   range_m=_range(numbers, params, path),
+                   heading_deg=_heading(numbers, cols.get("heading"), path), table=table,
+                   coordinates=coordinates, video_start=video_start,
+                   nav_offset_s=nav_offset_s, stats=stats,
+                   columns={role: col.name for role, col in cols.items()},
+                   time_kind=kind, max_gap_s=params.max_gap_s)
 
     # ------------------------------------------------------------------ queries
     @property
@@ -409,20 +326,6 @@ def _read_csv(path: Path) -> pd.DataFrame:
     return table
 
 
-def _column(found: Sequence[str], name: str, key: str, default: str) -> str | None:
-    """The column called ``name`` (exact, then ignoring case), or a known alias of a default."""
-    candidates = [name]
-    if name == default:
-        candidates += list(_ALIASES.get(key, ()))
-    lower = {c.lower(): c for c in found}
-    for cand in candidates:
-        if cand in found:
-            return cand
-        if cand.lower() in lower:
-            return lower[cand.lower()]
-    return None
-
-
 def _listing(columns) -> str:
     cols = [str(c) for c in columns]
     return ", ".join(cols) if cols else "(no columns)"
@@ -432,13 +335,161 @@ def _numeric(series: pd.Series) -> np.ndarray:
     return pd.to_numeric(series, errors="coerce").to_numpy(dtype=float, na_value=np.nan)
 
 
-def _parse_times(series: pd.Series, path: Path, column: str):
-    """Seconds (numbers) or UTC timestamps (ISO 8601): ``(seconds, stamps, kind)``."""
+# ---------------------------------------------------------------------------- columns
+# Names recognised for each role without a config, in precedence order: when several columns
+# fit one role, the config's default name comes first, then this order (a warning names them).
+# A unit may follow a name (time_ms, heading_rad, range_m); without one, degrees, metres and
+# seconds. BIIGLE metadata CSVs (taken_at, lng, lat, yaw) fit as they are; `altitude` (and
+# BIIGLE's distance_to_ground) is height above the sea floor on most vehicles, not a range to
+# the ice, so it is never taken as one.
+_NAMES = {
+    "time": ("time", "timestamp", "datetime", "utc", "taken_at"),
+    "lat": ("lat", "latitude"),
+    "lon": ("lon", "lng", "long", "longitude"),
+    "x": ("x", "easting"),
+    "y": ("y", "northing"),
+    "heading": ("heading", "yaw", "hdg"),
+    "range": ("range", "distance_to_ice", "ice_range"),
+    "depth": ("depth",),
+    "draft": ("ice_draft", "draft"),
+}
+_SECONDS = {None: 1.0, "s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
+_DEGREES = {None: 1.0, "deg": 1.0, "rad": 180.0 / np.pi}
+_METRES = {None: 1.0, "m": 1.0}
+_UNITS = {"time": _SECONDS, "lat": _DEGREES, "lon": _DEGREES, "heading": _DEGREES,
+          "x": _METRES, "y": _METRES, "range": _METRES, "depth": _METRES, "draft": _METRES}
+
+
+@dataclass(frozen=True)
+class _Column:
+    """A log column taken for one role, with the unit its name gives (None: the default)."""
+
+    role: str
+    name: str
+    unit: str | None = None
+
+    def values(self, series: pd.Series) -> np.ndarray:
+        """The column's numbers in degrees, metres or seconds."""
+        return _numeric(series) * _UNITS[self.role][self.unit]
+
+
+def _normalised(name: str) -> str:
+    """``'Heading (deg)'`` -> ``'heading_deg'``: lower case, runs of other characters -> ``_``."""
+    return re.sub(r"[^0-9a-z]+", "_", str(name).lower()).strip("_")
+
+
+def _split_unit(name: str, role: str) -> tuple[str, str | None]:
+    """``('heading', 'rad')`` for ``heading_rad``; the name itself when no unit of ``role``."""
+    base, _, unit = _normalised(name).rpartition("_")
+    if base and unit in _UNITS[role]:
+        return base, unit
+    return _normalised(name), None
+
+
+def _candidates(found: Sequence[str], role: str, wanted: str) -> list[_Column]:
+    """Columns that fit ``role``, best first; only ``wanted`` itself when it is not the default."""
+    default = getattr(NavParams, role)
+    if wanted != default:  # named in the config: that column or none
+        exact = [c for c in found if c == wanted] or [
+            c for c in found if c.lower() == wanted.lower()]
+        return [_Column(role, c, _split_unit(c, role)[1]) for c in exact[:1]]
+    ranked = []
+    for c in found:
+        base, unit = _split_unit(c, role)
+        if base in _NAMES[role]:
+            ranked.append(((_normalised(c) != _normalised(default), _NAMES[role].index(base),
+                            unit is not None), _Column(role, c, unit)))
+    return [col for _, col in sorted(ranked, key=lambda r: r[0])]
+
+
+def _find_columns(found: Sequence[str], params: NavParams, path: Path) -> dict[str, _Column]:
+    """The column of each role present in the log; every missing required one at once."""
+    found = [str(c) for c in found]
+    options = {role: _candidates(found, role, getattr(params, role)) for role in _NAMES}
+    for role, cands in options.items():
+        if len(cands) > 1:
+            logger.warning("nav %s: columns %s all fit nav.%s: '%s' is used (name another "
+                           "with nav.%s in the config)", path.name,
+                           ", ".join(f"'{c.name}'" for c in cands), role, cands[0].name, role)
+    has = {role for role, cands in options.items() if cands}
+    if {"x", "y"} <= has and (params.crs is not None or not {"lat", "lon"} <= has):
+        position = ("x", "y")
+    elif {"lat", "lon"} <= has:
+        position = ("lat", "lon")
+    else:
+        position = ()
+    missing = [] if "time" in has else [f"a time column: {_expected('time', params)}"]
+    if not position:
+        missing.append(f"a position: {_expected('lat', params)} with {_expected('lon', params)}"
+                       f", or {_expected('x', params)} with {_expected('y', params)}")
+    if missing:
+        raise NavigationError(
+            f"nav {path} lacks {' and '.join(missing)}; it has {_listing(found)}: name them "
+            f"with nav.time, nav.lat/nav.lon or nav.x/nav.y in the config")
+    roles = ("time", *position, "range", "heading", "depth", "draft")
+    cols = {role: options[role][0] for role in roles if options[role]}
+    if "range" not in cols and any(_normalised(c) in ("altitude", "alt") for c in found):
+        logger.info("nav %s: 'altitude' is taken as height above the sea floor, not as range "
+                    "to the ice (name it with nav.range if it is one)", path.name)
+    return cols
+
+
+def _expected(role: str, params: NavParams) -> str:
+    """``"time (time, timestamp, ...)"``: what a role's column may be called."""
+    wanted = getattr(params, role)
+    if wanted != getattr(NavParams, role):
+        return f"{role} (nav.{role} = '{wanted}')"
+    extra = ("time_s",) if role == "time" else ()
+    names = list(dict.fromkeys([wanted, *_NAMES[role], *extra]))
+    return f"{role} ({', '.join(names)})"
+
+
+# ---------------------------------------------------------------------------- times
+# Numbers this large are not seconds on the video's clock but Unix epoch times (UTC): seconds
+# above 1e9 (2001-09-09 onwards), milliseconds above 1e12, nanoseconds above 1e17.
+_EPOCH = (("ns", 1e17), ("ms", 1e12), ("s", 1e9))
+
+
+def _times(series: pd.Series, column: _Column, path: Path, video_start):
+    """Each fix's video time, s, and the kind of times the log holds.
+
+    Numbers are seconds on the video's clock (in the unit the column's name gives), or Unix
+    epoch times; text is ISO 8601. Absolute times are put on the video's clock with its start.
+    """
     numbers = pd.to_numeric(series, errors="coerce")
-    present = series.notna() & (series.astype(str).str.strip() != "")
-    n_num = int(numbers.notna().sum())
-    if n_num and n_num >= 0.5 * int(present.sum()):
-        return numbers.to_numpy(dtype=float, na_value=np.nan), None, "seconds"
+    present = int((series.notna() & (series.astype(str).str.strip() != "")).sum())
+    if numbers.notna().sum() and numbers.notna().sum() >= 0.5 * present:
+        values = numbers.to_numpy(dtype=float, na_value=np.nan)
+        unit = _epoch_unit(values, column.unit)
+        if unit is None:
+            return values * _SECONDS[column.unit], "seconds"
+        stamps, kind = pd.to_datetime(numbers, unit=unit, utc=True), f"epoch_{unit}"
+    else:
+        stamps, kind = _iso_stamps(series, path, column.name), "iso"
+    if video_start is None:
+        raise NavigationError(
+            f"nav {path} has absolute times ({_KIND_TEXT[kind]}, {_span(stamps)}) but the "
+            f"video's start time is unknown: pass --video-start with the UTC time of the "
+            f"video's first frame")
+    return (stamps - pd.Timestamp(video_start)).dt.total_seconds().to_numpy(float), kind
+
+
+_KIND_TEXT = {"iso": "ISO 8601", "epoch_s": "Unix epoch seconds",
+              "epoch_ms": "Unix epoch milliseconds", "epoch_ns": "Unix epoch nanoseconds"}
+
+
+def _epoch_unit(values: np.ndarray, unit: str | None) -> str | None:
+    """The epoch unit of numeric times (``'s'``, ``'ms'``, ``'ns'``), or None for seconds."""
+    finite = np.abs(values[np.isfinite(values)])
+    if not len(finite):
+        return None
+    typical = float(np.median(finite))
+    if unit is not None:
+        return unit if typical * _SECONDS[unit] > 1e9 else None
+    return next((u for u, above in _EPOCH if typical > above), None)
+
+
+def _iso_stamps(series: pd.Series, path: Path, column: str) -> pd.Series:
     text = series.astype("string").str.strip()
     try:
         stamps = pd.to_datetime(text, utc=True, format="ISO8601", errors="coerce")
@@ -448,9 +499,53 @@ def _parse_times(series: pd.Series, path: Path, column: str):
         example = next((str(v) for v in series if pd.notna(v)), "")
         raise NavigationError(
             f"nav {path}: column {column} holds neither seconds nor ISO 8601 times (e.g. "
-            f"{example!r}): give seconds since the video start or times like "
-            f"2024-11-02T10:00:00Z")
-    return None, stamps, "iso"
+            f"{example!r}): give seconds since the video start, Unix epoch times or times "
+            f"like 2024-11-02T10:00:00Z")
+    return stamps
+
+
+def _span(stamps: pd.Series) -> str:
+    ok = stamps.dropna()
+    fmt = "%Y-%m-%dT%H:%M:%S.%f"
+    return f"{ok.min().strftime(fmt)[:-3]}Z to {ok.max().strftime(fmt)[:-3]}Z"
+
+
+# ---------------------------------------------------------------------------- cleaning
+def _clean(table: pd.DataFrame, numbers: dict, path: Path):
+    """Drop rows without time or position, sort by time, drop repeated times (warning each)."""
+    n_rows = len(table)
+    position = ("x", "y") if "x" in numbers else ("lat", "lon")
+    keep = np.isfinite(table["time_s"].to_numpy(float))
+    for role in position:
+        keep &= np.isfinite(numbers[role])
+    nan_rows = int(n_rows - keep.sum())
+    if nan_rows:
+        logger.warning("nav %s: %d row(s) with a missing or unreadable time or position "
+                       "dropped", path.name, nan_rows)
+    t = table["time_s"].to_numpy(float)[keep]
+    unordered = int(np.count_nonzero(np.diff(t) < 0))
+    if unordered:
+        logger.warning("nav %s: times are not in order (%d step(s) back): rows sorted by "
+                       "time", path.name, unordered)
+    rows = np.flatnonzero(keep)[np.argsort(t, kind="stable")]
+    t = table["time_s"].to_numpy(float)[rows]
+    first = np.r_[True, np.diff(t) > 0] if len(t) else np.ones(0, bool)
+    duplicate_rows = int(np.count_nonzero(~first))
+    if duplicate_rows:
+        logger.warning("nav %s: %d row(s) repeat an earlier time: the first of each is kept",
+                       path.name, duplicate_rows)
+    rows = rows[first]
+    if len(rows) == 0:
+        raise NavigationError(f"nav {path} has no usable row (time and position): check its "
+                              f"columns {_listing(table.columns[:-1])}")
+    if len(rows) == 1:
+        logger.warning("nav %s has a single usable fix: only frames at its time get a "
+                       "position", path.name)
+    stats = {"rows": n_rows, "rows_used": len(rows), "dropped_rows": nan_rows + duplicate_rows,
+             "nan_rows": nan_rows, "duplicate_rows": duplicate_rows,
+             "unordered_rows": unordered}
+    return (table.iloc[rows].reset_index(drop=True), {k: v[rows] for k, v in numbers.items()},
+            stats)
 
 
 def _as_utc(value) -> datetime | None:
@@ -469,11 +564,12 @@ def _as_utc(value) -> datetime | None:
     return value.replace(tzinfo=UTC) if value.tzinfo is None else value.astimezone(UTC)
 
 
-def _positions(mode: str, numbers: dict, params: NavParams, path: Path):
+def _positions(numbers: dict, params: NavParams, path: Path):
     """``(coordinates, x, y)`` in the run's metric frame."""
     from pyproj import CRS
     from pyproj.exceptions import CRSError
 
+    mode = "xy" if "x" in numbers else "latlon"
     crs = None
     if params.crs is not None:
         try:
@@ -537,6 +633,22 @@ def _range(numbers: dict, params: NavParams, path: Path) -> np.ndarray:
                        int(np.count_nonzero(bad)))
         rng[bad] = np.nan
     return rng
+
+
+def _heading(numbers: dict, column: _Column | None, path: Path) -> np.ndarray:
+    """Headings, degrees clockwise from north in [0, 360); NaN without a heading column."""
+    heading = numbers.get("heading")
+    if heading is None:
+        logger.warning("nav %s has no heading column (nav.heading: %s): detections are placed "
+                       "at the vehicle's position and footprints drawn unoriented", path.name,
+                       ", ".join(dict.fromkeys([NavParams.heading, *_NAMES["heading"]])))
+        return np.full(len(next(iter(numbers.values()))), np.nan)
+    finite = heading[np.isfinite(heading)]
+    if column.unit is None and len(finite) > 2 and np.abs(finite).max() <= 2 * np.pi + 1e-9 \
+            and np.ptp(finite) > 0:
+        logger.warning("nav %s: all headings lie within +-6.3: icemap reads degrees, not "
+                       "radians (name the column heading_rad if they are radians)", path.name)
+    return np.mod(heading, 360.0)
 
 
 # ---------------------------------------------------------------------------- interpolation
