@@ -324,6 +324,8 @@ class NavParams(_Section):
 ANOMALY_METHOD_NAMES = ("points", "hue-peaks", "hue-threshold")
 # Methods of icemap's own beside the paper's (SPEC 1.6).
 EXTRA_METHOD_NAMES = ("fusion",)
+# The method the outputs lead with unless pipeline.primary says otherwise.
+PRIMARY_DEFAULT = "points"
 
 
 @dataclass(frozen=True)
@@ -355,6 +357,42 @@ class PipelineParams(_Section):
     static_min_fraction: float = _num(0.5, 0.0, 1.0, source="SPEC",
                                       doc="an anomaly at the same pixels in more than this share "
                                           "of analysed frames is flagged static")
+    link_revisit_size_ratio: float = _num(
+        2.0, 1.0, None, source="icemap's choice: a box of the same object measured twice "
+        "differs by well under 2x, two objects told apart by size by more",
+        doc="a revisit links two detections only when their sizes (box sides, m) differ by at "
+            "most this factor; sides cut by the frame edge are not compared")
+    link_revisit_colour_de: float = _num(
+        25.0, 0.0, None, source="icemap's choice: colours under ~10 CIELAB units "
+        "apart look alike; 25 allows for the lamp and the ice inside the box",
+        doc="a revisit links two detections only when their mean colours (mean_l, mean_a, "
+            "mean_b) differ by at most this CIELAB distance")
+    link_revisit_hue: float = _num(
+        15.0, 0.0, 90.0, source="icemap's choice: 15 of 180 hue steps (30 degrees) "
+        "tells a yellow sponge from a red one and allows for the lamp",
+        doc="hue methods: a revisit links two detections only when their mean hues differ by "
+            "at most this (OpenCV 0..179)")
+    primary: str = _choice(PRIMARY_DEFAULT, ANOMALY_METHOD_NAMES + EXTRA_METHOD_NAMES,
+                           source="icemap's choice: the method that suits real footage best",
+                           doc="the method anomalies.csv, frames_of_interest.csv, the report "
+                               "and the exports lead with (the default gives way to the first "
+                               "of pipeline.methods when it does not run)")
+    transition_min_dwell_s: float = _num(
+        3.0, 0.0, None, source="icemap's choice: longer than a passing shadow or a turn of the "
+        "lamp, shorter than a patch of another ice type",
+        doc="a change of scene kind is a 'transition' frame of interest once the new kind "
+            "lasts this long, s (shorter flickers do not count)")
+
+    def _check_relations(self) -> None:
+        if self.primary != PRIMARY_DEFAULT and self.primary not in self.methods:
+            raise ConfigError(f"pipeline.primary = {self.primary!r} does not run: add it to "
+                              f"pipeline.methods ({', '.join(self.methods)})")
+
+    @property
+    def lead(self) -> str:
+        """The primary method of the run: ``primary``, or the first method when the default
+        primary does not run."""
+        return self.primary if self.primary in self.methods else self.methods[0]
 
 
 # --------------------------------------------------------------------------- all of it

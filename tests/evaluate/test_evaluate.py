@@ -276,3 +276,20 @@ def test_no_detections_and_a_strided_run(tmp_path):
     # frames 2 (sponge), 6 (crack), 8 (algae) show anomalies; 0 and 4 are empty
     assert s["frames"]["with_truth"] == 3 and s["frame_accuracy_pct"] == 40.0
     assert s["anomalies"]["recall_pct"] == 0.0
+
+
+def test_unique_anomalies_are_counted_per_method_against_the_truth(tmp_path):
+    frames, det = perfect_tables()
+    run = write_run(tmp_path / "run", frames, det, truth_doc())
+    # per-method linking: points 1 (frames 1, 2), 2 (6), 3 (8); hue-peaks 4 (1, 2), 5 (8);
+    # hue-threshold splits its sponge in two: 6 (1), 7 (2), 8 (8)
+    ids = {("points", 1): 1, ("points", 2): 1, ("points", 6): 2, ("points", 8): 3,
+           ("hue-peaks", 1): 4, ("hue-peaks", 2): 4, ("hue-peaks", 8): 5,
+           ("hue-threshold", 1): 6, ("hue-threshold", 2): 7, ("hue-threshold", 8): 8}
+    table = pd.read_csv(run / "detections.csv")
+    table["anomaly_id"] = [ids[(m, f)] for m, f in zip(table["method"], table["frame"])]
+    table.to_csv(run / "detections.csv", index=False)
+    res = evaluate_run(run, run / "truth.json")["methods"]
+    assert res["points"]["unique_anomalies"] == dict(found=3, truth=3, excess=0)
+    assert res["hue-peaks"]["unique_anomalies"] == dict(found=2, truth=2, excess=0)
+    assert res["hue-threshold"]["unique_anomalies"] == dict(found=3, truth=2, excess=1)

@@ -42,9 +42,17 @@ def test_video_with_nav_writes_every_table(mission, tmp_path, small_chunks):
     assert {"world_x", "world_y", "anomaly_id", "score"} <= set(det)
     sponge = t["anomalies.csv"].set_index("anomaly_id").loc[hue.anomaly_id.mode()[0]]
     assert sponge["n_frames"] >= 40 and not sponge["static"]
-    foi = t["frames_of_interest.csv"]
-    assert foi["rank"].iloc[0] == 1 and "detection:hue-threshold" in ";".join(foi["reason"])
     info = json.loads((out / "run.json").read_text())
+    primary = info["anomalies"]["primary"]
+    foi = t["frames_of_interest.csv"]
+    reasons = set(";".join(foi["reason"]).split(";"))
+    # frames of interest come from the primary method's anomalies (and the series' peaks)
+    assert foi["rank"].iloc[0] == 1 and f"detection:{primary}" in reasons
+    assert {r for r in reasons if r.startswith("detection:")} == {f"detection:{primary}"}
+    anomalies = t["anomalies.csv"]
+    assert anomalies["method"].iloc[0] == primary
+    assert info["anomalies"]["unique"] == (anomalies["method"] == primary).sum()
+    assert sum(v["unique"] for v in info["anomalies"]["by_method"].values()) == len(anomalies)
     assert info["frames"]["analysed"] == 48 and info["frames"]["skipped"] == 0
     assert info["inputs"]["source"]["sha256"] and info["inputs"]["mask"]["valid_px"] > 0
     assert info["coordinates"]["frame"] == "local"

@@ -24,12 +24,12 @@ def test_a_blob_drifting_through_consecutive_frames_is_one_anomaly():
     rows = [(f, "hue-peaks", 100 + 5 * f, 200, 20, 0.9) for f in range(10)]
     rows += [(f, "points", 600, 100 + 3 * f, 15, 0.8) for f in range(3, 8)]
     d = dets(rows)
-    ids, static = link_detections(d, n_frames=100)
+    ids, static = link_detections(d, n_frames=100, params=PipelineParams(primary="hue-peaks"))
     assert set(ids[:10]) == {1} and set(ids[10:]) == {2}
     assert not static.any()
     table = summarise_anomalies(d.assign(anomaly_id=ids), static)
     assert table.loc[0, "first_frame"] == 0 and table.loc[0, "last_frame"] == 9
-    assert table.loc[1, "methods"] == "points" and table.loc[1, "n_frames"] == 5
+    assert table.loc[1, "method"] == "points" and table.loc[1, "n_frames"] == 5
 
 
 def test_a_gap_longer_than_allowed_splits_an_anomaly():
@@ -42,13 +42,32 @@ def test_a_gap_longer_than_allowed_splits_an_anomaly():
     assert list(ids) == [1, 1, 1]
 
 
-def test_two_methods_on_the_same_object_share_an_anomaly():
-    d = dets([(4, "hue-peaks", 300, 300, 30, 0.9), (4, "points", 310, 305, 15, 0.7)])
-    ids, _ = link_detections(d, n_frames=10)
-    assert list(ids) == [1, 1]
-    table = summarise_anomalies(d.assign(anomaly_id=ids), np.zeros(2, bool))
-    assert table.loc[0, "methods"] == "hue-peaks;points"
-    assert table.loc[0, "best_method"] == "hue-peaks"
+def test_each_method_links_its_own_anomalies_primary_first():
+    d = dets([(4, "hue-peaks", 300, 300, 30, 0.9), (4, "points", 310, 305, 15, 0.7),
+              (5, "points", 312, 305, 15, 0.7)])
+    ids, _ = link_detections(d, n_frames=10, params=PipelineParams(primary="points"))
+    # the same object, seen by two methods: one anomaly per method; the primary's is 1
+    assert list(ids) == [2, 1, 1]
+    table = summarise_anomalies(d.assign(anomaly_id=ids), np.zeros(3, bool))
+    assert list(table["method"]) == ["points", "hue-peaks"]
+    assert list(table["n_detections"]) == [2, 1]
+    ids, _ = link_detections(d, n_frames=10, params=PipelineParams(primary="hue-peaks"))
+    assert list(ids) == [1, 2, 2]
+
+
+def test_a_methods_count_does_not_depend_on_which_others_ran():
+    rng = np.random.default_rng(3)
+    rows = [(int(f), "points", float(x), float(y), 12, 0.8)
+            for f, x, y in zip(rng.integers(0, 60, 40), rng.uniform(0, 600, 40),
+                               rng.uniform(0, 400, 40))]
+    # a hue blob that bridges two points detections in space and time
+    others = [(f, "hue-peaks", 300, 200, 200, 0.9) for f in range(60)]
+    alone = dets(rows)
+    both = dets(rows + others)
+    ids_alone, _ = link_detections(alone, n_frames=60)
+    ids_both, _ = link_detections(both, n_frames=60)
+    assert list(ids_both[:len(rows)]) == list(ids_alone)  # the primary's ids, even
+    assert len(set(ids_both[len(rows):])) == 1
 
 
 def test_world_positions_link_a_revisit():
@@ -97,7 +116,7 @@ def test_frames_of_interest_rank_detections_and_peaks():
                            "n_points_anomalies": 0})
     frames.loc[40, "nonice_pct"] = 8.0
     frames.loc[40, "n_points_anomalies"] = 1
-    anomalies = pd.DataFrame({"anomaly_id": [1, 2], "methods": ["points", "points"],
+    anomalies = pd.DataFrame({"anomaly_id": [1, 2], "method": ["points", "points"],
                               "best_frame": [40, 70], "best_score": [0.9, 0.6],
                               "static": [False, True]})
     foi = frames_of_interest(frames, anomalies, fps=10)
@@ -110,15 +129,144 @@ def test_frames_of_interest_rank_detections_and_peaks():
 def test_anomalies_seen_together_share_one_frame_of_interest():
     frames = pd.DataFrame({"frame": np.arange(100), "time_s": np.arange(100) / 10.0,
                            "texture_pct": 1.0, "nonice_pct": 0.0})
-    anomalies = pd.DataFrame({"anomaly_id": [1, 2, 3], "methods": ["hue-peaks"] * 3,
+    anomalies = pd.DataFrame({"anomaly_id": [1, 2, 3], "method": ["hue-peaks"] * 3,
                               "best_frame": [40, 42, 90], "best_score": [0.9, 0.8, 0.7],
                               "static": [False, False, False]})
     detections = pd.DataFrame({"frame": [39, 40, 41, 40, 41, 42, 90],
                                "anomaly_id": [1, 1, 1, 2, 2, 2, 3]})
-    foi = frames_of_interest(frames, anomalies, fps=10, detections=detections)
+    foi = frames_of_interest(frames, anomalies, fps=10, detections=detections,
+                             primary="hue-peaks")
     assert list(foi["frame"]) == [40, 90]
     assert foi.loc[0, "anomaly_ids"] == "1;2"
     # Not detected in frame 40, anomaly 2 keeps its own frame.
-    alone = frames_of_interest(frames, anomalies, fps=10,
+    alone = frames_of_interest(frames, anomalies, fps=10, primary="hue-peaks",
                                detections=detections[detections.frame != 40])
     assert list(alone["frame"]) == [40, 42, 90]
+
+
+def test_two_detections_in_one_frame_at_different_places_are_never_one_anomaly():
+    # a large box in frame 0 overlaps both small ones of frame 1 (grown boxes link)
+    d = dets([(0, "points", 200, 200, 60, 0.9), (1, "points", 160, 200, 15, 0.9),
+              (1, "points", 240, 200, 15, 0.9)])
+    ids, _ = link_detections(d, n_frames=10)
+    assert ids[1] != ids[2]
+    assert ids[0] == ids[1]  # the nearer one (cost: distance) takes the link
+    # overlapping boxes in one frame are the same place: they may be one anomaly
+    d = dets([(0, "points", 200, 200, 20, 0.9), (0, "points", 210, 205, 20, 0.9)])
+    ids, _ = link_detections(d, n_frames=10)
+    assert ids[0] == ids[1]
+
+
+def test_a_chain_through_other_frames_does_not_join_one_frames_separate_boxes():
+    # A (frame 0) links to B1 (frame 1) and to B2 (frame 2); B2 sits where C (frame 1) is.
+    d = dets([(0, "points", 100, 100, 20, 0.9), (1, "points", 100, 110, 20, 0.9),
+              (1, "points", 100, 160, 20, 0.9), (2, "points", 100, 135, 20, 0.9)])
+    ids, _ = link_detections(d, n_frames=10)
+    assert ids[1] != ids[2]
+    assert len(set(ids)) == 2
+
+
+def _revisit(first, later):
+    """A detection seen at frame 0 and one at frame 500, at the same place on the ice."""
+    d = dets([(0, "points", 300, 300, first["half"], 0.9),
+              (500, "points", 600, 200, later["half"], 0.9)])
+    d["world_x"], d["world_y"], d["m_per_px"] = [5.0, 5.05], [2.0, 2.0], 0.005
+    for c in ("mean_l", "mean_a", "mean_b"):
+        d[c] = [first.get(c, 50.0), later.get(c, 50.0)]
+    return d
+
+
+def test_a_revisit_links_only_when_the_appearance_agrees():
+    same = _revisit(dict(half=20), dict(half=24))
+    ids, _ = link_detections(same, n_frames=600)
+    assert ids[0] == ids[1]
+    bigger = _revisit(dict(half=10), dict(half=40))  # 4x the size: another object
+    ids, _ = link_detections(bigger, n_frames=600)
+    assert ids[0] != ids[1]
+    # a white thing where a green one was: another object, whatever its size
+    other = _revisit(dict(half=20, mean_l=90, mean_a=0, mean_b=0),
+                     dict(half=20, mean_l=50, mean_a=-40, mean_b=30))
+    ids, _ = link_detections(other, n_frames=600)
+    assert ids[0] != ids[1]
+    # hue methods: the mean hue decides the same way
+    hue = _revisit(dict(half=20), dict(half=20)).drop(columns=["mean_l", "mean_a", "mean_b"])
+    hue["mean_hue"] = [30.0, 170.0]
+    assert len(set(link_detections(hue, n_frames=600)[0])) == 2
+    hue["mean_hue"] = [175.0, 5.0]  # hue is circular: 10 apart
+    assert len(set(link_detections(hue, n_frames=600)[0])) == 1
+
+
+def test_a_crack_the_vehicle_follows_is_one_anomaly():
+    """A 4 m crack along the track, seen 240 px wide and cut by the frame's top and bottom edge;
+    the detector misses it now and then (gaps longer than the linking gap), and the visible
+    length changes. The vehicle moves 2 cm a frame; a pixel is 5 mm."""
+    W, H = 640, 480
+    rows, world = [], []
+    for f in range(0, 200):
+        if f % 20 in (7, 8, 9, 10, 11, 12):
+            continue  # missed for 6 frames
+        y0 = 0 if f < 190 else 120  # the crack ends inside the view at the end
+        rows.append(dict(frame=f, method="points", x0=300, x1=320, y0=y0, y1=H,
+                         cx=310.0, cy=(y0 + H) / 2, area_px=20 * (H - y0), score=0.8,
+                         time_s=f / 10))
+        world.append(0.02 * f)
+    d = pd.DataFrame(rows)
+    d["world_x"], d["world_y"], d["m_per_px"] = 0.0, world, 0.005
+    d["mean_l"], d["mean_a"], d["mean_b"] = 30.0, 0.0, 0.0
+    # 200 frames of a 1000-frame run (one followed all run long looks like a vehicle part)
+    ids, static = link_detections(d, n_frames=1000, frame_size=(W, H))
+    assert len(set(ids)) == 1 and not static.any()
+    # without the frame size, boxes spanning the extent of all boxes count as cut too
+    assert len(set(link_detections(d, n_frames=1000)[0])) == 1
+    # boxes not cut by the frame's edge have their lengths compared (480 vs 360 px): then the
+    # gap at frames 187..192, where the visible length changes, splits the crack
+    strict = PipelineParams(link_revisit_size_ratio=1.2)
+    assert len(set(link_detections(d, n_frames=1000, frame_size=(W, H), params=strict)[0])) == 1
+    inside = d.assign(y0=d.y0 + 10, y1=d.y1 + 10, cy=d.cy + 10)
+    assert len(set(link_detections(inside, n_frames=1000, frame_size=(2 * W, 2 * H),
+                                   params=strict)[0])) == 2
+
+
+def test_stride_counts_gaps_in_analysed_frames_for_every_method():
+    d = dets([(0, "hue-peaks", 100, 100, 15, 1.0), (10, "hue-peaks", 100, 100, 15, 1.0)])
+    assert list(link_detections(d, n_frames=100)[0]) == [1, 2]
+    assert list(link_detections(d, n_frames=100, frame_step=5)[0]) == [1, 1]
+
+
+def test_a_sustained_change_of_scene_is_one_transition_flicker_is_none():
+    from icemap.pipeline.interest import scene_transitions
+
+    kinds = np.array([0] * 50 + [1, 0, 1, 0] + [0] * 20 + [1] * 40 + [2] * 5 + [1] * 30, float)
+    at, strength = scene_transitions(kinds, dwell=10)
+    assert list(at) == [74]  # the run of kind 1 that lasts; the flickers and kind 2 do not
+    assert strength[0] == 40 / 50
+    # back and forth, each lasting: every change counts once
+    at, _ = scene_transitions(np.array([0] * 20 + [1] * 20 + [0] * 20, float), dwell=10)
+    assert list(at) == [20, 40]
+    # missing kinds are skipped, not changes
+    gaps = np.array([0] * 20 + [np.nan] * 3 + [0] * 20, float)
+    assert len(scene_transitions(gaps, dwell=5)[0]) == 0
+
+
+def test_frames_of_interest_show_transitions_and_the_primary_methods_anomalies():
+    n = 200
+    frames = pd.DataFrame({"frame": np.arange(n), "time_s": np.arange(n) / 10.0,
+                           "texture_pct": 1.0, "nonice_pct": 0.0, "colour_novelty_pct": 0.0,
+                           "scene_kind": [0] * 100 + [1] * 100,
+                           "n_adaptive_anomalies": 0, "n_points_anomalies": 0})
+    frames.loc[150, "n_adaptive_anomalies"] = 1
+    frames.loc[30, "n_points_anomalies"] = 3
+    anomalies = pd.DataFrame({"anomaly_id": [1, 2], "method": ["adaptive", "points"],
+                              "best_frame": [150, 30], "best_score": [0.9, 0.9],
+                              "static": [False, False]})
+    foi = frames_of_interest(frames, anomalies, fps=10, primary="adaptive",
+                             params=PipelineParams(transition_min_dwell_s=3.0))
+    assert list(foi["frame"]) == [150, 100]
+    assert list(foi["reason"]) == ["detection:adaptive", "transition"]
+    assert list(foi["n_detections"]) == [1, 0]
+    # the primary's colour series makes the colour peaks
+    frames.loc[60, "colour_novelty_pct"] = 20.0
+    foi = frames_of_interest(frames, anomalies, fps=10, primary="adaptive")
+    assert "colour-peak" in set(foi.loc[foi.frame == 60, "reason"])
+    foi = frames_of_interest(frames, anomalies, fps=10, primary="points")
+    assert list(foi["frame"]) == [30, 100] and foi.loc[0, "n_detections"] == 3

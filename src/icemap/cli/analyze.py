@@ -163,7 +163,8 @@ def analyze(ctx, inputs, out, manifest, nav, nav_offset, video_start, config_pat
                 f = info["frames"]
                 click.echo(f"analysed {f['analysed']} frames ({f['skipped']} skipped) in "
                            f"{info['timings']['analysis_s']:.1f} s, start-up included; "
-                           f"{info['anomalies']['unique']} unique anomalies; "
+                           f"{info['anomalies']['unique']} unique anomalies "
+                           f"({info['anomalies']['primary']}); "
                            f"results in {folder}", err=True)
 
         try:

@@ -152,6 +152,12 @@ def score_method(detections: pd.DataFrame, truth: Truth, frames: pd.Series, *, m
     all_ids = sorted(int(a) for a in counted["anomaly_id"].unique())
     n_pairs = len(counted[["frame", "anomaly_id"]].drop_duplicates())
 
+    # Unique anomalies the method's own linking made (anomalies.csv rows of this method seen
+    # in the evaluated frames), against the anomalies of the truth it is scored on.
+    mine = det[det["method"] == method]
+    linked = (pd.to_numeric(mine["anomaly_id"], errors="coerce").dropna().nunique()
+              if "anomaly_id" in mine else None)
+
     n_true = int((scored["outcome"] == "true").sum())
     n_false = int((scored["outcome"] == "false").sum())
     out = dict(
@@ -168,6 +174,8 @@ def score_method(detections: pd.DataFrame, truth: Truth, frames: pd.Series, *, m
                        recall_pct=_pct(len(found_ids), len(all_ids)),
                        detected_ids=found_ids,
                        missed_ids=sorted(set(all_ids) - set(found_ids))),
+        unique_anomalies=dict(found=linked, truth=len(all_ids),
+                              excess=None if linked is None else int(linked) - len(all_ids)),
         anomaly_frames=dict(total=n_pairs, detected=len(hit_pairs),
                             recall_pct=_pct(len(hit_pairs), n_pairs)),
         detections=dict(total=len(scored), true=n_true, false=n_false,

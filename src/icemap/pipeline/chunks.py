@@ -32,7 +32,8 @@ logger = logging.getLogger(__name__)
 FRAME_COLUMNS = ["frame", "time_s", "texture_px", "texture_pct", "texture_spread", "n_gftt",
                  "n_surf", "nonice_pct"]
 DETECTION_COLUMNS = ["frame", "time_s", "method", "x0", "y0", "x1", "y1", "cx", "cy", "area_px",
-                     "score", "n_box_points", "cluster_size", "mean_hue", "sources"]
+                     "score", "n_box_points", "cluster_size", "mean_hue", "sources", "mean_l",
+                     "mean_a", "mean_b"]
 
 # Set in a worker process by ``init_worker``: where to report frames done, for the progress bar.
 _progress_queue = None
@@ -213,8 +214,9 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
                 _die_once(task.work_dir)
             result = analyze_frame(frame, mask=mask, config=task.config)
             frames.append(dict(frame=index, time_s=time_s, **result.as_record()))
-            for rec in result.detection_records():
-                detections.append(dict(frame=index, time_s=time_s, **rec))
+            records = result.detection_records()
+            for rec, lab in zip(records, box_colours(frame, records)):
+                detections.append(dict(frame=index, time_s=time_s, **rec, **lab))
             done_since_tick += 1
             if _progress_queue is not None and done_since_tick >= _TICK_FRAMES:
                 _progress_queue.put(done_since_tick)
@@ -234,6 +236,22 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
                    detections=len(detections), skipped=skipped)
     _atomic_json(summary, paths["done"])
     return summary
+
+
+def box_colours(frame: np.ndarray, boxes: list[dict[str, Any]]) -> list[dict[str, float]]:
+    """The mean colour of each detection's box, in CIELAB (``mean_l`` 0..100, ``mean_a``,
+    ``mean_b``): what a revisit compares to tell the same object from another one."""
+    if not boxes:
+        return []
+    import cv2
+
+    pixels = [frame[max(b["y0"], 0):b["y1"], max(b["x0"], 0):b["x1"]].reshape(-1, 3)
+              for b in boxes]
+    means = np.array([p.mean(0) if len(p) else (0, 0, 0) for p in pixels], np.float32)
+    lab = cv2.cvtColor((means / 255.0).reshape(-1, 1, 3), cv2.COLOR_BGR2LAB).reshape(-1, 3)
+    return [dict(mean_l=float(l_), mean_a=float(a), mean_b=float(b)) if len(p) else
+            dict(mean_l=np.nan, mean_a=np.nan, mean_b=np.nan)
+            for (l_, a, b), p in zip(lab, pixels)]
 
 
 def _die_once(work_dir: str | Path) -> None:

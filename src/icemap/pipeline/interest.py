@@ -1,8 +1,12 @@
-"""Frames of interest: peaks of the texture and colour series, and the best frame of each anomaly.
+"""Frames of interest: peaks of the texture and colour series, the best frame of each anomaly of
+the primary method, and changes of scene.
 
 The paper (V.A, V.D) points the analyst at local maxima of the texture and non-ice colour series;
 icemap finds them with SciPy's peak finder, keeping peaks that rise well above the series' running
-median, and adds the best frame of every (non-static) anomaly.
+median, and adds the best frame of every (non-static) anomaly of the run's primary method
+(``pipeline.primary``; the other methods' anomalies stay in ``anomalies.csv``). Where the frames
+have a ``scene_kind`` (the ``adaptive`` method's kinds of scene), a sustained change of kind -
+the dive passing from one ice type to another - is one ``transition`` frame.
 """
 
 from __future__ import annotations
@@ -15,6 +19,8 @@ from scipy.signal import find_peaks
 from icemap.config import PipelineParams
 
 _SERIES = {"texture-peak": "texture_pct", "colour-peak": "nonice_pct"}
+# The colour series of a primary method that has its own (else ``nonice_pct``).
+_COLOUR_SERIES = {"adaptive": "colour_novelty_pct"}
 
 
 def robust_sigma(values: np.ndarray) -> float:
@@ -83,35 +89,81 @@ def anomaly_views(anomalies: pd.DataFrame, detections: pd.DataFrame | None, *,
     return view
 
 
+def scene_transitions(kinds: np.ndarray, *, dwell: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where a sequence of scene kinds changes for good: the first sample of each new kind that
+    lasts at least ``dwell`` samples in a row.
+
+    Runs shorter than ``dwell`` (flicker between kinds) neither count as a change nor end the
+    current kind; missing kinds (NaN) are skipped. The run the sequence starts in is the
+    starting kind, not a change.
+
+    Returns
+    -------
+    indices : int array
+        Positions in ``kinds`` where a transition starts.
+    strength : float array
+        ``length / (length + dwell)`` of the new kind's run, in 0.5..1.
+    """
+    kinds = np.asarray(kinds, float)
+    keep = np.flatnonzero(np.isfinite(kinds))
+    dwell = max(int(dwell), 1)
+    if len(keep) == 0:
+        return np.zeros(0, np.int64), np.zeros(0)
+    k = kinds[keep]
+    starts = np.flatnonzero(np.r_[True, k[1:] != k[:-1]])
+    lengths = np.diff(np.r_[starts, len(k)])
+    current = k[starts[0]]
+    found, strength = [], []
+    for start, length in zip(starts[1:], lengths[1:]):
+        if k[start] != current and length >= dwell:
+            found.append(keep[start])
+            strength.append(length / (length + dwell))
+            current = k[start]
+    return np.asarray(found, np.int64), np.asarray(strength, float)
+
+
 def frames_of_interest(frames: pd.DataFrame, anomalies: pd.DataFrame, *, fps: float,
                        frame_step: int = 1, params: PipelineParams = PipelineParams(),
-                       detections: pd.DataFrame | None = None) -> pd.DataFrame:
+                       detections: pd.DataFrame | None = None,
+                       primary: str | None = None) -> pd.DataFrame:
     """Rank the frames worth a look (docs/outputs.md, ``frames_of_interest.csv``).
 
-    ``score`` is the strongest reason's strength (a peak's 0.5..1, an anomaly's best detection
-    score) plus 0.1 for every further reason the frame has. With ``detections`` (their
-    ``frame`` and ``anomaly_id``), anomalies seen together share one frame
-    (:func:`anomaly_views`).
+    ``score`` is the strongest reason's strength (a peak's or a transition's 0.5..1, an
+    anomaly's best detection score) plus 0.1 for every further reason the frame has. Only the
+    anomalies of ``primary`` (default: ``params.lead``) bring frames; with ``detections``
+    (their ``frame`` and ``anomaly_id``), anomalies seen together share one frame
+    (:func:`anomaly_views`). ``n_detections`` counts the primary method's detections.
     """
+    primary = primary or params.lead
     reasons: dict[int, list[tuple[str, float]]] = {}
     ids: dict[int, list[int]] = {}
     per_s = fps / max(frame_step, 1)
     window = int(round(params.foi_min_separation_s * fps))
+    series = dict(_SERIES)
+    if _COLOUR_SERIES.get(primary) in frames:
+        series["colour-peak"] = _COLOUR_SERIES[primary]
     if len(frames):
         distance = int(round(params.foi_min_separation_s * per_s))
         baseline = int(round(params.foi_baseline_s * per_s))
-        for reason, column in _SERIES.items():
+        for reason, column in series.items():
             peaks, strength = series_peaks(frames[column].to_numpy(), distance=distance,
                                            baseline=baseline, params=params)
             for p, s in zip(frames["frame"].to_numpy()[peaks], strength):
                 reasons.setdefault(int(p), []).append((reason, float(s)))
+        if "scene_kind" in frames:
+            at, strength = scene_transitions(
+                frames["scene_kind"].to_numpy(float),
+                dwell=int(round(params.transition_min_dwell_s * per_s)))
+            for p, s in zip(frames["frame"].to_numpy()[at], strength):
+                reasons.setdefault(int(p), []).append(("transition", float(s)))
+    if "method" in anomalies:
+        anomalies = anomalies[anomalies["method"] == primary]
     view = anomaly_views(anomalies, detections, window=window) if len(anomalies) else {}
     for row in anomalies.itertuples():
         if row.static:
             continue
         frame = view[int(row.anomaly_id)]
-        for method in row.methods.split(";"):
-            reasons.setdefault(frame, []).append((f"detection:{method}", float(row.best_score)))
+        reasons.setdefault(frame, []).append((f"detection:{row.method}", float(row.best_score)))
         ids.setdefault(frame, []).append(int(row.anomaly_id))
     columns = ["rank", "frame", "time_s", "score", "reason", "n_detections", "anomaly_ids"]
     if not reasons:
@@ -124,9 +176,11 @@ def frames_of_interest(frames: pd.DataFrame, anomalies: pd.DataFrame, *, fps: fl
                          anomaly_ids=";".join(str(i) for i in sorted(ids.get(frame, [])))))
     foi = pd.DataFrame(rows).sort_values(["score", "frame"], ascending=[False, True])
     foi.insert(0, "rank", np.arange(1, len(foi) + 1))
-    keep = [c for c in ("frame", "time_s", "texture_pct", "nonice_pct", "x", "y", "lat", "lon")
-            if c in frames]
-    n_det = frames.set_index("frame")[[c for c in frames if c.endswith("_anomalies")]].sum(axis=1)
+    keep = [c for c in ("frame", "time_s", "texture_pct", "nonice_pct", "colour_novelty_pct",
+                        "scene_kind", "x", "y", "lat", "lon") if c in frames]
+    count = f"n_{primary.replace('-', '_')}_anomalies"
+    n_det = (frames.set_index("frame")[count] if count in frames
+             else pd.Series(0, index=frames["frame"]))
     foi = foi.merge(frames[keep], on="frame", how="left")
     foi["n_detections"] = n_det.reindex(foi["frame"]).fillna(0).astype(int).to_numpy()
     first = ["rank", "frame", "time_s", "score", "reason", "n_detections", "anomaly_ids"]

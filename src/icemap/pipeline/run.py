@@ -242,7 +242,7 @@ def _frames_columns(frames: pd.DataFrame) -> list[str]:
 def _detection_columns(det: pd.DataFrame) -> list[str]:
     first = ["frame", "time_s", "method", "x0", "y0", "x1", "y1", "cx", "cy", "area_px",
              "score", "anomaly_id"]
-    extra = ["n_box_points", "cluster_size", "mean_hue", "sources"]
+    extra = ["n_box_points", "cluster_size", "mean_hue", "sources", "mean_l", "mean_a", "mean_b"]
     world = [c for c in ("world_x", "world_y", "lat", "lon") if c in det]
     return first + world + [c for c in extra if c in det]
 
@@ -419,6 +419,16 @@ def _count_selected(start: int, stop: int, stride: int) -> int:
     return max(0, (stop - 1 - first) // stride + 1) if stop > first else 0
 
 
+def _anomaly_counts(anomalies: pd.DataFrame, methods, primary: str) -> dict[str, Any]:
+    """run.json ``anomalies``: the primary method's unique and static counts, and each
+    method's."""
+    by = {}
+    for m in [primary] + [m for m in methods if m != primary]:
+        mine = anomalies[anomalies["method"] == m] if len(anomalies) else anomalies
+        by[m] = {"unique": len(mine), "static": int(mine["static"].sum()) if len(mine) else 0}
+    return {"primary": primary, **by[primary], "by_method": by}
+
+
 def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, video_start,
             selected, t0, t_analysis) -> dict[str, Any]:
     width, height = source.width, source.height
@@ -433,15 +443,17 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
         if geographic:
             det = _add_latlon(det, nav, "world_x", "world_y")
     n_frames = len(frames)
+    primary = config.pipeline.lead
     anomaly_id, static = link_detections(det, n_frames=n_frames, frame_step=opts.stride,
-                                         params=config.pipeline)
+                                         params=config.pipeline, frame_size=(width, height),
+                                         methods=config.pipeline.methods)
     det = det.assign(anomaly_id=anomaly_id)
     anomalies = summarise_anomalies(det, static)
     if geographic and "world_x" in anomalies:
         anomalies = _add_latlon(anomalies, nav, "world_x", "world_y")
     fps = source.fps or 1.0
     foi = frames_of_interest(frames, anomalies, fps=fps, frame_step=opts.stride, detections=det,
-                             params=config.pipeline)
+                             params=config.pipeline, primary=primary)
 
     for column in [c for c in config.pipeline.methods]:
         name = f"n_{column.replace('-', '_')}_anomalies"
@@ -484,8 +496,7 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
             "last": int(frames["frame"].iloc[-1]),
         },
         "detections": {m: int((det["method"] == m).sum()) for m in config.pipeline.methods},
-        "anomalies": {"unique": len(anomalies),
-                      "static": int(anomalies["static"].sum()) if len(anomalies) else 0},
+        "anomalies": _anomaly_counts(anomalies, config.pipeline.methods, primary),
         "coordinates": nav.coordinates if nav is not None else None,
         "time": {"video_start_utc": None if video_start is None else video_start.isoformat(),
                  "nav_offset_s": opts.nav_offset_s},

@@ -42,12 +42,21 @@ class RunTables:
 
     @property
     def methods(self) -> list[str]:
-        """The methods that ran (from the config), then any others found in the detections."""
+        """The methods that ran (from the config), the primary first, then any others found in
+        the detections."""
         configured = list(self.run.get("config", {}).get("pipeline", {}).get("methods") or [])
         if not configured:
             configured = ["points", "hue-peaks", "hue-threshold"]
+        primary = self.primary
+        if primary in configured:
+            configured = [primary] + [m for m in configured if m != primary]
         found = [m for m in pd.unique(self.detections["method"].dropna()) if m not in configured]
         return configured + sorted(found)
+
+    @property
+    def primary(self) -> str | None:
+        """The method the run's outputs lead with (run.json ``anomalies.primary``)."""
+        return (self.run.get("anomalies") or {}).get("primary")
 
     @property
     def has_positions(self) -> bool:
@@ -148,6 +157,10 @@ def load_run(out_dir: str | Path) -> RunTables:
     frames = _read_table(out_dir, "frames.csv", required=True).sort_values("frame")
     detections = _read_table(out_dir, "detections.csv", required=False)
     anomalies = _read_table(out_dir, "anomalies.csv", required=False)
+    if "method" in anomalies and "methods" not in anomalies:
+        # each anomaly is one method's (per-method linking); readers of ``methods`` lists
+        # (``;``-separated, from before) see that one method
+        anomalies["methods"] = anomalies["method"]
     foi = _read_table(out_dir, "frames_of_interest.csv", required=False).sort_values("rank")
     return RunTables(out_dir=out_dir, run=run, frames=frames.reset_index(drop=True),
                      detections=detections.reset_index(drop=True),
