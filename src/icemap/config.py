@@ -2,9 +2,9 @@
 
 Each algorithm has a frozen parameter dataclass; :class:`AnalysisConfig` groups them and loads
 from TOML (one table per section: ``[gftt]``, ``[surf]``, ``[texture]``, ``[points]``,
-``[color]``, ``[hue]``, ``[fusion]``, ``[camera]``, ``[nav]``, ``[pipeline]``). Every field names
-where its default comes from: a paper section/figure/equation, or "SPEC" where SPEC.md decided
-what the paper leaves open.
+``[color]``, ``[hue]``, ``[fusion]``, ``[adaptive]``, ``[camera]``, ``[nav]``, ``[pipeline]``).
+Every field names where its default comes from: a paper section/figure/equation, "SPEC" where
+SPEC.md decided what the paper leaves open, or "icemap"/"tuned" for icemap's own methods.
 An unknown key or an out-of-range value raises :class:`~icemap.errors.ConfigError` naming the key
 and what is allowed.
 """
@@ -268,6 +268,77 @@ class FusionParams(_Section):
                                    doc="point-feature detections need at least this score")
 
 
+# --------------------------------------------------------------------------- adaptive
+@dataclass(frozen=True)
+class AdaptiveParams(_Section):
+    """icemap's ``adaptive`` method: novelty against a background learned from the run itself
+    (beyond the paper; docs/algorithms.md). "icemap" as a source means icemap's choice, with its
+    reason in the doc; "tuned" means measured on the simulator presets and the real footage."""
+
+    section = "adaptive"
+    sensitivity: float = _num(
+        1.0, 0.1, 10.0, source="icemap",
+        doc="one knob: every novelty threshold is divided by it (2 = twice as sensitive: more "
+            "recall, less precision; 0.5 = half)")
+    sample_frames: int = _num(
+        40, 1, 1000, integer=True, source="icemap: fit <= 5 % of a 1080p run",
+        doc="frames spread over the input that the background is fitted on")
+    grid_width: int = _num(
+        320, 16, 4096, integer=True,
+        source="icemap: the smallest kept component (0.0003 of the frame) spans ~17 cells",
+        doc="novelty is computed on a grid this many cells wide (frames are averaged down)")
+    novelty_threshold: float = _num(
+        5.0, 0.5, 100.0, source="tuned",
+        doc="a cell is novel when no background mode explains it within this many robust "
+            "standard deviations (colour: Mahalanobis in CIELAB; texture: log gradient energy)")
+    hysteresis: float = _num(
+        0.6, 0.1, 1.0, source="icemap",
+        doc="a novel region grows into neighbouring cells above this share of the threshold")
+    min_area_fraction: float = _num(
+        0.0003, 0.0, 1.0, source="paper III.D (MIN_PIX), as hue.min_area_fraction",
+        doc="novel regions of at most this share of the valid image are noise")
+    colour_floor: float = _num(
+        2.0, 0.1, 50.0, source="icemap: compression and sensor noise of a cell, CIELAB units",
+        doc="smallest standard deviation of a background colour mode on each CIELAB axis")
+    texture_floor: float = _num(
+        0.25, 0.01, 10.0, source="tuned",
+        doc="smallest standard deviation of a background mode's log gradient energy")
+    min_lightness: float = _num(
+        12.0, 0.0, 100.0, source="icemap: below this CIELAB L* a colour is sensor noise",
+        doc="darker cells have no colour: they count for brightness and texture only")
+    max_kinds: int = _num(6, 1, 32, integer=True, source="icemap",
+                          doc="most scene kinds the background is split into")
+    kind_radius: float = _num(
+        10.0, 0.1, 1000.0, source="tuned",
+        doc="scene kinds are added until every sampled frame's median colour (CIELAB) and "
+            "texture (x 10) lie within this distance of its kind's centre")
+    max_modes: int = _num(3, 1, 16, integer=True, source="icemap",
+                          doc="colour/texture modes of each scene kind's background")
+    min_mode_share: float = _num(
+        0.12, 0.0, 1.0, source="icemap: an anomaly covers less of its kind's sample than this",
+        doc="a mode holding less of its kind's sampled cells than this is not background")
+    flat_degree: int = _num(
+        3, 0, 6, integer=True, source="icemap: vignetting and a lamp hot spot are smooth",
+        doc="degree of the 2-D polynomial fitted to the log illumination (0 = no flat field)")
+    static_width: int = _num(
+        480, 16, 4096, integer=True, source="icemap: 4 px at 1080p keeps 2-px text strokes",
+        doc="the static mask is found on frames averaged down to this width")
+    static_tolerance: float = _num(
+        10.0, 0.0, 255.0, source="icemap: above H.264 noise of averaged pixels",
+        doc="a pixel is steady between two sampled frames when no channel changes more, DN")
+    static_contrast: float = _num(
+        30.0, 0.0, 255.0, source="icemap",
+        doc="a static pixel differs from the frame's median colour by more than this, DN")
+    static_scene_change: float = _num(
+        6.0, 0.0, 255.0, source="icemap",
+        doc="two sampled frames tell static from scene only when the scene changed by more "
+            "than this between them (mean absolute change, DN)")
+    static_min_share: float = _num(
+        0.3, 0.0, 1.0, source="icemap: a caption shown for a third of the run is masked",
+        doc="a pixel is static when it is steady and distinct in at least this share of the "
+            "informative sampled pairs")
+
+
 # --------------------------------------------------------------------------- mapping
 @dataclass(frozen=True)
 class CameraParams(_Section):
@@ -404,6 +475,7 @@ _SECTIONS = {
     "color": ColorParams,
     "hue": HueAnomalyParams,
     "fusion": FusionParams,
+    "adaptive": AdaptiveParams,
     "camera": CameraParams,
     "nav": NavParams,
     "pipeline": PipelineParams,
@@ -421,6 +493,7 @@ class AnalysisConfig:
     color: ColorParams = field(default_factory=ColorParams)
     hue: HueAnomalyParams = field(default_factory=HueAnomalyParams)
     fusion: FusionParams = field(default_factory=FusionParams)
+    adaptive: AdaptiveParams = field(default_factory=AdaptiveParams)
     camera: CameraParams = field(default_factory=CameraParams)
     nav: NavParams = field(default_factory=NavParams)
     pipeline: PipelineParams = field(default_factory=PipelineParams)

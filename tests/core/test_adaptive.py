@@ -1,0 +1,203 @@
+"""The adaptive method: static mask, flat field, scene kinds, novelty, single images, the model's
+round trip. Frames are built here with answers known by construction."""
+
+import io
+
+import cv2
+import numpy as np
+import pytest
+
+from icemap.config import AdaptiveParams
+from icemap.core.adaptive import (BackgroundModel, adaptive_anomalies, colour_novelty_pct,
+                                  fit_background, scene_kind)
+from icemap.errors import InputError
+
+H, W = 180, 320
+ICE = np.array([190, 120, 40], np.float32)  # BGR blue ice
+
+
+def _ice_world(seed=0, size=(H, 4 * W), amplitude=15.0, scale=3.0):
+    """A wide strip of textured blue ice the camera slides along (float32 BGR)."""
+    rng = np.random.default_rng(seed)
+    h, w = size
+    m = int(4 * scale)  # the blur's reach: cut off the margin it reflects into
+    noise = cv2.GaussianBlur(rng.normal(0, 1, (h + 2 * m, w + 2 * m)).astype(np.float32),
+                             (0, 0), scale)[m:-m, m:-m]
+    noise *= amplitude / noise.std()
+    return ICE[None, None, :] + noise[..., None] * np.array([1.0, 0.8, 0.5], np.float32)
+
+
+def _view(world, x):
+    return np.clip(world[:, x:x + W], 0, 255).astype(np.uint8)
+
+
+def _clip(n=30, step=24, seed=0, world=None):
+    world = _ice_world(seed) if world is None else world
+    return [_view(world, i * step) for i in range(n)]
+
+
+def _with_overlays(frames, animal=True):
+    out = []
+    for i, f in enumerate(frames):
+        f = f.copy()
+        cv2.putText(f, "ICEFIN 12:00:00", (10, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                    (255, 255, 255), 1, cv2.LINE_AA)
+        f[140:, 260:] = (90, 90, 90)                       # a grey vehicle part
+        f[150:160, 270:300] = (40, 140, 240)               # with an orange cap
+        if animal:                                          # an orange animal swims across
+            cv2.circle(f, (30 + 8 * i, 100), 9, (30, 110, 230), -1)
+        out.append(f)
+    return out
+
+
+def test_static_mask_finds_text_and_vehicle_part_but_not_a_moving_animal():
+    frames = _with_overlays(_clip())
+    model = fit_background(frames)
+    static = ~model.static_mask
+    text = np.zeros((H, W), bool)
+    cv2.putText(text.view(np.uint8), "ICEFIN 12:00:00", (10, 20), cv2.FONT_HERSHEY_SIMPLEX,
+                0.5, 1, 1, cv2.LINE_AA)
+    assert static[text].mean() > 0.9                     # the text strokes
+    assert static[145:, 265:].mean() > 0.95               # the vehicle part
+    assert not static[85:116, 20:280].any()               # the animal's path
+    assert static.mean() < 0.12                           # little else
+    # The animal is still found, and nothing is found on the masked overlays.
+    found = adaptive_anomalies(frames[15], model=model).detections
+    assert any(d.x0 <= 30 + 8 * 15 <= d.x1 and d.y0 <= 100 <= d.y1 for d in found)
+    assert not any(d.x1 > 255 and d.y1 > 135 for d in found)
+    assert not any(d.y0 < 25 and d.y1 < 30 for d in found)
+
+
+def test_caption_appearing_part_way_is_masked():
+    frames = _clip(n=30)
+    for f in frames[18:]:
+        cv2.putText(f, "SAMPLE 7", (150, 170), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255),
+                    1, cv2.LINE_AA)
+    static = ~fit_background(frames).static_mask
+    caption = np.zeros((H, W), np.uint8)
+    cv2.putText(caption, "SAMPLE 7", (150, 170), cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1, 1,
+                cv2.LINE_AA)
+    assert static[caption != 0].mean() > 0.8
+
+
+def test_a_still_scene_gets_no_static_mask():
+    # Nothing moves between the sampled frames: nothing tells overlay from scene.
+    frame = _clip(n=1)[0]
+    cv2.circle(frame, (100, 90), 12, (30, 110, 230), -1)
+    model = fit_background([frame] * 10)
+    assert model.static_mask.all()
+
+
+def test_flat_field_recovers_a_vignette():
+    y, x = np.mgrid[0:H, 0:W]
+    r2 = ((x - W / 2) / (W / 2)) ** 2 + ((y - H / 2) / (H / 2)) ** 2
+    vignette = (1.0 - 0.15 * r2).astype(np.float32)          # 30 % darker corners
+    world = _ice_world(seed=1, amplitude=15.0)
+    frames = [np.clip(world[:, i * 30:i * 30 + W] * vignette[..., None], 0, 255)
+              .astype(np.uint8) for i in range(30)]
+    model = fit_background(frames)
+    gh, gw = model.grid
+    truth = cv2.resize(vignette, (gw, gh), interpolation=cv2.INTER_AREA)
+    truth /= truth.mean()
+    for ch in range(3):
+        assert np.abs(model.flat_field[..., ch] / truth - 1).max() < 0.03
+    # After the correction the corners are not darker than the centre: no detections there.
+    assert adaptive_anomalies(frames[10], model=model).detections == ()
+
+
+def test_slow_change_of_ice_colour_is_a_change_of_kind_not_detections():
+    world = _ice_world(seed=2, size=(H, 60 * 12 + W))
+    green = np.array([90, 150, 60], np.float32)
+    frames = []
+    for i in range(60):  # blue ice turns green over the run, a little each frame
+        t = i / 59
+        f = world[:, i * 12:i * 12 + W] - ICE + (1 - t) * ICE + t * green
+        frames.append(np.clip(f, 0, 255).astype(np.uint8))
+    model = fit_background(frames[::2])
+    results = [adaptive_anomalies(f, model=model) for f in frames]
+    kinds = [r.scene_kind for r in results]
+    assert kinds[0] != kinds[-1]
+    changes = sum(a != b for a, b in zip(kinds, kinds[1:]))
+    assert changes <= model.n_kinds                   # kinds follow the drift, no flicker
+    assert sum(bool(r.detections) for r in results) <= 3
+    # The reference stays the run's blue: the colour novelty ranks frames by greenness.
+    novelty = [r.colour_novelty_pct for r in results]
+    assert novelty[-1] > 50 and novelty[0] < 5
+    assert np.corrcoef(np.arange(60), novelty)[0, 1] > 0.8
+
+
+@pytest.mark.parametrize("colour, reason", [((245, 245, 245), "brightness"),
+                                            ((10, 10, 10), "brightness")])
+def test_white_and_black_features_on_smooth_ice(colour, reason):
+    world = _ice_world(seed=3, amplitude=4.0, scale=8.0)          # smooth first-year ice
+    frames = _clip(world=world)
+    model = fit_background(frames)
+    frame = frames[7].copy()
+    cv2.circle(frame, (200, 80), 10, colour, -1)
+    found = adaptive_anomalies(frame, model=model).detections
+    assert len(found) == 1
+    d = found[0]
+    assert d.x0 <= 200 <= d.x1 and d.y0 <= 80 <= d.y1
+    assert 0 < d.score <= 1 and reason in d.extra["reason"]
+    assert adaptive_anomalies(frames[7], model=model).detections == ()
+
+
+def test_a_single_image_is_its_own_background():
+    frame = _clip(n=1)[0]
+    cv2.circle(frame, (120, 60), 10, (20, 200, 230), -1)          # a yellow sponge
+    model = fit_background([frame])
+    assert model.static_mask is None and model.n_kinds == 1 and model.n_sample == 1
+    result = adaptive_anomalies(frame, model=model)
+    assert [d.extra["reason"].split("+")[0] for d in result.detections] == ["colour"]
+    d = result.detections[0]
+    assert d.x0 <= 120 <= d.x1 and d.y0 <= 60 <= d.y1
+    assert result.colour_novelty_pct > 0 and result.scene_kind == 0
+
+
+def test_sensitivity_trades_recall_for_precision():
+    frame = _clip(n=1)[0]
+    cv2.circle(frame, (120, 60), 10, (150, 140, 70), -1)           # faintly greener ice
+    model = fit_background([_clip(n=1)[0]])
+    low = adaptive_anomalies(frame, model=model, params=AdaptiveParams(sensitivity=0.3))
+    high = adaptive_anomalies(frame, model=model, params=AdaptiveParams(sensitivity=3.0))
+    assert len(low.detections) <= len(high.detections)
+    assert low.colour_novelty_pct <= high.colour_novelty_pct
+
+
+def test_model_round_trip_gives_identical_results():
+    frames = _with_overlays(_clip(n=12))
+    model = fit_background(frames)
+    buf = io.BytesIO()
+    np.savez(buf, **model.to_arrays())
+    buf.seek(0)
+    with np.load(buf, allow_pickle=False) as arrays:
+        again = BackgroundModel.from_arrays(arrays)
+    assert again.describe() == model.describe()
+    for f in frames[::3]:
+        assert adaptive_anomalies(f, model=again) == adaptive_anomalies(f, model=model)
+    assert scene_kind(frames[0], model=again) == scene_kind(frames[0], model=model)
+    assert colour_novelty_pct(frames[0], model=again) == colour_novelty_pct(frames[0],
+                                                                            model=model)
+
+
+def test_fit_is_deterministic_and_results_do_not_depend_on_other_frames():
+    frames = _with_overlays(_clip(n=12))
+    a, b = fit_background(frames), fit_background(list(frames))
+    assert all(np.array_equal(v, b.to_arrays()[k]) for k, v in a.to_arrays().items())
+    first = adaptive_anomalies(frames[5], model=a)
+    for f in frames:
+        adaptive_anomalies(f, model=a)
+    assert adaptive_anomalies(frames[5], model=a) == first
+
+
+def test_errors_say_what_is_wrong():
+    with pytest.raises(InputError, match="at least one frame"):
+        fit_background([])
+    with pytest.raises(InputError, match=r"frames\[1\] has shape"):
+        fit_background([np.zeros((10, 10, 3), np.uint8), np.zeros((10, 12, 3), np.uint8)])
+    model = fit_background([np.full((10, 10, 3), 100, np.uint8)])
+    with pytest.raises(InputError, match="fitted on 10x10 frames"):
+        adaptive_anomalies(np.zeros((12, 10, 3), np.uint8), model=model)
+    with pytest.raises(InputError, match="lacks 'mode_mean'"):
+        BackgroundModel.from_arrays({k: v for k, v in model.to_arrays().items()
+                                     if k != "mode_mean"})
