@@ -83,6 +83,10 @@ def _parse_time(value: str | None) -> datetime | None:
 @click.option("--nav", type=click.Path(path_type=Path),
               help="Navigation CSV: time, lat/lon or x/y, heading, range (columns "
                    "recognised by name: docs/inputs.md).")
+@click.option("--image-topic", help="ROS bags: the sensor_msgs/Image or CompressedImage topic "
+                                    "to analyse (without it, the bag's topics are listed).")
+@click.option("--nav-topic", help="ROS bags: the navigation topic (nav_msgs/Odometry, "
+                                  "sensor_msgs/NavSatFix or geometry_msgs/PoseStamped).")
 @click.option("--nav-offset", type=float, default=0.0, show_default=True,
               help="Seconds added to nav times to align them with the video.")
 @click.option("--video-start", help="UTC start of the video (ISO 8601), for ISO nav times.")
@@ -113,10 +117,10 @@ def _parse_time(value: str | None) -> datetime | None:
               help="Build report.html, maps and exports at the end.")
 @verbosity_options
 @click.pass_context
-def analyze(ctx, inputs, out, manifest, nav, nav_offset, video_start, config_path, mask, camera,
-            hfov, vfov, stride, start_s, end_s, fps, times, workers, engine, scheduler, resume,
-            overwrite, report, verbose, quiet):
-    """Analyse INPUT (a video, a folder of images, or one image) into OUT.
+def analyze(ctx, inputs, out, manifest, nav, image_topic, nav_topic, nav_offset, video_start,
+            config_path, mask, camera, hfov, vfov, stride, start_s, end_s, fps, times, workers,
+            engine, scheduler, resume, overwrite, report, verbose, quiet):
+    """Analyse INPUT (a video, a folder of images, one image or a ROS bag) into OUT.
 
     Writes frames.csv/.parquet, detections.csv, anomalies.csv, frames_of_interest.csv and
     run.json (docs/outputs.md), then the report. Ctrl-C stops cleanly; --resume continues.
@@ -127,6 +131,7 @@ def analyze(ctx, inputs, out, manifest, nav, nav_offset, video_start, config_pat
     \b
     Examples:
       icemap analyze dive.mp4 --nav nav.csv --mask vehicle.png -o dive-out
+      icemap analyze dive.bag --image-topic /camera/image_raw/compressed --nav-topic /odom -o out
       icemap analyze dive1.mp4 dive2.mp4 --mask vehicle.png -o season-out
       icemap analyze --manifest dives.csv --engine dask --scheduler tcp://head:8786 -o out
     """
@@ -149,7 +154,8 @@ def analyze(ctx, inputs, out, manifest, nav, nav_offset, video_start, config_pat
             camera__model=camera, camera__hfov_deg=hfov, camera__vfov_deg=vfov)
         command = "icemap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
         options = AnalyzeOptions(
-            nav=nav, nav_offset_s=nav_offset, video_start=_parse_time(video_start), mask=mask,
+            nav=nav, image_topic=image_topic, nav_topic=nav_topic, nav_offset_s=nav_offset,
+            video_start=_parse_time(video_start), mask=mask,
             stride=stride, start_s=start_s, end_s=end_s, fps=fps, times=times, workers=workers,
             engine=engine, scheduler=scheduler, resume=resume, overwrite=overwrite,
             command=command,

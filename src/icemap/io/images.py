@@ -61,11 +61,19 @@ def read_image(path: str | Path) -> np.ndarray:
     if image is None:
         raise InputError(f"{path} is not a readable image: check that it is a complete "
                          f"jpg/png/tif/bmp file")
-    if image.dtype == np.uint16:
-        image = ((image.astype(np.uint32) + 128) // 257).astype(np.uint8)
-    elif image.dtype != np.uint8:
+    if image.dtype not in (np.uint8, np.uint16):
         raise InputError(f"{path} has {image.dtype} pixels: icemap reads 8- or 16-bit images")
-    return np.ascontiguousarray(image)
+    return np.ascontiguousarray(to_uint8(image))
+
+
+def to_uint8(image: np.ndarray) -> np.ndarray:
+    """8-bit pixels of an 8- or 16-bit image: 16-bit values ``v`` become ``round(v * 255 / 65535)``.
+
+    The one 16-bit rule of :func:`read_image`, also used for images stored in ROS bags.
+    """
+    if image.dtype == np.uint16:
+        return ((image.astype(np.uint32) + 128) // 257).astype(np.uint8)
+    return image
 
 
 def list_images(folder) -> list[Path]:

@@ -111,6 +111,7 @@ class Navigation:
         self._time_kind = time_kind
         self._transformers: dict = {}
         self._digest = None
+        self.source_info: dict = {}  # where the fixes come from, when not a CSV (a bag topic)
 
     # ------------------------------------------------------------------ building
     @classmethod
@@ -250,6 +251,7 @@ class Navigation:
 
         if hash and self._digest is None:
             self._digest = sha256_file(self.path)
+        files = [self.path] if self.path.is_file() else list(self.path.rglob("*"))
         a, b = self.time_range
         time = {"kind": self._time_kind, "start_s": a, "end_s": b,
                 "nav_offset_s": self.nav_offset_s,
@@ -257,7 +259,8 @@ class Navigation:
                 else self.video_start.isoformat()}
         if self.video_start is not None:
             time.update(start_utc=self._utc(a), end_utc=self._utc(b))
-        return {"path": str(self.path), "size_bytes": self.path.stat().st_size,
+        return {"path": str(self.path), **self.source_info,
+                "size_bytes": sum(f.stat().st_size for f in files if f.is_file()),
                 "sha256": self._digest if hash else None, **self._stats,
                 "columns": dict(self._columns), "time": time,
                 "max_gap_s": self.max_gap_s, "coordinates": self.coordinates}

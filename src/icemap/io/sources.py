@@ -1,7 +1,8 @@
-"""Opening an input as a frame source: a video file, a folder of images or one image.
+"""Opening an input as a frame source: a video file, a folder of images, one image or a ROS bag.
 
 Each kind of source lives in its own module behind one reader interface
-(:class:`~icemap.io.base.FrameSource`): :mod:`icemap.io.video` and :mod:`icemap.io.images`.
+(:class:`~icemap.io.base.FrameSource`): :mod:`icemap.io.video`, :mod:`icemap.io.images` and
+:mod:`icemap.io.bag`.
 :func:`open_source` picks the kind from the path.
 """
 
@@ -12,6 +13,7 @@ import math
 from pathlib import Path
 
 from icemap.errors import InputError
+from icemap.io.bag import BagIndex, BagSource, bag_path
 from icemap.io.base import FrameSource
 from icemap.io.hashing import sha256_file
 from icemap.io.images import IMAGE_SUFFIXES, ImageIndex, ImageSource, list_images
@@ -21,8 +23,8 @@ logger = logging.getLogger(__name__)
 
 
 def open_source(path, *, fps: float | None = None, times=None, index=None,
-                threads: int = 1) -> FrameSource:
-    """Open a video file, a folder of images or one image as a :class:`FrameSource`.
+                threads: int = 1, image_topic: str | None = None) -> FrameSource:
+    """Open a video file, a folder of images, one image or a ROS bag as a :class:`FrameSource`.
 
     Parameters
     ----------
@@ -33,10 +35,12 @@ def open_source(path, *, fps: float | None = None, times=None, index=None,
         Image folders: frame rate giving ``time_s = index / fps``. Ignored for videos.
     times : str, Path or sequence of float, optional
         Image folders: a CSV of frame times (see ``docs/inputs.md``) or one time per image, s.
-    index : VideoIndex or ImageIndex, optional
+    index : VideoIndex, ImageIndex or BagIndex, optional
         A precomputed :meth:`FrameSource.index_state`, so that worker processes do not re-index.
     threads : int
         Decoding threads per process (1 when the pipeline parallelises with processes).
+    image_topic : str, optional
+        ROS bags (a ROS 1 ``.bag`` file or a ROS 2 bag folder): the image topic to read.
 
     Returns
     -------
@@ -56,6 +60,15 @@ def open_source(path, *, fps: float | None = None, times=None, index=None,
     if not path.exists():
         raise InputError(f"input {path} does not exist: check the path (a video file, a folder "
                          f"of images or one image)")
+    bag = bag_path(path)
+    if bag is not None:
+        if fps is not None or times is not None:
+            logger.warning("--fps and --times apply to image folders only; %s is read with its "
+                           "own timestamps", path.name)
+        return BagSource(bag, image_topic=image_topic, index=index)
+    if image_topic is not None:
+        raise InputError(f"--image-topic reads a ROS bag, but {path} is not one (a .bag file, or "
+                         f"a folder with metadata.yaml)")
     if path.is_dir():
         return ImageSource._open_folder(path, fps=fps, times=times, index=index)
     if path.suffix.lower() in IMAGE_SUFFIXES:
@@ -68,6 +81,8 @@ def open_source(path, *, fps: float | None = None, times=None, index=None,
 
 
 __all__ = [
+    "BagIndex",
+    "BagSource",
     "IMAGE_SUFFIXES",
     "FrameSource",
     "ImageIndex",

@@ -56,6 +56,8 @@ class AnalyzeOptions:
     end_s: float | None = None
     fps: float | None = None
     times: Path | None = None
+    image_topic: str | None = None   # ROS bags: the image topic, and the navigation topic
+    nav_topic: str | None = None
     workers: int = field(default_factory=lambda: os.cpu_count() or 1)
     engine: str = "local"
     scheduler: str | None = None
@@ -107,8 +109,8 @@ def _select_frames(times: np.ndarray, opts: AnalyzeOptions) -> tuple[int, int]:
 def _fingerprint(source_desc: dict, config: AnalysisConfig, opts: AnalyzeOptions,
                  start: int, stop: int, mask_digest: str | None) -> dict[str, Any]:
     """What must not change between a run and its resumption."""
-    return dict(source={k: source_desc.get(k) for k in ("path", "size_bytes", "sha256",
-                                                         "frame_count")},
+    keys = ("path", "size_bytes", "sha256", "frame_count", "image_topic")
+    return dict(source={k: source_desc[k] for k in keys if k in source_desc},
                 config=config.as_dict(), stride=opts.stride, start=start, stop=stop,
                 mask=mask_digest)
 
@@ -308,20 +310,17 @@ def open_mission(source_path: str | Path, out: str | Path, *, config: AnalysisCo
         source_options["fps"] = opts.fps
     if opts.times is not None:
         source_options["times"] = str(opts.times)
+    if opts.image_topic is not None:
+        source_options["image_topic"] = opts.image_topic
     source = open_source(source_path, threads=1, **source_options)
-    if source.kind == "video":
+    if source.kind in ("video", "bag"):  # their index holds all a worker needs
         source_options = {}
     mask_digest = None
     if opts.mask is not None:
         load_mask(opts.mask, (source.height, source.width))  # fail early on a wrong size
         mask_digest = _file_digest(Path(opts.mask))
     video_start = opts.video_start or source.creation_time
-    nav = None
-    if opts.nav is not None:
-        from icemap.io.nav import load_nav
-
-        nav = load_nav(opts.nav, params=config.nav, video_start=video_start,
-                       nav_offset_s=opts.nav_offset_s)
+    nav = _load_navigation(source, opts, config, video_start)
     times = source.frame_times()
     start, stop = _select_frames(times, opts)
     if nav is not None:
@@ -335,6 +334,35 @@ def open_mission(source_path: str | Path, out: str | Path, *, config: AnalysisCo
                        nav=nav, video_start=video_start, start=start, stop=stop,
                        selected=_count_selected(start, stop, opts.stride),
                        fingerprint=fingerprint)
+
+
+def _load_navigation(source, opts: AnalyzeOptions, config: AnalysisConfig, video_start):
+    """The run's navigation: a CSV (``--nav``), a bag's topic (``--nav-topic``), or None."""
+    if opts.nav is not None and opts.nav_topic is not None:
+        raise InputError("give the navigation either as --nav CSV or as --nav-topic of the "
+                         "bag, not both")
+    if opts.nav is not None:
+        from icemap.io.nav import load_nav
+
+        return load_nav(opts.nav, params=config.nav, video_start=video_start,
+                        nav_offset_s=opts.nav_offset_s)
+    if opts.nav_topic is not None and source.kind != "bag":
+        raise InputError(f"--nav-topic reads navigation from a ROS bag, but {source.path} is "
+                         f"not one: give the navigation as --nav CSV")
+    if source.kind != "bag":
+        return None
+    from icemap.io.bag import load_bag_nav, nav_topics
+
+    if opts.nav_topic is None:
+        found = nav_topics(source.path)
+        if found:
+            logger.warning("bag %s has navigation (%s): add --nav-topic to map the frames",
+                           source.path.name, ", ".join(f"{t} {k}" for t, k, _ in found))
+        return None
+    desc = source.describe(hash=True)
+    return load_bag_nav(source.path, opts.nav_topic, params=config.nav, video_start=video_start,
+                        nav_offset_s=opts.nav_offset_s,
+                        digest=(desc["size_bytes"], desc["sha256"]))
 
 
 def plan_mission(plan: MissionPlan) -> MissionPlan:

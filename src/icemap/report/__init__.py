@@ -131,7 +131,8 @@ def _make_plots(tables: RunTables, assets: Path, notes: list[str], progress: Pro
                            f"red = none, blue = detections on the ice; cf. paper Fig. 10, 14."))
         tick()
     camera = (tables.run.get("config") or {}).get("camera") or {}
-    if camera.get("model", "up") == "up" and {"footprint_w_m", "footprint_h_m"} <= set(f):
+    if camera.get("model", "up") == "up" and {"footprint_w_m", "footprint_h_m"} <= set(f) \
+            and f["footprint_w_m"].notna().any():
         plots.footprint_map(f, assets / "maps" / "footprints.png",
                             image_top=camera.get("image_top", "forward"),
                             image_right=camera.get("image_right", "port"), mapframe=mf)
@@ -139,8 +140,9 @@ def _make_plots(tables: RunTables, assets: Path, notes: list[str], progress: Pro
                            "Where the camera looked: each frame's footprint on the ice "
                            "(from range to the ice and field of view), coloured by time."))
     else:
-        notes.append("No footprint map: the camera looks forward (or the tables have no "
-                     "footprint), so frames are mapped at the vehicle position only.")
+        notes.append("No footprint map: the camera looks forward, or the range to the ice is "
+                     "unknown (no range in the navigation and no camera.default_range_m), so "
+                     "frames are mapped at the vehicle position only.")
     tick()
     return maps, overview, series
 

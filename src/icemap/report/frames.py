@@ -58,13 +58,17 @@ class FrameFeatures:
 
 
 # ------------------------------------------------------------------ seams to io and core
-def read_frames(path: Path, indices: list[int], *, fps: float | None = None
-                ) -> Iterator[tuple[int, float, np.ndarray]]:
-    """Yield ``(index, time_s, bgr)`` for the sorted ``indices`` of the source at ``path``."""
+def read_frames(path: Path, indices: list[int], *, fps: float | None = None,
+                image_topic: str | None = None) -> Iterator[tuple[int, float, np.ndarray]]:
+    """Yield ``(index, time_s, bgr)`` for the sorted ``indices`` of the source at ``path``
+    (``image_topic``: the topic of a ROS bag)."""
     from icemap.io.sources import open_source
 
     # Image folders need a rate for their times (only used for logging here); videos have one.
-    source = open_source(path, fps=fps) if path.is_dir() and fps else open_source(path)
+    if image_topic is not None:
+        source = open_source(path, image_topic=image_topic)
+    else:
+        source = open_source(path, fps=fps) if path.is_dir() and fps else open_source(path)
     try:
         yield from source.read_frames(indices)
     finally:
@@ -289,7 +293,8 @@ def render_frames(tables: RunTables, assets: Path, *, prefix: str = "assets",
     seen = 0
     features_ok = config is not None
     try:
-        for index, _t, frame in read_frames(src, wanted, fps=tables.fps):
+        for index, _t, frame in read_frames(src, wanted, fps=tables.fps,
+                                            image_topic=tables.source.get("image_topic")):
             seen += 1
             if progress:
                 progress("frames of interest", seen, len(wanted))

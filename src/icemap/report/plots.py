@@ -125,6 +125,8 @@ def _legend(fig, handles=None, ncol: int = 3) -> None:
     kw = {} if handles is None else {"handles": handles}
     if handles is None:
         handles, _ = fig.axes[0].get_legend_handles_labels()
+    if not handles:  # nothing labelled (an empty track): no legend, and no matplotlib warning
+        return
     fig.legend(loc="outside lower center", ncol=min(ncol, max(len(handles), 1)), fontsize=8.5,
                frameon=False, **kw)
 
