@@ -104,7 +104,11 @@ def _parse_time(value: str | None) -> datetime | None:
 @click.option("--end", "end_s", type=float, help="Stop at this time, s.")
 @click.option("--fps", type=float, help="Image folders: frames per second (time = index / fps).")
 @click.option("--times", type=click.Path(path_type=Path),
-              help="Image folders: CSV of file name and time.")
+              help="Image folders: CSV of file name and time (without it: --fps, else the "
+                   "images' EXIF DateTimeOriginal).")
+@click.option("--exif-utc-offset", metavar="+HH:MM",
+              help="Image folders timed by EXIF (no --times/--fps): the camera clock's offset "
+                   "from UTC, for images without OffsetTimeOriginal.")
 @click.option("--workers", type=int, default=lambda: os.cpu_count() or 1,
               show_default="number of cores", help="Worker processes.")
 @click.option("--engine", type=click.Choice(["local", "dask"]), default="local",
@@ -118,8 +122,9 @@ def _parse_time(value: str | None) -> datetime | None:
 @verbosity_options
 @click.pass_context
 def analyze(ctx, inputs, out, manifest, nav, image_topic, nav_topic, nav_offset, video_start,
-            config_path, mask, camera, hfov, vfov, stride, start_s, end_s, fps, times, workers,
-            engine, scheduler, resume, overwrite, report, verbose, quiet):
+            config_path, mask, camera, hfov, vfov, stride, start_s, end_s, fps, times,
+            exif_utc_offset, workers, engine, scheduler, resume, overwrite, report, verbose,
+            quiet):
     """Analyse INPUT (a video, a folder of images, one image or a ROS bag) into OUT.
 
     Writes frames.csv/.parquet, detections.csv, anomalies.csv, frames_of_interest.csv and
@@ -156,7 +161,8 @@ def analyze(ctx, inputs, out, manifest, nav, image_topic, nav_topic, nav_offset,
         options = AnalyzeOptions(
             nav=nav, image_topic=image_topic, nav_topic=nav_topic, nav_offset_s=nav_offset,
             video_start=_parse_time(video_start), mask=mask,
-            stride=stride, start_s=start_s, end_s=end_s, fps=fps, times=times, workers=workers,
+            stride=stride, start_s=start_s, end_s=end_s, fps=fps, times=times,
+            exif_utc_offset=exif_utc_offset, workers=workers,
             engine=engine, scheduler=scheduler, resume=resume, overwrite=overwrite,
             command=command,
             abort_after_chunks=_int_env("ICEMAP_TEST_ABORT_AFTER_CHUNKS"),

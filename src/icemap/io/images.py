@@ -17,6 +17,7 @@ import numpy as np
 
 from icemap.errors import InputError
 from icemap.io.base import FrameSource
+from icemap.io.exif import exif_times
 from icemap.io.hashing import sha256_file
 
 logger = logging.getLogger(__name__)
@@ -115,7 +116,8 @@ class ImageSource(FrameSource):
         self.creation_time = index.creation_time
 
     @classmethod
-    def _open_folder(cls, folder: Path, *, fps, times, index) -> ImageSource:
+    def _open_folder(cls, folder: Path, *, fps, times, index,
+                     exif_utc_offset: str | None = None) -> ImageSource:
         if index is not None:
             return cls._from_index(index, folder)
         files = list_images(folder)
@@ -131,6 +133,9 @@ class ImageSource(FrameSource):
         elif fps is not None:
             t = np.arange(len(files), dtype=np.float64) / fps
             fps_out = float(fps)
+        elif (exif := exif_times(files, exif_utc_offset)) is not None:
+            t, creation_time = exif
+            fps_out = _median_rate(t)
         else:
             logger.warning("%s: no --fps or --times given: frame times are the image indices "
                            "(1 frame/s)", folder.name)

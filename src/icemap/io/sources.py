@@ -23,7 +23,8 @@ logger = logging.getLogger(__name__)
 
 
 def open_source(path, *, fps: float | None = None, times=None, index=None,
-                threads: int = 1, image_topic: str | None = None) -> FrameSource:
+                threads: int = 1, image_topic: str | None = None,
+                exif_utc_offset: str | None = None) -> FrameSource:
     """Open a video file, a folder of images, one image or a ROS bag as a :class:`FrameSource`.
 
     Parameters
@@ -41,6 +42,9 @@ def open_source(path, *, fps: float | None = None, times=None, index=None,
         Decoding threads per process (1 when the pipeline parallelises with processes).
     image_topic : str, optional
         ROS bags (a ROS 1 ``.bag`` file or a ROS 2 bag folder): the image topic to read.
+    exif_utc_offset : str, optional
+        Image folders timed by their EXIF ``DateTimeOriginal`` (no ``fps``, no ``times``): the
+        camera clock's offset from UTC (``"+13:00"``), for images without ``OffsetTimeOriginal``.
 
     Returns
     -------
@@ -70,7 +74,8 @@ def open_source(path, *, fps: float | None = None, times=None, index=None,
         raise InputError(f"--image-topic reads a ROS bag, but {path} is not one (a .bag file, or "
                          f"a folder with metadata.yaml)")
     if path.is_dir():
-        return ImageSource._open_folder(path, fps=fps, times=times, index=index)
+        return ImageSource._open_folder(path, fps=fps, times=times, index=index,
+                                        exif_utc_offset=exif_utc_offset)
     if path.suffix.lower() in IMAGE_SUFFIXES:
         return ImageSource._open_single(path, index=index)
     if fps is not None or times is not None:

@@ -58,6 +58,7 @@ class AnalyzeOptions:
     times: Path | None = None
     image_topic: str | None = None   # ROS bags: the image topic, and the navigation topic
     nav_topic: str | None = None
+    exif_utc_offset: str | None = None  # image folders timed by EXIF: the camera's UTC offset
     workers: int = field(default_factory=lambda: os.cpu_count() or 1)
     engine: str = "local"
     scheduler: str | None = None
@@ -312,6 +313,8 @@ def open_mission(source_path: str | Path, out: str | Path, *, config: AnalysisCo
         source_options["times"] = str(opts.times)
     if opts.image_topic is not None:
         source_options["image_topic"] = opts.image_topic
+    if opts.exif_utc_offset is not None:
+        source_options["exif_utc_offset"] = opts.exif_utc_offset
     source = open_source(source_path, threads=1, **source_options)
     if source.kind in ("video", "bag"):  # their index holds all a worker needs
         source_options = {}
@@ -349,6 +352,11 @@ def _load_navigation(source, opts: AnalyzeOptions, config: AnalysisConfig, video
     if opts.nav_topic is not None and source.kind != "bag":
         raise InputError(f"--nav-topic reads navigation from a ROS bag, but {source.path} is "
                          f"not one: give the navigation as --nav CSV")
+    if source.kind == "images":
+        from icemap.io.exif import exif_navigation
+
+        return exif_navigation(source, params=config.nav, video_start=video_start,
+                               nav_offset_s=opts.nav_offset_s)
     if source.kind != "bag":
         return None
     from icemap.io.bag import load_bag_nav, nav_topics
