@@ -56,3 +56,19 @@ def test_mask_of_wrong_size(tmp_path):
     result = CliRunner().invoke(cli, ["analyze-frame", str(tmp_path / "f.png"),
                                       "--mask", str(tmp_path / "m.png")])
     assert result.exit_code == 2 and "mask" in result.output
+
+
+def test_help_offers_no_quiet_flag_it_has_no_bar_for():
+    result = CliRunner().invoke(cli, ["analyze-frame", "--help"])
+    assert result.exit_code == 0
+    assert "-q" not in result.output and "--quiet" not in result.output
+    assert "-v, --verbose" in result.output
+    assert CliRunner().invoke(cli, ["analyze-frame", "x.png", "-q"]).exit_code == 2
+
+
+def test_analyze_of_one_image_says_one_frame(tmp_path):
+    write_frame(tmp_path / "f.png")
+    result = CliRunner().invoke(cli, ["analyze", str(tmp_path / "f.png"), "-o",
+                                      str(tmp_path / "out"), "--workers", "1", "--no-report"])
+    assert result.exit_code == 0, result.output
+    assert "analysed 1 frame (0 skipped)" in result.output

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import click
 
-from icemap.cli.options import setup_logging, verbosity_options
+from icemap.cli.options import plural, setup_logging, verbosity_options
 
 
 class BarProgress:
@@ -173,9 +173,11 @@ def analyze(ctx, inputs, out, manifest, nav, image_topic, nav_topic, nav_offset,
                 _build_report(folder, quiet)
             if not quiet:
                 f = info["frames"]
-                click.echo(f"analysed {f['analysed']} frames ({f['skipped']} skipped) in "
-                           f"{info['timings']['analysis_s']:.1f} s, start-up included; "
-                           f"{info['anomalies']['unique']} unique anomalies "
+                unique = plural(info["anomalies"]["unique"], "unique anomaly",
+                                "unique anomalies")
+                click.echo(f"analysed {plural(f['analysed'], 'frame')} ({f['skipped']} "
+                           f"skipped) in {info['timings']['analysis_s']:.1f} s, start-up "
+                           f"included; {unique} "
                            f"({info['anomalies']['primary']}); "
                            f"results in {folder}", err=True)
 

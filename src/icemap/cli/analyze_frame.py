@@ -18,14 +18,14 @@ from icemap.cli.options import setup_logging, verbosity_options
 @click.option("--mask", "mask_path", type=click.Path(path_type=Path),
               help="PNG of the image's size: white = analysed, black = ignored (vehicle, tether).")
 @click.option("--indent", type=int, default=2, show_default=True, help="JSON indentation.")
-@verbosity_options
+@verbosity_options(quiet=False)  # it prints JSON only: no bar or summary to silence
 @click.pass_context
-def analyze_frame(ctx, image, config_path, mask_path, indent, verbose, quiet):
+def analyze_frame(ctx, image, config_path, mask_path, indent, verbose):
     """Run texture, point-anomaly, colour and hue-anomaly detection on IMAGE; print JSON.
 
     Example: icemap analyze-frame frame.png --mask vehicle_mask.png
     """
-    setup_logging(ctx, verbose, quiet)
+    setup_logging(ctx, verbose, False)
     from icemap.config import load_config
     from icemap.core.frame import analyze_frame as run
     from icemap.io.images import read_image

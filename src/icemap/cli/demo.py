@@ -8,7 +8,7 @@ from pathlib import Path
 
 import click
 
-from icemap.cli.options import parse_size, setup_logging, verbosity_options
+from icemap.cli.options import parse_size, plural, setup_logging, verbosity_options
 
 _MARKER = "icemap-demo.json"
 
@@ -84,8 +84,9 @@ def demo(ctx, out, frames, size, seed, workers, verbose, quiet):
 
     if not quiet:
         f = info["frames"]
-        click.echo(f"\nanalysed {f['analysed']} frames in {info['timings']['analysis_s']:.1f} s "
-                   f"(start-up included); {info['anomalies']['unique']} unique anomalies")
+        click.echo(f"\nanalysed {plural(f['analysed'], 'frame')} in "
+                   f"{info['timings']['analysis_s']:.1f} s (start-up included); "
+                   f"{plural(info['anomalies']['unique'], 'unique anomaly', 'unique anomalies')}")
         for line in _headline(evaluation):
             click.echo(f"  {line}")
         click.echo(f"\nopen the report:    {page}")

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import click
 
-from icemap.cli.options import setup_logging, verbosity_options
+from icemap.cli.options import plural, setup_logging, verbosity_options
 
 
 @click.command("evaluate")
@@ -37,7 +37,7 @@ def evaluate(ctx, run, truth_path, out, nonblue, grow, verbose, quiet):
     if quiet:
         return
     where = out or run
-    click.echo(f"icemap evaluate: {result['frames']['evaluated']} frames against "
+    click.echo(f"icemap evaluate: {plural(result['frames']['evaluated'], 'frame')} against "
                f"{result['truth']['kind']} truth -> {where}/evaluation.md")
     for name, s in result["methods"].items():
         acc = s["frame_accuracy_pct"]

@@ -7,12 +7,24 @@ import logging
 import click
 
 
-def verbosity_options(func):
-    """``-v`` (repeatable) adds logging and tracebacks; ``-q`` silences progress output."""
-    func = click.option("-q", "--quiet", is_flag=True, help="No progress bar or summary.")(func)
+def verbosity_options(func=None, *, quiet: bool = True):
+    """``-v`` (repeatable) adds logging and tracebacks; ``-q`` silences progress output.
+
+    ``quiet=False`` leaves ``-q`` out, for commands without a bar or summary.
+    """
+    if func is None:
+        return lambda f: verbosity_options(f, quiet=quiet)
+    if quiet:
+        func = click.option("-q", "--quiet", is_flag=True,
+                            help="No progress bar or summary.")(func)
     func = click.option("-v", "--verbose", count=True,
                         help="Log what happens (-vv for debug); show tracebacks on errors.")(func)
     return func
+
+
+def plural(n: int, word: str, words: str | None = None) -> str:
+    """``"1 frame"``, ``"2 frames"`` (``words``: an irregular plural)."""
+    return f"{n} {word if n == 1 else words or word + 's'}"
 
 
 def setup_logging(ctx: click.Context, verbose: int, quiet: bool) -> None:
