@@ -9,7 +9,7 @@ from click.testing import CliRunner
 
 from icemap.cli.main import cli
 from icemap.evaluate import MatchRules, evaluate_run, load_truth
-from icemap.sim.truth import rle_encode
+from icemap.evaluate.truth import rle_encode
 
 W, H = 100, 50          # frame area 5000 px: visible from 1.5 px (0.0003 of the frame)
 METHODS = ["points", "hue-peaks", "hue-threshold"]
@@ -293,3 +293,40 @@ def test_unique_anomalies_are_counted_per_method_against_the_truth(tmp_path):
     assert res["points"]["unique_anomalies"] == dict(found=3, truth=3, excess=0)
     assert res["hue-peaks"]["unique_anomalies"] == dict(found=2, truth=2, excess=0)
     assert res["hue-threshold"]["unique_anomalies"] == dict(found=3, truth=2, excess=1)
+
+
+def test_do_not_flag_regions_make_detections_false_and_name_the_cause(tmp_path):
+    """Version-2 truth: a title band (static), algae covering the background of frame 8 and
+    particles in frame 3. A detection centred on the title is false even where it meets an
+    anomaly; one on the algal background or a particle is false and says so; the colour
+    target adds the algae coverage to the non-blue share."""
+    doc = truth_doc()
+    title = np.zeros((5, 40), bool)
+    title[1:4, 2:38] = True
+    doc["version"] = 2
+    doc["do_not_flag_static"] = [dict(cause="overlay", box=[0, 0, 40, 5],
+                                      rle=rle_encode(title))]
+    algae = np.ones((10, 30), bool)
+    doc["frames"][8]["do_not_flag"] = [dict(cause="algae-background", box=[0, 30, 30, 40],
+                                            rle=rle_encode(algae))]
+    doc["frames"][8]["algae_coverage"] = 300 / (W * H)
+    doc["frames"][3]["do_not_flag"] = [dict(cause="particles", box=[60, 40, 62, 42],
+                                            rle=rle_encode(np.ones((2, 2), bool)))]
+    # an anomaly under the title's grown box in frame 1 (the sponge reaches up to y=10)
+    frames, det = perfect_tables()
+    frames.loc[8, "nonice_pct"] += 100 * 300 / (W * H)
+    extra = pd.DataFrame([(1, "hue-peaks", 10, 0, 30, 4),    # centred on the title
+                          (8, "hue-peaks", 5, 32, 25, 38),   # on the algal background
+                          (3, "hue-peaks", 59, 39, 63, 43),  # on a particle
+                          (5, "hue-peaks", 80, 40, 90, 48)],  # on nothing
+                         columns=det.columns)
+    run = write_run(tmp_path / "run", frames, pd.concat([det, extra]), doc)
+    res = evaluate_run(run, run / "truth.json")
+    s = res["methods"]["hue-peaks"]
+    assert s["detections"]["false"] == 4 and s["detections"]["true"] == 3
+    assert s["false_by_cause"] == {"overlay": dict(detections=1, frames=1),
+                                   "algae-background": dict(detections=1, frames=1),
+                                   "particles": dict(detections=1, frames=1),
+                                   "other": dict(detections=1, frames=1)}
+    assert res["colour"]["within_pct"] == 100.0
+    assert load_truth(run / "truth.json").frames.loc[8, "algae_coverage"] == 0.06

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from icemap.evaluate.paper import PAPER
-from icemap.sim.mission import ICE_TYPES
+from icemap.evaluate.truth import ICE_TYPES
 
 
 def _f(value, suffix=" %") -> str:

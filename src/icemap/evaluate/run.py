@@ -15,8 +15,8 @@ from icemap import __version__
 from icemap.config import ANOMALY_METHOD_NAMES
 from icemap.errors import InputError, OutputError
 from icemap.evaluate.paper import PAPER
-from icemap.evaluate.scoring import (MatchRules, colour_accuracy, score_method, straddling,
-                                     texture_consistency)
+from icemap.evaluate.scoring import (MatchRules, annotate_do_not_flag, colour_accuracy,
+                                     score_method, straddling, texture_consistency)
 from icemap.evaluate.truth import Truth, load_truth
 
 log = logging.getLogger(__name__)
@@ -111,6 +111,8 @@ def evaluate(frames: pd.DataFrame, det: pd.DataFrame, truth: Truth, *, size: tup
         rules=rules.as_dict(),
         methods={},
     )
+    if not truth.do_not_flag.empty:
+        det = annotate_do_not_flag(det[det["frame"].isin(known)], truth, size)
     for m in methods:
         out["methods"][m] = score_method(det, truth, known, method=m, frame_area=frame_area,
                                          rules=rules, ice_type=ice_type, straddle=straddle)
@@ -125,8 +127,11 @@ def evaluate(frames: pd.DataFrame, det: pd.DataFrame, truth: Truth, *, size: tup
                         row[f"median_{col}"] = float(np.nanmedian(fr[col].to_numpy(float)[sel]))
             out["texture"] = tex
         if "nonice_pct" in fr:
-            out["colour"] = colour_accuracy(fr["nonice_pct"], truth.frames["nonice_fraction"]
-                                            .reindex(known), tolerance_pp=rules.colour_tolerance_pp)
+            # the share a colour score should report: non-blue anomalies plus the algae that
+            # cover the background (a change of scene, which a colour score should follow)
+            target = truth.frames["nonice_fraction"] + truth.frames["algae_coverage"]
+            out["colour"] = colour_accuracy(fr["nonice_pct"], target.reindex(known),
+                                            tolerance_pp=rules.colour_tolerance_pp)
     out["paper"] = PAPER
     return out
 

@@ -11,9 +11,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import pandas as pd
 
-from icemap.evaluate.truth import COLOR_CLASSES, Truth
-from icemap.sim.mission import ICE_TYPES
-from icemap.sim.truth import rle_decode
+from icemap.evaluate.truth import COLOR_CLASSES, ICE_TYPES, Truth, rle_decode
 
 # Which anomalies each method is scored on (SPEC 4): hue methods see colour only.
 SCORED_ON = {
@@ -84,9 +82,60 @@ def match_detections(detections: pd.DataFrame, truth: Truth, *, method: str,
         first = good.drop_duplicates("_row")
         outcome[first["_row"].to_numpy()] = "true"
         truth_id[first["_row"].to_numpy()] = first["anomaly_id"].to_numpy()
+    if "on_overlay" in det:  # burned-in text and vehicle parts hide no anomaly: never true
+        over = det["on_overlay"].to_numpy(bool)
+        outcome[over] = "false"
+        truth_id[over] = -1
     det["outcome"] = outcome
     det["truth_id"] = truth_id
+    if "dnf_cause" in det:
+        det["false_cause"] = np.where(outcome == "false", det["dnf_cause"], "")
     return det.drop(columns="_row"), hits
+
+
+def annotate_do_not_flag(detections: pd.DataFrame, truth: Truth, size: tuple[int, int]
+                         ) -> pd.DataFrame:
+    """Say for every detection what it lies on of the truth's do-not-flag regions.
+
+    Adds ``on_overlay`` (the box centre is on burned-in text or a vehicle part: the detection
+    is false whatever it meets) and ``dnf_cause`` (the region cause covering most of the box:
+    ``overlay``, ``vehicle``, ``lit``, ``particles``, ``algae-background``, or ``other``), which
+    :func:`match_detections` reports as the cause of false detections.
+    """
+    det = detections.copy()
+    det["on_overlay"] = False
+    det["dnf_cause"] = "other"
+    if truth.do_not_flag.empty or det.empty:
+        return det
+    width, height = size
+    on_overlay = det["on_overlay"].to_numpy().copy()
+    cause = det["dnf_cause"].to_numpy().copy()
+    for frame, idx in det.groupby("frame").indices.items():
+        masks = truth.do_not_flag_masks(int(frame), size)
+        if not masks:
+            continue
+        sub = det.iloc[idx]
+        x0 = np.clip(sub["x0"].to_numpy(), 0, width)
+        x1 = np.clip(sub["x1"].to_numpy(), 0, width)
+        y0 = np.clip(sub["y0"].to_numpy(), 0, height)
+        y1 = np.clip(sub["y1"].to_numpy(), 0, height)
+        cx = np.clip((x0 + x1) // 2, 0, width - 1)
+        cy = np.clip((y0 + y1) // 2, 0, height - 1)
+        best = np.zeros(len(idx))
+        for name, m in masks.items():
+            if name in ("overlay", "vehicle"):
+                on_overlay[idx] |= m[cy, cx]
+            ii = np.zeros((height + 1, width + 1), np.int64)
+            ii[1:, 1:] = m.cumsum(0).cumsum(1)
+            inside = ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
+            area = np.maximum((x1 - x0) * (y1 - y0), 1)
+            share = inside / area
+            better = share > np.maximum(best, 0.0)
+            cause[idx[better]] = name
+            best = np.where(better, share, best)
+    det["on_overlay"] = on_overlay
+    det["dnf_cause"] = cause
+    return det
 
 
 def _visible_with_flags(truth: Truth, method: str, frame_area: int, rules: MatchRules):
@@ -160,6 +209,11 @@ def score_method(detections: pd.DataFrame, truth: Truth, frames: pd.Series, *, m
 
     n_true = int((scored["outcome"] == "true").sum())
     n_false = int((scored["outcome"] == "false").sum())
+    by_cause = {}
+    if "false_cause" in scored:
+        false_rows = scored[scored["outcome"] == "false"]
+        for c, grp in false_rows.groupby("false_cause"):
+            by_cause[str(c)] = dict(detections=len(grp), frames=int(grp["frame"].nunique()))
     out = dict(
         scored_on=list(scored_classes(method)),
         frames=dict(
@@ -181,6 +235,7 @@ def score_method(detections: pd.DataFrame, truth: Truth, frames: pd.Series, *, m
         detections=dict(total=len(scored), true=n_true, false=n_false,
                         dont_care=int((scored["outcome"] == "dont-care").sum()),
                         precision_pct=_pct(n_true, n_true + n_false)),
+        false_by_cause=by_cause,
         false_frames=[int(f) for f in false_frames[false_frames].index],
         missed_frames=[int(f) for f in (truth_pos & ~true_frames)[truth_pos & ~true_frames].index],
     )

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from icemap.sim.noise import value_noise
+
 # Albedo of each colour as BGR in 0..1, chosen so that after the water's blue-green attenuation
 # at 3.5-4.5 m (render.py) the pixels land on the hue the paper describes (OpenCV 0..179):
 # green algae ~50, yellow ~28, orange ~15, orange-yellow ~21, purple ~157 and pink-purple ~160
@@ -21,13 +23,15 @@ ALBEDO = {
     "orange-yellow": (0.15, 0.60, 1.00),
     "purple": (0.52, 0.13, 1.00),
     "pink": (0.42, 0.18, 1.00),
+    "white": (0.97, 0.97, 0.97),    # achromatic animals drawn in colour (the moving fish)
+    "grey": (0.55, 0.55, 0.55),
 }
 COLOR_CLASS = {**{c: "non-blue" for c in ALBEDO}, "white": "achromatic", "black": "achromatic",
-               "ice": "texture-only"}
+               "grey": "achromatic", "ice": "texture-only"}
 KINDS = ("algae", "sponge", "anemone", "shrimp", "sea-slug", "crack", "hole", "deformation",
-         "white-feature")
+         "white-feature", "sea-star", "fish")
 # Kinds drawn by changing the ice's own brightness (they stay ice-coloured or achromatic).
-ICE_LIKE = ("crack", "hole", "deformation", "white-feature")
+ICE_LIKE = ("crack", "hole", "deformation", "white-feature", "sea-star")
 
 
 @dataclass(frozen=True)
@@ -41,6 +45,11 @@ class AnomalySpec:
     b: float
     size_m: float
     angle_deg: float = 0.0
+    velocity: tuple = (0.0, 0.0)    # m/s in the mission frame: an animal moving over the ice
+
+    @property
+    def moving(self) -> bool:
+        return self.velocity != (0.0, 0.0)
 
     def __post_init__(self):
         if self.kind not in KINDS:
@@ -94,6 +103,52 @@ def default_anomalies(rect_w_m: float = 48.0, rect_h_m: float = 24.0) -> list[An
     sa, sb = rect_w_m / 48.0, rect_h_m / 24.0
     return [AnomalySpec(i + 1, kind, color, a * sa, b * sb, size, angle)
             for i, (kind, color, a, b, size, angle) in enumerate(_DEFAULT)]
+
+
+# What every preset but ``paper`` adds (ids from 25): white and black anomalies, a crack along the
+# left leg that the vehicle follows for ~60 frames, animals that move over the ice, and small
+# ones (7-12 cm: 13-23 px at 1280 px wide, near the hue methods' smallest component).
+_EXTRA = [
+    ("sea-star", "white", 44.6, 0.9, 0.32, 10),      # white sea star on first-year ice
+    ("hole", "black", 31.5, -23.0, 0.30, 0),         # black features on first-year ice
+    ("hole", "black", 46.8, -13.2, 0.22, 0),
+    ("white-feature", "white", 8.0, -23.2, 0.35, 0),  # white lump on platelet ice
+    ("crack", "ice", -2.2, -14.0, 12.0, 90),         # a crack along the left leg
+    ("sponge", "yellow", 26.0, -24.9, 0.09, 0),      # small ones
+    ("anemone", "pink", 33.5, -24.5, 0.10, 0),
+    ("hole", "black", 40.5, 0.4, 0.08, 0),
+    ("white-feature", "white", 48.6, -6.8, 0.09, 0),
+    ("shrimp", "orange", 19.0, -23.6, 0.12, 30),
+    ("sea-slug", "orange-yellow", 44.0, -23.5, 0.11, 0),
+]
+# Moving animals: kind, colour, frame of the mission (of 600) when it is in view, offset from the
+# vehicle then (m, mission frame), size, velocity (m/s).
+_MOVING = [
+    ("shrimp", "orange", 200, (0.8, 0.6), 0.30, (0.0, 0.35)),
+    ("fish", "white", 330, (-0.5, -0.4), 0.28, (0.6, -0.2)),
+    ("shrimp", "pink", 545, (1.0, 0.0), 0.26, (-0.3, -0.3)),
+]
+
+
+def extra_anomalies(path_at, rect_w_m: float = 48.0, rect_h_m: float = 24.0, *,
+                    first_id: int = 25) -> list[AnomalySpec]:
+    """The anomalies every preset but ``paper`` adds.
+
+    Parameters
+    ----------
+    path_at : callable
+        ``path_at(share) -> (a, b, t)``: the vehicle's position (m) and time (s) at a share of
+        the path, for placing the moving animals where the vehicle will see them.
+    """
+    sa, sb = rect_w_m / 48.0, rect_h_m / 24.0
+    out = [AnomalySpec(first_id + i, kind, color, a * sa, b * sb, size, angle)
+           for i, (kind, color, a, b, size, angle) in enumerate(_EXTRA)]
+    for kind, color, frame, (da, db), size, (va, vb) in _MOVING:
+        a, b, t = path_at(frame / 600)
+        angle = math.degrees(math.atan2(-vb, va))  # the body points the way it swims
+        out.append(AnomalySpec(first_id + len(out), kind, color, a + da - va * t,
+                               b + db - vb * t, size, angle, (va, vb)))
+    return out
 
 
 # --------------------------------------------------------------------------- drawing
@@ -165,7 +220,7 @@ def draw_anomaly(spec: AnomalySpec, res: float, base_b: np.ndarray, base_w: np.n
     if kind == "algae":
         alpha, rho, *_ = _blob(rng, shape, r_px, irregularity=0.28, soft_px=max(1.0, 0.02 / res))
         # algae stain the ice: its own texture shows through, mottled by algal density
-        mottle = _noise_patch(rng, shape, 0.25 / res)
+        mottle = value_noise(rng, shape, 0.25 / res)
         shade = np.clip(base_b * (0.95 + 0.08 * mottle), 0.25, 1.2)
         bgr = _colour(spec.color, shade, 0.25 * base_w)
     elif kind == "sponge":
@@ -250,9 +305,35 @@ def draw_anomaly(spec: AnomalySpec, res: float, base_b: np.ndarray, base_w: np.n
         slope = -(dx + dy) / (sigma ** 2) * bump * sigma  # directional derivative, unitless
         b = (base_b * (1 + 0.22 * slope)).astype(np.float32)
         alpha = (np.hypot(dx, dy) <= r_px).astype(np.float32)
+    elif kind == "sea-star":
+        alpha, rho, theta, *_ = _blob(rng, shape, r_px * 0.35, irregularity=0.05, soft_px=1.0)
+        arms = r_px * (0.35 + 0.65 * np.clip(np.cos(2.5 * (theta - math.radians(spec.angle_deg))),
+                                              0, 1) ** 3)
+        alpha = np.maximum(alpha, np.clip((arms - rho) / 1.2 + 0.5, 0, 1)).astype(np.float32)
+        b = (1.05 - 0.12 * np.clip(rho / max(r_px, 1), 0, 1)).astype(np.float32)
+        w = np.full(shape, 0.95, np.float32)
+    elif kind == "fish":
+        length = spec.size_m / res
+        body = np.zeros(shape, np.uint8)
+        c = ((shape[1] - 1) / 2, (shape[0] - 1) / 2)
+        cv2.ellipse(body, (int(c[0] * 16), int(c[1] * 16)),
+                    (int(length * 0.4 * 16), int(length * 0.11 * 16)), spec.angle_deg, 0, 360,
+                    255, -1, cv2.LINE_AA, 4)
+        ang = math.radians(spec.angle_deg)
+        u = np.array([math.cos(ang), math.sin(ang)])
+        n = np.array([-u[1], u[0]])
+        tail = np.array(c) - u * length * 0.38
+        tri = np.array([tail, tail - u * length * 0.14 + n * length * 0.1,
+                        tail - u * length * 0.14 - n * length * 0.1])
+        cv2.fillPoly(body, [np.round(tri * 16).astype(np.int32)], 255, cv2.LINE_AA, 4)
+        alpha = body.astype(np.float32) / 255
+        yy, xx = np.mgrid[0:shape[0], 0:shape[1]].astype(np.float32)
+        across = (xx - c[0]) * n[0] + (yy - c[1]) * n[1]
+        shade = (1.0 - 0.35 * np.clip(across / max(length * 0.11, 1), -1, 1)).astype(np.float32)
+        bgr = _colour(spec.color, shade, np.zeros(shape, np.float32))
     elif kind == "white-feature":
         alpha, rho, *_ = _blob(rng, shape, r_px, irregularity=0.3, soft_px=max(1.0, 0.01 / res))
-        lumps = _noise_patch(rng, shape, 0.04 / res)
+        lumps = value_noise(rng, shape, 0.04 / res)
         b = (1.02 + 0.06 * lumps).astype(np.float32)
         w = np.full(shape, 0.95, np.float32)
     else:  # pragma: no cover - KINDS is checked in AnomalySpec
@@ -287,12 +368,6 @@ def _crack(spec: AnomalySpec, res: float, base_b: np.ndarray, rng: np.random.Gen
     b = base_b * (1 - 0.75 * core_a) + 0.25 * rim_a
     alpha = np.maximum(core_a, rim_a)
     return alpha, b.astype(np.float32)
-
-
-def _noise_patch(rng, shape, cell_px):
-    from icemap.sim.world import value_noise
-
-    return value_noise(rng, shape, cell_px)
 
 
 def _colour(color: str, shade: np.ndarray, whiteness: np.ndarray) -> np.ndarray:

@@ -12,61 +12,66 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from icemap.config import _flag, _num, _Section
 from icemap.core.geometry import footprint
 from icemap.errors import ConfigError
 
-ICE_TYPES = ("first-year", "multi-year", "platelet", "frazil")
-"""Ice types, in increasing order of texture (paper Table I); the index is the label value."""
-
 
 @dataclass(frozen=True)
-class MissionParams:
-    """Everything that decides a simulated mission; the same values give the same files.
+class MissionParams(_Section):
+    """Everything that decides a simulated mission's path and video; the same values give the
+    same files.
 
-    The defaults lay the world out as the paper's Fig. 6 and fly its 600-frame rectangle.
+    The defaults lay the world out as the paper's Fig. 6 and fly its 600-frame rectangle. The
+    look of the frames (lamps, water, overlays, ...) is :class:`icemap.sim.config.SimConfig`.
     """
 
-    frames: int = 600
-    width_px: int = 1280
-    height_px: int = 720
-    fps: float = 10.0
-    seed: int = 0
-    hfov_deg: float = 80.0          # icemap's CameraParams default (SPEC 2)
-    vfov_deg: float = 50.0
-    range_m: float = 4.0            # mean range camera-to-ice
-    range_swing_m: float = 0.4      # the range varies by up to this much either side
-    rect_w_m: float = 48.0          # sway leg of the rectangle (to starboard, then back)
-    rect_h_m: float = 24.0          # surge leg (aft, then forward back to the start)
-    heading_deg: float = 0.0        # constant, clockwise from north
-    origin_lat: float = -77.85      # lat/lon of the start (x = y = 0): near McMurdo Station
-    origin_lon: float = 166.67
-    world_res_m: float = 0.01       # finest world raster cell, m (coarser for small frames)
-    vehicle_mask: bool = False
-    crf: int = 23                   # libx264 quality (lower = better, larger files)
+    section = "mission"
+    frames: int = _num(600, 1, None, integer=True, source="paper Fig. 9",
+                       doc="frames of the mission (the rectangle is flown once in this many)")
+    width_px: int = _num(1280, 16, 8192, integer=True, source="SPEC",
+                         doc="frame width, px (even)")
+    height_px: int = _num(720, 16, 8192, integer=True, source="SPEC",
+                          doc="frame height, px (even)")
+    fps: float = _num(10.0, 0.0, 240.0, lo_open=True, source="SPEC", doc="frame rate")
+    seed: int = _num(0, 0, None, integer=True, source="SPEC",
+                     doc="random seed: the same seed gives the same mission")
+    hfov_deg: float = _num(80.0, 0.0, 179.0, lo_open=True, source="SPEC 2",
+                           doc="horizontal field of view, degrees (icemap's camera default)")
+    vfov_deg: float = _num(50.0, 0.0, 179.0, lo_open=True, source="SPEC 2",
+                           doc="vertical field of view, degrees")
+    range_m: float = _num(4.0, 0.0, None, lo_open=True, source="paper IV",
+                          doc="mean range camera-to-ice, m")
+    range_swing_m: float = _num(0.4, 0.0, None, source="SPEC",
+                                doc="the range varies by up to this much either side, m")
+    rect_w_m: float = _num(48.0, 0.0, None, lo_open=True, source="paper Fig. 6",
+                           doc="sway leg of the rectangle (to starboard, then back), m")
+    rect_h_m: float = _num(24.0, 0.0, None, lo_open=True, source="paper Fig. 6",
+                           doc="surge leg (aft, then forward back to the start), m")
+    heading_deg: float = _num(0.0, source="SPEC",
+                              doc="constant heading, degrees clockwise from north")
+    origin_lat: float = _num(-77.85, -90.0, 90.0, source="SPEC",
+                             doc="latitude of the start (x = y = 0): near McMurdo Station")
+    origin_lon: float = _num(166.67, -180.0, 180.0, source="SPEC",
+                             doc="longitude of the start")
+    world_res_m: float = _num(0.01, 0.001, 1.0, source="SPEC",
+                              doc="finest world raster cell, m (coarser for small frames)")
+    vehicle_mask: bool = _flag(False, source="SPEC",
+                               doc="draw a vehicle strut into the bottom-left corner and write "
+                                   "vehicle_mask.png")
+    crf: int = _num(23, 0, 51, integer=True, source="SPEC",
+                    doc="libx264 quality (lower = better and larger files)")
+    keyint: int = _num(0, 0, 10_000, integer=True, source="x264's default is 250",
+                       doc="frames between keyframes; 0 = one every 2 s (today's videos)")
 
-    def __post_init__(self):
-        checks = [
-            ("frames", self.frames >= 1, "at least 1"),
-            ("width_px", 16 <= self.width_px <= 8192 and self.width_px % 2 == 0,
-             "an even number of pixels in 16..8192"),
-            ("height_px", 16 <= self.height_px <= 8192 and self.height_px % 2 == 0,
-             "an even number of pixels in 16..8192"),
-            ("fps", 0 < self.fps <= 240, "in (0, 240]"),
-            ("hfov_deg", 0 < self.hfov_deg < 179, "in (0, 179)"),
-            ("vfov_deg", 0 < self.vfov_deg < 179, "in (0, 179)"),
-            ("range_m", self.range_m > 0, "> 0"),
-            ("range_swing_m", 0 <= self.range_swing_m < self.range_m, "in [0, range_m)"),
-            ("rect_w_m", self.rect_w_m > 0, "> 0"),
-            ("rect_h_m", self.rect_h_m > 0, "> 0"),
-            ("origin_lat", -90 < self.origin_lat < 90, "in (-90, 90)"),
-            ("origin_lon", -180 <= self.origin_lon <= 180, "in [-180, 180]"),
-            ("world_res_m", 0.001 <= self.world_res_m <= 1.0, "in [0.001, 1]"),
-            ("crf", 0 <= self.crf <= 51, "in 0..51"),
-        ]
-        for name, ok, allowed in checks:
-            if not ok:
-                raise ConfigError(f"simulate: {name} must be {allowed}, got "
-                                  f"{getattr(self, name)!r}")
+    def _check_relations(self) -> None:
+        for name in ("width_px", "height_px"):
+            if getattr(self, name) % 2:
+                raise ConfigError(f"mission.{name} must be an even number of pixels, got "
+                                  f"{getattr(self, name)}")
+        if self.range_swing_m >= self.range_m:
+            raise ConfigError(f"mission.range_swing_m must be below range_m "
+                              f"({self.range_m}), got {self.range_swing_m}")
 
     @property
     def size(self) -> tuple[int, int]:

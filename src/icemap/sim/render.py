@@ -45,6 +45,9 @@ class View:
     range_m: float
     footprint_w: float
     footprint_h: float
+    time_s: float = 0.0     # for what moves (animals, particles)
+    va: float = 0.0         # vehicle velocity in the mission frame, m/s (for motion blur)
+    vb: float = 0.0
 
 
 def world_affine(world: World, view: View, size: tuple[int, int], level: int = 0) -> np.ndarray:

@@ -1,53 +1,21 @@
 """Ground truth of one simulated frame, read off the label layers the frame was rendered with.
 
-Visible pixels of an anomaly are stored exactly and compactly as a run-length code inside their
-box (see :func:`rle_encode`); ``icemap.evaluate`` decodes them with :func:`rle_decode`.
+The format is :mod:`icemap.evaluate.truth`'s: visible pixels of an anomaly and the regions a
+detector must not flag are stored exactly as a run-length code inside their box
+(:func:`~icemap.evaluate.truth.rle_encode`).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from icemap.sim.mission import ICE_TYPES
-
-
-def rle_encode(mask: np.ndarray) -> list[int]:
-    """Run lengths of a 2-D boolean mask read row by row, starting with a run of False.
-
-    Examples
-    --------
-    >>> rle_encode(np.array([[0, 1, 1], [1, 0, 0]], bool))
-    [1, 3, 2]
-    """
-    flat = np.asarray(mask, bool).ravel()
-    if flat.size == 0:
-        return []
-    change = np.flatnonzero(flat[1:] != flat[:-1]) + 1
-    runs = np.diff(np.concatenate(([0], change, [flat.size])))
-    if flat[0]:
-        runs = np.concatenate(([0], runs))
-    return [int(r) for r in runs]
-
-
-def rle_decode(runs, shape: tuple[int, int]) -> np.ndarray:
-    """Inverse of :func:`rle_encode`: the (h, w) boolean mask.
-
-    Examples
-    --------
-    >>> rle_decode([1, 3, 2], (2, 3)).astype(int).tolist()
-    [[0, 1, 1], [1, 0, 0]]
-    """
-    runs = np.asarray(runs, np.int64)
-    total = int(shape[0]) * int(shape[1])
-    if runs.sum() != total:
-        raise ValueError(f"run lengths add up to {int(runs.sum())}, not to the box's {total} px")
-    values = np.arange(len(runs)) % 2 == 1
-    return np.repeat(values, runs).reshape(shape)
+from icemap.evaluate.truth import PAPER_ICE_TYPES, mask_region, rle_encode
 
 
 def frame_truth(ice: np.ndarray, ids: np.ndarray, *, anomalies: dict[int, dict],
-                px_area_m2: float, world_cell_m2: float, valid: np.ndarray | None = None
-                ) -> dict:
+                px_area_m2: float, world_cell_m2: float, valid: np.ndarray | None = None,
+                ice_types: tuple[str, ...] = PAPER_ICE_TYPES, algae: np.ndarray | None = None,
+                do_not_flag: dict[str, np.ndarray] | None = None) -> dict:
     """Ice shares, non-ice fraction and the visible anomalies of one frame.
 
     Parameters
@@ -60,10 +28,17 @@ def frame_truth(ice: np.ndarray, ids: np.ndarray, *, anomalies: dict[int, dict],
         Area of one frame pixel on the ice and of one world raster cell, for visible fractions.
     valid : (H, W) bool, optional
         Pixels not hidden by the vehicle.
+    ice_types : tuple of str
+        The ice types the world has (the label values index :data:`ICE_TYPES`).
+    algae : (H, W) bool, optional
+        Background covered by ice algae (not anomalies): ``algae_coverage`` is its share of the
+        valid pixels.
+    do_not_flag : dict of cause -> (H, W) bool, optional
+        Regions of this frame a detector must not flag (static ones are written once).
     """
     n_valid = ids.size if valid is None else int(np.count_nonzero(valid))
     ice_v = ice if valid is None else ice[valid]
-    shares = np.bincount(ice_v.ravel(), minlength=len(ICE_TYPES)) / max(n_valid, 1)
+    shares = np.bincount(ice_v.ravel(), minlength=len(ice_types)) / max(n_valid, 1)
     counts = np.bincount(ids.ravel(), minlength=256)  # vehicle pixels already carry id 0
     visible = []
     nonice_px = 0
@@ -80,13 +55,23 @@ def frame_truth(ice: np.ndarray, ids: np.ndarray, *, anomalies: dict[int, dict],
         if record["color_class"] == "non-blue":
             nonice_px += n
     majority = int(np.argmax(shares))
+    algae_px = 0
+    if algae is not None:
+        algae_px = int(np.count_nonzero(algae if valid is None else algae & valid))
+    regions = []
+    for cause, mask in (do_not_flag or {}).items():
+        region = mask_region(mask)
+        if region is not None:
+            regions.append(dict(cause=cause, box=region["box"], rle=region["rle"]))
     return dict(
-        ice_type=ICE_TYPES[majority],
-        ice_fractions={t: round(float(s), 5) for t, s in zip(ICE_TYPES, shares)},
+        ice_type=ice_types[majority],
+        ice_fractions={t: round(float(s), 5) for t, s in zip(ice_types, shares)},
         valid_px=n_valid,
         nonice_fraction=round(nonice_px / max(n_valid, 1), 7),
         nonice_px=nonice_px,
+        algae_coverage=round(algae_px / max(n_valid, 1), 7),
         anomalies=visible,
+        do_not_flag=regions,
     )
 
 

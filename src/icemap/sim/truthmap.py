@@ -12,7 +12,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.transforms import Affine2D
 
-from icemap.sim.mission import ICE_TYPES, MissionParams, Trajectory, mission_to_xy
+from icemap.sim.mission import MissionParams, Trajectory, mission_to_xy
 from icemap.sim.world import World
 
 CLASS_COLOURS = {"non-blue": "#ffd21f", "achromatic": "#ffffff", "texture-only": "#ff5a36"}
@@ -39,7 +39,8 @@ def draw_truth_map(path: str | Path, world: World, traj: Trajectory, params: Mis
     im.set_transform(to_xy)
     cont = ax.contour(np.linspace(extent[0], extent[1], ice.shape[1]),
                       np.linspace(extent[3], extent[2], ice.shape[0]), ice.astype(float),
-                      levels=[0.5, 1.5, 2.5], colors="white", linewidths=0.6, alpha=0.6)
+                      levels=[k + 0.5 for k in range(len(world.ice_types) - 1)],
+                      colors="white", linewidths=0.6, alpha=0.6)
     cont.set_transform(to_xy)
     ax.plot(traj.x, traj.y, "-", color="#39ff88", lw=1.2, label="trajectory")
     ax.plot(traj.x[:1], traj.y[:1], "o", color="#39ff88", ms=6)
@@ -70,7 +71,7 @@ def draw_truth_map(path: str | Path, world: World, traj: Trajectory, params: Mis
                     facecolor="#2b3440", labelcolor="white")
     leg.get_frame().set_edgecolor("#2b3440")
     # ice-type names where each type is largest
-    for t, name in enumerate(ICE_TYPES):
+    for t, name in enumerate(world.ice_types):
         rows, cols = np.nonzero(ice == t)
         if len(rows):
             r, c = np.median(rows), np.median(cols)

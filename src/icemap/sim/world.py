@@ -16,13 +16,22 @@ from dataclasses import dataclass, field
 import cv2
 import numpy as np
 
-from icemap.sim.anomalies import ICE_LIKE, AnomalySpec, default_anomalies, draw_anomaly, patch_shape
 from icemap.core.geometry import footprint
-from icemap.sim.mission import ICE_TYPES, MissionParams, mission_to_xy
+from icemap.evaluate.truth import ICE_TYPES, PAPER_ICE_TYPES
+from icemap.sim.anomalies import (
+    ICE_LIKE,
+    AnomalySpec,
+    default_anomalies,
+    draw_anomaly,
+    extra_anomalies,
+    patch_shape,
+)
+from icemap.sim.mission import MissionParams, mission_to_xy
+from icemap.sim.noise import value_noise
 
 log = logging.getLogger(__name__)
 
-FIRST_YEAR, MULTI_YEAR, PLATELET, FRAZIL = range(4)
+FIRST_YEAR, MULTI_YEAR, PLATELET, FRAZIL, SEDIMENT = range(5)
 _COARSE_RES = 0.05          # m per cell of the ice-type layout
 _GRADUAL_SIGMA_M = 1.0      # width of gradual transitions
 _SHARP_PAIRS = {frozenset((FRAZIL, FIRST_YEAR)), frozenset((MULTI_YEAR, FIRST_YEAR))}
@@ -30,6 +39,10 @@ _SHARP_PAIRS = {frozenset((FRAZIL, FIRST_YEAR)), frozenset((MULTI_YEAR, FIRST_YE
 # Ice albedo (BGR, 0..1): hue ~103 with saturation ~140, inside the blue band 82..151.
 ICE_BLUE = np.array([0.92, 0.70, 0.42], np.float32)
 ICE_WHITE = np.array([0.97, 0.96, 0.94], np.float32)
+# Sediment-laden basal ice (BGR albedo of the sediment): yellow-brown, hue ~19.
+SEDIMENT_BROWN = np.array([0.30, 0.52, 0.66], np.float32)
+# Ice algae on the underside (the algae anomalies' albedo, anomalies.ALBEDO["green"]).
+ALGAE_GREEN = np.array([0.22, 0.78, 0.50], np.float32)
 
 
 @dataclass(eq=False)
@@ -44,6 +57,9 @@ class World:
     ids: np.ndarray                  # (H, W) uint8 anomaly id, 0 = none
     anomalies: list[dict]
     specs: list[AnomalySpec]
+    ice_types: tuple = PAPER_ICE_TYPES
+    algae: np.ndarray | None = None  # (H, W) bool: algal background (not an anomaly)
+    sprites: list = field(default_factory=list)  # moving animals, see Sprite
     _pyramid: dict = field(default_factory=dict, repr=False)
 
     @property
@@ -59,20 +75,17 @@ class World:
         return self._pyramid[n]
 
 
-# --------------------------------------------------------------------------- noise
-def value_noise(rng: np.random.Generator, shape: tuple[int, int], cell_px: float) -> np.ndarray:
-    """Smooth random field of about unit spread, varying over ``cell_px`` pixels (float32)."""
-    cell_px = max(float(cell_px), 1.0)
-    gh = int(math.ceil(shape[0] / cell_px)) + 4
-    gw = int(math.ceil(shape[1] / cell_px)) + 4
-    grid = rng.standard_normal((gh, gw), dtype=np.float32)
-    if cell_px == 1.0:
-        return grid[2:2 + shape[0], 2:2 + shape[1]].copy()
-    big = cv2.resize(grid, (int(round(gw * cell_px)), int(round(gh * cell_px))),
-                     interpolation=cv2.INTER_CUBIC)
-    off = int(cell_px)
-    out = big[off:off + shape[0], off:off + shape[1]]
-    return out * np.float32(1.6)  # cubic interpolation of unit noise has a spread of ~0.6
+@dataclass(frozen=True, eq=False)
+class Sprite:
+    """A moving animal: its patch (alpha, colour at world resolution) and where it is when."""
+
+    spec: AnomalySpec
+    alpha: np.ndarray               # (h, w) float32
+    bgr: np.ndarray                 # (h, w, 3) float32, 0..255
+
+    def centre_at(self, t: float) -> tuple[float, float]:
+        """Mission-frame centre (a, b) at time ``t`` (s)."""
+        return self.spec.a + self.spec.velocity[0] * t, self.spec.b + self.spec.velocity[1] * t
 
 
 # --------------------------------------------------------------------------- layout
@@ -105,7 +118,17 @@ def ice_layout(params: MissionParams, a: np.ndarray, b: np.ndarray) -> np.ndarra
     return out
 
 
-def _type_weights(params: MissionParams, rng, shape_coarse, a_min, b_max):
+def sediment_layout(params: MissionParams, a: np.ndarray, b: np.ndarray, labels: np.ndarray
+                    ) -> np.ndarray:
+    """Labels with sediment-laden basal ice along the right leg and the bottom leg's start."""
+    p = a / params.rect_w_m
+    q = -b / params.rect_h_m
+    out = labels.copy()
+    out[((p > 0.9) & (q > 0.12) & (q < 0.9)) | ((p > 0.72) & (p < 0.86) & (q > 0.8))] = SEDIMENT
+    return out
+
+
+def _type_weights(params: MissionParams, rng, shape_coarse, a_min, b_max, n_types=4):
     """Per-type weights (4, h, w) on the coarse grid: wavy borders, gradual or sharp."""
     h, w = shape_coarse
     cols = np.arange(w, dtype=np.float32) * _COARSE_RES + a_min
@@ -115,7 +138,9 @@ def _type_weights(params: MissionParams, rng, shape_coarse, a_min, b_max):
     aa = aa + 0.9 * value_noise(rng, (h, w), warp)
     bb = bb + 0.9 * value_noise(rng, (h, w), warp)
     labels = ice_layout(params, aa, bb)
-    onehot = np.stack([(labels == t).astype(np.float32) for t in range(len(ICE_TYPES))])
+    if n_types > SEDIMENT:
+        labels = sediment_layout(params, aa, bb, labels)
+    onehot = np.stack([(labels == t).astype(np.float32) for t in range(n_types)])
     sigma = _GRADUAL_SIGMA_M / _COARSE_RES
     gradual = np.stack([cv2.GaussianBlur(m, (0, 0), sigma) for m in onehot])
     sharp = np.stack([cv2.GaussianBlur(m, (0, 0), 0.8) for m in onehot])
@@ -212,28 +237,69 @@ _TEXTURES = {FIRST_YEAR: _first_year, MULTI_YEAR: _multi_year, PLATELET: _platel
              FRAZIL: _frazil}
 
 
-def ice_colour(b: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """BGR uint8 of ice of brightness ``b`` and whiteness ``w`` (blue, whitening to white)."""
+def _sediment(rng, shape, res, *, load=0.75, spacing=0.45, contrast=0.6, grains=120.0):
+    """Basal ice with sediment: layered bands of brown load, grains frozen in, smooth relief."""
+    h, w = shape
+    yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+    warp = 0.4 * value_noise(rng, shape, 2.0 / res) / res * spacing
+    phase = 2 * np.pi * (yy * 0.94 + xx * 0.34 + warp) * res / spacing
+    bands = 0.5 * (1 + np.sin(phase)) * (0.7 + 0.3 * value_noise(rng, shape, 0.8 / res))
+    sed = load * np.clip(1 - contrast * bands, 0, 1)
+    sed = sed * np.clip(1 + 0.25 * value_noise(rng, shape, 0.3 / res), 0, 1.3)
+    b = 0.70 + 0.05 * value_noise(rng, shape, 1.5 / res) - 0.08 * sed
+    n = rng.poisson(grains * h * w * res * res)
+    dots = np.zeros(shape, np.uint8)
+    for x, y, r in zip(rng.uniform(0, w, n), rng.uniform(0, h, n),
+                       rng.uniform(0.004, 0.012, n) / res):
+        cv2.circle(dots, (int(x * 16), int(y * 16)), max(int(r * 16), 8), 255, -1,
+                   cv2.LINE_AA, 4)
+    d = dots.astype(np.float32) / 255
+    b = b * (1 - 0.45 * d)
+    sed = np.clip(sed + 0.5 * d, 0, 1)
+    return b.astype(np.float32), np.full(shape, 0.05, np.float32), sed.astype(np.float32)
+
+
+def ice_colour(b: np.ndarray, w: np.ndarray, load: np.ndarray | None = None) -> np.ndarray:
+    """BGR uint8 of ice of brightness ``b`` and whiteness ``w`` (blue, whitening to white);
+    ``load`` (0..1) browns it with sediment."""
     wt = np.clip(w, 0, 1)[..., None]
-    bgr = np.clip(b, 0, 1.3)[..., None] * ((1 - wt) * ICE_BLUE + wt * ICE_WHITE) * 225.0
+    if load is None:
+        base = ICE_BLUE
+    else:
+        ld = np.clip(load, 0, 1)[..., None]
+        base = (1 - ld) * ICE_BLUE + ld * SEDIMENT_BROWN
+    bgr = np.clip(b, 0, 1.3)[..., None] * ((1 - wt) * base + wt * ICE_WHITE) * 225.0
     return np.clip(bgr, 0, 255).astype(np.uint8)
 
 
 # --------------------------------------------------------------------------- the world
-def build_world(params: MissionParams, anomalies: list[AnomalySpec] | None = None) -> World:
+def build_world(params: MissionParams, anomalies: list[AnomalySpec] | None = None, *,
+                sim=None) -> World:
     """Render the whole world of a mission (deterministic per ``params.seed``).
 
     Parameters
     ----------
     params : MissionParams
     anomalies : list of AnomalySpec, optional
-        Defaults to :func:`~icemap.sim.anomalies.default_anomalies` for the rectangle.
+        Defaults to :func:`~icemap.sim.anomalies.default_anomalies` for the rectangle, plus
+        :func:`~icemap.sim.anomalies.extra_anomalies` when ``sim.anomalies.extra``.
+    sim : icemap.sim.config.SimConfig, optional
+        The effects; their world part is sediment ice and the algal background.
 
     Returns
     -------
     World
     """
-    specs = default_anomalies(params.rect_w_m, params.rect_h_m) if anomalies is None else anomalies
+    from icemap.sim.config import SimConfig
+
+    sim = sim or SimConfig()
+    if anomalies is None:
+        specs = default_anomalies(params.rect_w_m, params.rect_h_m)
+        if sim.anomalies.extra:
+            specs += extra_anomalies(_path_at(params), params.rect_w_m, params.rect_h_m)
+    else:
+        specs = list(anomalies)
+    n_types = 5 if sim.sediment.enabled else 4
     ids_seen = [s.id for s in specs]
     if len(set(ids_seen)) != len(ids_seen):
         raise ValueError("anomaly ids must be unique")
@@ -247,7 +313,7 @@ def build_world(params: MissionParams, anomalies: list[AnomalySpec] | None = Non
 
     hc = int(math.ceil(h * res / _COARSE_RES)) + 1
     wc = int(math.ceil(w * res / _COARSE_RES)) + 1
-    weights = _type_weights(params, next(streams), (hc, wc), a_min, b_max)
+    weights = _type_weights(params, next(streams), (hc, wc), a_min, b_max, n_types)
     # labels at full resolution: nearest coarse cell of the blended weights' arg-max
     coarse_label = np.argmax(weights, 0).astype(np.uint8)
     ice = _upsample(coarse_label, 0, 0, (h, w), res, nearest=True)
@@ -270,11 +336,31 @@ def build_world(params: MissionParams, anomalies: list[AnomalySpec] | None = Non
         log.debug("ice %s over %d x %d", ICE_TYPES[t], c1 - c0, r1 - r0)
     relief = value_noise(next(streams), (h, w), 6.0 / res)
     bright *= 1 + 0.05 * relief
+    load = None
+    if n_types > SEDIMENT:  # its own random stream: the paper's textures stay as they are
+        load = np.zeros((h, w), np.float32)
+        sl_ = _type_box(weights[SEDIMENT], res, (h, w))
+        if sl_ is not None:
+            (r0, r1), (c0, c1) = sl_
+            wfull = _upsample(weights[SEDIMENT], r0, c0, (r1 - r0, c1 - c0), res)
+            sp = sim.sediment
+            tb, tw, tl = _sediment(np.random.default_rng([params.seed, 7714]),
+                                   (r1 - r0, c1 - c0), res, load=sp.load,
+                                   spacing=sp.band_spacing_m, contrast=sp.band_contrast,
+                                   grains=sp.particles_per_m2)
+            # the paper's four types' weights already sum to 1 - w_sediment here
+            bright[r0:r1, c0:c1] += wfull * tb * (1 + 0.05 * relief[r0:r1, c0:c1])
+            white[r0:r1, c0:c1] += wfull * tw
+            load[r0:r1, c0:c1] = wfull * tl
 
     ids = np.zeros((h, w), np.uint8)
     anomaly_rngs = {s.id: np.random.default_rng([params.seed, 991, s.id]) for s in specs}
     placed = []
+    sprites = []
     for spec in specs:  # brightness-type anomalies first, into the ice fields
+        if spec.moving:
+            sprites.append(_sprite(spec, res, anomaly_rngs[spec.id]))
+            continue
         sl = _patch_slices(spec, res, a_min, b_max, (h, w))
         if sl is None:
             continue
@@ -294,7 +380,23 @@ def build_world(params: MissionParams, anomalies: list[AnomalySpec] | None = Non
     bgr = np.empty((h, w, 3), np.uint8)
     band = 512
     for r in range(0, h, band):
-        bgr[r:r + band] = ice_colour(bright[r:r + band], white[r:r + band])
+        bgr[r:r + band] = ice_colour(bright[r:r + band], white[r:r + band],
+                                     None if load is None else load[r:r + band])
+    algae = None
+    if sim.algae.peak_coverage > 0:
+        algae = _algal_background(params, sim.algae, res, a_min, b_max, (h, w))
+        # algal density: blotchy within the algae, so that the ice's shading shows through
+        density = np.clip(0.72 + 0.12 * value_noise(np.random.default_rng([params.seed, 7716]),
+                                                     (h, w), 0.12 / res), 0.5, 0.9)
+        for r in range(0, h, band):
+            m = algae[r:r + band]
+            if m.any():
+                # algae stain the ice: a mix of algal green and the ice's own colour
+                b_ = np.clip(bright[r:r + band][m], 0.25, 1.2)[:, None]
+                ice_ = bgr[r:r + band][m].astype(np.float32)
+                dens = density[r:r + band][m][:, None]
+                stain = dens * b_ * ALGAE_GREEN * 225.0 + (1 - dens) * ice_
+                bgr[r:r + band][m] = np.clip(stain, 0, 255).astype(np.uint8)
 
     for spec, ((rs, cs), (prs, pcs)) in placed:  # coloured anomalies, composited on the colour
         if spec.kind in ICE_LIKE:
@@ -308,11 +410,123 @@ def build_world(params: MissionParams, anomalies: list[AnomalySpec] | None = Non
         bgr[rs, cs] = np.clip((1 - al) * bgr[rs, cs] + al * col, 0, 255).astype(np.uint8)
         ids[rs, cs] = np.where(al[..., 0] >= 0.5, spec.id, ids[rs, cs])
     del bright, white
+    if algae is not None:
+        algae &= ids == 0
 
     records = [_anomaly_record(spec, sl, ids, ice, res, a_min, b_max, params.heading_deg)
                for spec, sl in placed]
+    records += [_sprite_record(sp, ice, res, a_min, b_max, params.heading_deg)
+                for sp in sprites]
+    records.sort(key=lambda r: r["id"] if r is not None else 0)
     return World(res=res, a_min=a_min, b_max=b_max, bgr=bgr, ice=ice, ids=ids,
-                 anomalies=[r for r in records if r is not None], specs=specs)
+                 anomalies=[r for r in records if r is not None], specs=specs,
+                 ice_types=ICE_TYPES[:n_types], algae=algae, sprites=sprites)
+
+
+def _path_at(params: MissionParams):
+    """``share -> (a, b, t)`` along the mission's rectangle (as :func:`trajectory`)."""
+    w, h = params.rect_w_m, params.rect_h_m
+    perimeter = 2 * (w + h)
+    corners_s = np.array([0.0, w, w + h, 2 * w + h, perimeter])
+
+    def at(share):
+        s = share * perimeter
+        a = float(np.interp(s, corners_s, [0.0, w, w, 0.0, 0.0]))
+        b = float(np.interp(s, corners_s, [0.0, 0.0, -h, -h, 0.0]))
+        return a, b, share * (params.frames - 1) / params.fps
+
+    return at
+
+
+def path_share(params: MissionParams, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Share of the path (0..1) of the rectangle's point nearest each position."""
+    w, h = params.rect_w_m, params.rect_h_m
+    perimeter = 2 * (w + h)
+    legs = [  # distance to the leg, share at its nearest point
+        (np.abs(b), np.clip(a, 0, w)),
+        (np.abs(a - w), w + np.clip(-b, 0, h)),
+        (np.abs(b + h), w + h + np.clip(w - a, 0, w)),
+        (np.abs(a), 2 * w + h + np.clip(h + b, 0, h)),
+    ]
+    dist = np.stack([d for d, _ in legs])
+    share = np.stack([s for _, s in legs]) / perimeter
+    return np.take_along_axis(share, np.argmin(dist, 0)[None], 0)[0]
+
+
+def algae_coverage_along(share: np.ndarray, p) -> np.ndarray:
+    """Coverage of the algal background at a share of the path: grows and fades (sin^2)."""
+    x = (np.asarray(share, float) - p.bloom_start) / (p.bloom_end - p.bloom_start)
+    return np.where((x > 0) & (x < 1), p.peak_coverage * np.sin(np.pi * np.clip(x, 0, 1)) ** 2,
+                    0.0)
+
+
+def _algal_background(params, p, res, a_min, b_max, shape) -> np.ndarray:
+    """Algae-covered cells: smooth blotches above a threshold set by the local coverage."""
+    from scipy.special import ndtri
+
+    h, w = shape
+    k = max(1, int(round(_COARSE_RES / res)))
+    rows = b_max - (np.arange(0, h, k) + k / 2) * res
+    cols = a_min + (np.arange(0, w, k) + k / 2) * res
+    aa, bb = np.meshgrid(cols, rows)
+    cover = algae_coverage_along(path_share(params, aa, bb), p).astype(np.float32)
+    out = np.zeros(shape, bool)
+    rr, cc = np.nonzero(cover > 0)
+    if len(rr) == 0:
+        return out
+    r0, r1 = rr.min() * k, min(h, (rr.max() + 1) * k)
+    c0, c1 = cc.min() * k, min(w, (cc.max() + 1) * k)
+    thr = ndtri(1 - np.clip(cover, 1e-6, 1 - 1e-6)).astype(np.float32)
+    thr_full = cv2.resize(thr, (thr.shape[1] * k, thr.shape[0] * k),
+                          interpolation=cv2.INTER_LINEAR)[:h, :w]
+    rng = np.random.default_rng([params.seed, 7715])
+    field_ = value_noise(rng, (r1 - r0, c1 - c0), p.patch_m / res)
+    out[r0:r1, c0:c1] = field_ > thr_full[r0:r1, c0:c1]
+    return out
+
+
+def _type_box(weight, res, shape):
+    rows, cols = np.nonzero(weight > 0.002)
+    if len(rows) == 0:
+        return None
+    r0, r1 = int(rows.min() * _COARSE_RES / res), int((rows.max() + 1) * _COARSE_RES / res) + 1
+    c0, c1 = int(cols.min() * _COARSE_RES / res), int((cols.max() + 1) * _COARSE_RES / res) + 1
+    return (r0, min(r1, shape[0])), (c0, min(c1, shape[1]))
+
+
+def _sprite(spec: AnomalySpec, res: float, rng) -> Sprite:
+    """A moving animal drawn once on plain ice brightness, kept as alpha and colour."""
+    shape = patch_shape(spec, res)
+    pb = np.full(shape, 0.8, np.float32)
+    alpha, _, _, colour = draw_anomaly(spec, res, pb, np.full(shape, 0.1, np.float32), rng)
+    return Sprite(spec, alpha, np.clip(colour * 225.0, 0, 255).astype(np.float32))
+
+
+def _sprite_record(sp: Sprite, ice, res, a_min, b_max, heading_deg) -> dict:
+    """The truth record of a moving animal, at its position at time 0."""
+    spec = sp.spec
+    mine = sp.alpha >= 0.5
+    n = int(np.count_nonzero(mine))
+    ph, pw = mine.shape
+    contours, _ = cv2.findContours(mine.astype(np.uint8), cv2.RETR_EXTERNAL,
+                                   cv2.CHAIN_APPROX_SIMPLE)
+    contour = max(contours, key=cv2.contourArea)
+    contour = cv2.approxPolyDP(contour, max(1.0, 0.01 / res), True)[:, 0, :].astype(float)
+    pa = spec.a + (contour[:, 0] - pw // 2) * res
+    pb = spec.b - (contour[:, 1] - ph // 2) * res
+    px, py = mission_to_xy(pa, pb, heading_deg)
+    cx, cy = mission_to_xy(spec.a, spec.b, heading_deg)
+    rows, cols = np.nonzero(mine)
+    vx, vy = mission_to_xy(spec.velocity[0], spec.velocity[1], heading_deg)
+    return dict(
+        id=spec.id, kind=spec.kind, color=spec.color, color_class=spec.color_class,
+        x=round(float(cx), 4), y=round(float(cy), 4), a=spec.a, b=spec.b, size_m=spec.size_m,
+        extent_m=[round(float((cols.max() - cols.min() + 1) * res), 4),
+                  round(float((rows.max() - rows.min() + 1) * res), 4)],
+        area_m2=round(n * res * res, 5), world_px=n, ice_type=None,
+        outline_xy=[[round(float(u), 4), round(float(v), 4)] for u, v in zip(px, py)],
+        velocity_xy=[round(float(vx), 4), round(float(vy), 4)],
+    )
 
 
 def _upsample(coarse: np.ndarray, r0: int, c0: int, shape, res, *, nearest=False):

@@ -6,7 +6,6 @@ from the pure functions of :mod:`icemap.sim.world` and :mod:`icemap.sim.render`.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import time
@@ -21,7 +20,9 @@ import numpy as np
 
 from icemap import __version__
 from icemap.errors import OutputError
-from icemap.sim.mission import ICE_TYPES, MissionParams, Trajectory, trajectory
+from icemap.evaluate.truth import mask_region, sim_truth_document, write_sim_truth
+from icemap.sim.config import SimConfig
+from icemap.sim.mission import MissionParams, Trajectory, trajectory
 from icemap.sim.render import Camera, Optics, View
 from icemap.sim.truth import frame_truth
 from icemap.sim.world import World, build_world
@@ -30,8 +31,6 @@ log = logging.getLogger(__name__)
 
 OUTPUTS = ("mission.mp4", "nav.csv", "camera.toml", "truth.json", "truth_map.png",
            "vehicle_mask.png")
-TRUTH_FORMAT = "icemap-sim-truth"
-TRUTH_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -91,8 +90,28 @@ def _prepare_out(out_dir: Path, overwrite: bool) -> None:
         raise OutputError(f"cannot create {out_dir}: {exc.strerror}") from None
 
 
+def make_camera(world: World, sim: SimConfig, optics: Optics = Optics()) -> Camera:
+    """The camera of a simulation: the paper's, or the one with the effects switched on."""
+    m = sim.mission
+    if not sim.effects_on:
+        return Camera(world, m.size, optics=optics, seed=m.seed, vehicle=m.vehicle_mask)
+    from icemap.sim.effects import EffectsCamera
+
+    return EffectsCamera(world, m.size, sim, optics=optics, seed=m.seed, fps=m.fps,
+                         frames=m.frames)
+
+
+def frame_views(traj: Trajectory, fps: float) -> list[View]:
+    """The camera pose of every frame, with its time and the vehicle's velocity."""
+    va = np.gradient(traj.a) * fps if len(traj) > 1 else np.zeros(1)
+    vb = np.gradient(traj.b) * fps if len(traj) > 1 else np.zeros(1)
+    return [View(float(traj.a[i]), float(traj.b[i]), float(traj.range_m[i]),
+                 float(traj.footprint_w_m[i]), float(traj.footprint_h_m[i]),
+                 float(traj.time_s[i]), float(va[i]), float(vb[i])) for i in range(len(traj))]
+
+
 def simulate(out_dir: str | Path, params: MissionParams = MissionParams(), *,
-             overwrite: bool = False, optics: Optics = Optics(),
+             sim: SimConfig | None = None, overwrite: bool = False, optics: Optics = Optics(),
              progress: Callable[[int, int], None] | None = None) -> SimulationSummary:
     """Simulate a mission and write its files into ``out_dir``.
 
@@ -101,6 +120,10 @@ def simulate(out_dir: str | Path, params: MissionParams = MissionParams(), *,
     out_dir : path
         Folder to create (or an empty one; with ``overwrite`` a used one).
     params : MissionParams
+        The path and the video (ignored when ``sim`` is given: then ``sim.mission``).
+    sim : SimConfig, optional
+        The effects (a preset: :func:`icemap.sim.config.preset_config`); default none, the
+        paper's mission.
     overwrite : bool
         Replace the mission files of a non-empty folder.
     optics : Optics
@@ -113,13 +136,16 @@ def simulate(out_dir: str | Path, params: MissionParams = MissionParams(), *,
     SimulationSummary
     """
     t0 = time.perf_counter()
+    sim = SimConfig(mission=params) if sim is None else sim
+    params = sim.mission
     out_dir = Path(out_dir)
     _prepare_out(out_dir, overwrite)
-    world = build_world(params)
+    world = build_world(params, sim=sim)
     t_world = time.perf_counter() - t0
     traj = trajectory(params)
-    camera = Camera(world, params.size, optics=optics, seed=params.seed,
-                    vehicle=params.vehicle_mask)
+    camera = make_camera(world, sim, optics)
+    effects = hasattr(camera, "do_not_flag")
+    static = camera.static_do_not_flag() if effects else {}
     by_id = {a["id"]: a for a in world.anomalies}
     lat, lon = xy_to_latlon(traj.x, traj.y, params.origin_lat, params.origin_lon)
 
@@ -128,9 +154,7 @@ def simulate(out_dir: str | Path, params: MissionParams = MissionParams(), *,
     tmp_video = out_dir / "mission.mp4.part"
     with av.open(str(tmp_video), "w", format="mp4") as container:
         stream = _video_stream(container, params)
-        for i in range(len(traj)):
-            view = View(float(traj.a[i]), float(traj.b[i]), float(traj.range_m[i]),
-                        float(traj.footprint_w_m[i]), float(traj.footprint_h_m[i]))
+        for i, view in enumerate(frame_views(traj, params.fps)):
             image = camera.render(view, i)
             frame = av.VideoFrame.from_ndarray(image, format="bgr24")
             frame.pts = i
@@ -139,7 +163,10 @@ def simulate(out_dir: str | Path, params: MissionParams = MissionParams(), *,
             ice, ids = camera.labels(view)
             px_area = (view.footprint_w / params.width_px) * (view.footprint_h / params.height_px)
             truth = frame_truth(ice, ids, anomalies=by_id, px_area_m2=px_area,
-                                world_cell_m2=world.res ** 2, valid=camera.valid)
+                                world_cell_m2=world.res ** 2, valid=camera.valid,
+                                ice_types=world.ice_types,
+                                algae=camera.algae(view) if effects else None,
+                                do_not_flag=camera.do_not_flag(view, i) if effects else None)
             frames.append(_frame_record(i, traj, lat, lon, truth))
             if progress is not None:
                 progress(i + 1, len(traj))
@@ -155,8 +182,8 @@ def simulate(out_dir: str | Path, params: MissionParams = MissionParams(), *,
         cv2.imwrite(str(out_dir / "vehicle_mask.png"),
                     np.where(camera.vehicle_mask, 0, 255).astype(np.uint8))
         written.append("vehicle_mask.png")
-    doc = truth_document(params, world, traj, frames)
-    _write_json(out_dir / "truth.json", doc)
+    doc = truth_document(params, world, traj, frames, static=static, sim=sim)
+    write_sim_truth(out_dir / "truth.json", doc)
     written.append("truth.json")
     from icemap.sim.truthmap import draw_truth_map
 
@@ -183,7 +210,7 @@ def _video_stream(container, params: MissionParams):
     # heights that are not a multiple of 16 changed from run to run; without, the same seed
     # gives the same file byte for byte.
     stream.options = {"crf": str(params.crf), "preset": "veryfast",
-                      "g": str(max(1, round(2 * params.fps))), "threads": "1",
+                      "g": str(params.keyint or max(1, round(2 * params.fps))), "threads": "1",
                       "x264-params": "mbtree=0"}
     stream.codec_context.thread_count = 1
     return stream
@@ -199,51 +226,32 @@ def _frame_record(i: int, traj: Trajectory, lat, lon, truth: dict) -> dict:
     return dict(frame=i, time_s=round(float(traj.time_s[i]), 6), **truth, pose=pose)
 
 
-def truth_document(params: MissionParams, world: World, traj: Trajectory, frames: list[dict]
-                   ) -> dict:
-    """The content of ``truth.json`` (schema: docs/simulator.md)."""
-    seen: dict[int, list[int]] = {}
-    best: dict[int, tuple[int, int]] = {}
-    for f in frames:
-        for a in f["anomalies"]:
-            seen.setdefault(a["id"], []).append(f["frame"])
-            if a["visible_px"] > best.get(a["id"], (0, -1))[0]:
-                best[a["id"]] = (a["visible_px"], f["frame"])
+def truth_document(params: MissionParams, world: World, traj: Trajectory, frames: list[dict],
+                   *, static: dict | None = None, sim: SimConfig | None = None) -> dict:
+    """The content of ``truth.json`` (schema: docs/simulator.md), through
+    :func:`icemap.evaluate.truth.sim_truth_document`."""
     anomalies = []
     for a in world.anomalies:
         rec = {k: v for k, v in a.items() if k not in ("a", "b")}
         rec["mission_ab"] = [a["a"], a["b"]]
-        frames_seen = seen.get(a["id"], [])
-        rec["frames_seen"] = _ranges(frames_seen)
-        rec["n_frames_seen"] = len(frames_seen)
-        rec["best_frame"] = best[a["id"]][1] if a["id"] in best else None
         anomalies.append(rec)
     mission = asdict(params)
     mission.update(world_res_m=world.res, duration_s=params.duration_s)
-    return dict(
-        format=TRUTH_FORMAT, version=TRUTH_VERSION, icemap_version=__version__,
-        mission=mission,
-        frame_size=[params.width_px, params.height_px],
+    if sim is not None and sim.effects_on:
+        mission["effects"] = {k: v for k, v in sim.as_dict().items() if k != "mission"}
+    regions = []
+    for cause, mask in (static or {}).items():
+        region = mask_region(mask)
+        if region is not None:
+            regions.append(dict(cause=cause, box=region["box"], rle=region["rle"]))
+    return sim_truth_document(
+        mission=mission, frame_size=params.size,
         camera=dict(model="up", hfov_deg=params.hfov_deg, vfov_deg=params.vfov_deg,
                     image_top="forward", image_right="port"),
         coordinates=dict(frame="local", crs=aeqd_crs(params.origin_lat, params.origin_lon),
                          origin=dict(lat=params.origin_lat, lon=params.origin_lon)),
-        ice_types=list(ICE_TYPES),
-        color_classes=["non-blue", "achromatic", "texture-only"],
-        anomalies=anomalies,
-        frames=frames,
-    )
-
-
-def _ranges(frames: list[int]) -> list[list[int]]:
-    """[[first, last], ...] runs of consecutive frame numbers."""
-    out: list[list[int]] = []
-    for f in frames:
-        if out and f == out[-1][1] + 1:
-            out[-1][1] = f
-        else:
-            out.append([f, f])
-    return out
+        ice_types=world.ice_types, anomalies=anomalies, frames=frames,
+        do_not_flag_static=regions, icemap_version=__version__)
 
 
 def _write_nav(path: Path, traj: Trajectory, lat, lon) -> None:
@@ -252,10 +260,3 @@ def _write_nav(path: Path, traj: Trajectory, lat, lon) -> None:
         lines.append(f"{traj.time_s[i]:.6f},{traj.x[i]:.5f},{traj.y[i]:.5f},{lat[i]:.9f},"
                      f"{lon[i]:.9f},{traj.range_m[i]:.5f},{traj.heading_deg[i]:.5f}")
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-
-
-def _write_json(path: Path, doc: dict) -> None:
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(doc, fh, separators=(",", ":"))
-    os.replace(tmp, path)

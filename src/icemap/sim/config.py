@@ -1,0 +1,317 @@
+"""Every effect of the simulator as a parameter, and the presets that switch groups of them on.
+
+A simulation is a :class:`~icemap.sim.mission.MissionParams` (the path and the video) plus a
+:class:`SimConfig`: one frozen section per group of effects, validated like icemap's analysis
+configuration (:mod:`icemap.config`). Every default is "off", so that the defaults give today's
+mission (the ``paper`` preset); a preset is a set of values on top of them, and a TOML file
+given to ``icemap simulate --config`` overrides any of them (``[mission]`` and the sections
+below). Sources name where a value comes from: real footage ("footage": what a lamp-lit AUV video
+under an ice shelf and the WARM buoys' under-ice stills show, docs/simulator.md) or icemap's
+choice.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from icemap.config import _choice, _flag, _num, _plain, _Section, _text, _toml_value
+from icemap.errors import ConfigError
+from icemap.sim.mission import MissionParams
+
+
+@dataclass(frozen=True)
+class LampParams(_Section):
+    """The vehicle's lamps instead of even light: a cone with a hot spot, warm, falling off."""
+
+    section = "lamps"
+    enabled: bool = _flag(False, source="SPEC", doc="light the ice with the vehicle's lamps")
+    centre_corner_ratio: float = _num(
+        4.0, 1.0, 100.0, source="footage",
+        doc="light at the hot spot's centre over the mean light in the four corners (lamps, "
+            "ambient and vignetting together, at the 4 m reference range)")
+    hotspot_x: float = _num(0.55, 0.0, 1.0, source="footage",
+                            doc="hot spot centre, share of the frame width from the left")
+    hotspot_y: float = _num(0.45, 0.0, 1.0, source="footage",
+                            doc="hot spot centre, share of the frame height from the top")
+    hotspot_width: float = _num(0.35, 0.05, 2.0, source="footage",
+                                doc="half-width of the light cone, share of the frame diagonal")
+    warmth: float = _num(0.6, 0.0, 1.0, source="footage",
+                         doc="lamp colour: 0 = white, 1 = the yellow of a 2700 K halogen lamp")
+    ambient: float = _num(0.15, 0.0, 1.0, source="footage",
+                          doc="blue-green daylight through the ice, relative to the lamps at "
+                              "the hot spot: what lights the corners")
+    falloff_exponent: float = _num(2.0, 0.0, 4.0, source="inverse-square law",
+                                   doc="lamp light on the ice falls as range ** -exponent")
+    auto_exposure: float = _num(0.7, 0.0, 1.0, source="footage",
+                                doc="share of a change of scene brightness the camera's "
+                                    "auto-exposure takes out (0 = fixed gain)")
+    exposure_target: float = _num(0.42, 0.05, 0.95, source="SPEC",
+                                  doc="mean frame brightness the auto-exposure aims at, 0..1")
+    exposure_time_s: float = _num(1.0, 0.0, 60.0, source="SPEC",
+                                  doc="time constant of the auto-exposure, s")
+    lit_share: float = _num(0.5, 0.0, 1.0, source="SPEC",
+                            doc="the 'lit region' of the truth: pixels lit above this share of "
+                                "the hot spot's light")
+
+
+@dataclass(frozen=True)
+class SedimentParams(_Section):
+    """Sediment-laden basal ice as a fifth background ice type."""
+
+    section = "sediment"
+    enabled: bool = _flag(False, source="SPEC",
+                          doc="lay sediment-laden basal ice along the right leg and the start "
+                              "of the bottom leg, with gradual transitions")
+    load: float = _num(0.75, 0.0, 1.0, source="footage",
+                       doc="how brown the ice is where it holds most sediment, 0..1")
+    band_spacing_m: float = _num(0.45, 0.02, 10.0, source="footage",
+                                 doc="spacing of the layered sediment bands, m")
+    band_contrast: float = _num(0.6, 0.0, 1.0, source="footage",
+                                doc="how much the sediment load varies between bands, 0..1")
+    particles_per_m2: float = _num(15.0, 0.0, 10_000.0, source="footage",
+                                   doc="dark grains frozen into the ice, per square metre")
+
+
+@dataclass(frozen=True)
+class AlgaeParams(_Section):
+    """Green ice algae on the ice underside: a background that grows and fades along the track."""
+
+    section = "algae"
+    peak_coverage: float = _num(0.0, 0.0, 1.0, source="WARM buoys",
+                                doc="share of the ice the algal background covers at the bloom's "
+                                    "peak (0 = no algal background)")
+    bloom_start: float = _num(0.56, 0.0, 1.0, source="SPEC",
+                              doc="where along the track (share of the path) the bloom starts")
+    bloom_end: float = _num(0.76, 0.0, 1.0, source="SPEC",
+                            doc="where along the track the bloom has faded again")
+    patch_m: float = _num(0.5, 0.02, 20.0, source="WARM buoys",
+                          doc="size of the algal background's blotches, m")
+
+    def _check_relations(self) -> None:
+        if self.bloom_end <= self.bloom_start:
+            raise ConfigError(f"algae.bloom_end must be after bloom_start ({self.bloom_start}), "
+                              f"got {self.bloom_end}")
+
+
+@dataclass(frozen=True)
+class WaterParams(_Section):
+    """Murky water: attenuation with range, backscatter haze, turbidity, particles."""
+
+    section = "water"
+    turbidity_per_m: float = _num(0.0, 0.0, 5.0, source="SPEC",
+                                  doc="extra beam attenuation of green light, 1/m (blue x0.8, "
+                                      "red x2.2): contrast falls as exp(-c r) per channel "
+                                      "(0 = clear water)")
+    haze: float = _num(0.55, 0.0, 1.0, source="footage",
+                       doc="brightness of the backscatter the lost contrast turns into, 0..1")
+    turbidity_swing: float = _num(0.0, 0.0, 0.95, source="SPEC",
+                                  doc="turbidity varies along the track by this share either side")
+    snow_per_frame: int = _num(0, 0, 5000, integer=True, source="MBARI clips",
+                               doc="marine-snow particles in view (drifting, lit by the lamps)")
+    bubbles: int = _num(0, 0, 100, integer=True, source="SPEC",
+                        doc="bubbles rising through the view at once")
+
+
+@dataclass(frozen=True)
+class OverlayParams(_Section):
+    """What the recorder burns into the video, and vehicle parts in view."""
+
+    section = "overlay"
+    title: str = _text("", source="footage",
+                       doc="burned-in title at the top left for the whole video ('' = none)")
+    timestamp: bool = _flag(False, source="footage",
+                            doc="burned-in date and time at the bottom right, every frame")
+    caption: str = _text("", source="footage",
+                         doc="caption that fades in part-way and stays ('' = none)")
+    caption_start: float = _num(0.4, 0.0, 1.0, source="footage",
+                                doc="where the caption starts to fade in, share of the video")
+    caption_fade_s: float = _num(1.5, 0.0, 60.0, source="footage",
+                                 doc="how long the caption takes to fade in, s")
+    vehicle_part: str = _choice("none", ("none", "tether", "frame-edge"), source="WARM buoys",
+                                doc="a vehicle part fixed in view: a tether across a corner or "
+                                    "the vehicle's frame along the bottom edge")
+
+
+@dataclass(frozen=True)
+class ArtefactParams(_Section):
+    """The camera's own colours and blur."""
+
+    section = "artefacts"
+    fringe_px: float = _num(0.0, 0.0, 10.0, source="SPEC",
+                            doc="extra chromatic fringes: red/blue offset at the corners, px")
+    demosaic: bool = _flag(False, source="SPEC",
+                           doc="pass the frame through a Bayer mosaic and a bilinear demosaic: "
+                               "false-colour specks on jagged ice")
+    sharpen: float = _num(0.0, 0.0, 3.0, source="SPEC",
+                          doc="the camera's unsharp-mask gain (raises the false colours)")
+    motion_blur_px: float = _num(0.0, 0.0, 50.0, source="SPEC",
+                                 doc="motion blur along the vehicle's motion, px at 1280 wide")
+    defocus_px: float = _num(0.0, 0.0, 20.0, source="WARM buoys",
+                             doc="soft focus: extra Gaussian blur, px at 1280 wide")
+
+
+@dataclass(frozen=True)
+class AnomalyParams(_Section):
+    """Which anomalies the world holds beyond the paper's 24."""
+
+    section = "anomalies"
+    extra: bool = _flag(False, source="SPEC",
+                        doc="add white and black anomalies, a crack the vehicle follows, "
+                            "animals that move and small ones near the visibility limit")
+
+
+_SIM_SECTIONS = {
+    "mission": MissionParams,
+    "lamps": LampParams,
+    "sediment": SedimentParams,
+    "algae": AlgaeParams,
+    "water": WaterParams,
+    "overlay": OverlayParams,
+    "artefacts": ArtefactParams,
+    "anomalies": AnomalyParams,
+}
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """All parameters of a simulation; the defaults are the ``paper`` preset."""
+
+    mission: MissionParams = field(default_factory=MissionParams)
+    lamps: LampParams = field(default_factory=LampParams)
+    sediment: SedimentParams = field(default_factory=SedimentParams)
+    algae: AlgaeParams = field(default_factory=AlgaeParams)
+    water: WaterParams = field(default_factory=WaterParams)
+    overlay: OverlayParams = field(default_factory=OverlayParams)
+    artefacts: ArtefactParams = field(default_factory=ArtefactParams)
+    anomalies: AnomalyParams = field(default_factory=AnomalyParams)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], *, base: SimConfig | None = None) -> SimConfig:
+        """Build from nested ``{section: {key: value}}`` on top of ``base``."""
+        base = base or cls()
+        if not isinstance(data, Mapping):
+            raise ConfigError("a simulation configuration must be a table of sections")
+        sections = {}
+        for name, values in data.items():
+            if name not in _SIM_SECTIONS:
+                raise ConfigError(f"unknown simulation section [{name}]: allowed are "
+                                  f"{', '.join(_SIM_SECTIONS)}")
+            if not isinstance(values, Mapping):
+                raise ConfigError(f"[{name}] must be a table of key = value, got {values!r}")
+            known = {f.name for f in _documented(_SIM_SECTIONS[name])}
+            for key in values:
+                if key not in known:
+                    raise ConfigError(f"unknown simulation key {name}.{key}: [{name}] has "
+                                      f"{', '.join(sorted(known))}")
+            sections[name] = dataclasses.replace(getattr(base, name), **values)
+        return dataclasses.replace(base, **sections)
+
+    def as_dict(self) -> dict[str, dict[str, Any]]:
+        return {name: {f.name: _plain(getattr(getattr(self, name), f.name))
+                       for f in _documented(_SIM_SECTIONS[name])} for name in _SIM_SECTIONS}
+
+    @property
+    def effects_on(self) -> bool:
+        """Whether anything beyond the paper's mission is switched on."""
+        return self.as_dict() | {"mission": {}} != SimConfig().as_dict() | {"mission": {}}
+
+
+def _documented(cls):
+    return [f for f in fields(cls) if "doc" in f.metadata]
+
+
+_HARD_TITLE = "ICEMAP AUV-2  DIVE 07  UNDER-ICE SURVEY"
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "paper": {},
+    "lit": {"lamps": {"enabled": True}},
+    "sediment": {"sediment": {"enabled": True}},
+    "algae": {"algae": {"peak_coverage": 0.6}},
+    "murky": {"water": {"turbidity_per_m": 0.12, "turbidity_swing": 0.4, "snow_per_frame": 150,
+                        "bubbles": 3}},
+    "overlay": {"overlay": {"title": _HARD_TITLE, "timestamp": True,
+                            "caption": "approaching the ice shelf", "vehicle_part": "tether"}},
+    "artefacts": {"artefacts": {"fringe_px": 2.0, "demosaic": True, "sharpen": 1.0,
+                                "motion_blur_px": 4.0, "defocus_px": 0.8},
+                  "mission": {"crf": 33}},
+}
+"""Each preset's values on top of the defaults; every preset but ``paper`` adds the extra
+anomalies, and ``hard`` is all of them at once with x264's default keyframe interval."""
+for _name in list(PRESETS):
+    if _name != "paper":
+        PRESETS[_name]["anomalies"] = {"extra": True}
+PRESETS["hard"] = {"mission": {"keyint": 250}}
+for _name, _values in list(PRESETS.items()):
+    if _name not in ("paper", "hard"):
+        for _section, _kv in _values.items():
+            PRESETS["hard"].setdefault(_section, {}).update(_kv)
+PRESETS["hard"]["mission"]["keyint"] = 250
+PRESET_NAMES = tuple(PRESETS)
+
+
+def preset_config(name: str = "paper", *, overrides: Mapping[str, Any] | None = None,
+                  mission: Mapping[str, Any] | None = None) -> SimConfig:
+    """The configuration of preset ``name``, then ``overrides`` (nested), then ``mission`` keys."""
+    if name not in PRESETS:
+        raise ConfigError(f"unknown preset {name!r}: choose one of {', '.join(PRESET_NAMES)}")
+    cfg = SimConfig.from_dict(PRESETS[name])
+    if overrides:
+        cfg = SimConfig.from_dict(overrides, base=cfg)
+    if mission:
+        cfg = SimConfig.from_dict({"mission": dict(mission)}, base=cfg)
+    return cfg
+
+
+def load_sim_config(path: str | Path) -> dict[str, Any]:
+    """The nested table of a simulation TOML file (validated when applied)."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist: check the --config path") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+    try:
+        SimConfig.from_dict(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+    return data
+
+
+def sim_config_toml(cfg: SimConfig) -> str:
+    """A configuration as commented TOML that ``icemap simulate --config`` reads back."""
+    lines = ["# icemap simulate configuration: every key, with where its default comes from.",
+             "# Keep only the keys you change; unknown keys are an error.", ""]
+    for name, cls in _SIM_SECTIONS.items():
+        lines.append(f"[{name}]")
+        for f in _documented(cls):
+            lines.append(f"# {f.metadata['doc']} ({f.metadata['source']})")
+            lines.append(f"{f.name} = {_toml_value(_plain(getattr(getattr(cfg, name), f.name)))}")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def sim_defaults_markdown() -> str:
+    """The parameter table of docs/simulator.md (a test keeps the two identical)."""
+    lines = ["| key | default | source | meaning |", "|---|---|---|---|"]
+    for name, cls in _SIM_SECTIONS.items():
+        for f in _documented(cls):
+            default = _plain(f.default)
+            shown = "unset" if default is None else f"`{_toml_value(default)}`"
+            lines.append(f"| `{name}.{f.name}` | {shown} | {f.metadata['source']} | "
+                         f"{f.metadata['doc']} |")
+    return "\n".join(lines) + "\n"
+
+
+def presets_markdown() -> str:
+    """The preset table of docs/simulator.md: what each preset sets."""
+    lines = ["| preset | sets |", "|---|---|"]
+    for name, values in PRESETS.items():
+        sets = "; ".join(f"`{s}.{k} = {_toml_value(_plain(v))}`" for s, kv in values.items()
+                         for k, v in kv.items()) or "nothing: today's mission"
+        lines.append(f"| `{name}` | {sets} |")
+    return "\n".join(lines) + "\n"
