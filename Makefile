@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test demo bench reproduce clean
+.PHONY: install test demo bench reproduce quality clean
 
 install: $(STAMP)
 
@@ -33,5 +33,11 @@ reproduce: $(STAMP)
 	$(VENV)/bin/icemap evaluate repro/run --truth repro/mission/truth.json
 	$(VENV)/bin/icemap report repro/run --truth repro/mission/truth.json
 
+# Detection quality of every method on every simulator preset (docs/quality.md, ~15-20 min on
+# 2 cores; renders are kept in bench-quality/ and reused). One preset, fewer frames:
+#   .venv/bin/python benchmarks/quality.py --preset hard --frames 200
+quality: $(STAMP)
+	$(PY) benchmarks/quality.py
+
 clean:
-	rm -rf $(VENV) icemap-demo repro
+	rm -rf $(VENV) icemap-demo repro bench-quality

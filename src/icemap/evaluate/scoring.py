@@ -93,14 +93,18 @@ def match_detections(detections: pd.DataFrame, truth: Truth, *, method: str,
     return det.drop(columns="_row"), hits
 
 
+_CAUSE_ORDER = ("overlay", "vehicle", "particles", "algae-background", "lit")
+
+
 def annotate_do_not_flag(detections: pd.DataFrame, truth: Truth, size: tuple[int, int]
                          ) -> pd.DataFrame:
     """Say for every detection what it lies on of the truth's do-not-flag regions.
 
     Adds ``on_overlay`` (the box centre is on burned-in text or a vehicle part: the detection
-    is false whatever it meets) and ``dnf_cause`` (the region cause covering most of the box:
-    ``overlay``, ``vehicle``, ``lit``, ``particles``, ``algae-background``, or ``other``), which
-    :func:`match_detections` reports as the cause of false detections.
+    is false whatever it meets) and ``dnf_cause``, which :func:`match_detections` reports as
+    the cause of false detections: the first of ``overlay``, ``vehicle``, ``particles``,
+    ``algae-background``, ``lit`` whose pixels cover at least a quarter of the box (the lamps'
+    lit region is large, so it comes last), else the one covering most of it, else ``other``.
     """
     det = detections.copy()
     det["on_overlay"] = False
@@ -122,17 +126,21 @@ def annotate_do_not_flag(detections: pd.DataFrame, truth: Truth, size: tuple[int
         cx = np.clip((x0 + x1) // 2, 0, width - 1)
         cy = np.clip((y0 + y1) // 2, 0, height - 1)
         best = np.zeros(len(idx))
-        for name, m in masks.items():
+        chosen = np.zeros(len(idx), bool)
+        area = np.maximum((x1 - x0) * (y1 - y0), 1)
+        for name in _CAUSE_ORDER:
+            m = masks.get(name)
+            if m is None:
+                continue
             if name in ("overlay", "vehicle"):
                 on_overlay[idx] |= m[cy, cx]
             ii = np.zeros((height + 1, width + 1), np.int64)
             ii[1:, 1:] = m.cumsum(0).cumsum(1)
-            inside = ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
-            area = np.maximum((x1 - x0) * (y1 - y0), 1)
-            share = inside / area
-            better = share > np.maximum(best, 0.0)
-            cause[idx[better]] = name
-            best = np.where(better, share, best)
+            share = (ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]) / area
+            take = ~chosen & ((share >= 0.25) | (share > best))
+            cause[idx[take]] = name
+            best = np.where(take, share, best)
+            chosen |= share >= 0.25
     det["on_overlay"] = on_overlay
     det["dnf_cause"] = cause
     return det

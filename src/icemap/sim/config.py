@@ -40,7 +40,7 @@ class LampParams(_Section):
                             doc="hot spot centre, share of the frame height from the top")
     hotspot_width: float = _num(0.35, 0.05, 2.0, source="footage",
                                 doc="half-width of the light cone, share of the frame diagonal")
-    warmth: float = _num(0.6, 0.0, 1.0, source="footage",
+    warmth: float = _num(0.75, 0.0, 1.0, source="footage",
                          doc="lamp colour: 0 = white, 1 = the yellow of a 2700 K halogen lamp")
     ambient: float = _num(0.15, 0.0, 1.0, source="footage",
                           doc="blue-green daylight through the ice, relative to the lamps at "
@@ -231,7 +231,7 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "lit": {"lamps": {"enabled": True}},
     "sediment": {"sediment": {"enabled": True}},
     "algae": {"algae": {"peak_coverage": 0.6}},
-    "murky": {"water": {"turbidity_per_m": 0.12, "turbidity_swing": 0.4, "snow_per_frame": 150,
+    "murky": {"water": {"turbidity_per_m": 0.08, "turbidity_swing": 0.4, "snow_per_frame": 150,
                         "bubbles": 3}},
     "overlay": {"overlay": {"title": _HARD_TITLE, "timestamp": True,
                             "caption": "approaching the ice shelf", "vehicle_part": "tether"}},

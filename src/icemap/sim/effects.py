@@ -32,8 +32,10 @@ from icemap.sim.world import World
 
 # Lamp colour (BGR multipliers) at warmth 1: a 2700 K halogen lamp relative to daylight.
 _WARM = np.array([0.55, 0.92, 1.35], np.float32)
-# Ambient light through the ice: blue-green (hue ~80 on white ice after the water).
-_AMBIENT = np.array([1.0, 1.0, 0.30], np.float32) / np.float32(2.3 / 3)  # mean 1, as the lamps
+# Ambient daylight through the ice: teal-green, as the WARM buoys' under-ice frames (hue 84-96);
+# on blue ice after the water it reads hue ~80, just outside the paper's blue band 82..151, which
+# is where the vignetted corners of lamp-lit footage sit. Mean 1, as the lamps' colour.
+_AMBIENT = np.array([0.42, 1.0, 0.32], np.float32) / np.float32(1.74 / 3)
 # Turbidity per channel relative to green (water with particles: red goes first, blue less).
 _TURBIDITY_SHAPE = np.array([0.8, 1.0, 2.2], np.float32)
 _HAZE = np.array([0.62, 0.60, 0.32], np.float32)    # colour of the backscatter haze (BGR 0..1)

@@ -380,8 +380,8 @@ def build_world(params: MissionParams, anomalies: list[AnomalySpec] | None = Non
     bgr = np.empty((h, w, 3), np.uint8)
     band = 512
     for r in range(0, h, band):
-        bgr[r:r + band] = ice_colour(bright[r:r + band], white[r:r + band],
-                                     None if load is None else load[r:r + band])
+        ld = None if load is None or not load[r:r + band].any() else load[r:r + band]
+        bgr[r:r + band] = ice_colour(bright[r:r + band], white[r:r + band], ld)
     algae = None
     if sim.algae.peak_coverage > 0:
         algae = _algal_background(params, sim.algae, res, a_min, b_max, (h, w))
