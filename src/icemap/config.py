@@ -453,6 +453,11 @@ class PipelineParams(_Section):
         "lamp, shorter than a patch of another ice type",
         doc="a change of scene kind is a 'transition' frame of interest once the new kind "
             "lasts this long, s (shorter flickers do not count)")
+    auto_mask: str = _choice("adaptive", ("adaptive", "all", "off"),
+                             source="icemap's choice: the paper's methods stay the paper's",
+                             doc="the methods the run's static mask (OUT/static_mask.png) is "
+                                 "applied to, with --mask: 'adaptive' only, 'all' methods (and "
+                                 "the texture and colour columns), or 'off'")
 
     def _check_relations(self) -> None:
         if self.primary != PRIMARY_DEFAULT and self.primary not in self.methods:

@@ -45,6 +45,11 @@ class BarProgress:
         self.task = self.bar.add_task("frames", total=total_frames, completed=done_frames)
         # rich measures speed from advances only, so resumed frames do not inflate it.
 
+    def stage(self, text: str) -> None:
+        """A step before the frames, e.g. the background model's fit: one line on stderr."""
+        if not self.quiet:
+            _console().print(text, highlight=False)
+
     def advance(self, frames: int) -> None:
         if self.bar is not None:
             self.bar.advance(self.task, frames)
@@ -94,6 +99,12 @@ def _parse_time(value: str | None) -> datetime | None:
               help="TOML file of parameters (docs/configuration.md).")
 @click.option("--mask", type=click.Path(path_type=Path),
               help="PNG of the frame size: white = analysed, black = ignored (vehicle, tether).")
+@click.option("--auto-mask", "auto_mask", type=click.Choice(["adaptive", "all"]),
+              help="Apply the run's static mask (burned-in text, vehicle parts; written to "
+                   "OUT/static_mask.png) to the adaptive method only (default) or to all "
+                   "methods; config pipeline.auto_mask.")
+@click.option("--no-auto-mask", is_flag=True,
+              help="Do not apply the run's static mask to any method.")
 @click.option("--camera", type=click.Choice(["up", "forward"]),
               help="Camera looking up at the ice (default) or forward.")
 @click.option("--hfov", type=float, help="Horizontal field of view, degrees.")
@@ -122,8 +133,9 @@ def _parse_time(value: str | None) -> datetime | None:
 @verbosity_options
 @click.pass_context
 def analyze(ctx, inputs, out, manifest, nav, image_topic, nav_topic, nav_offset, video_start,
-            config_path, mask, camera, hfov, vfov, stride, start_s, end_s, fps, times,
-            exif_utc_offset, workers, engine, scheduler, resume, overwrite, report, verbose,
+            config_path, mask, auto_mask, no_auto_mask, camera, hfov, vfov, stride, start_s,
+            end_s, fps, times, exif_utc_offset, workers, engine, scheduler, resume, overwrite,
+            report, verbose,
             quiet):
     """Analyse INPUT (a video, a folder of images, one image or a ROS bag) into OUT.
 
@@ -149,6 +161,10 @@ def analyze(ctx, inputs, out, manifest, nav, image_topic, nav_topic, nav_offset,
         raise InputError("no input: give a video, image folder or image (or --manifest CSV)")
     if workers < 1:
         raise InputError(f"--workers must be >= 1, got {workers}")
+    if auto_mask is not None and no_auto_mask:
+        raise InputError("--auto-mask and --no-auto-mask contradict each other: give one")
+    if no_auto_mask:
+        auto_mask = "off"
     if scheduler is not None and engine != "dask":
         raise InputError("--scheduler is the address of a Dask cluster: add --engine dask")
     with _early_pool(engine, workers) as pool:
@@ -156,7 +172,8 @@ def analyze(ctx, inputs, out, manifest, nav, image_topic, nav_topic, nav_offset,
         from icemap.pipeline.run import AnalyzeOptions, Interrupted, analyze_mission
 
         config = load_config(config_path).with_values(
-            camera__model=camera, camera__hfov_deg=hfov, camera__vfov_deg=vfov)
+            camera__model=camera, camera__hfov_deg=hfov, camera__vfov_deg=vfov,
+            pipeline__auto_mask=auto_mask)
         command = "icemap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
         options = AnalyzeOptions(
             nav=nav, image_topic=image_topic, nav_topic=nav_topic, nav_offset_s=nav_offset,

@@ -151,7 +151,7 @@ def analyze_batch(inputs: Sequence[BatchInput], out: str | Path, *,
     plans = [open_mission(item.source, out / name, config=config, options=_options_for(item, opts))
              for item, name in zip(inputs, output_names([i.source for i in inputs]))]
     for plan in plans:
-        plan_mission(plan)
+        plan_mission(plan, progress=progress)
     run_missions(plans, opts, progress or Progress(), pool=pool)
     # One engine ran every input: each is charged a share of the time by its number of frames,
     # so frames_per_s in every run.json is the batch's throughput.

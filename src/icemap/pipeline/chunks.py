@@ -68,6 +68,7 @@ class ChunkTask:
     mask: str | None
     work_dir: str
     fail_after_frames: int | None = None  # tests: the worker process dies mid-chunk, once
+    model: str | None = None  # the run's background model file (OUT/.icemap), when fitted
 
 
 # The end of a run is cut this much finer, into chunks of at least this many frames.
@@ -202,17 +203,23 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
     """Analyse one chunk and write its tables; return its summary (frames, skipped)."""
     from icemap.core.frame import analyze_frame
     from icemap.io.sources import open_source
+    from icemap.pipeline.background import frame_mask, load_model
 
     chunk = task.chunk
     frames, detections = [], []
     done_since_tick = 0
     with open_source(task.source, index=task.index, threads=1, **task.source_options) as src:
-        mask = _load_mask(task.mask, (src.height, src.width))
+        model = load_model(task.model, task.config.pipeline.auto_mask)
+        mask = frame_mask(model, _load_mask(task.mask, (src.height, src.width)),
+                          task.config.pipeline.auto_mask)
+        # the model goes to the adaptive method; the others only see its mask (auto_mask all)
+        with_model = ({"model": model} if "adaptive" in task.config.pipeline.methods
+                      and model is not None else {})
         for n, (index, time_s, frame) in enumerate(src.read_range(chunk.start, chunk.stop,
                                                                    task.stride)):
             if task.fail_after_frames is not None and n == task.fail_after_frames:
                 _die_once(task.work_dir)
-            result = analyze_frame(frame, mask=mask, config=task.config)
+            result = analyze_frame(frame, mask=mask, config=task.config, **with_model)
             frames.append(dict(frame=index, time_s=time_s, **result.as_record()))
             records = result.detection_records()
             for rec, lab in zip(records, box_colours(frame, records)):

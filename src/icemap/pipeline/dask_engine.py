@@ -149,6 +149,7 @@ def _absolute(task: ChunkTask) -> ChunkTask:
     return dataclasses.replace(
         task, source=os.path.abspath(task.source),
         mask=None if task.mask is None else os.path.abspath(task.mask),
+        model=None if task.model is None else os.path.abspath(task.model),
         work_dir=os.path.abspath(task.work_dir))
 
 
@@ -244,7 +245,8 @@ def _can_see(paths: list[str], writable: list[str]) -> list[str]:
 
 def _check_paths(client, tasks: Sequence[ChunkTask]) -> None:
     """Fail early, in one line, when a worker does not share the file system."""
-    inputs = sorted({t.source for t in tasks} | {t.mask for t in tasks if t.mask is not None})
+    inputs = sorted({t.source for t in tasks} | {t.mask for t in tasks if t.mask is not None}
+                    | {t.model for t in tasks if t.model is not None})
     outputs = sorted({t.work_dir for t in tasks})
     for worker, missing in sorted(client.run(_can_see, inputs, outputs).items()):
         if missing:

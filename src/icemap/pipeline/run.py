@@ -24,6 +24,7 @@ from icemap import __version__
 from icemap.config import AnalysisConfig
 from icemap.core.geometry import footprint, pixel_to_world
 from icemap.errors import InputError, OutputError
+from icemap.pipeline.background import STATIC_MASK_FILE, fit_run_model, needs_model
 from icemap.pipeline.chunks import Chunk, ChunkTask, chunk_done, load_chunk, plan_chunks
 from icemap.pipeline.interest import frames_of_interest
 from icemap.pipeline.linking import link_detections, summarise_anomalies
@@ -73,6 +74,7 @@ class Progress:
     """Callbacks the pipeline reports to; the CLI draws a bar from them."""
 
     def start(self, total_frames: int, done_frames: int) -> None: ...
+    def stage(self, text: str) -> None: ...
     def advance(self, frames: int) -> None: ...
     def stop(self) -> None: ...
 
@@ -91,7 +93,7 @@ def _prepare_out(out: Path, opts: AnalyzeOptions) -> None:
     _check_out(out, opts)
     if opts.overwrite and not opts.resume:
         shutil.rmtree(out / STATE_DIR, ignore_errors=True)
-        for name in OUTPUT_FILES:
+        for name in (*OUTPUT_FILES, STATIC_MASK_FILE):
             (out / name).unlink(missing_ok=True)
     (out / STATE_DIR / "chunks").mkdir(parents=True, exist_ok=True)
 
@@ -262,8 +264,10 @@ def analyze_mission(source_path: str | Path, out: str | Path, *,
     """
     opts = options or AnalyzeOptions()
     t0 = time.perf_counter()
-    plan = plan_mission(open_mission(source_path, out, config=config, options=opts))
-    run_missions([plan], opts, progress or Progress(), pool=pool)
+    progress = progress or Progress()
+    plan = plan_mission(open_mission(source_path, out, config=config, options=opts),
+                        progress=progress)
+    run_missions([plan], opts, progress, pool=pool)
     return finish_mission(plan, t0=t0, t_analysis=time.perf_counter() - t0)
 
 
@@ -287,6 +291,7 @@ class MissionPlan:
     chunks: list[Chunk] = field(default_factory=list)
     tasks: list[ChunkTask] = field(default_factory=list)
     done_frames: int = 0
+    model: Any = None      # the run's background model (RunModel), once fitted
 
     @property
     def work(self) -> Path:
@@ -373,12 +378,22 @@ def _load_navigation(source, opts: AnalyzeOptions, config: AnalysisConfig, video
                         digest=(desc["size_bytes"], desc["sha256"]))
 
 
-def plan_mission(plan: MissionPlan) -> MissionPlan:
-    """Prepare the output folder and list the chunk tasks still to do (all but finished ones
-    when resuming)."""
+def plan_mission(plan: MissionPlan, progress: Progress | None = None) -> MissionPlan:
+    """Prepare the output folder, fit the run's background model when a method needs one, and
+    list the chunk tasks still to do (all but finished ones when resuming)."""
     opts = plan.opts
     _prepare_out(plan.out, opts)
     _check_resume(plan.out / STATE_DIR, plan.fingerprint, opts.resume)
+    if needs_model(plan.config):
+        from icemap.io.masks import load_mask
+
+        user = (None if opts.mask is None
+                else load_mask(opts.mask, (plan.source.height, plan.source.width)) != 0)
+        plan.model = fit_run_model(plan.source, plan.out, config=plan.config, start=plan.start,
+                                   stop=plan.stop, stride=opts.stride,
+                                   source_desc=plan.source_desc, mask=user,
+                                   mask_digest=plan.fingerprint["mask"], resume=opts.resume,
+                                   progress=progress)
     work = plan.work
     # chunk boundaries on keyframes: no chunk decodes frames before its start just to reach it
     keyframes = getattr(plan.source, "keyframe_indices", None)
@@ -394,6 +409,7 @@ def plan_mission(plan: MissionPlan) -> MissionPlan:
                             stride=opts.stride, config=plan.config,
                             mask=None if opts.mask is None else str(opts.mask),
                             work_dir=str(work),
+                            model=None if plan.model is None else plan.model.path,
                             fail_after_frames=3 if (opts.fail_first_chunk_once and c.id == 0)
                             else None)
                   for c in todo]
@@ -443,7 +459,8 @@ def finish_mission(plan: MissionPlan, *, t0: float, t_analysis: float) -> dict[s
         raise InputError(f"no frame of {plan.source_path} could be decoded "
                          f"({len(skipped)} skipped): check the file with ffprobe")
     return _finish(plan.out, frames, det, skipped, plan.source, plan.source_desc, plan.nav,
-                   plan.config, plan.opts, plan.video_start, plan.selected, t0, t_analysis)
+                   plan.config, plan.opts, plan.video_start, plan.selected, t0, t_analysis,
+                   plan.model)
 
 
 def _first_multiple(start: int, stride: int) -> int:
@@ -466,7 +483,7 @@ def _anomaly_counts(anomalies: pd.DataFrame, methods, primary: str) -> dict[str,
 
 
 def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, video_start,
-            selected, t0, t_analysis) -> dict[str, Any]:
+            selected, t0, t_analysis, model=None) -> dict[str, Any]:
     width, height = source.width, source.height
     if video_start is not None:
         start_utc = video_start if video_start.tzinfo else video_start.replace(
@@ -533,10 +550,13 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
         },
         "detections": {m: int((det["method"] == m).sum()) for m in config.pipeline.methods},
         "anomalies": _anomaly_counts(anomalies, config.pipeline.methods, primary),
+        "adaptive_model": None if model is None else model.describe(
+            config.pipeline.auto_mask, config.pipeline.methods),
         "coordinates": nav.coordinates if nav is not None else None,
         "time": {"video_start_utc": None if video_start is None else video_start.isoformat(),
                  "nav_offset_s": opts.nav_offset_s},
         "timings": {"wall_s": round(wall, 3), "analysis_s": round(t_analysis, 3),
+                    "model_fit_s": None if model is None else round(model.fit_s, 3),
                     "frames_per_s": round(len(frames) / t_analysis, 3) if t_analysis else None,
                     "workers": opts.workers, "engine": opts.engine},
         "run_id": hashlib.sha256(json.dumps([source_desc.get("sha256"), config.as_dict()],

@@ -1,0 +1,235 @@
+"""The run's background model: fitted once, before the chunks, on a bounded sample of its frames.
+
+The ``adaptive`` method compares every frame with what this run's ice usually looks like
+(:mod:`icemap.core.adaptive`). The pipeline fits that model here, in a first pass over a sample
+spread over the selected frames - keyframes where the video has enough of them, since a keyframe
+decodes alone, while any other frame costs the decoding of its group of pictures; a folder's
+images; the one image - stores it in ``OUT/.icemap/adaptive_model.npz`` (so ``--resume`` reuses
+it) and writes its static mask to ``OUT/static_mask.png``, white = analysed (the ``--mask``
+convention), so it can be inspected, edited and given back as ``--mask``.
+
+Chunk tasks carry the model file's path; every worker (local process or Dask) loads it once
+(:func:`load_model`), so any number of workers and either engine see the same model.
+``pipeline.auto_mask`` decides which methods the static mask applies to (:func:`frame_mask`).
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import json
+import logging
+import os
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from icemap.config import AnalysisConfig
+from icemap.errors import OutputError
+
+logger = logging.getLogger(__name__)
+
+MODEL_FILE = "adaptive_model.npz"        # in OUT/.icemap
+STATIC_MASK_FILE = "static_mask.png"     # in OUT
+_KEY = "icemap_fit_key"                  # the fit's settings, stored beside the model's arrays
+
+
+@dataclass(frozen=True)
+class RunModel:
+    """The fitted (or reused) background model of one run, as the rest of the pipeline sees it."""
+
+    path: str                   # the model file, for the chunk tasks
+    summary: dict[str, Any]     # BackgroundModel.describe()
+    sample: tuple[int, ...]     # the source frames it was fitted on
+    fit_s: float                # seconds spent sampling and fitting (0 when reused)
+    reused: bool
+    static_mask: str | None     # OUT/static_mask.png, when the model has a static mask
+    masked_px: int              # pixels the static mask takes out
+
+    def describe(self, auto_mask: str, methods) -> dict[str, Any]:
+        """``run.json``'s ``adaptive_model`` entry."""
+        applied = ([] if self.static_mask is None or auto_mask == "off"
+                   else list(methods) if auto_mask == "all"
+                   else [m for m in methods if m == "adaptive"])
+        return {"model": self.summary, "file": f".icemap/{MODEL_FILE}",
+                "sample_frames": list(self.sample), "fit_s": round(self.fit_s, 3),
+                "reused": self.reused,
+                "static_mask": None if self.static_mask is None else {
+                    "path": STATIC_MASK_FILE, "masked_px": self.masked_px,
+                    "auto_mask": auto_mask, "applied_to": applied}}
+
+
+def needs_model(config: AnalysisConfig) -> bool:
+    """Whether the run fits a background model: ``adaptive`` runs, or the static mask is to be
+    given to every method."""
+    return "adaptive" in config.pipeline.methods or config.pipeline.auto_mask == "all"
+
+
+def sample_indices(start: int, stop: int, *, stride: int, n: int,
+                   keyframes: np.ndarray | None = None) -> list[int]:
+    """At most ``n`` source frames spread evenly over the selection ``[start, stop)``.
+
+    With ``keyframes`` (a video's keyframe indices), the sample is drawn from the keyframes of
+    the selection when it holds at least ``n`` of them (each decodes without its group of
+    pictures); otherwise from the selected frames (``index % stride == 0``). Each pick is the
+    middle of one of ``n`` equal parts, so the sample depends on the selection alone.
+    """
+    first = -(-start // stride) * stride
+    pool = np.arange(first, stop, stride, dtype=np.int64)
+    if keyframes is not None and len(keyframes):
+        kf = np.asarray(keyframes, np.int64)
+        kf = kf[(kf >= start) & (kf < stop)]
+        if len(kf) >= n:
+            pool = kf
+    if len(pool) <= n:
+        return pool.tolist()
+    picks = ((np.arange(n) + 0.5) * len(pool) / n).astype(np.int64)
+    return pool[picks].tolist()
+
+
+def _fit_key(config: AnalysisConfig, source_desc: dict, sample: list[int],
+             mask_digest: str | None) -> str:
+    """What the model depends on: the source, the sample, the user mask, the parameters."""
+    key = dict(source=source_desc.get("sha256"), sample=sample, mask=mask_digest,
+               adaptive=config.adaptive.as_dict())
+    return hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()
+
+
+def fit_run_model(source, out: str | Path, *, config: AnalysisConfig, start: int, stop: int,
+                  stride: int, source_desc: dict, mask: np.ndarray | None,
+                  mask_digest: str | None, resume: bool, progress=None) -> RunModel:
+    """Fit the run's background model (or, resuming, reuse the stored one) and write it.
+
+    Parameters
+    ----------
+    source : FrameSource
+        The open input; its frames ``sample_indices(...)`` are read.
+    out : path
+        The output folder: ``.icemap/adaptive_model.npz`` and ``static_mask.png`` go there.
+    start, stop, stride : int
+        The selected frames.
+    source_desc : dict
+        ``source.describe()`` (its sha256 identifies the input).
+    mask : (H, W) bool array, optional
+        The user's ``--mask`` (True = analysed).
+    mask_digest : str, optional
+        The mask file's sha256, for the fit's key.
+    resume : bool
+        Reuse a stored model fitted with the same key; one fitted otherwise is an error.
+    progress : object with ``stage(text)``, optional
+        Told what the fit pass does.
+    """
+    from icemap.core.adaptive import BackgroundModel, fit_background
+
+    out = Path(out)
+    path = out / ".icemap" / MODEL_FILE
+    keyframes = getattr(source, "keyframe_indices", None)
+    sample = sample_indices(start, stop, stride=stride, n=config.adaptive.sample_frames,
+                            keyframes=None if keyframes is None else keyframes())
+    key = _fit_key(config, source_desc, sample, mask_digest)
+    if resume and path.exists():
+        model, stored = _read(path, BackgroundModel)
+        if stored != key:
+            raise OutputError(f"cannot resume: the background model in {path.parent} was "
+                              f"fitted with other settings; repeat them, or use --overwrite to "
+                              f"start again")
+        _tell(progress, "reusing the stored background model")
+        return _finish(out, model, sample, 0.0, reused=True)
+    t0 = time.perf_counter()
+    _tell(progress, f"fitting the background model on {len(sample)} frames ...")
+    frames = [frame for _, _, frame in source.read_frames(sample)]
+    if not frames:
+        raise OutputError(f"no frame of {source.path} could be decoded for the background "
+                          f"model: check the file with ffprobe")
+    model = fit_background(frames, mask=mask, params=config.adaptive)
+    _write(path, model, key)
+    fit_s = time.perf_counter() - t0
+    _tell(progress, f"background model fitted in {fit_s:.1f} s")
+    return _finish(out, model, sample, fit_s, reused=False)
+
+
+def _finish(out: Path, model, sample: list[int], fit_s: float, *, reused: bool) -> RunModel:
+    png = out / STATIC_MASK_FILE
+    masked = 0
+    if model.static_mask is None:
+        png.unlink(missing_ok=True)
+    else:
+        write_mask_png(model.static_mask, png)
+        masked = int(np.count_nonzero(~model.static_mask))
+    return RunModel(path=str(out / ".icemap" / MODEL_FILE), summary=model.describe(),
+                    sample=tuple(int(i) for i in sample), fit_s=fit_s, reused=reused,
+                    static_mask=None if model.static_mask is None else str(png),
+                    masked_px=masked)
+
+
+def write_mask_png(valid: np.ndarray, path: Path) -> None:
+    """A mask as ``--mask`` reads it: white = analysed, black = ignored (written atomically)."""
+    import cv2
+
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    if not cv2.imwrite(str(tmp), np.where(valid, 255, 0).astype(np.uint8)):
+        raise OutputError(f"cannot write {path}: check that the folder is writable")
+    os.replace(tmp, path)
+
+
+def _write(path: Path, model, key: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "wb") as f:
+        np.savez(f, **model.to_arrays(), **{_KEY: np.array(key)})
+    os.replace(tmp, path)
+
+
+def _read(path: Path, model_class):
+    with np.load(path, allow_pickle=False) as archive:
+        arrays = {k: archive[k] for k in archive.files}
+    key = str(arrays.pop(_KEY, ""))
+    return model_class.from_arrays(arrays), key
+
+
+@functools.lru_cache(maxsize=4)
+def _cached(path: str, mtime_ns: int, size: int, auto_mask: str):
+    # keyed by mtime and size too: a long-lived Dask worker outlives a run
+    from icemap.core.adaptive import BackgroundModel
+
+    model = _read(Path(path), BackgroundModel)[0]
+    if auto_mask == "off" and model.static_mask is not None:
+        model = replace(model, static_mask=None)
+    return model
+
+
+def load_model(path: str | None, auto_mask: str = "adaptive"):
+    """The model a chunk task names, loaded once per process, or None.
+
+    With ``auto_mask="off"`` it comes without its static mask, so the adaptive method does not
+    apply it either.
+    """
+    if path is None:
+        return None
+    st = os.stat(path)
+    return _cached(str(path), st.st_mtime_ns, st.st_size, auto_mask)
+
+
+def frame_mask(model, user_mask: np.ndarray | None, auto_mask: str) -> np.ndarray | None:
+    """The mask the frames are analysed with, as ``pipeline.auto_mask`` says.
+
+    ``adaptive`` and ``off``: the user's mask (the adaptive method applies the model's static
+    mask itself, when the model has one); ``all``: the user's mask and the static mask, for
+    every method.
+    """
+    if auto_mask != "all" or model is None or model.static_mask is None:
+        return user_mask
+    if user_mask is None:
+        return model.static_mask
+    return model.static_mask & (np.asarray(user_mask) != 0)
+
+
+def _tell(progress, text: str) -> None:
+    stage = getattr(progress, "stage", None)
+    if stage is not None:
+        stage(text)
+    else:
+        logger.info("%s", text)

@@ -1,0 +1,273 @@
+"""The run's background-model pass: which frames it samples, how it is stored and shipped."""
+
+import json
+import sys
+
+import numpy as np
+import pytest
+
+from icemap.errors import OutputError
+from icemap.pipeline.background import frame_mask, sample_indices
+
+
+def test_the_sample_is_spread_evenly_over_the_selected_frames():
+    assert sample_indices(0, 100, stride=1, n=4) == [12, 37, 62, 87]
+    # the selection and the stride decide: frames 10..89, every 5th
+    picks = sample_indices(10, 90, stride=5, n=4)
+    assert picks == [20, 40, 60, 80] and all(p % 5 == 0 for p in picks)
+    # fewer frames than asked: all of them
+    assert sample_indices(3, 8, stride=2, n=10) == [4, 6]
+    assert sample_indices(0, 1, stride=1, n=40) == [0]
+
+
+def test_keyframes_are_the_sample_when_the_selection_has_enough():
+    keyframes = np.arange(0, 1000, 50)  # a keyframe every 50 frames
+    picks = sample_indices(100, 900, stride=1, n=4, keyframes=keyframes)
+    assert set(picks) <= set(keyframes.tolist()) and len(picks) == 4
+    assert picks == [200, 400, 600, 800]  # 16 keyframes 100..850: the 3rd, 7th, 11th, 15th
+    # too few keyframes in the selection: evenly spread frames instead
+    assert sample_indices(100, 900, stride=1, n=40, keyframes=keyframes) == \
+        sample_indices(100, 900, stride=1, n=40)
+
+
+class _Model:
+    def __init__(self, static_mask):
+        self.static_mask = static_mask
+
+
+def test_auto_mask_gives_the_static_mask_to_every_method_only_when_asked():
+    static = np.ones((4, 6), bool)
+    static[0, :2] = False  # a burned-in label
+    user = np.ones((4, 6), np.uint8)
+    user[3, 5] = 0
+    model = _Model(static)
+    assert frame_mask(model, user, "adaptive") is user
+    assert frame_mask(model, None, "off") is None
+    both = frame_mask(model, user, "all")
+    assert both.sum() == 24 - 2 - 1 and not both[0, :2].any() and not both[3, 5]
+    assert (frame_mask(model, None, "all") == static).all()
+    assert frame_mask(_Model(None), user, "all") is user  # a single image: no static mask
+
+
+# --------------------------------------------------------------------------- fit pass, stored
+# A stand-in for icemap.core.adaptive with the interface's signatures: the static mask is the
+# pixels that never change over the sample (a single frame: none), so the answers are known.
+class FakeModel:
+    def __init__(self, shape, static_mask, n_sample):
+        self.shape, self.static_mask, self.n_sample = shape, static_mask, n_sample
+
+    def to_arrays(self):
+        out = dict(shape=np.array(self.shape), n_sample=np.array(self.n_sample))
+        if self.static_mask is not None:
+            out["static_mask"] = self.static_mask
+        return out
+
+    @classmethod
+    def from_arrays(cls, a):
+        return cls(tuple(int(v) for v in a["shape"]),
+                   a["static_mask"].astype(bool) if "static_mask" in a else None,
+                   int(a["n_sample"]))
+
+    def describe(self):
+        return dict(n_sample=self.n_sample)
+
+
+def fake_fit(frames, /, *, mask=None, params=None):
+    stack = np.stack(frames)
+    if len(frames) == 1:
+        return FakeModel(stack.shape[1:3], None, 1)
+    moving = (stack != stack[0]).any(axis=(0, 3))
+    return FakeModel(stack.shape[1:3], moving, len(frames))
+
+
+class FakeSource:
+    path = "fake.mp4"
+
+    def __init__(self, n, h=8, w=10):
+        self.n, self.h, self.w, self.reads = n, h, w, []
+
+    def keyframe_indices(self):
+        return np.arange(0, self.n, 5)
+
+    def read_frames(self, indices):
+        self.reads.append(list(indices))
+        for i in indices:
+            frame = np.full((self.h, self.w, 3), i % 250, np.uint8)
+            frame[:2, :3] = 255  # a burned-in label
+            yield i, i / 10, frame
+
+
+@pytest.fixture
+def fake_core(monkeypatch):
+    import types
+
+    module = types.ModuleType("icemap.core.adaptive")
+    module.BackgroundModel, module.fit_background = FakeModel, fake_fit
+    monkeypatch.setitem(sys.modules, "icemap.core.adaptive", module)
+    params = types.SimpleNamespace(sample_frames=6, as_dict=lambda: {"sample_frames": 6})
+    return types.SimpleNamespace(adaptive=params)
+
+
+def fit(out, config, source, resume=False, **kw):
+    from icemap.pipeline.background import fit_run_model
+
+    return fit_run_model(source, out, config=config, start=0, stop=source.n, stride=1,
+                         source_desc={"sha256": kw.pop("sha", "abc")}, mask=None,
+                         mask_digest=None, resume=resume, **kw)
+
+
+def test_the_model_is_stored_its_static_mask_written_and_reused_on_resume(tmp_path, fake_core):
+    import cv2
+
+    source = FakeSource(100)
+    first = fit(tmp_path, fake_core, source)
+    # 6 of the 20 keyframes (one every 5 frames), spread evenly
+    assert source.reads == [[5, 25, 40, 55, 75, 90]]  # keyframes 1, 5, 8, 11, 15, 18 of 0..19
+    png = cv2.imread(str(tmp_path / "static_mask.png"), cv2.IMREAD_GRAYSCALE)
+    assert (png[:2, :3] == 0).all() and png.sum() == 255 * (80 - 6)  # white = analysed
+    assert first.masked_px == 6 and not first.reused
+    info = first.describe("adaptive", ["adaptive", "points"])
+    assert info["static_mask"]["applied_to"] == ["adaptive"]
+    assert first.describe("all", ["adaptive", "points"])["static_mask"]["applied_to"] == \
+        ["adaptive", "points"]
+    model_file = tmp_path / ".icemap" / "adaptive_model.npz"
+    stamp = model_file.stat().st_mtime_ns
+    again = fit(tmp_path, fake_core, source, resume=True)
+    assert again.reused and again.fit_s == 0 and model_file.stat().st_mtime_ns == stamp
+    assert len(source.reads) == 1  # nothing read again
+    assert again.sample == first.sample and again.summary == first.summary
+    # another input (or other settings) in the same folder: the stored model does not fit
+    with pytest.raises(OutputError, match="fitted with other settings"):
+        fit(tmp_path, fake_core, source, resume=True, sha="other")
+    # a fresh run refits and overwrites
+    fit(tmp_path, fake_core, source, sha="other")
+    assert len(source.reads) == 2
+
+
+def test_a_single_image_gets_no_static_mask(tmp_path, fake_core):
+    (tmp_path / "static_mask.png").write_bytes(b"stale")
+    model = fit(tmp_path, fake_core, FakeSource(1))
+    assert model.static_mask is None and model.sample == (0,)
+    assert not (tmp_path / "static_mask.png").exists()
+    assert model.describe("adaptive", ["adaptive"])["static_mask"] is None
+
+
+# --------------------------------------------------------------------------- whole runs
+def analyse(source, out, config, *args, env=None):
+    from helpers import run
+
+    result = run([source, "-o", out, "--config", config, "-q", "--no-report", *args], env=env)
+    assert result.exit_code == 0, result.output
+    return json.loads((out / "run.json").read_text())
+
+
+@pytest.fixture(scope="module")
+def small_chunks(tmp_path_factory):
+    path = tmp_path_factory.mktemp("background") / "c.toml"
+    path.write_text("[pipeline]\nchunk_frames = 10\n")
+    return path
+
+
+@pytest.fixture(scope="module")
+def masked_all(mission, small_chunks, tmp_path_factory):
+    """The paper's methods with the run's static mask (--auto-mask all), one worker."""
+    out = tmp_path_factory.mktemp("background") / "all"
+    return out, analyse(mission["video"], out, small_chunks, "--workers", 1,
+                        "--auto-mask", "all")
+
+
+def test_auto_mask_all_gives_the_paper_methods_the_static_mask_as_if_it_were_theirs(
+        mission, small_chunks, masked_all, tmp_path):
+    import cv2
+
+    from helpers import assert_same_tables, tables
+
+    out, info = masked_all
+    W, H = info["inputs"]["source"]["width"], info["inputs"]["source"]["height"]
+    entry = info["adaptive_model"]
+    model_file = out / ".icemap" / "adaptive_model.npz"
+    assert entry["file"] == ".icemap/adaptive_model.npz" and model_file.exists()
+    assert entry["model"]["n_sample"] == len(entry["sample_frames"]) == 40  # of 48 frames
+    assert entry["fit_s"] > 0 and info["timings"]["model_fit_s"] == entry["fit_s"]
+    # static_mask.png is the model's static mask: white = analysed, the frames' size
+    png = cv2.imread(str(out / "static_mask.png"), cv2.IMREAD_UNCHANGED)
+    with np.load(model_file) as arrays:
+        static = arrays["static_mask"]
+    assert png.shape == (H, W) and png.dtype == np.uint8 and set(np.unique(png)) <= {0, 255}
+    assert ((png == 255) == static).all()
+    assert (png[H - 20:, :36] == 0).mean() > 0.9  # the mission's vehicle part (24 x 40 px)
+    assert entry["static_mask"] == dict(
+        path="static_mask.png", masked_px=int((png == 0).sum()), auto_mask="all",
+        applied_to=["points", "hue-peaks", "hue-threshold"])
+    # the same tables as the user giving that PNG as --mask
+    as_user = tmp_path / "as-user"
+    assert analyse(mission["video"], as_user, small_chunks, "--workers", 1,
+                   "--mask", out / "static_mask.png")["adaptive_model"] is None
+    assert_same_tables(out, as_user)
+    # and other tables than without it
+    plain = tmp_path / "plain"
+    analyse(mission["video"], plain, small_chunks, "--workers", 1)
+    assert not (plain / "static_mask.png").exists()
+    assert not tables(plain)["frames.csv"].equals(tables(out)["frames.csv"])
+
+
+def test_the_model_and_tables_do_not_depend_on_workers_or_engine(mission, small_chunks,
+                                                                  masked_all, tmp_path):
+    from helpers import assert_same_tables
+
+    out = tmp_path / "two"
+    info = analyse(mission["video"], out, small_chunks, "--workers", 2, "--auto-mask", "all")
+    assert_same_tables(masked_all[0], out)
+    assert info["adaptive_model"]["model"] == masked_all[1]["adaptive_model"]["model"]
+    pytest.importorskip("distributed")
+    out = tmp_path / "dask"
+    analyse(mission["video"], out, small_chunks, "--workers", 2, "--engine", "dask",
+            "--auto-mask", "all")
+    assert_same_tables(masked_all[0], out)
+
+
+def test_resume_reuses_the_stored_model(mission, small_chunks, masked_all, tmp_path):
+    from helpers import assert_same_tables, run
+
+    out = tmp_path / "part"
+    args = [mission["video"], "-o", out, "--config", small_chunks, "--workers", 1, "-q",
+            "--no-report", "--auto-mask", "all"]
+    stopped = run(args, env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "2"})
+    assert stopped.exit_code == 130, stopped.output
+    model_file = out / ".icemap" / "adaptive_model.npz"
+    before = model_file.stat().st_mtime_ns, model_file.read_bytes()
+    info = analyse(mission["video"], out, small_chunks, "--workers", 1, "--auto-mask", "all",
+                   "--resume")
+    assert (model_file.stat().st_mtime_ns, model_file.read_bytes()) == before
+    assert info["adaptive_model"]["reused"] and info["adaptive_model"]["fit_s"] == 0
+    assert info["adaptive_model"]["model"] == masked_all[1]["adaptive_model"]["model"]
+    assert_same_tables(masked_all[0], out)
+    # other adaptive settings: the resume is refused, in one line
+    other = tmp_path / "other.toml"
+    other.write_text(small_chunks.read_text() + "[adaptive]\nsample_frames = 20\n")
+    again = run([mission["video"], "-o", out, "--config", other, "--auto-mask", "all",
+                 "--resume", "-q", "--no-report"])
+    assert again.exit_code == 2 and "cannot resume" in again.output, again.output
+    assert "\n" not in again.output.strip()
+
+
+def test_auto_mask_flags_contradicting_each_other_are_refused(mission, tmp_path):
+    from helpers import one_line_error, run
+
+    one_line_error(run([mission["video"], "-o", tmp_path / "x", "--auto-mask", "all",
+                        "--no-auto-mask"]), "--auto-mask", "--no-auto-mask")
+
+
+def test_an_image_folder_is_its_own_sample_and_one_image_has_no_static_mask(
+        mission, small_chunks, tmp_path):
+    out = tmp_path / "stills"
+    info = analyse(mission["images"], out, small_chunks, "--workers", 1, "--fps", 2,
+                   "--auto-mask", "all")
+    assert info["adaptive_model"]["sample_frames"] == list(range(12))
+    assert (out / "static_mask.png").exists()
+    out = tmp_path / "one"
+    info = analyse(mission["images"] / "img3.png", out, small_chunks, "--workers", 1,
+                   "--auto-mask", "all")
+    assert info["adaptive_model"]["sample_frames"] == [0]
+    assert info["adaptive_model"]["static_mask"] is None
+    assert not (out / "static_mask.png").exists()
