@@ -1,5 +1,5 @@
-"""Numba kernel of the ``adaptive`` method: each grid cell's novelty against every background
-mode, by table look-up (the tables are built once per model in :mod:`icemap.core.adaptive`)."""
+"""Numba kernel of the ``adaptive`` method: each grid cell's novelty against the background
+modes, by table look-up (the tables are built once per model in :mod:`icemap.core.adaptive`)."""
 
 from __future__ import annotations
 
@@ -7,20 +7,28 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True, nogil=True)
-def cell_novelty(lab, tex, valid, lab_lut, ab_lut, tex_centre, tex_sigma, mode_kind,
-                 frame_kind, ref_kind, min_lightness, step, ab_min, out):
-    """Fill ``out`` (7, N) float32 for N cells (flattened grid) of CIELAB ``lab`` (N, 3) and
-    texture ``tex`` (N,); the tables are indexed by CIELAB quantised to ``step``. Rows:
+@numba.njit(cache=True, nogil=True, inline="always")
+def _texture_distance(t, centre, below, above):
+    # The spreads below and above the centre differ: log gradient energy is skewed.
+    d = t - centre
+    return d / above if d > 0.0 else -d / below
 
-    0 novelty: min over modes of max(colour distance, texture distance); 0 for invalid cells
-    1 the best mode's index
+
+@numba.njit(cache=True, nogil=True)
+def cell_novelty(lab, tex, valid, allowed, lab_lut, ab_lut, tex_centre, tex_below, tex_above,
+                 mode_kind, ref_kind, min_lightness, step, ab_min, out):
+    """Fill ``out`` (7, N) float32 for N cells (flattened grid) of CIELAB ``lab`` (N, 3) and
+    texture ``tex`` (N,); the tables are indexed by CIELAB quantised to ``step``. ``allowed``
+    (N,) int64 has bit k set when scene kind k is around the cell. Rows:
+
+    0 novelty: min over the modes of the allowed kinds of max(colour, texture distance)
+    1 that best mode's index
     2 its colour distance (CIELAB; L* only for dark cells: the table says so)
     3 its chroma distance (a*, b*; 0 for dark cells, which have no colour)
-    4 its texture distance (one-sided: only more texture than the mode's is novel; smoother
-      than the background is either another kind of background or shows in colour)
-    5 chroma distance to the reference kind's nearest mode (NaN for dark or invalid cells)
-    6 texture distance to the frame kind's nearest mode
+    4 its texture distance
+    5 chroma distance to the reference kind's nearest mode (NaN for dark cells)
+    6 novelty for every kind: min over all modes of max(colour, texture distance)
+    Invalid cells get 0 (row 5: NaN).
     """
     n = lab.shape[0]
     n_modes = tex_centre.shape[0]
@@ -35,27 +43,28 @@ def cell_novelty(lab, tex, valid, lab_lut, ab_lut, tex_centre, tex_sigma, mode_k
         qa = min(max(int((lab[i, 1] - ab_min) / step), 0), n_ab - 1)
         qb = min(max(int((lab[i, 2] - ab_min) / step), 0), n_ab - 1)
         dark = lab[i, 0] < min_lightness
-        best = np.inf
-        best_m = 0
+        own = np.inf
+        own_m = -1
+        every = np.inf
         dref = np.inf
-        dtk = np.inf
         for m in range(n_modes):
-            dt = max(tex[i] - tex_centre[m], 0.0) / tex_sigma[m]
+            dt = _texture_distance(tex[i], tex_centre[m], tex_below[m], tex_above[m])
             dc = lab_lut[m, ql, qa, qb]
             d = dc if dc > dt else dt
-            if d < best:
-                best = d
-                best_m = m
+            if d < every:
+                every = d
+            if (allowed[i] >> mode_kind[m]) & 1 and d < own:
+                own = d
+                own_m = m
             if mode_kind[m] == ref_kind:
                 dab = ab_lut[m, qa, qb]
                 if dab < dref:
                     dref = dab
-            if mode_kind[m] == frame_kind and dt < dtk:
-                dtk = dt
-        out[0, i] = best
-        out[1, i] = best_m
-        out[2, i] = lab_lut[best_m, ql, qa, qb]
-        out[3, i] = 0.0 if dark else ab_lut[best_m, qa, qb]
-        out[4, i] = max(tex[i] - tex_centre[best_m], 0.0) / tex_sigma[best_m]
+        out[0, i] = own
+        out[1, i] = own_m
+        out[2, i] = lab_lut[own_m, ql, qa, qb]
+        out[3, i] = 0.0 if dark else ab_lut[own_m, qa, qb]
+        out[4, i] = _texture_distance(tex[i], tex_centre[own_m], tex_below[own_m],
+                                      tex_above[own_m])
         out[5, i] = np.nan if dark else dref
-        out[6, i] = dtk
+        out[6, i] = every

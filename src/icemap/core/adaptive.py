@@ -64,8 +64,8 @@ class BackgroundModel:
         Scene kind of each background mode.
     mode_mean : (M, 3) float64, mode_cov : (M, 3, 3) float64
         Each mode's CIELAB mean and covariance (with the colour floor added).
-    mode_texture : (M, 2) float64
-        Each mode's texture centre and robust standard deviation (with the floor).
+    mode_texture : (M, 3) float64
+        Each mode's texture centre and its spreads below and above (with the floor).
     mode_share : (M,) float64
         Share of its kind's sampled cells each mode holds.
     """
@@ -150,8 +150,12 @@ class BackgroundModel:
         return np.ascontiguousarray(self.mode_texture[:, 0])
 
     @functools.cached_property
-    def _texture_sigma(self) -> np.ndarray:
+    def _texture_below(self) -> np.ndarray:
         return np.ascontiguousarray(self.mode_texture[:, 1])
+
+    @functools.cached_property
+    def _texture_above(self) -> np.ndarray:
+        return np.ascontiguousarray(self.mode_texture[:, 2])
 
     @functools.cached_property
     def _tables(self) -> tuple[np.ndarray, np.ndarray]:
@@ -336,7 +340,7 @@ def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None =
         mode_kind=np.array([m[0] for m in modes], np.int64),
         mode_mean=np.array([m[1] for m in modes], np.float64).reshape(-1, 3),
         mode_cov=np.array([m[2] for m in modes], np.float64).reshape(-1, 3, 3),
-        mode_texture=np.array([m[3] for m in modes], np.float64).reshape(-1, 2),
+        mode_texture=np.array([m[3] for m in modes], np.float64).reshape(-1, 3),
         mode_share=np.array([m[4] for m in modes], np.float64),
         min_lightness=params.min_lightness)
 
@@ -472,6 +476,8 @@ def _background_modes(cells: list[_Cells], params: AdaptiveParams):
 # Consistency factor of a covariance estimated from the cells within 3 standard deviations in
 # 3-D (chi-square: P(chi2_3 <= 9) / P(chi2_5 <= 9)): the trimmed cloud is narrower than the mode.
 _TRIM_D2, _TRIM_FACTOR = 9.0, 0.9707 / 0.8909
+_Z99 = 2.3263  # standard normal quantile of 0.99
+_CHI2_3_95 = 7.8147  # chi-square (3 degrees of freedom) quantile of 0.95
 
 
 def _fit_modes(lab, tex, labels, k, params: AdaptiveParams):
@@ -491,12 +497,22 @@ def _fit_modes(lab, tex, labels, k, params: AdaptiveParams):
             diff = x - mean
             d2 = np.einsum("ni,ij,nj->n", diff, np.linalg.inv(cov), diff)
             keep = d2 < _TRIM_D2
-        t_c = float(np.median(t[keep]))
-        t_s = float(np.hypot(1.4826 * np.median(np.abs(t[keep] - t_c)), params.texture_floor))
-        modes.append((mean, cov, (t_c, t_s), float(shares[m])))
+        # Heavy tails: widen the mode until 95 % of its cells lie within the Gaussian's 95 %
+        # (a Gaussian is left as it is; anomalies of the sample are fewer than 5 %).
+        q95 = float(np.quantile(d2, 0.95))
+        if q95 > _CHI2_3_95:
+            cov = cov * (q95 / _CHI2_3_95)
+            keep = d2 * (_CHI2_3_95 / q95) < _TRIM_D2
+        # Texture: the median and a spread on each side from the 1st and 99th percentiles
+        # (log gradient energy is skewed, and its tails are the background's own).
+        lo, t_c, hi = (float(v) for v in np.quantile(t[keep], [0.01, 0.5, 0.99]))
+        below = float(np.hypot((t_c - lo) / _Z99, params.texture_floor))
+        above = float(np.hypot((hi - t_c) / _Z99, params.texture_floor))
+        modes.append((mean, cov, (t_c, below, above), float(shares[m])))
         diff = lab - mean
         d_col = np.sqrt(np.einsum("ni,ij,nj->n", diff, np.linalg.inv(cov), diff))
-        dist = np.minimum(dist, np.maximum(d_col, np.maximum(tex - t_c, 0.0) / t_s))
+        d_tex = np.where(tex > t_c, (tex - t_c) / above, (t_c - tex) / below)
+        dist = np.minimum(dist, np.maximum(d_col, d_tex))
     return modes, dist
 
 
@@ -544,9 +560,11 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     valid = cells.valid.ravel()
     lab_lut, ab_lut = model._tables
     out = np.empty((7, len(lab)), np.float32)
-    cell_novelty(lab, cells.tex.ravel(), valid, lab_lut, ab_lut, model._texture_centre,
-                 model._texture_sigma, model.mode_kind, kind, model.reference_kind,
-                 model.min_lightness, _STEP, _AB_MIN, out)
+    allowed = _kinds_around(cells, model, kind).ravel()
+    cell_novelty(lab, cells.tex.ravel(), valid, allowed, lab_lut, ab_lut,
+                 model._texture_centre, model._texture_below, model._texture_above,
+                 model.mode_kind, model.reference_kind, model.min_lightness, _STEP, _AB_MIN,
+                 out)
     threshold = params.novelty_threshold / params.sensitivity
     n_valid = int(valid.sum())
     if n_valid == 0:
@@ -557,9 +575,49 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     unexplained = np.clip((np.nan_to_num(dref, nan=0.0) - 0.5 * threshold) / (0.5 * threshold),
                           0.0, 1.0)
     colour_pct = float(round(100.0 * unexplained.sum() / n_valid, 6))
-    texture_pct = float(round(100.0 * np.count_nonzero(out[6][valid] > threshold) / n_valid, 6))
+    texture_pct = float(round(100.0 * np.count_nonzero(out[4][valid] > threshold) / n_valid, 6))
     detections = _components(out, cells.lab, cells.valid, model, threshold, params)
     return AdaptiveResult(detections, colour_pct, texture_pct, kind)
+
+
+# Blocks of the local scene-kind map: an eighth of the grid's width, so that an anomaly of
+# the paper's sizes (a hole, a sponge group) stays a minority of its block.
+_BLOCKS_ACROSS = 8
+
+
+def _kinds_around(cells: _Cells, model: BackgroundModel, frame_kind: int) -> np.ndarray:
+    """(gh, gw) int64 bit sets: the scene kinds a cell is judged against.
+
+    The grid is cut into blocks; each block takes the kind nearest to its median colour and
+    texture, and a cell is judged against the frame's kind, its block's and its 8 neighbouring
+    blocks'. Where two kinds of ice meet in one frame, each side is judged against its own
+    background; a small anomaly does not move its block's median.
+    """
+    gh, gw = model.grid
+    bits = np.full((gh, gw), 1 << frame_kind, np.int64)
+    if model.n_kinds == 1:
+        return bits
+    side = max(4, -(-gw // _BLOCKS_ACROSS))
+    ny, nx = -(-gh // side), -(-gw // side)
+    block = np.full((ny, nx), -1, np.int64)
+    sub = (slice(None, None, 2), slice(None, None, 2))  # every other cell: as good a median
+    for by in range(ny):
+        for bx in range(nx):
+            win = (slice(by * side, (by + 1) * side), slice(bx * side, (bx + 1) * side))
+            v = cells.valid[win][sub]
+            if v.sum() < 8:
+                continue
+            d = np.array([*np.median(cells.lab[win][sub][v], axis=0),
+                          _KIND_TEXTURE_WEIGHT * np.median(cells.tex[win][sub][v])])
+            block[by, bx] = int(np.linalg.norm(model.kind_centres - d, axis=1).argmin())
+    mask = np.where(block >= 0, np.left_shift(1, np.maximum(block, 0)), 0)
+    padded = np.pad(mask, 1)
+    around = np.zeros_like(mask)
+    for dy in range(3):
+        for dx in range(3):
+            around |= padded[dy:dy + ny, dx:dx + nx]
+    bits |= np.repeat(np.repeat(around, side, axis=0), side, axis=1)[:gh, :gw]
+    return bits
 
 
 def _components(out: np.ndarray, cells_lab: np.ndarray, valid: np.ndarray,
@@ -586,9 +644,11 @@ def _components(out: np.ndarray, cells_lab: np.ndarray, valid: np.ndarray,
             continue
         box = (slice(y, y + bh), slice(x, x + bw))
         own = labels[box] == i
-        peak = float(novelty[box][own].max())
-        if peak <= threshold:
+        values = novelty[box][own]
+        # The region's core, not its hysteresis fringe, must be larger than noise.
+        if np.count_nonzero(values > threshold) <= min_cells:
             continue
+        peak = float(values.max())
         mode = best[box][own]
         greyer = _towards_grey(cells_lab[box][own], mode, model)
         reason = _reason(lab_d[box][own], ab_d[box][own], tex_d[box][own], greyer, threshold)
