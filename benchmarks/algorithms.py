@@ -1,5 +1,8 @@
 """Cost of each per-frame algorithm at 720p and 1080p: prints one table (ms per frame).
 
+The `adaptive` row is icemap's own method on the same frame (its per-run fit not included);
+`adaptive %` is its cost as a share of the four paper algorithms ("all four").
+
     python benchmarks/algorithms.py [--repeat 20]
 
 Frames are textured under-ice-like scenes made here (blue ice with bright and dark platelets,
@@ -17,6 +20,7 @@ import cv2
 import numpy as np
 
 from icemap.config import AnalysisConfig
+from icemap.core.adaptive import _adaptive, fit_background
 from icemap.core.color import _hue_anomalies, _nonice_pct, hue_planes
 from icemap.core.features import _gftt, _surf, all_points, to_gray
 from icemap.core.frame import analyze_frame
@@ -79,6 +83,12 @@ def measure(width: int, height: int, repeat: int) -> dict[str, float]:
                             repeat),
         "all four": timed(lambda: analyze_frame(frame, config=config), repeat),
     }
+    # adaptive, given the grey plane the four already computed, against a model fitted on a
+    # few frames of the same kind of scene (the fit is once per run, not per frame)
+    model = fit_background([scene(width, height, seed) for seed in range(1, 5)],
+                           params=config.adaptive)
+    row["adaptive"] = timed(lambda: _adaptive(frame, model, None, config.adaptive, gray), repeat)
+    row["adaptive %"] = 100 * row["adaptive"] / row["all four"]
     row["n_gftt"], row["n_surf"] = len(gftt), len(surf)
     return row
 

@@ -35,6 +35,7 @@ _MAX_GAIN = 2.0
 # (anything beyond is far from every under-water background anyway).
 _L_BINS, _AB_BINS, _STEP, _AB_MIN = 51, 64, 2.0, -64.0
 _REASONS = ("colour", "brightness", "texture")
+_GREY = np.array([0.114, 0.587, 0.299], np.float32)  # OpenCV's BGR -> grey weights
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,8 +59,8 @@ class BackgroundModel:
     kind_frames : (K,) int64
         Sampled frames in each kind.
     reference_kind : int
-        The run's reference background (the kind holding most sampled frames): what
-        ``colour_novelty_pct`` is measured against.
+        The run's reference (clean-ice) background: of the kinds holding at least a tenth of
+        the sample, the least yellow; what ``colour_novelty_pct`` is measured against.
     mode_kind : (M,) int64
         Scene kind of each background mode.
     mode_mean : (M, 3) float64, mode_cov : (M, 3, 3) float64
@@ -237,7 +238,7 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
         small /= flat
         np.clip(small, 0.0, 1.0, out=small)
         # Gradients scale with the illumination: remove its log gain.
-        tex -= np.log(flat @ np.array([0.114, 0.587, 0.299], np.float32))
+        tex -= np.log(flat @ _GREY)
     lab = cv2.cvtColor(small, cv2.COLOR_BGR2Lab)
     if valid_px is None:
         valid = np.ones(grid, bool)
@@ -336,13 +337,25 @@ def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None =
     counts = np.bincount(labels, minlength=len(centres)).astype(np.int64)
     return BackgroundModel(
         shape=shape, static_mask=static_mask, flat_field=flat, n_sample=len(frames), grid=grid,
-        kind_centres=centres, kind_frames=counts, reference_kind=int(np.argmax(counts)),
+        kind_centres=centres, kind_frames=counts,
+        reference_kind=_reference_kind(centres, counts, params.min_lightness),
         mode_kind=np.array([m[0] for m in modes], np.int64),
         mode_mean=np.array([m[1] for m in modes], np.float64).reshape(-1, 3),
         mode_cov=np.array([m[2] for m in modes], np.float64).reshape(-1, 3, 3),
         mode_texture=np.array([m[3] for m in modes], np.float64).reshape(-1, 3),
         mode_share=np.array([m[4] for m in modes], np.float64),
         min_lightness=params.min_lightness)
+
+
+def _reference_kind(centres: np.ndarray, counts: np.ndarray, min_lightness: float) -> int:
+    """The run's clean-ice background: of the kinds holding at least a tenth of the sample and
+    light enough to have a colour, the least yellow (lowest b*). What colours ice - algae,
+    sediment - absorbs blue first, so it raises b*; the water and clean ice are blue."""
+    common = [k for k in range(len(centres))
+              if counts[k] >= 0.1 * counts.sum() and centres[k, 0] >= min_lightness]
+    if not common:
+        return int(np.argmax(counts))
+    return min(common, key=lambda k: (centres[k, 2], k))
 
 
 def _poly_terms(x: np.ndarray, y: np.ndarray, degree: int) -> np.ndarray:
@@ -406,17 +419,61 @@ def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
     modes = np.stack([np.median(c[valid], axis=0) for c in corrected])
     distinct = np.abs(corrected - modes[:, None, None, :]).max(axis=-1) > params.static_contrast
     change = np.abs(np.diff(stack, axis=0)).max(axis=-1)
-    scene = np.array([c[valid].mean() for c in change])
+    # How much the scene changed between two sampled frames, smoothed first: sensor and
+    # compression noise and a pixel of jitter are no change of the scene.
+    smooth = [cv2.GaussianBlur(g, (0, 0), 2.0) for g in stack @ _GREY]
+    scene = np.array([np.abs(b - a)[valid].mean() for a, b in zip(smooth, smooth[1:])])
     informative = scene > params.static_scene_change
-    if informative.sum() < 2:
-        return np.zeros((h, w), bool)
     steady = (change <= params.static_tolerance) & distinct[1:] & distinct[:-1]
-    share = steady[informative].mean(axis=0)
-    static = (share >= params.static_min_share) & valid
+    static = _steady_share(steady, informative, params) & valid
+    if static.any():
+        # Did the scene change at all during the sample (the view moved by 2 % of its width,
+        # or the scene itself changed)? While the camera only jitters over a still scene, its
+        # objects keep still too and nothing tells them from an overlay (a 1-s ROV clip).
+        gray = stack @ _GREY
+        hidden = cv2.dilate((static | ~valid).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+        rng = np.random.default_rng(0)
+        if not any(_view_changed(gray[0], gray[i], hidden, rng, 0.02 * sw,
+                                 params.static_scene_change) for i in range(1, len(gray))):
+            static[:] = False
     if not static.any():
         return np.zeros((h, w), bool)
     static = cv2.dilate(static.astype(np.uint8), np.ones((5, 5), np.uint8))
     return cv2.resize(static, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+
+
+def _steady_share(steady: np.ndarray, informative: np.ndarray, params: AdaptiveParams
+                  ) -> np.ndarray:
+    if informative.sum() < 2:
+        return np.zeros(steady.shape[1:], bool)
+    return steady[informative].mean(axis=0) >= params.static_min_share
+
+
+def _view_changed(a: np.ndarray, b: np.ndarray, hidden: np.ndarray,
+                  rng: np.random.Generator, shift_px: float, min_change: float) -> bool:
+    """Did the scene change between two grey frames, leaving out their ``hidden`` (static or
+    invalid) pixels: did the view shift by ``shift_px`` or more, change beyond recognition, or
+    still differ by more than ``min_change`` DN on average once aligned (a fixed camera over
+    ice that changes)? Jitter of a pixel or two, sensor noise and marine snow are no change.
+    Hidden pixels are filled with noise drawn anew for each frame: they favour no shift."""
+    frames = []
+    for g in (a, b):
+        g = g.copy()
+        shown = g[~hidden]
+        g[hidden] = rng.normal(shown.mean(), shown.std() + 1.0, int(hidden.sum()))
+        frames.append(g.astype(np.float32))
+    window = cv2.createHanningWindow(a.shape[::-1], cv2.CV_32F)
+    (dx, dy), response = cv2.phaseCorrelate(frames[0], frames[1], window)
+    if response < 0.2 or np.hypot(dx, dy) >= shift_px:
+        return True
+    shift = np.float32([[1, 0, -dx], [0, 1, -dy]])
+    aligned = cv2.warpAffine(b.astype(np.float32), shift, a.shape[::-1],
+                             flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # Compared smoothed: fine texture differs after any sub-pixel shift and compression.
+    diff = cv2.GaussianBlur(a.astype(np.float32) - aligned, (0, 0), 2.0)
+    m = int(np.ceil(max(abs(dx), abs(dy)))) + 6
+    keep = ~hidden[m:-m, m:-m]
+    return float(np.abs(diff[m:-m, m:-m])[keep].mean()) > min_change
 
 
 def _scene_kinds(desc: np.ndarray, radius: float, max_kinds: int
