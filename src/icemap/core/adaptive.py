@@ -654,19 +654,22 @@ def _kinds_around(cells: _Cells, model: BackgroundModel, frame_kind: int) -> np.
     bits = np.full((gh, gw), 1 << frame_kind, np.int64)
     if model.n_kinds == 1:
         return bits
-    side = max(4, -(-gw // _BLOCKS_ACROSS))
+    side = 2 * max(2, -(-gw // (2 * _BLOCKS_ACROSS)))  # even: blocks of whole cell pairs
     ny, nx = -(-gh // side), -(-gw // side)
+    # Every other cell of each block (as good a median), blocks padded with NaN at the edges.
+    feats = np.concatenate([cells.lab, _KIND_TEXTURE_WEIGHT * cells.tex[..., None]], axis=-1)
+    feats = np.where(cells.valid[..., None], feats, np.nan)[::2, ::2]
+    half = side // 2
+    padded = np.full((ny * half, nx * half, 4), np.nan, np.float32)
+    padded[:feats.shape[0], :feats.shape[1]] = feats[:ny * half, :nx * half]
+    blocks = padded.reshape(ny, half, nx, half, 4).transpose(0, 2, 1, 3, 4).reshape(
+        ny, nx, half * half, 4)
+    enough = np.count_nonzero(~np.isnan(blocks[..., 0]), axis=-1) >= 8
     block = np.full((ny, nx), -1, np.int64)
-    sub = (slice(None, None, 2), slice(None, None, 2))  # every other cell: as good a median
-    for by in range(ny):
-        for bx in range(nx):
-            win = (slice(by * side, (by + 1) * side), slice(bx * side, (bx + 1) * side))
-            v = cells.valid[win][sub]
-            if v.sum() < 8:
-                continue
-            d = np.array([*np.median(cells.lab[win][sub][v], axis=0),
-                          _KIND_TEXTURE_WEIGHT * np.median(cells.tex[win][sub][v])])
-            block[by, bx] = int(np.linalg.norm(model.kind_centres - d, axis=1).argmin())
+    if enough.any():
+        med = np.nanmedian(blocks[enough], axis=1)
+        dist = np.linalg.norm(med[:, None, :] - model.kind_centres[None], axis=-1)
+        block[enough] = dist.argmin(axis=1)
     mask = np.where(block >= 0, np.left_shift(1, np.maximum(block, 0)), 0)
     padded = np.pad(mask, 1)
     around = np.zeros_like(mask)
