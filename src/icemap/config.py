@@ -14,12 +14,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import KeysView, Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from icemap.errors import ConfigError
+from icemap.methods import METHODS, default_methods
 
 
 def _num(default, lo=None, hi=None, *, source, doc, integer=False, lo_open=False, optional=False):
@@ -31,9 +32,11 @@ def _num(default, lo=None, hi=None, *, source, doc, integer=False, lo_open=False
 
 
 def _choice(default, choices, *, source, doc, multi=False):
+    # A registry's keys stay a live view, so a method registered later is a valid choice.
+    choices = choices if isinstance(choices, KeysView) else tuple(choices)
     return field(
         default=default,
-        metadata=dict(kind="multi" if multi else "choice", choices=tuple(choices), source=source,
+        metadata=dict(kind="multi" if multi else "choice", choices=choices, source=source,
                       doc=doc),
     )
 
@@ -392,9 +395,6 @@ class NavParams(_Section):
 
 
 # --------------------------------------------------------------------------- pipeline
-ANOMALY_METHOD_NAMES = ("points", "hue-peaks", "hue-threshold")
-# Methods of icemap's own beside the paper's (SPEC 1.6).
-EXTRA_METHOD_NAMES = ("fusion",)
 # The method the outputs lead with unless pipeline.primary says otherwise.
 PRIMARY_DEFAULT = "points"
 
@@ -404,8 +404,7 @@ class PipelineParams(_Section):
     """How a mission is analysed: which methods, chunking, frames of interest (SPEC 3)."""
 
     section = "pipeline"
-    methods: tuple = _choice(ANOMALY_METHOD_NAMES, ANOMALY_METHOD_NAMES + EXTRA_METHOD_NAMES,
-                             multi=True, source="SPEC 3",
+    methods: tuple = _choice(default_methods(), METHODS.keys(), multi=True, source="SPEC 3",
                              doc="anomaly detection methods that run (the paper's three; add "
                                  "'fusion' for icemap's combination)")
     chunk_frames: int = _num(120, 1, 100_000, integer=True, source="SPEC",
@@ -443,7 +442,7 @@ class PipelineParams(_Section):
         "tells a yellow sponge from a red one and allows for the lamp",
         doc="hue methods: a revisit links two detections only when their mean hues differ by "
             "at most this (OpenCV 0..179)")
-    primary: str = _choice(PRIMARY_DEFAULT, ANOMALY_METHOD_NAMES + EXTRA_METHOD_NAMES,
+    primary: str = _choice(PRIMARY_DEFAULT, METHODS.keys(),
                            source="icemap's choice: the method that suits real footage best",
                            doc="the method anomalies.csv, frames_of_interest.csv, the report "
                                "and the exports lead with (the default gives way to the first "

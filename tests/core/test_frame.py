@@ -6,7 +6,7 @@ import pytest
 from icemap.config import AnalysisConfig
 from icemap.core.color import hue_anomalies, nonice_fraction
 from icemap.core.features import detect_gftt, detect_surf, to_gray
-from icemap.core.frame import ANOMALY_METHODS, analyze_frame
+from icemap.core.frame import analyze_frame
 from icemap.core.points import point_anomalies
 from icemap.core.texture import point_cover
 
@@ -22,13 +22,6 @@ def scene(seed=0):
         frame[max(y - r, 0):y + r, max(x - r, 0):x + r] = (255, 200, 120) if r % 2 else (90, 40, 10)
     frame[100:130, 140:180] = (0, 220, 230)  # a yellow sponge
     return frame
-
-
-def test_registry_lists_the_configured_methods():
-    from icemap.config import ANOMALY_METHOD_NAMES, EXTRA_METHOD_NAMES
-
-    assert tuple(ANOMALY_METHODS) == ANOMALY_METHOD_NAMES + EXTRA_METHOD_NAMES
-    assert AnalysisConfig().pipeline.methods == ANOMALY_METHOD_NAMES
 
 
 def test_plain_blue_frame():

@@ -4,6 +4,7 @@ detection by histogram peaks or by blue thresholding (paper III.D, Fig. 5)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numba
@@ -12,6 +13,9 @@ import numpy as np
 from icemap.config import ColorParams, HueAnomalyParams
 from icemap.core.results import Detection
 from icemap.core.validate import check_frame, check_mask, valid_area
+
+if TYPE_CHECKING:
+    from icemap.core.frame import FrameContext
 
 _KERNEL = np.ones((3, 3), np.uint8)
 
@@ -179,6 +183,16 @@ def hue_anomalies(frame: np.ndarray, /, *, method: str = "hue-peaks",
     valid = check_mask(mask, frame.shape[:2])
     planes = hue_planes(frame, valid, color)
     return _hue_anomalies(planes, method, params)
+
+
+def hue_peaks_method(ctx: FrameContext) -> tuple[Detection, ...]:
+    """The ``hue-peaks`` method on one frame (:func:`hue_anomalies`)."""
+    return _hue_anomalies(ctx.planes, "hue-peaks", ctx.config.hue)
+
+
+def hue_threshold_method(ctx: FrameContext) -> tuple[Detection, ...]:
+    """The ``hue-threshold`` method on one frame (:func:`hue_anomalies`)."""
+    return _hue_anomalies(ctx.planes, "hue-threshold", ctx.config.hue)
 
 
 def hue_peak_mask(planes: HuePlanes, params: HueAnomalyParams) -> np.ndarray:

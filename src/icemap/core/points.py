@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import zlib
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from icemap.config import PointAnomalyParams
+from icemap.core.features import all_points
 from icemap.core.results import Detection
 from icemap.errors import InputError
+
+if TYPE_CHECKING:
+    from icemap.core.frame import FrameContext
 
 
 def cluster_points(points_xy: np.ndarray, k: int, params: PointAnomalyParams
@@ -117,3 +122,9 @@ def point_anomalies(points_xy: np.ndarray, /, *, shape: tuple[int, int],
             extra=dict(n_box_points=int(in_box[i]), cluster_size=int(sizes[i]))))
     found.sort(key=lambda det: (det.y0, det.x0))
     return tuple(found)
+
+
+def points_method(ctx: FrameContext) -> tuple[Detection, ...]:
+    """The ``points`` method on one frame: :func:`point_anomalies` of its keypoints."""
+    pts = all_points(ctx.gftt, ctx.surf, ctx.config.points.detectors)
+    return point_anomalies(pts, shape=ctx.shape, params=ctx.config.points)

@@ -7,6 +7,8 @@ from typing import Any
 
 import numpy as np
 
+from icemap.schema import count_column
+
 
 @dataclass(frozen=True, eq=False)
 class Keypoints:
@@ -84,6 +86,8 @@ class FrameResult:
     n_surf: int
     nonice_pct: float
     detections: dict[str, tuple[Detection, ...]]
+    # Frame columns of the methods that ran (``AnomalyMethod.frame_columns``), by column.
+    values: dict[str, Any] = field(default_factory=dict)
     gftt: Keypoints | None = field(default=None, repr=False, compare=False)
     surf: Keypoints | None = field(default=None, repr=False, compare=False)
 
@@ -96,9 +100,10 @@ class FrameResult:
             n_gftt=self.n_gftt,
             n_surf=self.n_surf,
             nonice_pct=self.nonice_pct,
+            **self.values,
         )
         for method, found in self.detections.items():
-            record[f"n_{method.replace('-', '_')}_anomalies"] = len(found)
+            record[count_column(method)] = len(found)
         return record
 
     def detection_records(self) -> list[dict[str, Any]]:

@@ -12,12 +12,12 @@ import numpy as np
 import pandas as pd
 
 from icemap import __version__
-from icemap.config import ANOMALY_METHOD_NAMES
 from icemap.errors import InputError, OutputError
 from icemap.evaluate.paper import PAPER
 from icemap.evaluate.scoring import (MatchRules, annotate_do_not_flag, colour_accuracy,
                                      score_method, straddling, texture_consistency)
 from icemap.evaluate.truth import Truth, load_truth
+from icemap.methods import METHODS, default_methods
 
 log = logging.getLogger(__name__)
 
@@ -62,9 +62,8 @@ def load_run(run_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
 
 def run_methods(det: pd.DataFrame, info: dict) -> list[str]:
     """Methods to score: those the run used (run.json) and any seen in its detections."""
-    ran = (info.get("config", {}).get("pipeline", {}).get("methods")
-           or list(ANOMALY_METHOD_NAMES))
-    names = [m for m in ANOMALY_METHOD_NAMES if m in ran]
+    ran = info.get("config", {}).get("pipeline", {}).get("methods") or list(default_methods())
+    names = [m.name for m in METHODS.values() if m.paper and m.name in ran]
     names += [m for m in ran if m not in names]
     names += sorted(set(det["method"]) - set(names))
     return names

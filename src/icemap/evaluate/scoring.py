@@ -12,20 +12,15 @@ import numpy as np
 import pandas as pd
 
 from icemap.evaluate.truth import COLOR_CLASSES, ICE_TYPES, Truth, rle_decode
-
-# Which anomalies each method is scored on (SPEC 4): hue methods see colour only.
-SCORED_ON = {
-    "points": COLOR_CLASSES,
-    "hue-peaks": ("non-blue",),
-    "hue-threshold": ("non-blue",),
-}
+from icemap.methods import METHODS
 
 
 def scored_classes(method: str) -> tuple[str, ...]:
-    """Colour classes a method is scored on: hue-based methods non-blue only, others all."""
-    if method in SCORED_ON:
-        return SCORED_ON[method]
-    return ("non-blue",) if method.startswith("hue") else COLOR_CLASSES
+    """Colour classes a method is scored on (its registry entry's ``scored_on``): colour
+    methods non-blue anomalies only, the others all; a method the registry does not know, all.
+    """
+    spec = METHODS.get(method)
+    return ("non-blue",) if spec is not None and spec.scored_on == "non-blue" else COLOR_CLASSES
 
 
 @dataclass(frozen=True)

@@ -22,18 +22,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from icemap.config import AnalysisConfig
+from icemap.schema import chunk_columns
 
 if TYPE_CHECKING:
     import pandas as pd
 
 logger = logging.getLogger(__name__)
-
-# Columns of the per-chunk tables (the merge relies on them even for empty chunks).
-FRAME_COLUMNS = ["frame", "time_s", "texture_px", "texture_pct", "texture_spread", "n_gftt",
-                 "n_surf", "nonice_pct"]
-DETECTION_COLUMNS = ["frame", "time_s", "method", "x0", "y0", "x1", "y1", "cx", "cy", "area_px",
-                     "score", "n_box_points", "cluster_size", "mean_hue", "sources", "mean_l",
-                     "mean_a", "mean_b"]
 
 # Set in a worker process by ``init_worker``: where to report frames done, for the progress bar.
 _progress_queue = None
@@ -234,9 +228,12 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
     import pandas as pd
 
     paths = chunk_paths(task.work_dir, chunk)
+    # The merge relies on these columns even for empty chunks.
+    methods = task.config.pipeline.methods
     frame_df = pd.DataFrame(frames)
-    frame_df = frame_df.reindex(columns=list(dict.fromkeys(FRAME_COLUMNS + list(frame_df))))
-    det_df = pd.DataFrame(detections).reindex(columns=DETECTION_COLUMNS)
+    frame_df = frame_df.reindex(columns=list(dict.fromkeys(chunk_columns("frames", methods)
+                                                           + list(frame_df))))
+    det_df = pd.DataFrame(detections).reindex(columns=chunk_columns("detections", methods))
     _atomic_parquet(frame_df, paths["frames"])
     _atomic_parquet(det_df, paths["detections"])
     summary = dict(chunk=chunk.id, start=chunk.start, stop=chunk.stop, frames=len(frames),

@@ -17,6 +17,7 @@ from scipy.ndimage import median_filter
 from scipy.signal import find_peaks
 
 from icemap.config import PipelineParams
+from icemap.schema import count_column
 
 _SERIES = {"texture-peak": "texture_pct", "colour-peak": "nonice_pct"}
 # The colour series of a primary method that has its own (else ``nonice_pct``).
@@ -178,7 +179,7 @@ def frames_of_interest(frames: pd.DataFrame, anomalies: pd.DataFrame, *, fps: fl
     foi.insert(0, "rank", np.arange(1, len(foi) + 1))
     keep = [c for c in ("frame", "time_s", "texture_pct", "nonice_pct", "colour_novelty_pct",
                         "scene_kind", "x", "y", "lat", "lon") if c in frames]
-    count = f"n_{primary.replace('-', '_')}_anomalies"
+    count = count_column(primary)
     n_det = (frames.set_index("frame")[count] if count in frames
              else pd.Series(0, index=frames["frame"]))
     foi = foi.merge(frames[keep], on="frame", how="left")

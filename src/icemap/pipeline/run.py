@@ -28,6 +28,7 @@ from icemap.pipeline.background import STATIC_MASK_FILE, fit_run_model, needs_mo
 from icemap.pipeline.chunks import Chunk, ChunkTask, chunk_done, load_chunk, plan_chunks
 from icemap.pipeline.interest import frames_of_interest
 from icemap.pipeline.linking import link_detections, summarise_anomalies
+from icemap.schema import count_column, output_columns
 
 logger = logging.getLogger(__name__)
 
@@ -233,23 +234,6 @@ def _write_json(data: dict, path: Path) -> None:
     tmp = path.with_name(f".{path.name}.tmp")
     tmp.write_text(json.dumps(data, indent=2, default=str))
     os.replace(tmp, path)
-
-
-def _frames_columns(frames: pd.DataFrame) -> list[str]:
-    first = ["frame", "time_s", "texture_px", "texture_pct", "texture_spread", "n_gftt",
-             "n_surf", "nonice_pct"]
-    counts = [c for c in frames if c.startswith("n_") and c.endswith("_anomalies")]
-    nav = [c for c in ("x", "y", "range_m", "heading_deg", "footprint_w_m", "footprint_h_m",
-                       "lat", "lon", "utc") if c in frames]
-    return first + counts + nav
-
-
-def _detection_columns(det: pd.DataFrame) -> list[str]:
-    first = ["frame", "time_s", "method", "x0", "y0", "x1", "y1", "cx", "cy", "area_px",
-             "score", "anomaly_id"]
-    extra = ["n_box_points", "cluster_size", "mean_hue", "sources", "mean_l", "mean_a", "mean_b"]
-    world = [c for c in ("world_x", "world_y", "lat", "lon") if c in det]
-    return first + world + [c for c in extra if c in det]
 
 
 def analyze_mission(source_path: str | Path, out: str | Path, *,
@@ -508,12 +492,14 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
     foi = frames_of_interest(frames, anomalies, fps=fps, frame_step=opts.stride, detections=det,
                              params=config.pipeline, primary=primary)
 
-    for column in [c for c in config.pipeline.methods]:
-        name = f"n_{column.replace('-', '_')}_anomalies"
+    methods = config.pipeline.methods
+    for name in map(count_column, methods):
         if name not in frames:
             frames[name] = 0
-    frames = frames[_frames_columns(frames)]
-    det = det[_detection_columns(det)]
+    frames = frames[output_columns("frames", frames, methods)]
+    det = det[output_columns("detections", det, methods)]
+    anomalies = anomalies[output_columns("anomalies", anomalies, methods)]
+    foi = foi[output_columns("frames_of_interest", foi, methods)]
     _write_csv(frames, out / "frames.csv")
     frames.to_parquet(out / "frames.parquet", index=False)
     _write_csv(det, out / "detections.csv")

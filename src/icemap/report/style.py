@@ -1,25 +1,17 @@
 """Colours and labels shared by the maps, the annotated frames and the HTML report.
 
 One colour per anomaly method everywhere, so a green box in a frame, a green tick in the time
-series and a green swatch in the report all mean the same method.
+series and a green swatch in the report all mean the same method: the colours and labels are
+those of the method registry (:mod:`icemap.methods`).
 """
 
 from __future__ import annotations
 
-# Paper Fig. 11 draws point-feature detections in green; the hue methods get colours that stay
-# visible on blue ice and apart from green for colour-blind readers (Okabe-Ito palette).
-METHOD_COLOURS = {
-    "points": "#009E73",
-    "hue-peaks": "#E69F00",
-    "hue-threshold": "#CC79A7",
-}
-_EXTRA_COLOURS = ("#0072B2", "#D55E00", "#56B4E9", "#F0E442", "#000000")
+from icemap.methods import METHODS
 
-METHOD_LABELS = {
-    "points": "point features (III.B)",
-    "hue-peaks": "hue local maxima (III.D)",
-    "hue-threshold": "blue thresholding (III.D)",
-}
+# Methods the registry does not know (tables of another icemap version) get stable colours
+# from a spare palette.
+_EXTRA_COLOURS = ("#0072B2", "#D55E00", "#56B4E9", "#F0E442", "#000000")
 
 # Keypoints on the annotated frames (Fig. 7 left): GFTT filled dots, SURF open circles.
 GFTT_COLOUR = "#FFE14D"
@@ -30,14 +22,15 @@ NONICE_LABEL = "non-ice colour, % of valid image area"
 
 
 def method_colour(method: str) -> str:
-    """Hex colour of ``method``; methods added later get stable colours from a spare palette."""
-    if method in METHOD_COLOURS:
-        return METHOD_COLOURS[method]
+    """Hex colour of ``method`` (the registry's; a spare palette's for unknown names)."""
+    if method in METHODS:
+        return METHODS[method].colour
     return _EXTRA_COLOURS[sum(map(ord, method)) % len(_EXTRA_COLOURS)]
 
 
 def method_label(method: str) -> str:
-    return METHOD_LABELS.get(method, method)
+    """Legend text of ``method`` (the registry's; the name itself for unknown names)."""
+    return METHODS[method].label if method in METHODS else method
 
 
 def hex_to_bgr(colour: str) -> tuple[int, int, int]:

@@ -16,6 +16,8 @@ import numpy as np
 import pandas as pd
 
 from icemap.errors import InputError
+from icemap.methods import default_methods
+from icemap.schema import text_columns
 
 log = logging.getLogger(__name__)
 
@@ -25,7 +27,6 @@ _REQUIRED = {
     "anomalies.csv": ("anomaly_id",),
     "frames_of_interest.csv": ("rank", "frame", "time_s"),
 }
-_TEXT_COLUMNS = {"method": str, "methods": str, "reason": str, "anomaly_ids": str, "utc": str}
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,7 +47,7 @@ class RunTables:
         the detections."""
         configured = list(self.run.get("config", {}).get("pipeline", {}).get("methods") or [])
         if not configured:
-            configured = ["points", "hue-peaks", "hue-threshold"]
+            configured = list(default_methods())
         primary = self.primary
         if primary in configured:
             configured = [primary] + [m for m in configured if m != primary]
@@ -115,8 +116,7 @@ def _read_table(out_dir: Path, name: str, *, required: bool) -> pd.DataFrame:
         log.warning("%s is missing; the report treats it as empty", path)
         return pd.DataFrame({c: pd.Series(dtype=float) for c in columns})
     try:
-        df = pd.read_csv(path, dtype={k: v for k, v in _TEXT_COLUMNS.items()},
-                         keep_default_na=True)
+        df = pd.read_csv(path, dtype=text_columns(), keep_default_na=True)
     except pd.errors.EmptyDataError:
         return pd.DataFrame({c: pd.Series(dtype=float) for c in columns})
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:

@@ -1,0 +1,97 @@
+"""Compare the tables of two sets of icemap runs byte for byte; prints one table.
+
+    python benchmarks/compare_outputs.py REF NEW [--make REF_OR_NEW --source TREE]
+
+REF and NEW each hold ``demo/`` (what ``icemap demo REF/demo`` writes) and ``repro/`` (the steps
+of ``make reproduce``, written under ``REF/repro``). For each run, every table
+(``frames.csv``, ``detections.csv``, ``anomalies.csv``, ``frames_of_interest.csv``, and
+``evaluation.json`` when both have one) is compared byte for byte. Exit status 1 when any
+differs. A refactoring that means to keep the outputs identical must show 'identical' on
+every row.
+
+``--make DIR --source TREE`` first produces DIR from the icemap source tree TREE (a checkout,
+e.g. ``git archive`` of a commit), run with this interpreter and its packages.
+"""
+
+from __future__ import annotations
+
+import argparse
+import filecmp
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+RUNS = ("demo/run", "repro/run")
+TABLES = ("frames.csv", "detections.csv", "anomalies.csv", "frames_of_interest.csv")
+OPTIONAL = ("evaluation.json",)
+
+
+def make(dest: Path, source: Path) -> float:
+    """Write ``dest/demo`` and ``dest/repro`` with the icemap of ``source``; return seconds."""
+    env = dict(os.environ, PYTHONPATH=str(source / "src"))
+    icemap = [sys.executable, "-c",
+              "import sys; from icemap.cli.main import cli; sys.argv[0] = 'icemap'; cli()"]
+    shutil.rmtree(dest / "demo", ignore_errors=True)
+    repro = dest / "repro"
+    t0 = time.perf_counter()
+    steps = [
+        ["demo", str(dest / "demo"), "-q"],
+        ["simulate", str(repro / "mission"), "--frames", "600", "--size", "1600x900",
+         "--seed", "0", "--overwrite", "-q"],
+        "config",
+        ["analyze", str(repro / "mission" / "mission.mp4"), "--nav",
+         str(repro / "mission" / "nav.csv"), "--config", str(repro / "config.toml"), "-o",
+         str(repro / "run"), "--overwrite", "-q", "--no-report"],
+        ["evaluate", str(repro / "run"), "--truth", str(repro / "mission" / "truth.json"), "-q"],
+    ]
+    for step in steps:
+        if step == "config":
+            (repro / "config.toml").write_text(
+                (repro / "mission" / "camera.toml").read_text()
+                + (source / "benchmarks" / "reproduce.toml").read_text())
+            continue
+        subprocess.run(icemap + step, env=env, check=True)
+    return time.perf_counter() - t0
+
+
+def compare(ref: Path, new: Path) -> list[tuple[str, str, int, str]]:
+    rows = []
+    for run in RUNS:
+        for name in TABLES + OPTIONAL:
+            a, b = ref / run / name, new / run / name
+            if name in OPTIONAL and not (a.is_file() and b.is_file()):
+                continue
+            if not a.is_file() or not b.is_file():
+                rows.append((run, name, 0, "missing in " + (str(ref) if not a.is_file()
+                                                             else str(new))))
+                continue
+            same = filecmp.cmp(a, b, shallow=False)
+            rows.append((run, name, a.stat().st_size, "identical" if same else "DIFFERENT"))
+    return rows
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("ref", type=Path)
+    ap.add_argument("new", type=Path)
+    ap.add_argument("--make", type=Path, help="produce this folder (REF or NEW) first")
+    ap.add_argument("--source", type=Path, help="icemap source tree for --make")
+    args = ap.parse_args(argv)
+    if args.make is not None:
+        if args.source is None:
+            ap.error("--make needs --source")
+        seconds = make(args.make, args.source.resolve())
+        print(f"made {args.make} from {args.source} in {seconds:.0f} s")
+    rows = compare(args.ref, args.new)
+    print(f"| run | table | bytes | {args.ref} vs {args.new} |")
+    print("|---|---|---|---|")
+    for run, name, size, verdict in rows:
+        print(f"| {run} | {name} | {size} | {verdict} |")
+    return 0 if rows and all(r[3] == "identical" for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,107 @@
+"""The method registry: one list read by the config, the analysis, the tables, the evaluation and
+the report; adding a method is one module plus one entry."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import pytest
+
+from icemap.config import AnalysisConfig
+from icemap.core.frame import analyze_frame
+from icemap.core.results import Detection
+from icemap.errors import ConfigError
+from icemap.evaluate.scoring import scored_classes
+from icemap.evaluate.truth import COLOR_CLASSES
+from icemap.methods import METHODS, AnomalyMethod, default_methods, get_method
+from icemap.report.style import method_colour, method_label
+from icemap.schema import Column, count_column, output_columns, table_columns
+
+
+def scene():
+    rng = np.random.default_rng(3)
+    frame = np.zeros((240, 320, 3), np.uint8)
+    frame[:] = (200, 90, 20)
+    for _ in range(40):
+        x, y, r = rng.integers(20, 300), rng.integers(20, 220), rng.integers(3, 9)
+        frame[max(y - r, 0):y + r, max(x - r, 0):x + r] = (255, 200, 120) if r % 2 else (90, 40, 10)
+    frame[100:130, 140:180] = (0, 220, 230)
+    return frame
+
+
+def test_defaults_are_the_papers_methods():
+    assert default_methods() == ("points", "hue-peaks", "hue-threshold")
+    assert AnalysisConfig().pipeline.methods == default_methods()
+    assert all(get_method(m).paper for m in default_methods())
+    assert not get_method("fusion").paper
+
+
+def test_config_accepts_exactly_the_registered_names():
+    AnalysisConfig.from_dict({"pipeline": {"methods": list(METHODS)}})
+    with pytest.raises(ConfigError, match="pipeline.methods contains \\['corners'\\]: choose "
+                                          "from points, hue-peaks, hue-threshold, fusion"):
+        AnalysisConfig.from_dict({"pipeline": {"methods": ["points", "corners"]}})
+
+
+def test_unknown_method_names_the_valid_ones():
+    with pytest.raises(ConfigError, match="unknown anomaly method 'corners': choose from "
+                                          "points, hue-peaks, hue-threshold, fusion"):
+        get_method("corners")
+
+
+def test_evaluation_and_report_read_the_entries():
+    assert scored_classes("hue-peaks") == ("non-blue",)
+    assert scored_classes("points") == COLOR_CLASSES
+    assert scored_classes("fusion") == COLOR_CLASSES
+    for m in METHODS.values():
+        assert method_colour(m.name) == m.colour
+        assert method_label(m.name) == m.label
+    assert len({m.colour for m in METHODS.values()}) == len(METHODS)
+
+
+def test_detection_extras_are_declared_columns():
+    config = AnalysisConfig.from_dict({"pipeline": {"methods": list(METHODS)}})
+    result = analyze_frame(scene(), config=config)
+    assert all(result.detections[m] for m in ("points", "hue-peaks", "fusion"))
+    for method, found in result.detections.items():
+        declared = {c.name for c in get_method(method).detection_columns}
+        for det in found:
+            assert set(det.extra) <= declared, (method, det.extra)
+    detection_table = {c.name for c in table_columns("detections")}
+    for rec in result.detection_records():
+        assert set(rec) <= detection_table
+
+
+@dataclass(frozen=True)
+class _QuarterResult:
+    detections: tuple[Detection, ...]
+    corners: int
+
+
+def quarter_method(ctx):
+    """A method of the test: the top-left quarter of the frame, and its GFTT corner count."""
+    h, w = ctx.shape
+    found = (Detection("quarter", 0, 0, w // 2, h // 2, w / 4, h / 4, w * h // 4, 1.0,
+                       extra=dict(corner="top-left")),)
+    return _QuarterResult(detections=found, corners=len(ctx.gftt))
+
+
+def test_a_new_method_is_one_function_and_one_entry(monkeypatch):
+    entry = AnomalyMethod(
+        name="quarter", source="icemap", label="top-left quarter", colour="#123456",
+        scored_on="non-blue", target=f"{__name__}:quarter_method",
+        detection_columns=(Column("corner", "text", "", "which corner"),),
+        frame_columns=(Column("corners", "int", "", "GFTT corners"),))
+    monkeypatch.setitem(METHODS, "quarter", entry)
+    config = AnalysisConfig.from_dict({"pipeline": {"methods": ["points", "quarter"]}})
+    result = analyze_frame(scene(), config=config)
+    record = result.as_record()
+    assert record[count_column("quarter")] == 1
+    assert record["corners"] == result.n_gftt > 0
+    assert result.detections["quarter"][0].extra == {"corner": "top-left"}
+    frames = output_columns("frames", list(record) + ["frame", "time_s"], ["points", "quarter"])
+    assert frames[-3:] == ["corners", "n_points_anomalies", "n_quarter_anomalies"]
+    assert table_columns("detections")[-1].name == "corner"
+    assert method_colour("quarter") == "#123456" and method_label("quarter") == "top-left quarter"
+    assert scored_classes("quarter") == ("non-blue",)
