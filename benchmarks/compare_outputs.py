@@ -4,10 +4,10 @@
 
 REF and NEW each hold ``demo/`` (what ``icemap demo REF/demo`` writes) and ``repro/`` (the steps
 of ``make reproduce``, written under ``REF/repro``). For each run, every table
-(``frames.csv``, ``detections.csv``, ``anomalies.csv``, ``frames_of_interest.csv``, and
-``evaluation.json`` when both have one) is compared byte for byte. Exit status 1 when any
-differs. A refactoring that means to keep the outputs identical must show 'identical' on
-every row.
+(``frames.csv``, ``detections.csv``, ``anomalies.csv``, ``frames_of_interest.csv``) is compared
+byte for byte, and ``evaluation.json`` (when both have one) as JSON without the paths it
+records. Exit status 1 when any differs. A refactoring that means to keep the outputs identical
+must show 'identical' on every row.
 
 ``--make DIR --source TREE`` first produces DIR from the icemap source tree TREE (a checkout,
 e.g. ``git archive`` of a commit), run with this interpreter and its packages.
@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import filecmp
+import json
 import os
 import shutil
 import subprocess
@@ -68,9 +69,18 @@ def compare(ref: Path, new: Path) -> list[tuple[str, str, int, str]]:
                 rows.append((run, name, 0, "missing in " + (str(ref) if not a.is_file()
                                                              else str(new))))
                 continue
-            same = filecmp.cmp(a, b, shallow=False)
+            same = (filecmp.cmp(a, b, shallow=False) if name in TABLES
+                    else _scores(a) == _scores(b))
             rows.append((run, name, a.stat().st_size, "identical" if same else "DIFFERENT"))
     return rows
+
+
+def _scores(path: Path) -> dict:
+    """evaluation.json without the folders it names (they differ between REF and NEW)."""
+    data = json.loads(path.read_text())
+    for key in ("run", "truth"):
+        data.get(key, {}).pop("path", None)
+    return data
 
 
 def main(argv=None) -> int:
