@@ -102,6 +102,7 @@ def test_a_new_method_is_one_function_and_one_entry(monkeypatch):
     assert result.detections["quarter"][0].extra == {"corner": "top-left"}
     frames = output_columns("frames", list(record) + ["frame", "time_s"], ["points", "quarter"])
     assert frames[-3:] == ["corners", "n_points_anomalies", "n_quarter_anomalies"]
-    assert table_columns("detections")[-1].name == "corner"
+    names = [c.name for c in table_columns("detections")]
+    assert names.index("corner") == names.index("sources") + 1  # after the other methods'
     assert method_colour("quarter") == "#123456" and method_label("quarter") == "top-left quarter"
     assert scored_classes("quarter") == ("non-blue",)
