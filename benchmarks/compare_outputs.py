@@ -76,10 +76,12 @@ def compare(ref: Path, new: Path) -> list[tuple[str, str, int, str]]:
 
 
 def _scores(path: Path) -> dict:
-    """evaluation.json without the folders it names (they differ between REF and NEW)."""
+    """evaluation.json without the folders and the command it names (they differ between REF
+    and NEW)."""
     data = json.loads(path.read_text())
     for key in ("run", "truth"):
         data.get(key, {}).pop("path", None)
+    data.get("run", {}).pop("command", None)
     return data
 
 
