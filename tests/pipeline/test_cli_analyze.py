@@ -242,3 +242,28 @@ def test_messy_nav_rows_are_cleaned_with_a_warning(mission, tmp_path):
     frames = pd.read_csv(out / "frames.csv")
     # Fixes kept: t = 0, 1 (the first of the two), 3, 5, all at x = t.
     assert frames["x"].iloc[20] == pytest.approx(2.0)
+
+
+def test_nav_without_heading_still_maps_and_exports(mission, tmp_path):
+    from conftest import write_nav
+
+    nav = pd.read_csv(write_nav(tmp_path / "nav.csv", geographic=True))
+    nav.drop(columns="heading_deg").to_csv(tmp_path / "nav.csv", index=False)
+    out = tmp_path / "out"
+    result = CliRunner().invoke(cli, ["analyze", str(mission["video"]), "--nav",
+                                      str(tmp_path / "nav.csv"), "-o", str(out),
+                                      "--workers", "1"])
+    assert result.exit_code == 0, result.output
+    assert result.output.count("nav.heading") == 1  # one warning names it
+    frames = pd.read_csv(out / "frames.csv")
+    det = pd.read_csv(out / "detections.csv")
+    assert frames["lat"].notna().all() and frames["footprint_w_m"].notna().all()
+    # each detection at the vehicle's position in its frame
+    at = frames.set_index("frame").loc[det["frame"]]
+    assert len(det) and det["lat"].notna().all()
+    assert (det["lat"].to_numpy() == at["lat"].to_numpy()).all()
+    features = json.loads((out / "anomalies.geojson").read_text())["features"]
+    anomalies = pd.read_csv(out / "anomalies.csv")
+    assert len(features) == len(anomalies) > 0
+    assert (out / "assets" / "maps" / "anomalies.png").exists()
+    assert (out / "assets" / "maps" / "footprints.png").exists()

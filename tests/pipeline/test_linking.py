@@ -270,3 +270,45 @@ def test_frames_of_interest_show_transitions_and_the_primary_methods_anomalies()
     assert "colour-peak" in set(foi.loc[foi.frame == 60, "reason"])
     foi = frames_of_interest(frames, anomalies, fps=10, primary="points")
     assert list(foi["frame"]) == [30, 100] and foi.loc[0, "n_detections"] == 3
+
+
+def unoriented_dets(places, *, frames=5, speed=0.4, m_per_px=0.01, heading=None):
+    """Fixed places on the ice seen from a vehicle going north at ``speed`` m per frame,
+    640x480 frames, top = forward, right = port. ``heading=None``: the heading is unknown, so
+    each detection sits at the vehicle's position with its offset as if the heading were 0
+    (the pipeline's off_x, off_y); else at its true place."""
+    rows = []
+    for f in range(frames):
+        px, py = 0.0, speed * f
+        for qx, qy in places:
+            ox, oy = qx - px, qy - py  # heading 0: forward = north, port = west
+            u, v = 320 - ox / m_per_px, 240 - oy / m_per_px
+            rows.append((f, "hue-peaks", u, v, 8, 0.9, px, py, ox, oy))
+    d = dets([r[:6] for r in rows])
+    extra = np.array([r[6:] for r in rows])
+    if heading is None:
+        return d.assign(world_x=extra[:, 0], world_y=extra[:, 1], off_x=extra[:, 2],
+                        off_y=extra[:, 3], m_per_px=m_per_px)
+    return d.assign(world_x=extra[:, 0] + extra[:, 2], world_y=extra[:, 1] + extra[:, 3],
+                    m_per_px=m_per_px)
+
+
+def test_without_heading_detections_link_by_how_far_the_vehicle_moved():
+    places = [(1.0, 1.5), (-1.5, 1.2)]
+    # 40 px between frames: farther than pixel linking reaches, so pixels alone split each
+    # place into one anomaly per frame
+    pixels = unoriented_dets(places).drop(columns=["world_x", "world_y", "off_x", "off_y"])
+    ids, _ = link_detections(pixels, n_frames=100)
+    assert len(set(ids)) == 10
+    # at the vehicle's position with the offsets, each place is one anomaly, as with a heading
+    ids, _ = link_detections(unoriented_dets(places), n_frames=100)
+    assert list(ids) == [1, 2] * 5
+    ids, _ = link_detections(unoriented_dets(places, heading=0.0), n_frames=100)
+    assert list(ids) == [1, 2] * 5
+
+
+def test_without_heading_a_revisit_is_not_linked():
+    d = unoriented_dets([(0.5, 0.5)], frames=2)
+    again = unoriented_dets([(0.5, 0.5)], frames=2).assign(frame=lambda t: t.frame + 50)
+    ids, _ = link_detections(pd.concat([d, again], ignore_index=True), n_frames=100)
+    assert list(ids) == [1, 1, 2, 2]

@@ -641,9 +641,9 @@ def _range(numbers: dict, params: NavParams, path: Path) -> np.ndarray:
 def _heading(numbers: dict, column: _Column | None, path: Path) -> np.ndarray:
     """Headings, degrees clockwise from north in [0, 360); NaN without a heading column."""
     heading = numbers.get("heading")
-    if heading is None:
-        logger.warning("nav %s has no heading column (nav.heading: %s): detections are placed "
-                       "at the vehicle's position and footprints drawn unoriented", path.name,
+    if heading is None or not np.isfinite(heading).any():
+        logger.warning("nav %s has no heading (nav.heading: %s): detections are placed at "
+                       "the vehicle's position and footprints drawn unoriented", path.name,
                        ", ".join(dict.fromkeys([NavParams.heading, *_NAMES["heading"]])))
         return np.full(len(next(iter(numbers.values()))), np.nan)
     finite = heading[np.isfinite(heading)]

@@ -167,6 +167,11 @@ def _link_one(det: pd.DataFrame, *, n_frames: int, frame_step: int, params: Pipe
         located = np.isfinite(wx) & np.isfinite(wy) & np.isfinite(radius_m)
     else:
         located = np.zeros(n, bool)
+    # Without a heading a detection sits at the vehicle's position, and only its offset from
+    # the vehicle with the heading taken as 0 (off_x, off_y, m) is known.
+    off = (det[["off_x", "off_y"]].to_numpy(float) if {"off_x", "off_y"} <= set(det)
+           else np.full((n, 2), np.nan))
+    unoriented = located & np.isfinite(off).all(axis=1)
 
     # Static detections: one anomaly per region of recurring pixels (and per place in a frame).
     idx = np.flatnonzero(static)
@@ -197,7 +202,14 @@ def _link_one(det: pd.DataFrame, *, n_frames: int, frame_step: int, params: Pipe
         if located[i]:
             both = located[cand]
             reach_m = radius_m[cand] + radius_m[i] + params.link_max_distance_m
-            world = np.hypot(wx[cand] - wx[i], wy[cand] - wy[i]) / np.maximum(reach_m, 1e-12)
+            dist = np.hypot(wx[cand] - wx[i], wy[cand] - wy[i])
+            if unoriented[i] or unoriented[cand].any():
+                # the heading is unknown but steady over a few frames: one place on the ice
+                # moves in the image as far as the vehicle moved (rotation keeps lengths);
+                # NaN, no link, between an unoriented and an oriented detection
+                moved = np.hypot(off[cand, 0] - off[i, 0], off[cand, 1] - off[i, 1])
+                dist = np.where(unoriented[cand] | unoriented[i], np.abs(dist - moved), dist)
+            world = dist / np.maximum(reach_m, 1e-12)
             # With positions, the world decides; pixels only where a position is missing.
             cost = np.where(both, world, cost)
         same = frame[cand] == frame[i]
@@ -215,7 +227,7 @@ def _link_one(det: pd.DataFrame, *, n_frames: int, frame_step: int, params: Pipe
                        np.concatenate(near_cost))
 
     # Revisits: the vehicle sees the same place again later, and the two look alike.
-    loc = moving[located[moving]]
+    loc = moving[located[moving] & ~unoriented[moving]]  # unoriented: no place to compare
     if len(loc) > 1:
         tree = cKDTree(np.stack([wx[loc], wy[loc]], 1))
         reach = radius_m[loc].max() * 2 + params.link_max_distance_m
@@ -270,7 +282,11 @@ def link_detections(det: pd.DataFrame, *, n_frames: int, frame_step: int = 1,
     det : DataFrame
         ``frame``, ``method``, ``x0``, ``y0``, ``x1``, ``y1``, ``cx``, ``cy``; with positions
         also ``world_x``, ``world_y`` and ``m_per_px`` (NaN where unknown); optionally the
-        appearance columns ``mean_l``, ``mean_a``, ``mean_b`` (CIELAB) and ``mean_hue``.
+        appearance columns ``mean_l``, ``mean_a``, ``mean_b`` (CIELAB) and ``mean_hue``. Without
+        a heading, ``world_x``, ``world_y`` are the vehicle's position and ``off_x``, ``off_y``
+        the detection's offset from it as if the heading were 0, m: detections a few frames
+        apart then link when the vehicle moved as far as they moved in the image, and revisits
+        are not linked.
     n_frames : int
         Frames analysed in the run (for the static rule).
     frame_step : int

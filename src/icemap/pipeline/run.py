@@ -181,16 +181,28 @@ def _merge(work: Path, chunks: list[Chunk]) -> tuple[pd.DataFrame, pd.DataFrame,
 # --------------------------------------------------------------------------- mapping
 def _add_navigation(frames: pd.DataFrame, det: pd.DataFrame, nav, config: AnalysisConfig,
                     width: int, height: int) -> tuple[pd.DataFrame, pd.DataFrame]:
-    """Positions per frame, footprints, and each detection's place on the ice."""
+    """Positions per frame, footprints, and each detection's place on the ice.
+
+    Degrades rather than drops: without a range, ``camera.default_range_m`` (said); where a
+    detection cannot be put on the ice (no heading, or no range), it is placed at the vehicle's
+    position, and without a heading its offset from the vehicle as if the heading were 0 is
+    kept (``off_x``, ``off_y``) for linking.
+    """
     # utc comes from the video's start for every frame, with or without navigation.
     pose = nav.at(frames["time_s"].to_numpy()).drop(columns="utc", errors="ignore")
     cam = config.camera
     for column in pose:
         frames[column] = pose[column].to_numpy()
-    if "range_m" not in frames or frames["range_m"].isna().all():
+    if frames["range_m"].isna().all():
         if cam.default_range_m is not None:
+            logger.warning("nav %s has no range to the ice: footprints use camera."
+                           "default_range_m = %g m", nav.path.name, cam.default_range_m)
             frames["range_m"] = cam.default_range_m
-    if cam.model == "up" and "range_m" in frames:
+        elif cam.model == "up":
+            logger.warning("nav %s has no range to the ice and camera.default_range_m is not "
+                           "set: detections are placed at the vehicle's position and footprints "
+                           "are unknown (set camera.default_range_m)", nav.path.name)
+    if cam.model == "up":
         w, h = footprint(frames["range_m"].to_numpy(float), hfov_deg=cam.hfov_deg,
                          vfov_deg=cam.vfov_deg)
         frames["footprint_w_m"], frames["footprint_h_m"] = w, h
@@ -199,14 +211,19 @@ def _add_navigation(frames: pd.DataFrame, det: pd.DataFrame, nav, config: Analys
                                   world_y=pd.Series(dtype=float),
                                   m_per_px=pd.Series(dtype=float))
     at = frames.set_index("frame").reindex(det["frame"])
-    # Without a heading the image axes cannot be put on the ice: no world position.
-    heading = at["heading_deg"].to_numpy(float) if "heading_deg" in at else np.nan
-    rng = at["range_m"].to_numpy(float) if "range_m" in at else np.full(len(det), np.nan)
-    wx, wy = pixel_to_world(det["cx"].to_numpy(float), det["cy"].to_numpy(float),
-                            width=width, height=height, x=at["x"].to_numpy(float),
-                            y=at["y"].to_numpy(float), heading_deg=heading, range_m=rng,
-                            camera=cam)
-    det = det.assign(world_x=wx, world_y=wy)
+    x, y = at["x"].to_numpy(float), at["y"].to_numpy(float)
+    heading, rng = at["heading_deg"].to_numpy(float), at["range_m"].to_numpy(float)
+    u, v = det["cx"].to_numpy(float), det["cy"].to_numpy(float)
+    wx, wy = pixel_to_world(u, v, width=width, height=height, x=x, y=y, heading_deg=heading,
+                            range_m=rng, camera=cam)
+    unplaced = ~np.isfinite(wx) & np.isfinite(x)
+    det = det.assign(world_x=np.where(unplaced, x, wx), world_y=np.where(unplaced, y, wy))
+    if not np.isfinite(heading).all():
+        ox, oy = pixel_to_world(u, v, width=width, height=height, x=0.0, y=0.0, heading_deg=0.0,
+                                range_m=rng, camera=cam)
+        unoriented = ~np.isfinite(heading)
+        det["off_x"], det["off_y"] = np.where(unoriented, ox, np.nan), np.where(unoriented, oy,
+                                                                                np.nan)
     if cam.model == "up":
         det["m_per_px"] = at["footprint_w_m"].to_numpy(float) / width
     else:

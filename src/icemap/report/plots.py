@@ -292,8 +292,10 @@ def anomaly_map(frames: pd.DataFrame, anomalies: pd.DataFrame, path: str | Path,
     an = _world(anomalies)
     extent = _extent(np.r_[pos["x"], an["world_x"]], np.r_[pos["y"], an["world_y"]])
     with plt.rc_context(_RC):
-        fig, ax = _new_map("Unique anomalies along the trajectory", mapframe, extent,
-                           colourbar=False)
+        title = "Unique anomalies along the trajectory"
+        if _unoriented(frames):
+            title = "Unique anomalies, at the vehicle's position (no heading)"
+        fig, ax = _new_map(title, mapframe, extent, colourbar=False)
         _track(ax, pos, colour="#8a8a8a", width=1.0)
         used = []
         for row in an.itertuples(index=False):
@@ -393,6 +395,8 @@ def footprint_map(frames: pd.DataFrame, path: str | Path, *, image_top: str = "f
     title = "Camera footprints on the ice"
     if step > 1:
         title += f" (every {step}th frame)"
+    if _unoriented(frames):
+        title += ", image top to the north (no heading)"
     xs = polys[..., 0].ravel() if len(polys) else pos["x"]
     ys = polys[..., 1].ravel() if len(polys) else pos["y"]
     with plt.rc_context(_RC):
@@ -407,6 +411,12 @@ def footprint_map(frames: pd.DataFrame, path: str | Path, *, image_top: str = "f
         cb.solids.set_alpha(1.0)
         _legend(fig)
         return _finish_map(fig, ax, mapframe, path)
+
+
+def _unoriented(frames: pd.DataFrame) -> bool:
+    """True when no frame has a heading: detections sit at the vehicle's position."""
+    return "heading_deg" not in frames or not pd.to_numeric(frames["heading_deg"],
+                                                           errors="coerce").notna().any()
 
 
 def _time_unit(span_s: float) -> tuple[float, str]:
