@@ -92,15 +92,35 @@ def test_resume_after_interruption_equals_uninterrupted(mission, tmp_path, small
     assert not (part / "frames.csv").exists()
     again = run([mission["video"], "-o", part, *base])
     assert again.exit_code == 2 and "--resume" in again.output
+    assert (part / ".icemap" / "chunks").is_dir()  # an interrupted run keeps its chunks
     resumed = run([mission["video"], "-o", part, *base, "--resume"])
     assert resumed.exit_code == 0, resumed.output
     assert_same_tables(full, part)
+    assert not (part / ".icemap" / "chunks").exists()  # a finished one does not
+
+
+def test_a_finished_run_removes_its_chunks_and_resume_keeps_its_outputs(mission, tmp_path,
+                                                                        small_chunks):
+    out = tmp_path / "out"
+    base = [mission["video"], "-o", out, "--config", small_chunks, "--workers", 1, "-q",
+            "--no-report"]
+    assert run(base).exit_code == 0
+    assert not (out / ".icemap" / "chunks").exists()
+    before = (out / "run.json").read_text()
+    # resuming a finished run analyses nothing again and leaves its outputs as they are
+    again = run([*base, "--resume"], env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "1"})
+    assert again.exit_code == 0, again.output
+    assert (out / "run.json").read_text() == before
+    kept = tmp_path / "kept"
+    assert run([*base[:2], kept, *base[3:], "--keep-chunks"]).exit_code == 0
+    assert len(list((kept / ".icemap" / "chunks").glob("*.done.json"))) == 5
+    assert_same_tables(out, kept)
 
 
 def test_chunks_start_on_keyframes(mission, tmp_path, small_chunks):
     out = tmp_path / "out"
     assert run([mission["video"], "-o", out, "--config", small_chunks, "--workers", 1, "-q",
-                "--no-report"]).exit_code == 0
+                "--no-report", "--keep-chunks"]).exit_code == 0
     with open_source(mission["video"]) as src:
         assert list(src.keyframe_indices()) == [0, 11, 22, 33, 44]  # x264 -g 12 -bf 2
     markers = sorted((out / ".icemap" / "chunks").glob("*.done.json"))
@@ -120,7 +140,7 @@ def test_resume_ignores_chunks_of_another_plan(mission, tmp_path, small_chunks):
     summary = json.loads(marker.read_text())
     marker.write_text(json.dumps({**summary, "start": 10, "stop": 20}))
     assert not chunk_done(part / ".icemap" / "chunks", Chunk(1, 11, 22))
-    assert run([mission["video"], "-o", part, *base, "--resume"]).exit_code == 0
+    assert run([mission["video"], "-o", part, *base, "--resume", "--keep-chunks"]).exit_code == 0
     assert json.loads(marker.read_text())["start"] == 11
     assert_same_tables(full, part)
 

@@ -128,6 +128,8 @@ def _parse_time(value: str | None) -> datetime | None:
                                   "LocalCluster.")
 @click.option("--resume", is_flag=True, help="Continue an interrupted run in OUT.")
 @click.option("--overwrite", is_flag=True, help="Replace the results in a non-empty OUT.")
+@click.option("--keep-chunks", is_flag=True,
+              help="Keep the chunk results in OUT/.icemap/chunks after a finished run.")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Build report.html, maps and exports at the end.")
 @verbosity_options
@@ -135,8 +137,7 @@ def _parse_time(value: str | None) -> datetime | None:
 def analyze(ctx, inputs, out, manifest, nav, image_topic, nav_topic, nav_offset, video_start,
             config_path, mask, auto_mask, no_auto_mask, camera, hfov, vfov, stride, start_s,
             end_s, fps, times, exif_utc_offset, workers, engine, scheduler, resume, overwrite,
-            report, verbose,
-            quiet):
+            keep_chunks, report, verbose, quiet):
     """Analyse INPUT (a video, a folder of images, one image or a ROS bag) into OUT.
 
     Writes frames.csv/.parquet, detections.csv, anomalies.csv, frames_of_interest.csv and
@@ -181,6 +182,7 @@ def analyze(ctx, inputs, out, manifest, nav, image_topic, nav_topic, nav_offset,
             stride=stride, start_s=start_s, end_s=end_s, fps=fps, times=times,
             exif_utc_offset=exif_utc_offset, workers=workers,
             engine=engine, scheduler=scheduler, resume=resume, overwrite=overwrite,
+            keep_chunks=keep_chunks,
             command=command,
             abort_after_chunks=_int_env("ICEMAP_TEST_ABORT_AFTER_CHUNKS"),
             fail_first_chunk_once=bool(_int_env("ICEMAP_TEST_KILL_WORKER_ONCE")))

@@ -1,7 +1,8 @@
 """Analysing a whole mission: plan chunks, run them on an engine, merge, map, link, rank, write.
 
 ``analyze_mission`` is what ``icemap analyze`` calls. Work is resumable: chunk results live in
-``OUT/.icemap/chunks`` and a finished chunk is never recomputed by ``resume=True``.
+``OUT/.icemap/chunks`` and a finished chunk is never recomputed by ``resume=True``; once the
+outputs are written the chunks are removed (unless ``keep_chunks``).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from icemap.schema import count_column, output_columns
 logger = logging.getLogger(__name__)
 
 STATE_DIR = ".icemap"
+FINISHED = "finished"   # in STATE_DIR: the run finished and its chunks were removed
 OUTPUT_FILES = ("frames.csv", "frames.parquet", "detections.csv", "anomalies.csv",
                 "frames_of_interest.csv", "run.json")
 
@@ -66,6 +68,7 @@ class AnalyzeOptions:
     scheduler: str | None = None
     resume: bool = False
     overwrite: bool = False
+    keep_chunks: bool = False        # keep OUT/.icemap/chunks once the outputs are written
     command: str = ""
     abort_after_chunks: int | None = None   # tests: behave as if Ctrl-C came after N chunks
     fail_first_chunk_once: bool = False     # tests: a worker dies mid-way through chunk 0
@@ -293,6 +296,7 @@ class MissionPlan:
     tasks: list[ChunkTask] = field(default_factory=list)
     done_frames: int = 0
     model: Any = None      # the run's background model (RunModel), once fitted
+    finished: bool = False   # resuming a run that had finished: its outputs stand
 
     @property
     def work(self) -> Path:
@@ -383,6 +387,10 @@ def plan_mission(plan: MissionPlan, progress: Progress | None = None) -> Mission
     """Prepare the output folder, fit the run's background model when a method needs one, and
     list the chunk tasks still to do (all but finished ones when resuming)."""
     opts = plan.opts
+    if opts.resume and _finished(plan):
+        plan.source.close()
+        plan.finished, plan.done_frames = True, plan.selected
+        return plan
     _prepare_out(plan.out, opts)
     _check_resume(plan.out / STATE_DIR, plan.fingerprint, opts.resume)
     if needs_model(plan.config):
@@ -455,6 +463,9 @@ def finish_mission(plan: MissionPlan, *, t0: float, t_analysis: float) -> dict[s
     ``t0`` is when the run started and ``t_analysis`` the seconds spent analysing this input,
     for ``run.json``'s timings. Returns the ``run.json`` content.
     """
+    if plan.finished:
+        logger.info("%s: the run had finished; its outputs are kept", plan.out)
+        return json.loads((plan.out / "run.json").read_text())
     frames, det, skipped = _merge(plan.work, plan.chunks)
     if frames.empty:
         raise InputError(f"no frame of {plan.source_path} could be decoded "
@@ -462,6 +473,22 @@ def finish_mission(plan: MissionPlan, *, t0: float, t_analysis: float) -> dict[s
     return _finish(plan.out, frames, det, skipped, plan.source, plan.source_desc, plan.nav,
                    plan.config, plan.opts, plan.video_start, plan.selected, t0, t_analysis,
                    plan.model)
+
+
+def _finished(plan: MissionPlan) -> bool:
+    """The run in ``plan.out`` finished with these settings and its chunks were removed."""
+    state = plan.out / STATE_DIR
+    return ((state / FINISHED).is_file() and (plan.out / "run.json").is_file()
+            and (state / "plan.json").is_file()
+            and json.loads((state / "plan.json").read_text()) == json.loads(
+                json.dumps(plan.fingerprint)))
+
+
+def _remove_chunks(out: Path, run_id: str) -> None:
+    """Once the outputs are written the chunks are not needed: remove them, and mark the run
+    finished so that ``--resume`` keeps its outputs instead of analysing it again."""
+    shutil.rmtree(out / STATE_DIR / "chunks", ignore_errors=True)
+    (out / STATE_DIR / FINISHED).write_text(run_id + "\n")
 
 
 def _first_multiple(start: int, stride: int) -> int:
@@ -566,4 +593,6 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
                                             default=str).encode()).hexdigest()[:12],
     }
     _write_json(run_info, out / "run.json")
+    if not opts.keep_chunks:
+        _remove_chunks(out, run_info["run_id"])
     return run_info
