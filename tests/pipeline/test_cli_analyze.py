@@ -265,10 +265,10 @@ def test_messy_nav_rows_are_cleaned_with_a_warning(mission, tmp_path):
 
 
 def test_nav_without_heading_still_maps_and_exports(mission, tmp_path):
-    from conftest import write_nav
-
-    nav = pd.read_csv(write_nav(tmp_path / "nav.csv", geographic=True))
-    nav.drop(columns="heading_deg").to_csv(tmp_path / "nav.csv", index=False)
+    t = [0.5 * k for k in range(12)]  # a fix every 0.5 s over the 4.8 s video, no heading
+    pd.DataFrame({"time": t, "lat": [-77.85 + 1e-6 * v for v in t],
+                  "lon": [166.67 + 1e-6 * v for v in t], "range_m": 2.0}).to_csv(
+        tmp_path / "nav.csv", index=False)
     out = tmp_path / "out"
     result = CliRunner().invoke(cli, ["analyze", str(mission["video"]), "--nav",
                                       str(tmp_path / "nav.csv"), "-o", str(out),
