@@ -11,6 +11,7 @@ import numpy as np
 ODOM = "nav_msgs/msg/Odometry"
 FIX = "sensor_msgs/msg/NavSatFix"
 POSE = "geometry_msgs/msg/PoseStamped"
+POSECOV = "geometry_msgs/msg/PoseWithCovarianceStamped"
 IMAGE = "sensor_msgs/msg/Image"
 COMPRESSED = "sensor_msgs/msg/CompressedImage"
 
@@ -70,6 +71,9 @@ def nav_msg(store, kind, stamp_ns, *, x=0.0, y=0.0, heading=None, lat=0.0, lon=0
     if kind == POSE:
         return types[POSE](header=header, pose=pose)
     cov = np.zeros(36)
+    if kind == POSECOV:
+        return types[POSECOV](header=header, pose=types["geometry_msgs/msg/PoseWithCovariance"](
+            pose=pose, covariance=cov))
     twist = types["geometry_msgs/msg/Twist"](
         linear=types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0),
         angular=types["geometry_msgs/msg/Vector3"](x=0.0, y=0.0, z=0.0))

@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 import pytest
-from bags import COMPRESSED, FIX, IMAGE, ODOM, POSE, quaternion, write_bag
+from bags import COMPRESSED, FIX, IMAGE, ODOM, POSE, POSECOV, quaternion, write_bag
 from conftest import decode_pattern, pattern
 
 from icemap.errors import InputError
@@ -36,6 +36,7 @@ def messages(n=N, *, nav_every=2):
             out.append(("/odom", ODOM, T0 + i * DT, dict(x=t, y=-2 * t, heading=30.0 + 10 * t)))
             out.append(("/fix", FIX, T0 + i * DT, dict(lat=-77.85 + 1e-5 * t, lon=166.67)))
             out.append(("/pose", POSE, T0 + i * DT, dict(x=t, y=0.0, heading=None)))
+            out.append(("/posecov", POSECOV, T0 + i * DT, dict(x=-t, y=t, heading=200.0)))
     return out
 
 
@@ -50,7 +51,8 @@ def bag(request, tmp_path_factory):
 def test_topics_are_listed(bag):
     assert list_topics(bag) == [
         ("/cam/compressed", COMPRESSED, N), ("/cam/mono16", IMAGE, N), ("/cam/raw", IMAGE, N),
-        ("/fix", FIX, N // 2), ("/odom", ODOM, N // 2), ("/pose", POSE, N // 2)]
+        ("/fix", FIX, N // 2), ("/odom", ODOM, N // 2), ("/pose", POSE, N // 2),
+        ("/posecov", POSECOV, N // 2)]
 
 
 @pytest.mark.parametrize("topic", ["/cam/compressed", "/cam/raw"])
@@ -117,6 +119,9 @@ def test_navsatfix_navigation_has_positions_and_no_heading(bag, caplog):
     # a pose without orientation (all-zero quaternion) has no heading either
     nav = load_bag_nav(bag, "/pose", video_start=src.creation_time)
     assert np.isnan(nav.heading_deg).all()
+    nav = load_bag_nav(bag, "/posecov", video_start=src.creation_time)
+    np.testing.assert_allclose(nav.at([1.0])[["x", "y", "heading_deg"]].to_numpy(),
+                               [[-1.0, 1.0, 200.0]], atol=1e-9)
 
 
 def test_heading_from_enu_quaternion():
@@ -144,7 +149,7 @@ def test_without_a_topic_the_bag_lists_its_topics(bag):
         open_source(bag)
     first, rest = one_line_then_topics(exc)
     assert first == f"choose the topic with --image-topic; bag {bag.name} has:"
-    assert len(rest) == 6
+    assert len(rest) == 7
     assert rest[0].split() == ["/cam/compressed", "sensor_msgs/msg/CompressedImage,", "30",
                                "messages", "(images:", "--image-topic)"]
     assert "/odom" in rest[4] and "(navigation: --nav-topic)" in rest[4]
