@@ -136,10 +136,12 @@ def fit_run_model(source, out: str | Path, *, config: AnalysisConfig, start: int
             raise OutputError(f"cannot resume: the background model in {path.parent} was "
                               f"fitted with other settings; repeat them, or use --overwrite to "
                               f"start again")
-        _tell(progress, "reusing the stored background model")
+        _tell(progress, f"{Path(str(getattr(source, 'path', ''))).name}: reusing the stored "
+                        f"background model")
         return _finish(out, model, sample, 0.0, reused=True)
     t0 = time.perf_counter()
-    _tell(progress, f"fitting the background model on {len(sample)} frames ...")
+    name = Path(str(getattr(source, "path", ""))).name
+    _tell(progress, f"{name}: fitting the background model on {len(sample)} frames ...")
     frames = [frame for _, _, frame in source.read_frames(sample)]
     if not frames:
         raise OutputError(f"no frame of {source.path} could be decoded for the background "
@@ -147,7 +149,7 @@ def fit_run_model(source, out: str | Path, *, config: AnalysisConfig, start: int
     model = fit_background(frames, mask=mask, params=config.adaptive)
     _write(path, model, key)
     fit_s = time.perf_counter() - t0
-    _tell(progress, f"background model fitted in {fit_s:.1f} s")
+    _tell(progress, f"{name}: background model fitted in {fit_s:.1f} s")
     return _finish(out, model, sample, fit_s, reused=False)
 
 
