@@ -168,16 +168,49 @@ def small_chunks(tmp_path_factory):
     return path
 
 
+def overlaid_frame(i: int, w: int = 320, h: int = 192):
+    """Textured ice sliding 6 px a frame under a burned-in label and a dark vehicle part."""
+    import cv2
+
+    rng = np.random.default_rng(7)
+    field = cv2.GaussianBlur(rng.normal(0, 1, (h, 2 * w)).astype(np.float32), (0, 0), 6)
+    field = np.roll(field / field.std(), -6 * i, axis=1)[:, :w]
+    img = np.empty((h, w, 3), np.uint8)
+    for c, (base, gain) in enumerate(((190, 30), (110, 25), (35, 12))):
+        img[..., c] = np.clip(base + gain * field, 0, 255)
+    cv2.putText(img, "DIVE 7", (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2)
+    img[h - 24:, :40] = (15, 15, 15)
+    return img
+
+
 @pytest.fixture(scope="module")
-def masked_all(mission, small_chunks, tmp_path_factory):
+def overlaid(tmp_path_factory):
+    """A 48-frame clip whose scene changes all the time while two overlays stay put."""
+    import av
+
+    path = tmp_path_factory.mktemp("overlaid") / "overlaid.mp4"
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("libx264", rate=10)
+        stream.width, stream.height, stream.pix_fmt = 320, 192, "yuv420p"
+        stream.options = {"crf": "12", "g": "12", "bf": "2"}
+        for i in range(48):
+            frame = av.VideoFrame.from_ndarray(overlaid_frame(i), format="bgr24")
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    return path
+
+
+@pytest.fixture(scope="module")
+def masked_all(overlaid, small_chunks, tmp_path_factory):
     """The paper's methods with the run's static mask (--auto-mask all), one worker."""
     out = tmp_path_factory.mktemp("background") / "all"
-    return out, analyse(mission["video"], out, small_chunks, "--workers", 1,
-                        "--auto-mask", "all")
+    return out, analyse(overlaid, out, small_chunks, "--workers", 1, "--auto-mask", "all")
 
 
 def test_auto_mask_all_gives_the_paper_methods_the_static_mask_as_if_it_were_theirs(
-        mission, small_chunks, masked_all, tmp_path):
+        overlaid, small_chunks, masked_all, tmp_path):
     import cv2
 
     from helpers import assert_same_tables, tables
@@ -195,48 +228,49 @@ def test_auto_mask_all_gives_the_paper_methods_the_static_mask_as_if_it_were_the
         static = arrays["static_mask"]
     assert png.shape == (H, W) and png.dtype == np.uint8 and set(np.unique(png)) <= {0, 255}
     assert ((png == 255) == static).all()
-    assert (png[H - 20:, :36] == 0).mean() > 0.9  # the mission's vehicle part (24 x 40 px)
+    assert (png[H - 20:, :36] == 0).mean() > 0.9  # the vehicle part (24 x 40 px)
+    assert (png[10:22, 10:70] == 0).any()  # the label
     assert entry["static_mask"] == dict(
         path="static_mask.png", masked_px=int((png == 0).sum()), auto_mask="all",
         applied_to=["points", "hue-peaks", "hue-threshold"])
     # the same tables as the user giving that PNG as --mask
     as_user = tmp_path / "as-user"
-    assert analyse(mission["video"], as_user, small_chunks, "--workers", 1,
+    assert analyse(overlaid, as_user, small_chunks, "--workers", 1,
                    "--mask", out / "static_mask.png")["adaptive_model"] is None
     assert_same_tables(out, as_user)
     # and other tables than without it
     plain = tmp_path / "plain"
-    analyse(mission["video"], plain, small_chunks, "--workers", 1)
+    analyse(overlaid, plain, small_chunks, "--workers", 1)
     assert not (plain / "static_mask.png").exists()
     assert not tables(plain)["frames.csv"].equals(tables(out)["frames.csv"])
 
 
-def test_the_model_and_tables_do_not_depend_on_workers_or_engine(mission, small_chunks,
+def test_the_model_and_tables_do_not_depend_on_workers_or_engine(overlaid, small_chunks,
                                                                   masked_all, tmp_path):
     from helpers import assert_same_tables
 
     out = tmp_path / "two"
-    info = analyse(mission["video"], out, small_chunks, "--workers", 2, "--auto-mask", "all")
+    info = analyse(overlaid, out, small_chunks, "--workers", 2, "--auto-mask", "all")
     assert_same_tables(masked_all[0], out)
     assert info["adaptive_model"]["model"] == masked_all[1]["adaptive_model"]["model"]
     pytest.importorskip("distributed")
     out = tmp_path / "dask"
-    analyse(mission["video"], out, small_chunks, "--workers", 2, "--engine", "dask",
+    analyse(overlaid, out, small_chunks, "--workers", 2, "--engine", "dask",
             "--auto-mask", "all")
     assert_same_tables(masked_all[0], out)
 
 
-def test_resume_reuses_the_stored_model(mission, small_chunks, masked_all, tmp_path):
+def test_resume_reuses_the_stored_model(overlaid, small_chunks, masked_all, tmp_path):
     from helpers import assert_same_tables, run
 
     out = tmp_path / "part"
-    args = [mission["video"], "-o", out, "--config", small_chunks, "--workers", 1, "-q",
+    args = [overlaid, "-o", out, "--config", small_chunks, "--workers", 1, "-q",
             "--no-report", "--auto-mask", "all"]
     stopped = run(args, env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "2"})
     assert stopped.exit_code == 130, stopped.output
     model_file = out / ".icemap" / "adaptive_model.npz"
     before = model_file.stat().st_mtime_ns, model_file.read_bytes()
-    info = analyse(mission["video"], out, small_chunks, "--workers", 1, "--auto-mask", "all",
+    info = analyse(overlaid, out, small_chunks, "--workers", 1, "--auto-mask", "all",
                    "--resume")
     assert (model_file.stat().st_mtime_ns, model_file.read_bytes()) == before
     assert info["adaptive_model"]["reused"] and info["adaptive_model"]["fit_s"] == 0
@@ -245,7 +279,7 @@ def test_resume_reuses_the_stored_model(mission, small_chunks, masked_all, tmp_p
     # other adaptive settings: the resume is refused, in one line
     other = tmp_path / "other.toml"
     other.write_text(small_chunks.read_text() + "[adaptive]\nsample_frames = 20\n")
-    again = run([mission["video"], "-o", out, "--config", other, "--auto-mask", "all",
+    again = run([overlaid, "-o", out, "--config", other, "--auto-mask", "all",
                  "--resume", "-q", "--no-report"])
     assert again.exit_code == 2 and "cannot resume" in again.output, again.output
     assert "\n" not in again.output.strip()
