@@ -67,6 +67,8 @@ _FRAMES = (
     Column("frame", "int", "", "index of the frame in the source, from 0 in presentation order"),
     Column("time_s", "float", "s", "time since the start of the video (or from `--times` / "
                                    "`--fps` for image folders)"),
+    Column("file", "text", "", "the image's file name (frames follow the natural order of "
+                               "the names)", "image folders", "run"),
     Column("texture_px", "int", "px", "point-cover pixels (paper III.A)"),
     Column("texture_pct", "float", "%", "point cover, share of the valid image area"),
     Column("texture_spread", "float", "px/point",

@@ -29,7 +29,8 @@ def decode_pattern(frame: np.ndarray) -> int:
 
 
 def write_video(path, *, n=40, codec="libx264", options=None, rate=25, container_options=None,
-                metadata=None, bad_packets=(), junk=None, pts=None, w=W, h=H):
+                metadata=None, stream_metadata=None, bad_packets=(), junk=None, pts=None, w=W,
+                h=H):
     """Write ``n`` pattern frames; packets whose decode-order number is in ``bad_packets`` are
     replaced by ``junk`` bytes (default: same-size random bytes)."""
     if options is None and codec == "libx264":
@@ -38,6 +39,8 @@ def write_video(path, *, n=40, codec="libx264", options=None, rate=25, container
     if metadata:
         container.metadata.update(metadata)
     stream = container.add_stream(codec, rate=rate)
+    if stream_metadata:
+        stream.metadata.update(stream_metadata)
     stream.width, stream.height = w, h
     stream.pix_fmt = "yuvj420p" if codec == "mjpeg" else "yuv420p"
     if pts is not None:

@@ -171,6 +171,7 @@ class BagSource(FrameSource):
         self.fps = float(1.0 / np.median(steps)) if len(steps) else None
         self.creation_time = datetime(1970, 1, 1, tzinfo=UTC) + timedelta(
             microseconds=int(t[0]) // 1000)
+        self.start_time, self.start_time_from = self.creation_time, "bag"
 
     def _build_index(self, image_topic: str | None) -> BagIndex:
         reader = _open(self.path)

@@ -30,11 +30,17 @@ class FrameSource:
     width, height : int
         Frame size, px.
     fps : float or None
-        Nominal frame rate (``None`` for one image).
+        Nominal frame rate (``None`` for one image): a video's stream rate, an image folder's
+        ``--fps`` (or the median rate of its ``--times``).
     frame_count : int
         Frames in the source, including those that turn out undecodable.
     creation_time : datetime or None
-        UTC start of the recording when the file (or an ISO ``--times`` CSV) says it.
+        UTC creation time the file's metadata states (videos), or the earliest ISO ``--times``.
+    start_time : datetime or None
+        UTC time of the first frame when the input says it: a video's ``creation_time``,
+        refined by its timecode; an image folder's earliest ISO ``--times``.
+    start_time_from : str or None
+        Where ``start_time`` comes from: ``"creation_time"``, ``"timecode"`` or ``"times"``.
     skipped : list of (int, str)
         Frames asked for that could not be delivered, with the reason, in the order met.
     """
@@ -46,6 +52,8 @@ class FrameSource:
     fps: float | None
     frame_count: int
     creation_time: datetime | None
+    start_time: datetime | None = None
+    start_time_from: str | None = None
 
     def __init__(self):
         self._skipped: dict[int, str] = {}
@@ -86,10 +94,13 @@ class FrameSource:
         ``hash=False`` leaves ``sha256`` as None (hashing reads the whole file).
         """
         size, digest = self._content_digest() if hash else (self._size_bytes(), None)
-        created = None if self.creation_time is None else self.creation_time.isoformat()
+        def iso(t):
+            return None if t is None else t.isoformat()
+
         return {"path": str(self.path), "kind": self.kind, "size_bytes": size, "sha256": digest,
                 "width": self.width, "height": self.height, "fps": self.fps,
-                "frame_count": self.frame_count, "creation_time": created}
+                "frame_count": self.frame_count, "creation_time": iso(self.creation_time),
+                "start_time": iso(self.start_time), "start_time_from": self.start_time_from}
 
     def index_state(self):
         """A picklable index that :func:`open_source` accepts as ``index=`` to skip re-indexing."""

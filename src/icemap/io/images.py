@@ -114,6 +114,8 @@ class ImageSource(FrameSource):
         self.fps = index.fps
         self.frame_count = len(index.files)
         self.creation_time = index.creation_time
+        self.start_time = index.creation_time
+        self.start_time_from = None if index.creation_time is None else "times"
 
     @classmethod
     def _open_folder(cls, folder: Path, *, fps, times, index,

@@ -11,7 +11,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from datetime import UTC, datetime
+from datetime import UTC, datetime, timedelta
 from fractions import Fraction
 from pathlib import Path
 
@@ -34,7 +34,11 @@ class VideoIndex:
     the sorted timestamps of keyframes; ``corrupt_pts`` those of packets the demuxer flagged as
     damaged. ``timed`` is False for streams without timestamps (raw H.264), which are then read
     from the start each time. ``lost`` counts frames the container announces beyond the
-    readable end of a truncated file.
+    readable end of a truncated file; ``discarded`` the packets an edit list leaves out (the
+    pre-roll of a trimmed MP4/MOV: decoded as references, never shown). ``rate`` is the stream's
+    frame rate as FFmpeg guesses it (``r_frame_rate``), ``fps`` the same as a float.
+    ``start_time`` is the UTC time of the first frame when the file says it, from
+    ``start_time_from`` (``"creation_time"`` or ``"timecode"``).
     """
 
     path: str
@@ -52,6 +56,11 @@ class VideoIndex:
     fps: float
     codec: str
     creation_time: datetime | None
+    rate: Fraction | None = None
+    discarded: int = 0
+    timecode: str | None = None
+    start_time: datetime | None = None
+    start_time_from: str | None = None
 
     @property
     def frame_count(self) -> int:
@@ -111,15 +120,18 @@ def build_video_index(path) -> VideoIndex:
     try:
         stream = _video_stream(container, path)
         cc = stream.codec_context
-        pts, kf, corrupt, untimed = [], [], [], 0
-        last_dts = None
+        pts, kf, corrupt, untimed, discarded = [], [], [], 0, 0
+        last_dts, last_corrupt = None, False
         damaged = False
         try:
             for packet in container.demux(stream):
                 if packet.size == 0:
                     continue
+                last_corrupt = bool(packet.is_corrupt)
                 t = packet.pts if packet.pts is not None else packet.dts
                 if packet.is_discard:
+                    # outside the edit list (a trim's pre-roll): decoded, never presented
+                    discarded += 1
                     continue
                 if t is None:
                     untimed += 1
@@ -155,45 +167,110 @@ def build_video_index(path) -> VideoIndex:
             logger.warning("%s: %d frames share a timestamp with another; they are numbered in "
                            "decoding order", path.name, n_dup)
         time_base = Fraction(stream.time_base) if timed else Fraction(1, 1)
-        fps = _stream_fps(stream, pts_arr, time_base if timed else None)
+        rate = _stream_rate(stream, pts_arr, time_base if timed else None)
+        fps = float(rate)
         if not timed:
-            time_base = Fraction(1, 1) / Fraction(fps).limit_denominator(100_000)
+            time_base = 1 / rate
         keep, lost = _truncation(container, stream, pts_arr, last_dts if timed else None,
-                                 corrupt, damaged, fps, time_base, path)
+                                 last_corrupt, damaged, discarded, fps, time_base,
+                                 path)
         if keep < len(pts_arr):
             pts_arr = pts_arr[:keep]
             kf_arr = kf_arr[kf_arr <= pts_arr[-1]]
+        creation_time = _parse_creation_time(container, stream)
+        timecode = _metadata(container, stream, "timecode")
+        start_time, start_from = _start_time(creation_time, timecode, rate, path)
         return VideoIndex(
             path=str(path), size_bytes=st.st_size, mtime_ns=st.st_mtime_ns,
             stream_index=stream.index, time_base=time_base, pts=pts_arr, keyframe_pts=kf_arr,
             corrupt_pts=frozenset(int(c) for c in corrupt), timed=timed, lost=lost,
             width=int(cc.width), height=int(cc.height), fps=fps, codec=cc.name,
-            creation_time=_parse_creation_time(container, stream),
+            creation_time=creation_time, rate=rate, discarded=discarded, timecode=timecode,
+            start_time=start_time, start_time_from=start_from,
         )
     finally:
         container.close()
 
 
-def _stream_fps(stream, pts: np.ndarray, time_base: Fraction | None) -> float:
-    for rate in (stream.average_rate, stream.guessed_rate, stream.base_rate):
+def _stream_rate(stream, pts: np.ndarray, time_base: Fraction | None) -> Fraction:
+    """The stream's frame rate as FFmpeg presents it (``r_frame_rate``, PyAV's ``guessed_rate``).
+
+    Not the container's average (``avg_frame_rate``): an edit list's pre-roll and variable frame
+    rate skew the average, while the stream rate is the nominal one (30000/1001 for NTSC).
+    """
+    for rate in (stream.guessed_rate, stream.base_rate, stream.average_rate):
         if rate is not None and rate > 0:
-            return float(rate)
+            return Fraction(rate)
     if time_base is not None and len(pts) > 1 and pts[-1] > pts[0]:
-        return float((len(pts) - 1) / ((pts[-1] - pts[0]) * time_base))
+        return Fraction((len(pts) - 1) / ((pts[-1] - pts[0]) * time_base)).limit_denominator(
+            100_000)
     logger.warning("%s: no frame rate known; assuming 25 frames/s", stream)
-    return 25.0
+    return Fraction(25)
 
 
-def _truncation(container, stream, pts, last_dts, corrupt, damaged, fps, time_base, path):
+def _metadata(container, stream, key: str) -> str | None:
+    """A metadata value of the stream, else of the container, else of another stream (a
+    QuickTime timecode track), the key matched ignoring case (Matroska writes ``TIMECODE``)."""
+    for meta in [stream.metadata, container.metadata,
+                 *(s.metadata for s in container.streams if s is not stream)]:
+        for k, v in meta.items():
+            if k.lower() == key and str(v).strip():
+                return str(v).strip()
+    return None
+
+
+def _timecode_seconds(timecode: str, rate: Fraction) -> float | None:
+    """Seconds since midnight of an SMPTE timecode ``HH:MM:SS:FF`` (``;`` for drop-frame)."""
+    parts = timecode.replace(";", ":").replace(".", ":").split(":")
+    try:
+        h, m, sec, ff = (int(p) for p in parts)
+    except ValueError:
+        return None
+    if not (0 <= h < 24 and 0 <= m < 60 and 0 <= sec < 60 and ff >= 0):
+        return None
+    return h * 3600 + m * 60 + sec + ff / max(1, round(float(rate)))
+
+
+def _start_time(creation_time, timecode, rate, path) -> tuple[datetime | None, str | None]:
+    """UTC time of the first frame, and where it comes from.
+
+    ``creation_time`` (whole seconds in MP4/MOV) gives the date and time. A timecode gives the
+    time of day to the frame but no date: it refines ``creation_time`` when the two agree within
+    a minute (taken as the same clock), else ``creation_time`` is kept with a warning. A timecode
+    alone gives no start (icemap's choice: a time of day without a date cannot place ISO
+    navigation).
+    """
+    if creation_time is None:
+        return None, None
+    seconds = None if timecode is None else _timecode_seconds(timecode, rate)
+    if seconds is None:
+        if timecode is not None:
+            logger.warning("%s: timecode %r is not HH:MM:SS:FF: ignored", path.name, timecode)
+        return creation_time, "creation_time"
+    midnight = creation_time.replace(hour=0, minute=0, second=0, microsecond=0)
+    candidates = [midnight + timedelta(days=d, seconds=seconds) for d in (-1, 0, 1)]
+    best = min(candidates, key=lambda c: abs((c - creation_time).total_seconds()))
+    gap = abs((best - creation_time).total_seconds())
+    if gap <= 60:
+        return best, "timecode"
+    logger.warning("%s: timecode %s and creation_time %s differ by %.0f s: the start is taken "
+                   "from creation_time; give --video-start if neither is right", path.name,
+                   timecode, creation_time.isoformat(), gap)
+    return creation_time, "creation_time"
+
+
+def _truncation(container, stream, pts, last_dts, last_corrupt, damaged, discarded, fps,
+                time_base, path):
     """Frames to keep from ``pts`` and frames announced but lost, when the file is cut short.
 
-    Evidence of a cut: the demuxer failed or flagged a damaged packet, the header announces
-    more frames than were found, or (single-stream files) the header's duration runs clearly
-    past the last frame found.
+    Evidence of a cut: the demuxer failed or flagged its last packet as damaged, the header
+    announces more frames than were found (counting those an edit list leaves out), or
+    (single-stream files) the header's duration runs clearly past the last frame found. A
+    damaged packet mid-stream is no cut: that frame alone is skipped when read.
     """
     n = len(pts)
     announced = int(stream.frames or 0)
-    cut = damaged or bool(corrupt) or announced > n
+    cut = damaged or last_corrupt or announced > n + discarded
     span = float((pts[-1] - pts[0]) * time_base) + 1.0 / fps
     duration = None
     if stream.duration is not None and stream.time_base is not None:
@@ -238,6 +315,7 @@ class VideoSource(FrameSource):
         self.fps = index.fps
         self.frame_count = index.frame_count
         self.creation_time = index.creation_time
+        self.start_time, self.start_time_from = index.start_time, index.start_time_from
         self._container = None
         self._fresh = False
         self._first_index: dict[int, int] | None = None
@@ -269,7 +347,10 @@ class VideoSource(FrameSource):
 
     def describe(self, *, hash: bool = True) -> dict:
         out = super().describe(hash=hash)
-        out.update(codec=self.codec, lost_frames=self._index.lost)
+        idx = self._index
+        rate = idx.rate if idx.rate is not None else Fraction(idx.fps).limit_denominator(100_000)
+        out.update(codec=self.codec, frame_rate=f"{rate.numerator}/{rate.denominator}",
+                   lost_frames=idx.lost, edit_list_preroll=idx.discarded, timecode=idx.timecode)
         return out
 
     def close(self) -> None:

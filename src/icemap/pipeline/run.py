@@ -173,6 +173,9 @@ def _merge(work: Path, chunks: list[Chunk]) -> tuple[pd.DataFrame, pd.DataFrame,
         if len(d):
             dets.append(d)
         skipped.extend(summary["skipped"])
+    # a chunk whose frames were all lost (a truncated file) has an empty table; leaving it out
+    # of the concatenation keeps integer columns integers
+    frames = [f for f in frames if len(f)] or frames[:1]
     frame_df = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
     det_df = (pd.concat(dets, ignore_index=True) if dets
               else load_chunk(work, chunks[0])[1].iloc[0:0])
@@ -332,7 +335,7 @@ def open_mission(source_path: str | Path, out: str | Path, *, config: AnalysisCo
     if opts.mask is not None:
         load_mask(opts.mask, (source.height, source.width))  # fail early on a wrong size
         mask_digest = _file_digest(Path(opts.mask))
-    video_start = opts.video_start or source.creation_time
+    video_start = opts.video_start or source.start_time
     nav = _load_navigation(source, opts, config, video_start)
     times = source.frame_times()
     start, stop = _select_frames(times, opts)
@@ -540,6 +543,10 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
     for name in map(count_column, methods):
         if name not in frames:
             frames[name] = 0
+    files = getattr(source, "files", None)
+    if files is not None and source.kind == "images":
+        # image folders: which file each frame is (frame numbers follow the sorted names)
+        frames["file"] = [files[i].name for i in frames["frame"]]
     frames = frames[output_columns("frames", frames, methods)]
     det = det[output_columns("detections", det, methods)]
     anomalies = anomalies[output_columns("anomalies", anomalies, methods)]
@@ -584,6 +591,8 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
             config.pipeline.auto_mask, config.pipeline.methods),
         "coordinates": nav.coordinates if nav is not None else None,
         "time": {"video_start_utc": None if video_start is None else video_start.isoformat(),
+                 "video_start_from": None if video_start is None else (
+                     "video_start" if opts.video_start is not None else source.start_time_from),
                  "nav_offset_s": opts.nav_offset_s},
         "timings": {"wall_s": round(wall, 3), "analysis_s": round(t_analysis, 3),
                     "model_fit_s": None if model is None else round(model.fit_s, 3),
