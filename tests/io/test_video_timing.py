@@ -131,6 +131,21 @@ def test_mbari_hevc_clips_like_pyav(path, caplog):
     assert src.frame_count == 32
 
 
+def test_mov_trim_with_edit_list(tmp_path, caplog):
+    path = write_trimmed_mp4(tmp_path / "trimmed.mov", n=130, first=37, last=119)
+    with caplog.at_level(logging.WARNING):
+        src = assert_like_pyav(path, caplog=caplog)
+    assert src.frame_count == 83 and src.describe(hash=False)["edit_list_preroll"] == 7
+    assert [c for _, _, c in read_all(src)] == list(range(37, 120))
+
+
+def test_mkv_starting_ten_hours_in(tmp_path):
+    path = write_video(tmp_path / "high.mkv", n=30, pts=[36_000_000 + 40 * i for i in range(30)])
+    assert packet_pts(path)[0] == 36_000_000  # ms
+    src = assert_like_pyav(path)
+    np.testing.assert_allclose(src.frame_times(), np.arange(30) * 0.04, atol=1e-9)
+
+
 def test_mpeg_ts_starting_ten_hours_in(tmp_path):
     path = write_ts(tmp_path / "high.ts", first_s=36000)
     assert packet_pts(path)[0] * Fraction(1, 90000) >= 36000

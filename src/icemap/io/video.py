@@ -277,6 +277,9 @@ def _truncation(container, stream, pts, last_dts, last_corrupt, damaged, discard
         duration = float(stream.duration * stream.time_base)
     elif container.duration is not None and len(container.streams) == 1:
         duration = container.duration / 1_000_000
+        if "matroska" in container.format.name:
+            # a Matroska segment's duration runs from timestamp 0, not from the first frame
+            duration -= float(pts[0] * time_base)
     missing_time = 0.0 if duration is None else duration - span
     if missing_time > max(3.0 / fps, 0.25):
         cut = True
