@@ -61,6 +61,7 @@ def test_exif_times_with_their_offset_are_utc(tmp_path):
     np.testing.assert_allclose(src.frame_times(), [0, 2, 4, 6])
     # 00:00:10.5 at +13:00 is 11:00:10.5 UTC the day before
     assert src.creation_time == datetime(2024, 11, 2, 11, 0, 10, 500000, tzinfo=UTC)
+    assert (src.start_time, src.start_time_from) == (src.creation_time, "exif")
     assert src.fps == pytest.approx(0.5)
 
 

@@ -100,6 +100,7 @@ class ImageIndex:
     creation_time: datetime | None
     width: int
     height: int
+    start_time_from: str | None = None  # "times" or "exif", when creation_time is known
 
 
 class ImageSource(FrameSource):
@@ -115,7 +116,8 @@ class ImageSource(FrameSource):
         self.frame_count = len(index.files)
         self.creation_time = index.creation_time
         self.start_time = index.creation_time
-        self.start_time_from = None if index.creation_time is None else "times"
+        self.start_time_from = None if index.creation_time is None else (
+            index.start_time_from or "times")
 
     @classmethod
     def _open_folder(cls, folder: Path, *, fps, times, index,
@@ -126,7 +128,7 @@ class ImageSource(FrameSource):
         if not files:
             raise InputError(f"folder {folder} holds no images ({', '.join(IMAGE_SUFFIXES)}): "
                              f"give a video file, an image or a folder of images")
-        creation_time = None
+        creation_time, start_from = None, "times"
         if times is not None:
             t, creation_time = _image_times(times, files)
             if fps is not None:
@@ -138,6 +140,7 @@ class ImageSource(FrameSource):
         elif (exif := exif_times(files, exif_utc_offset)) is not None:
             t, creation_time = exif
             fps_out = _median_rate(t)
+            start_from = "exif"
         else:
             logger.warning("%s: no --fps or --times given: frame times are the image indices "
                            "(1 frame/s)", folder.name)
@@ -155,7 +158,8 @@ class ImageSource(FrameSource):
                              f"that they are complete jpg/png/tif files")
         return cls(ImageIndex(path=str(folder), kind="images",
                               files=tuple(str(f) for f in files), times=t, fps=fps_out,
-                              creation_time=creation_time, width=width, height=height))
+                              creation_time=creation_time, width=width, height=height,
+                              start_time_from=start_from))
 
     @classmethod
     def _open_single(cls, path: Path, *, index) -> ImageSource:
