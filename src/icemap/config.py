@@ -335,7 +335,7 @@ class AdaptiveParams(_Section):
     static_scene_change: float = _num(
         6.0, 0.0, 255.0, source="icemap",
         doc="two sampled frames tell static from scene only when the scene changed by more "
-            "than this between them (mean absolute change, DN)")
+            "than this between them (a tenth of the pixels, smoothed, DN)")
     static_min_share: float = _num(
         0.3, 0.0, 1.0, source="icemap: a caption shown for a third of the run is masked",
         doc="a pixel is static when it is steady and distinct in at least this share of the "

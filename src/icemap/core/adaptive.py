@@ -422,7 +422,8 @@ def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
     # How much the scene changed between two sampled frames, smoothed first: sensor and
     # compression noise and a pixel of jitter are no change of the scene.
     smooth = [cv2.GaussianBlur(g, (0, 0), 2.0) for g in stack @ _GREY]
-    scene = np.array([np.abs(b - a)[valid].mean() for a, b in zip(smooth, smooth[1:])])
+    scene = np.array([np.quantile(np.abs(b - a)[valid], 0.9)
+                      for a, b in zip(smooth, smooth[1:])])
     informative = scene > params.static_scene_change
     steady = (change <= params.static_tolerance) & distinct[1:] & distinct[:-1]
     static = _steady_share(steady, informative, params) & valid
