@@ -26,7 +26,7 @@ class FrameSource:
     Attributes
     ----------
     path : Path
-    kind : {"video", "images", "image"}
+    kind : {"video", "images", "image", "bag"}
     width, height : int
         Frame size, px.
     fps : float or None
@@ -35,12 +35,15 @@ class FrameSource:
     frame_count : int
         Frames in the source, including those that turn out undecodable.
     creation_time : datetime or None
-        UTC creation time the file's metadata states (videos), or the earliest ISO ``--times``.
+        UTC creation time the file's metadata states (videos), or the earliest ISO ``--times``
+        or EXIF time (image folders), or the first stamp (bags).
     start_time : datetime or None
         UTC time of the first frame when the input says it: a video's ``creation_time``,
-        refined by its timecode; an image folder's earliest ISO ``--times``.
+        refined by its timecode; an image folder's earliest ``--times`` or EXIF time; a bag's
+        first stamp.
     start_time_from : str or None
-        Where ``start_time`` comes from: ``"creation_time"``, ``"timecode"`` or ``"times"``.
+        Where ``start_time`` comes from: ``"creation_time"``, ``"timecode"``, ``"times"``,
+        ``"exif"`` or ``"bag"``.
     skipped : list of (int, str)
         Frames asked for that could not be delivered, with the reason, in the order met.
     """
@@ -94,13 +97,10 @@ class FrameSource:
         ``hash=False`` leaves ``sha256`` as None (hashing reads the whole file).
         """
         size, digest = self._content_digest() if hash else (self._size_bytes(), None)
-        def iso(t):
-            return None if t is None else t.isoformat()
-
         return {"path": str(self.path), "kind": self.kind, "size_bytes": size, "sha256": digest,
                 "width": self.width, "height": self.height, "fps": self.fps,
-                "frame_count": self.frame_count, "creation_time": iso(self.creation_time),
-                "start_time": iso(self.start_time), "start_time_from": self.start_time_from}
+                "frame_count": self.frame_count, "creation_time": _iso(self.creation_time),
+                "start_time": _iso(self.start_time), "start_time_from": self.start_time_from}
 
     def index_state(self):
         """A picklable index that :func:`open_source` accepts as ``index=`` to skip re-indexing."""
@@ -148,6 +148,10 @@ class FrameSource:
     def _content_digest(self) -> tuple[int, str]:
         raise NotImplementedError
 
+
+
+def _iso(t: datetime | None) -> str | None:
+    return None if t is None else t.isoformat()
 
 
 __all__ = ["FrameSource"]
