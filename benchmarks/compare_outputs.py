@@ -10,7 +10,9 @@ records. Exit status 1 when any differs. A refactoring that means to keep the ou
 must show 'identical' on every row.
 
 ``--make DIR --source TREE`` first produces DIR from the icemap source tree TREE (a checkout,
-e.g. ``git archive`` of a commit), run with this interpreter and its packages.
+e.g. ``git archive`` of a commit), run with this interpreter and its packages; with
+``--mission REF/repro/mission`` it analyses that simulated mission instead of simulating it
+again (the simulator is not what is compared, and at 1600x900 it is the slow part).
 """
 
 from __future__ import annotations
@@ -30,31 +32,29 @@ TABLES = ("frames.csv", "detections.csv", "anomalies.csv", "frames_of_interest.c
 OPTIONAL = ("evaluation.json",)
 
 
-def make(dest: Path, source: Path) -> float:
+def make(dest: Path, source: Path, mission: Path | None = None) -> float:
     """Write ``dest/demo`` and ``dest/repro`` with the icemap of ``source``; return seconds."""
     env = dict(os.environ, PYTHONPATH=str(source / "src"))
     icemap = [sys.executable, "-c",
               "import sys; from icemap.cli.main import cli; sys.argv[0] = 'icemap'; cli()"]
     shutil.rmtree(dest / "demo", ignore_errors=True)
     repro = dest / "repro"
+    repro.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    steps = [
-        ["demo", str(dest / "demo"), "-q"],
-        ["simulate", str(repro / "mission"), "--frames", "600", "--size", "1600x900",
-         "--seed", "0", "--overwrite", "-q"],
-        "config",
-        ["analyze", str(repro / "mission" / "mission.mp4"), "--nav",
-         str(repro / "mission" / "nav.csv"), "--config", str(repro / "config.toml"), "-o",
-         str(repro / "run"), "--overwrite", "-q", "--no-report"],
-        ["evaluate", str(repro / "run"), "--truth", str(repro / "mission" / "truth.json"), "-q"],
-    ]
-    for step in steps:
-        if step == "config":
-            (repro / "config.toml").write_text(
-                (repro / "mission" / "camera.toml").read_text()
-                + (source / "benchmarks" / "reproduce.toml").read_text())
-            continue
-        subprocess.run(icemap + step, env=env, check=True)
+    subprocess.run(icemap + ["demo", str(dest / "demo"), "-q"], env=env, check=True)
+    if mission is None:
+        mission = repro / "mission"
+        subprocess.run(icemap + ["simulate", str(mission), "--frames", "600", "--size",
+                                 "1600x900", "--seed", "0", "--overwrite", "-q"],
+                       env=env, check=True)
+    (repro / "config.toml").write_text((mission / "camera.toml").read_text()
+                                       + (source / "benchmarks" / "reproduce.toml").read_text())
+    subprocess.run(icemap + ["analyze", str(mission / "mission.mp4"), "--nav",
+                             str(mission / "nav.csv"), "--config", str(repro / "config.toml"),
+                             "-o", str(repro / "run"), "--overwrite", "-q", "--no-report"],
+                   env=env, check=True)
+    subprocess.run(icemap + ["evaluate", str(repro / "run"), "--truth",
+                             str(mission / "truth.json"), "-q"], env=env, check=True)
     return time.perf_counter() - t0
 
 
@@ -91,11 +91,12 @@ def main(argv=None) -> int:
     ap.add_argument("new", type=Path)
     ap.add_argument("--make", type=Path, help="produce this folder (REF or NEW) first")
     ap.add_argument("--source", type=Path, help="icemap source tree for --make")
+    ap.add_argument("--mission", type=Path, help="--make: analyse this simulated mission")
     args = ap.parse_args(argv)
     if args.make is not None:
         if args.source is None:
             ap.error("--make needs --source")
-        seconds = make(args.make, args.source.resolve())
+        seconds = make(args.make, args.source.resolve(), args.mission)
         print(f"made {args.make} from {args.source} in {seconds:.0f} s")
     rows = compare(args.ref, args.new)
     print(f"| run | table | bytes | {args.ref} vs {args.new} |")

@@ -100,10 +100,10 @@ def algorithm_ms(path: Path, n_frames: int = 30) -> dict[str, float]:
 
     from icemap.config import AnalysisConfig
     from icemap.core.color import _hue_anomalies, hue_planes
-    from icemap.core.features import _gftt, _surf, all_points, to_gray
+    from icemap.core.features import all_points, gftt_keypoints, surf_keypoints, to_gray
     from icemap.core.frame import analyze_frame
     from icemap.core.points import point_anomalies
-    from icemap.core.texture import _point_cover
+    from icemap.core.texture import cover_of_keypoints
     from icemap.io.sources import open_source
     from icemap.pipeline.chunks import tune_allocator
 
@@ -126,9 +126,9 @@ def algorithm_ms(path: Path, n_frames: int = 30) -> dict[str, float]:
 
     for frame in frames:
         gray = timed("grey", lambda: to_gray(frame))
-        gftt = timed("GFTT", lambda: _gftt(gray, None, config.gftt))
-        surf = timed("SURF", lambda: _surf(gray, None, config.surf))
-        timed("texture", lambda: _point_cover(gftt, surf, gray.shape, None, config.texture,
+        gftt = timed("GFTT", lambda: gftt_keypoints(gray, None, config.gftt))
+        surf = timed("SURF", lambda: surf_keypoints(gray, None, config.surf))
+        timed("texture", lambda: cover_of_keypoints(gftt, surf, gray.shape, None, config.texture,
                                               False))
         pts = all_points(gftt, surf)
         timed("points", lambda: point_anomalies(pts, shape=gray.shape, params=config.points))
@@ -147,12 +147,12 @@ def algorithm_ms(path: Path, n_frames: int = 30) -> dict[str, float]:
 # Runs the CLI with chunk boundaries not moved onto keyframes (as before issue 6), to show what
 # that saves: such a chunk first decodes the frames since the keyframe before its start.
 _ALIGNED_CHUNKS = """
-import icemap.pipeline.run as run
-plan = run.plan_chunks
+import icemap.pipeline.plan as plan_module
+plan = plan_module.plan_chunks
 def planned(*args, **kwargs):
     kwargs["keyframes"] = None
     return plan(*args, **kwargs)
-run.plan_chunks = planned
+plan_module.plan_chunks = planned
 from icemap.cli.main import cli
 cli()
 """

@@ -38,7 +38,7 @@ STAGES = [
     ("grey (to_gray)", "(to_gray)"),
     ("HSV planes, non-ice mask (hue_planes)", "(hue_planes)"),
     ("hue anomalies, both (_hue_anomalies)", "(_hue_anomalies)"),
-    ("point cover (_point_cover)", "(_point_cover)"),
+    ("point cover (cover_of_keypoints)", "(cover_of_keypoints)"),
     ("point anomalies", "(point_anomalies)"),
     ("analyze_frame, in all", "(analyze_frame)"),
 ]
@@ -109,7 +109,7 @@ def main() -> None:
     args = parser.parse_args()
     from icemap.pipeline.chunks import init_worker
 
-    init_worker(None)  # one OpenCV thread, allocator settings, kernels loaded: a worker
+    init_worker()  # one OpenCV thread, allocator settings, kernels loaded: a worker
     videos = ensure_videos(args.work, long=False)
     cols = {name: chunk_profile(videos[name]) for name in SIZES}
     print(f"ms per frame, one process, {time.strftime('%Y-%m-%d %H:%M')}")

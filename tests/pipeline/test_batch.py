@@ -4,13 +4,15 @@ per sub-folder, and one-line errors for a bad manifest."""
 from __future__ import annotations
 
 import json
+import signal
 
 import pandas as pd
 import pytest
 
 from icemap.pipeline.batch import output_names
 from icemap.pipeline.run import OUTPUT_FILES
-from helpers import assert_same_tables, one_line_error, run
+from helpers import assert_same_tables, one_line_error, run, run_until_chunks
+
 
 @pytest.fixture(scope="module")
 def config(tmp_path_factory):
@@ -88,9 +90,12 @@ def test_batch_resume_is_per_sub_folder(dives, config, reference, mission, tmp_p
     out = tmp_path / "out"
     base = [dives["first"], dives["second"], "--mask", mission["mask"], "-o", out,
             "--config", config, "--workers", 1, "-q", "--no-report"]
-    stopped = run(base, env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "7"})
-    assert stopped.exit_code == 130
-    assert "7 of 10 chunks" in stopped.output and "--resume" in stopped.output
+    # Ctrl-C once the second input's first chunk is saved
+    status, stderr = run_until_chunks(base, out, sig=signal.SIGINT, chunks=6)
+    assert status == 130, stderr
+    saved = len(list(out.glob("*/.icemap/chunks/*.done.json")))
+    assert 6 <= saved < 10
+    assert f"{saved} of 10 chunks" in stderr and "--resume" in stderr
     one_line_error(run(base), "dive", "not empty", "--resume")
     resumed = run([*base, "--resume"])
     assert resumed.exit_code == 0, resumed.output

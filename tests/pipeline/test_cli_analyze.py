@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import signal
 
 import pandas as pd
 import pytest
@@ -11,7 +12,7 @@ from click.testing import CliRunner
 from icemap.cli.main import cli
 from icemap.io.sources import open_source
 from icemap.pipeline.chunks import Chunk, chunk_done
-from helpers import assert_same_tables, one_line_error, run, tables
+from helpers import assert_same_tables, one_line_error, run, run_until_chunks, tables
 
 FAST = ["--config", None]  # filled per test with a small-chunk config
 
@@ -81,14 +82,22 @@ def test_workers_and_chunking_give_identical_tables(mission, tmp_path, small_chu
     assert_same_tables(one, two)
 
 
-def test_resume_after_interruption_equals_uninterrupted(mission, tmp_path, small_chunks):
+@pytest.fixture
+def tiny_chunks(tmp_path):
+    """Chunks of 2 frames: a stopped run has many left to do, however fast it was."""
+    path = tmp_path / "tiny-chunks.toml"
+    path.write_text("[pipeline]\nchunk_frames = 2\n")
+    return str(path)
+
+
+def test_resume_after_a_crash_equals_uninterrupted(mission, tmp_path, tiny_chunks):
     full, part = tmp_path / "full", tmp_path / "part"
-    base = ["--config", small_chunks, "--workers", 1, "-q", "--no-report"]
+    base = ["--config", tiny_chunks, "--workers", 2, "-q", "--no-report"]
     assert run([mission["video"], "-o", full, *base]).exit_code == 0
-    stopped = run([mission["video"], "-o", part, *base],
-                  env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "2"})
-    assert stopped.exit_code == 130
-    assert "--resume" in stopped.output and "2 of 5 chunks" in stopped.output
+    # the machine dies: the run and its workers are killed once its first chunk is saved
+    status, _ = run_until_chunks([mission["video"], "-o", part, *base], part,
+                                 sig=signal.SIGKILL)
+    assert status == -signal.SIGKILL
     assert not (part / "frames.csv").exists()
     again = run([mission["video"], "-o", part, *base])
     assert again.exit_code == 2 and "--resume" in again.output
@@ -108,13 +117,29 @@ def test_a_finished_run_removes_its_chunks_and_resume_keeps_its_outputs(mission,
     assert not (out / ".icemap" / "chunks").exists()
     before = (out / "run.json").read_text()
     # resuming a finished run analyses nothing again and leaves its outputs as they are
-    again = run([*base, "--resume"], env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "1"})
+    again = run([*base, "--resume"])
     assert again.exit_code == 0, again.output
     assert (out / "run.json").read_text() == before
     kept = tmp_path / "kept"
     assert run([*base[:2], kept, *base[3:], "--keep-chunks"]).exit_code == 0
     assert len(list((kept / ".icemap" / "chunks").glob("*.done.json"))) == 5
     assert_same_tables(out, kept)
+
+
+def test_ctrl_c_saves_the_chunks_and_says_how_to_resume(mission, tmp_path, tiny_chunks):
+    full, part = tmp_path / "full", tmp_path / "part"
+    base = ["--config", tiny_chunks, "--workers", 1, "-q", "--no-report"]
+    assert run([mission["video"], "-o", full, *base]).exit_code == 0
+    status, stderr = run_until_chunks([mission["video"], "-o", part, *base], part,
+                                      sig=signal.SIGINT)
+    assert status == 130, stderr
+    saved = len(list((part / ".icemap" / "chunks").glob("*.done.json")))
+    assert f"interrupted, {saved} of 24 chunks are saved in {part}" in stderr
+    assert "--resume" in stderr and "Traceback" not in stderr
+    assert not (part / "frames.csv").exists()
+    resumed = run([mission["video"], "-o", part, *base, "--resume"])
+    assert resumed.exit_code == 0, resumed.output
+    assert_same_tables(full, part)
 
 
 def test_chunks_start_on_keyframes(mission, tmp_path, small_chunks):
@@ -129,19 +154,21 @@ def test_chunks_start_on_keyframes(mission, tmp_path, small_chunks):
     assert ranges == [(0, 11), (11, 22), (22, 33), (33, 44), (44, 48)]
 
 
-def test_resume_ignores_chunks_of_another_plan(mission, tmp_path, small_chunks):
+def test_resume_ignores_chunks_of_another_plan(mission, tmp_path, tiny_chunks):
     full, part = tmp_path / "full", tmp_path / "part"
-    base = ["--config", small_chunks, "--workers", 1, "-q", "--no-report"]
+    base = ["--config", tiny_chunks, "--workers", 1, "-q", "--no-report"]
     assert run([mission["video"], "-o", full, *base]).exit_code == 0
-    assert run([mission["video"], "-o", part, *base],
-               env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "2"}).exit_code == 130
+    status, _ = run_until_chunks([mission["video"], "-o", part, *base], part,
+                                 sig=signal.SIGKILL, marker="chunk-000001.done.json")
+    assert status == -signal.SIGKILL
     # as if an older icemap had cut chunk 1 elsewhere: its marker no longer counts
     marker = part / ".icemap" / "chunks" / "chunk-000001.done.json"
     summary = json.loads(marker.read_text())
-    marker.write_text(json.dumps({**summary, "start": 10, "stop": 20}))
-    assert not chunk_done(part / ".icemap" / "chunks", Chunk(1, 11, 22))
+    assert (summary["start"], summary["stop"]) == (2, 4)
+    marker.write_text(json.dumps({**summary, "start": 1, "stop": 3}))
+    assert not chunk_done(part / ".icemap" / "chunks", Chunk(1, 2, 4))
     assert run([mission["video"], "-o", part, *base, "--resume", "--keep-chunks"]).exit_code == 0
-    assert json.loads(marker.read_text())["start"] == 11
+    assert json.loads(marker.read_text())["start"] == 2
     assert_same_tables(full, part)
 
 

@@ -5,6 +5,11 @@ from __future__ import annotations
 
 import json
 import logging
+import os
+import signal
+import subprocess
+import sys
+import time
 
 import psutil
 import pytest
@@ -12,6 +17,7 @@ import pytest
 from helpers import assert_same_tables, run
 
 pytest.importorskip("distributed")
+pytestmark = pytest.mark.slow  # Dask clusters start in seconds
 
 
 def listening_ports() -> set[int]:
@@ -84,15 +90,35 @@ def test_dask_local_cluster_gives_the_local_tables(mission, config, reference, t
     assert listening_ports() <= ports  # the LocalCluster's scheduler port is closed again
 
 
-def test_worker_killed_mid_chunk_is_recomputed(mission, config, reference, tmp_path):
+def test_worker_killed_mid_chunk_is_recomputed(mission, reference, tmp_path):
+    from distributed import Client, LocalCluster
+
+    tiny = tmp_path / "tiny-chunks.toml"
+    tiny.write_text("[pipeline]\nchunk_frames = 2\n")  # 24 chunks: many left after the first
     out = tmp_path / "killed"
-    result = run([mission["video"], "--nav", mission["nav"], "--mask", mission["mask"], "-o", out,
-                  "--config", config, "--engine", "dask", "--workers", 2, "-q", "--no-report"],
-                 env={"ICEMAP_TEST_KILL_WORKER_ONCE": "1"})
-    assert result.exit_code == 0, result.output
-    assert (out / ".icemap" / "test-kill-once").exists()  # a worker did die in chunk 0
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address="127.0.0.1:0", scheduler_kwargs={"dashboard": False},
+                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        cmd = [sys.executable, "-c", "from icemap.cli.main import cli; cli()", "analyze",
+               *map(str, [mission["video"], "--nav", mission["nav"], "--mask", mission["mask"],
+                          "-o", out, "--config", tiny, "--engine", "dask", "--scheduler",
+                          cluster.scheduler_address, "-q", "--no-report"])]
+        proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, text=True)
+        victim = None
+        while proc.poll() is None and victim is None:
+            if list((out / ".icemap" / "chunks").glob("*.done.json")):
+                busy = [addr for addr, keys in client.processing().items()
+                        if any(str(k).startswith("icemap-chunk") for k in keys)]
+                if busy:
+                    victim = busy[0]
+            time.sleep(0.002)
+        assert victim is not None, "the run ended before a worker could be stopped"
+        # the worker dies as if the machine's OOM killer had taken it, mid-chunk
+        nanny = next(w for w in cluster.workers.values() if w.worker_address == victim)
+        os.kill(nanny.pid, signal.SIGKILL)
+        _, stderr = proc.communicate(timeout=300)
+        assert proc.returncode == 0, stderr
     assert_same_tables(reference, out)
-    assert_no_workers_left()
 
 
 def test_existing_cluster_by_address_runs_a_batch(mission, config, reference, cluster, tmp_path):

@@ -18,8 +18,8 @@ from typing import Any
 
 from icemap.config import AnalysisConfig
 from icemap.errors import InputError, OutputError
-from icemap.pipeline.run import (AnalyzeOptions, Progress, finish_mission, open_mission,
-                                 plan_mission, run_missions)
+from icemap.pipeline.run import (AnalyzeOptions, Progress, analyze_mission, finish_mission,
+                                 open_mission, plan_mission, run_missions)
 
 logger = logging.getLogger(__name__)
 
@@ -177,3 +177,42 @@ def _options_for(item: BatchInput, opts: AnalyzeOptions) -> AnalyzeOptions:
     if item.nav_offset_s is not None:
         changes["nav_offset_s"] = item.nav_offset_s
     return dataclasses.replace(opts, **changes)
+
+
+def analyze_inputs(inputs: Sequence[str | Path], out: str | Path, *,
+                   manifest: str | Path | None = None,
+                   config: AnalysisConfig = AnalysisConfig(),
+                   options: AnalyzeOptions | None = None,
+                   progress: Progress | None = None,
+                   on_finished: Callable[[Path, dict[str, Any]], None] | None = None
+                   ) -> list[dict[str, Any]]:
+    """What ``icemap analyze`` does: one input into ``out``, several inputs (or the rows of a
+    ``manifest``) into one sub-folder of ``out`` each (:func:`analyze_batch`).
+
+    The local engine's worker processes start first, so that they load what a chunk needs
+    while the inputs are opened and checked. Returns the ``run.json`` contents.
+    """
+    opts = options or AnalyzeOptions()
+    with _early_pool(opts) as pool:
+        if manifest is None and len(inputs) == 1:
+            info = analyze_mission(inputs[0], out, config=config, options=opts,
+                                   progress=progress, pool=pool)
+            if on_finished is not None:
+                on_finished(Path(out), info)
+            return [info]
+        items = (read_manifest(manifest) if manifest is not None
+                 else [BatchInput(source=Path(p)) for p in inputs])
+        return analyze_batch(items, out, config=config, options=opts, progress=progress,
+                             on_finished=on_finished, pool=pool)
+
+
+def _early_pool(opts: AnalyzeOptions):
+    """The local engine's worker processes, started now (a no-op context for other engines or
+    one worker)."""
+    from contextlib import nullcontext
+
+    if opts.engine != "local" or opts.workers < 2:
+        return nullcontext()
+    from icemap.pipeline.local_engine import LocalPool
+
+    return LocalPool(opts.workers)

@@ -12,9 +12,9 @@ import ctypes
 import functools
 import json
 import logging
-import os
 import signal
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from icemap.config import AnalysisConfig
+from icemap.io.atomic import atomic_path, write_json
 from icemap.schema import chunk_columns
 
 if TYPE_CHECKING:
@@ -29,11 +30,8 @@ if TYPE_CHECKING:
 
 logger = logging.getLogger(__name__)
 
-# Set in a worker process by ``init_worker``: where to report frames done, for the progress bar.
-_progress_queue = None
+# Frames between two progress reports of a chunk.
 _TICK_FRAMES = 4
-# Tests: once this file exists in OUT/.icemap, ``fail_after_frames`` no longer kills a worker.
-KILL_ONCE_MARKER = "test-kill-once"
 
 
 @dataclass(frozen=True)
@@ -61,7 +59,6 @@ class ChunkTask:
     config: AnalysisConfig
     mask: str | None
     work_dir: str
-    fail_after_frames: int | None = None  # tests: the worker process dies mid-chunk, once
     model: str | None = None  # the run's background model file (OUT/.icemap), when fitted
 
 
@@ -106,11 +103,9 @@ def plan_chunks(start: int, stop: int, *, stride: int, chunk_frames: int,
     return chunks
 
 
-def init_worker(queue=None, warm: bool = True) -> None:
-    """Process set-up: one thread per library, allocator settings, progress reporting; with
-    ``warm``, everything a chunk needs is loaded now (see :func:`warm_up`)."""
-    global _progress_queue
-    _progress_queue = queue
+def init_worker(warm: bool = True) -> None:
+    """Process set-up: one thread per library, allocator settings; with ``warm``, everything a
+    chunk needs is loaded now (see :func:`warm_up`)."""
     # Ctrl-C reaches the whole process group: the parent stops the run, workers just end.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     import cv2
@@ -181,20 +176,12 @@ def chunk_done(work_dir: str | Path, chunk: Chunk) -> bool:
     return (summary.get("start"), summary.get("stop")) == (chunk.start, chunk.stop)
 
 
-def _atomic_parquet(df: pd.DataFrame, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    df.to_parquet(tmp, index=False)
-    os.replace(tmp, path)
+def run_chunk(task: ChunkTask, on_frames: Callable[[int], Any] | None = None
+              ) -> dict[str, Any]:
+    """Analyse one chunk and write its tables; return its summary (frames, skipped).
 
-
-def _atomic_json(data: dict, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)
-
-
-def run_chunk(task: ChunkTask) -> dict[str, Any]:
-    """Analyse one chunk and write its tables; return its summary (frames, skipped)."""
+    ``on_frames(n)`` is called every few frames with the frames done since the last call.
+    """
     from icemap.core.frame import analyze_frame
     from icemap.io.sources import open_source
     from icemap.pipeline.background import frame_mask, load_model
@@ -209,22 +196,19 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
         # the model goes to the adaptive method; the others only see its mask (auto_mask all)
         with_model = ({"model": model} if "adaptive" in task.config.pipeline.methods
                       and model is not None else {})
-        for n, (index, time_s, frame) in enumerate(src.read_range(chunk.start, chunk.stop,
-                                                                   task.stride)):
-            if task.fail_after_frames is not None and n == task.fail_after_frames:
-                _die_once(task.work_dir)
+        for index, time_s, frame in src.read_range(chunk.start, chunk.stop, task.stride):
             result = analyze_frame(frame, mask=mask, config=task.config, **with_model)
             frames.append(dict(frame=index, time_s=time_s, **result.as_record()))
             records = result.detection_records()
             for rec, lab in zip(records, box_colours(frame, records)):
                 detections.append(dict(frame=index, time_s=time_s, **rec, **lab))
             done_since_tick += 1
-            if _progress_queue is not None and done_since_tick >= _TICK_FRAMES:
-                _progress_queue.put(done_since_tick)
+            if on_frames is not None and done_since_tick >= _TICK_FRAMES:
+                on_frames(done_since_tick)
                 done_since_tick = 0
         skipped = [(int(i), str(why)) for i, why in src.skipped]
-    if _progress_queue is not None and done_since_tick:
-        _progress_queue.put(done_since_tick)
+    if on_frames is not None and done_since_tick:
+        on_frames(done_since_tick)
     import pandas as pd
 
     paths = chunk_paths(task.work_dir, chunk)
@@ -234,11 +218,12 @@ def run_chunk(task: ChunkTask) -> dict[str, Any]:
     frame_df = frame_df.reindex(columns=list(dict.fromkeys(chunk_columns("frames", methods)
                                                            + list(frame_df))))
     det_df = pd.DataFrame(detections).reindex(columns=chunk_columns("detections", methods))
-    _atomic_parquet(frame_df, paths["frames"])
-    _atomic_parquet(det_df, paths["detections"])
+    for df, path in ((frame_df, paths["frames"]), (det_df, paths["detections"])):
+        with atomic_path(path) as tmp:
+            df.to_parquet(tmp, index=False)
     summary = dict(chunk=chunk.id, start=chunk.start, stop=chunk.stop, frames=len(frames),
                    detections=len(detections), skipped=skipped)
-    _atomic_json(summary, paths["done"])
+    write_json(paths["done"], summary, indent=1)
     return summary
 
 
@@ -256,17 +241,6 @@ def box_colours(frame: np.ndarray, boxes: list[dict[str, Any]]) -> list[dict[str
     return [dict(mean_l=float(l_), mean_a=float(a), mean_b=float(b)) if len(p) else
             dict(mean_l=np.nan, mean_a=np.nan, mean_b=np.nan)
             for (l_, a, b), p in zip(lab, pixels)]
-
-
-def _die_once(work_dir: str | Path) -> None:
-    """Tests only: end this process abruptly, like a worker killed mid-chunk - but only the
-    first time in this output folder (a marker in ``OUT/.icemap``), so the retry succeeds."""
-    marker = Path(work_dir).parent / KILL_ONCE_MARKER
-    try:
-        marker.open("x").close()
-    except FileExistsError:
-        return
-    os._exit(17)
 
 
 def load_chunk(work_dir: str | Path, chunk: Chunk) -> tuple[pd.DataFrame, pd.DataFrame, dict]:

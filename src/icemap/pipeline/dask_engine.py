@@ -22,6 +22,7 @@ from collections.abc import Sequence
 from typing import Any
 
 from icemap.errors import IcemapError, InputError
+from icemap.io.atomic import write_bytes
 from icemap.pipeline.chunks import ChunkTask, run_chunk, tune_allocator
 from icemap.pipeline.engines import OnDone, OnFrames
 
@@ -37,8 +38,21 @@ INDEX_FILE = "dask-index.pickle"  # in OUT/.icemap: the source index the workers
 _WORKER_ENV = {"NUMBA_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1",
                "MKL_NUM_THREADS": "1"}
 
-_initialised = False
 _ERROR = "icemap_error"  # key of the summary a task returns instead of raising an IcemapError
+
+
+class DaskEngine:
+    """A ``dask.distributed`` cluster: the one at ``scheduler``, or a new ``LocalCluster``."""
+
+    def __init__(self, workers: int = 1, scheduler: str | None = None):
+        self.workers, self.scheduler = workers, scheduler
+
+    @classmethod
+    def from_options(cls, options: Any, *, pool: Any = None) -> DaskEngine:
+        return cls(options.workers, options.scheduler)
+
+    def run(self, tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames) -> None:
+        run_dask(tasks, on_done, on_frames, scheduler=self.scheduler, workers=self.workers)
 
 
 def run_dask(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames, *,
@@ -64,8 +78,8 @@ def run_dask(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames, *
         from distributed import Client, LocalCluster, as_completed
         from distributed.scheduler import KilledWorker
     except ImportError:
-        raise InputError("--engine dask needs dask.distributed: install it with "
-                         "pip install 'dask[distributed]', or use --engine local") from None
+        raise InputError("the dask engine needs dask.distributed: install it with "
+                         "pip install 'dask[distributed]', or use the local engine") from None
 
     cluster = client = None
     futures: list = []
@@ -186,10 +200,7 @@ def _submit(client, tasks: Sequence[ChunkTask]) -> list:
 
 def _write_index(task: ChunkTask) -> str:
     path = os.path.join(os.path.dirname(task.work_dir), INDEX_FILE)
-    tmp = f"{path}.{os.getpid()}.tmp"
-    with open(tmp, "wb") as f:
-        pickle.dump(_absolute_index(task.index), f, protocol=pickle.HIGHEST_PROTOCOL)
-    os.replace(tmp, path)
+    write_bytes(path, pickle.dumps(_absolute_index(task.index), protocol=pickle.HIGHEST_PROTOCOL))
     return path
 
 
@@ -202,14 +213,7 @@ def _read_index(path: str, mtime_ns: int, size: int):
 
 def _run_task(task: ChunkTask, index_file: str) -> dict[str, Any]:
     """On a worker: set the process up once (one OpenCV thread, allocator), run the chunk."""
-    global _initialised
-    if not _initialised:
-        # init_worker's signal handling is for pool processes; a Dask worker keeps its own.
-        import cv2
-
-        cv2.setNumThreads(1)
-        tune_allocator()
-        _initialised = True
+    _set_up_worker()
     try:
         st = os.stat(index_file)
         index = _read_index(index_file, st.st_mtime_ns, st.st_size)
@@ -218,6 +222,16 @@ def _run_task(task: ChunkTask, index_file: str) -> dict[str, Any]:
         # Dask ships exceptions with tblib, which cannot rebuild icemap's errors (they derive
         # from two builtins, e.g. ValueError and OSError): send class and message instead.
         return {_ERROR: (type(exc).__module__, type(exc).__qualname__, str(exc))}
+
+
+@functools.cache
+def _set_up_worker() -> None:
+    """Once per worker process (init_worker's signal handling is for pool processes; a Dask
+    worker keeps its own)."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    tune_allocator()
 
 
 def _rebuild(module: str, name: str, message: str) -> IcemapError:

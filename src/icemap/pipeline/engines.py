@@ -1,144 +1,53 @@
 """Execution engines: run chunk tasks in this process, in a local process pool, or on Dask.
 
-Every engine calls ``on_done(summary)`` once per finished chunk and ``on_frames(n)`` as frames
-finish (where it can see them); results are the chunk files on disk, so engines are
-interchangeable and give identical tables.
+Every engine is an :class:`Engine`: ``run(tasks, on_done, on_frames)`` calls
+``on_done(summary)`` once per finished chunk and ``on_frames(n)`` as frames finish (where it can
+see them); results are the chunk files on disk, so engines are interchangeable and give
+identical tables. :data:`ENGINES` names them (``--engine``); adding one is a module with a class
+that has ``from_options`` and ``run`` (:mod:`~icemap.pipeline.local_engine`,
+:mod:`~icemap.pipeline.dask_engine`), plus one entry there. This module imports neither.
 """
 
 from __future__ import annotations
 
-import logging
-import multiprocessing
-import os
-import queue as queue_module
+import importlib
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
-from icemap.pipeline.chunks import ChunkTask, init_worker, run_chunk, tune_allocator
+from icemap.errors import InputError
 
-logger = logging.getLogger(__name__)
+if TYPE_CHECKING:
+    from icemap.pipeline.chunks import ChunkTask
+
+__all__ = ["ENGINES", "Engine", "OnDone", "OnFrames", "get_engine"]
 
 OnDone = Callable[[dict[str, Any]], None]
 OnFrames = Callable[[int], None]
 
-# Libraries that would start a thread per core in every worker process.
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
-                "NUMBA_NUM_THREADS")
+
+class Engine(Protocol):
+    """What runs a list of chunk tasks (see the module's docstring)."""
+
+    @classmethod
+    def from_options(cls, options: Any, *, pool: Any = None) -> Engine:
+        """The engine for an ``AnalyzeOptions`` (``workers``, ``scheduler``); ``pool``: a
+        :class:`~icemap.pipeline.local_engine.LocalPool` started earlier, for the engines
+        that use one."""
+
+    def run(self, tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames) -> None:
+        """Run every task; return when all are done, or raise the first error."""
 
 
-def run_serial(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames) -> None:
-    """One worker: analyse the chunks here, in order (no process start-up cost)."""
-    import icemap.pipeline.chunks as chunks
-
-    tune_allocator()
-    local = _CallbackQueue(on_frames)
-    chunks._progress_queue = local
-    try:
-        for task in tasks:
-            on_done(run_chunk(task))
-    finally:
-        chunks._progress_queue = None
+# name -> "module:class"; a module is imported only when its engine is used.
+ENGINES = {
+    "local": "icemap.pipeline.local_engine:LocalEngine",
+    "dask": "icemap.pipeline.dask_engine:DaskEngine",
+}
 
 
-class _CallbackQueue:
-    """Quacks like a queue for ``run_chunk``'s progress ticks, calling back directly."""
-
-    def __init__(self, callback: OnFrames):
-        self.callback = callback
-
-    def put(self, n: int) -> None:
-        self.callback(n)
-
-
-class LocalPool:
-    """``workers`` spawned processes with one OpenCV/numba/BLAS thread each, started now.
-
-    Each worker imports and loads what a chunk needs as it starts (``init_worker``, about 1 s),
-    so a pool started before the caller reads its inputs is ready when the first chunk comes.
-    ``close`` is idempotent; :func:`run_local` closes the pool it was given when it is done.
-    """
-
-    def __init__(self, workers: int):
-        self.workers = workers
-        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-        os.environ.update({k: "1" for k in _THREAD_VARS})  # inherited by the processes
-        try:
-            ctx = multiprocessing.get_context("spawn")
-            # handed to each worker when it starts (a plain queue cannot travel with a task)
-            self.ticks = ctx.Queue()
-            self.executor = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
-                                                initializer=init_worker, initargs=(self.ticks,))
-            for _ in range(workers):  # each submit starts one more process
-                self.executor.submit(os.getpid)
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
-        self.closed = False
-
-    def close(self, *, kill: bool = False) -> None:
-        """Let the workers exit (they finish nothing more), or with ``kill`` end them now."""
-        if self.closed:
-            return
-        self.closed = True
-        procs = list((getattr(self.executor, "_processes", None) or {}).values())
-        self.executor.shutdown(wait=False, cancel_futures=True)
-        if kill:
-            for proc in procs:
-                proc.terminate()
-        self.ticks.close()
-
-    def __enter__(self) -> LocalPool:
-        return self
-
-    def __exit__(self, exc_type, exc, tb) -> None:
-        self.close(kill=exc_type is not None)
-
-
-def run_local(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames, *,
-              workers: int, pool: LocalPool | None = None) -> None:
-    """Run the tasks on ``pool`` (a :class:`LocalPool`, closed afterwards), or on a new pool of
-    ``workers`` processes; in this process when there is one worker or one task and no pool."""
-    if pool is None:
-        if workers <= 1 or len(tasks) <= 1:
-            return run_serial(tasks, on_done, on_frames)
-        pool = LocalPool(workers)
-    executor = pool.executor
-    try:
-        # Keep only a few chunks in flight so memory stays bounded on very long videos.
-        pending = iter(tasks)
-        running = set()
-        for task in pending:
-            running.add(executor.submit(run_chunk, task))
-            if len(running) >= 2 * pool.workers:
-                break
-        while running:
-            done, running = wait(running, timeout=0.2, return_when=FIRST_COMPLETED)
-            _drain(pool.ticks, on_frames)
-            for future in done:
-                on_done(future.result())
-                task = next(pending, None)
-                if task is not None:
-                    running.add(executor.submit(run_chunk, task))
-        _drain(pool.ticks, on_frames)
-    except BaseException:
-        pool.close(kill=True)
-        raise
-    # Every chunk is on disk: the workers can exit while the caller merges them.
-    pool.close()
-
-
-def _drain(ticks, on_frames: OnFrames) -> None:
-    while True:
-        try:
-            on_frames(ticks.get_nowait())
-        except queue_module.Empty:
-            return
-        except (EOFError, OSError, BrokenPipeError):
-            return
-
-
-ENGINES = ("local", "dask")
+def get_engine(name: str) -> type[Engine]:
+    """The engine class called ``name``; the error names the valid ones."""
+    if name not in ENGINES:
+        raise InputError(f"engine {name!r} is unknown: choose one of {', '.join(ENGINES)}")
+    module, _, attr = ENGINES[name].partition(":")
+    return getattr(importlib.import_module(module), attr)
