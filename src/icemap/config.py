@@ -2,9 +2,10 @@
 
 Each algorithm has a frozen parameter dataclass; :class:`AnalysisConfig` groups them and loads
 from TOML (one table per section: ``[gftt]``, ``[surf]``, ``[texture]``, ``[points]``,
-``[color]``, ``[hue]``, ``[fusion]``, ``[adaptive]``, ``[camera]``, ``[nav]``, ``[pipeline]``).
-Every field names where its default comes from: a paper section/figure/equation, "SPEC" where
-SPEC.md decided what the paper leaves open, or "icemap"/"tuned" for icemap's own methods.
+``[color]``, ``[hue]``, ``[fusion]``, ``[adaptive]``, ``[camera]``, ``[nav]``, ``[pipeline]``,
+``[match]``). Every field names where its default comes from: a paper section/figure/equation,
+or "icemap" (icemap's choice, with its reason) where the paper leaves it open ("tuned": measured
+for icemap's own methods).
 An unknown key or an out-of-range value raises :class:`~icemap.errors.ConfigError` naming the key
 and what is allowed.
 """
@@ -12,162 +13,57 @@ and what is allowed.
 from __future__ import annotations
 
 import dataclasses
-import math
 import tomllib
-from collections.abc import KeysView, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
 from icemap.errors import ConfigError
+from icemap.fields import Section as _Section
+from icemap.fields import choice as _choice
+from icemap.fields import num as _num
+from icemap.fields import plain as _plain
+from icemap.fields import text as _text
+from icemap.fields import toml_value as _toml_value
 from icemap.methods import METHODS, default_methods
-
-
-def _num(default, lo=None, hi=None, *, source, doc, integer=False, lo_open=False, optional=False):
-    return field(
-        default=default,
-        metadata=dict(kind="int" if integer else "float", lo=lo, hi=hi, lo_open=lo_open,
-                      optional=optional, source=source, doc=doc),
-    )
-
-
-def _choice(default, choices, *, source, doc, multi=False):
-    # A registry's keys stay a live view, so a method registered later is a valid choice.
-    choices = choices if isinstance(choices, KeysView) else tuple(choices)
-    return field(
-        default=default,
-        metadata=dict(kind="multi" if multi else "choice", choices=choices, source=source,
-                      doc=doc),
-    )
-
-
-def _text(default, *, source, doc, optional=False):
-    return field(default=default, metadata=dict(kind="text", optional=optional, source=source,
-                                                doc=doc))
-
-
-def _flag(default, *, source, doc):
-    return field(default=default, metadata=dict(kind="bool", source=source, doc=doc))
-
-
-def _check_field(section: str, f: dataclasses.Field, value: Any) -> Any:
-    """Return ``value`` normalised for field ``f``, or raise ConfigError naming ``section.key``."""
-    meta = f.metadata
-    key = f"{section}.{f.name}" if section else f.name
-    kind = meta["kind"]
-    if value is None and meta.get("optional"):
-        return None
-    if kind in ("int", "float"):
-        lo, hi = meta["lo"], meta["hi"]
-        allowed = _range_text(lo, hi, meta["lo_open"], kind == "int")
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{key} must be a number {allowed}, got {value!r}")
-        if kind == "int":
-            if isinstance(value, float) and not value.is_integer():
-                raise ConfigError(f"{key} must be an integer {allowed}, got {value!r}")
-            value = int(value)
-        else:
-            value = float(value)
-            if not math.isfinite(value):
-                raise ConfigError(f"{key} must be a finite number {allowed}, got {value!r}")
-        if (lo is not None and (value < lo or (meta["lo_open"] and value == lo))) or (
-            hi is not None and value > hi
-        ):
-            raise ConfigError(f"{key} = {value!r} is out of range: allowed {allowed}")
-        return value
-    if kind == "choice":
-        if value not in meta["choices"]:
-            raise ConfigError(
-                f"{key} = {value!r} is not allowed: choose one of {', '.join(meta['choices'])}"
-            )
-        return value
-    if kind == "multi":
-        if isinstance(value, str):
-            value = (value,)
-        if not isinstance(value, (list, tuple)) or not value:
-            raise ConfigError(
-                f"{key} must be a non-empty list drawn from {', '.join(meta['choices'])}, "
-                f"got {value!r}"
-            )
-        bad = [v for v in value if v not in meta["choices"]]
-        if bad:
-            raise ConfigError(
-                f"{key} contains {bad!r}: choose from {', '.join(meta['choices'])}"
-            )
-        return tuple(dict.fromkeys(value))
-    if kind == "text":
-        if not isinstance(value, str):
-            raise ConfigError(f"{key} must be a string, got {value!r}")
-        return value
-    if kind == "bool":
-        if not isinstance(value, bool):
-            raise ConfigError(f"{key} must be true or false, got {value!r}")
-        return value
-    raise AssertionError(kind)
-
-
-def _range_text(lo, hi, lo_open, integer) -> str:
-    what = "integer" if integer else "value"
-    if lo is not None and hi is not None:
-        return f"{lo} {'<' if lo_open else '<='} {what} <= {hi}"
-    if lo is not None:
-        return f"{what} {'>' if lo_open else '>='} {lo}"
-    if hi is not None:
-        return f"{what} <= {hi}"
-    return "(any number)"
-
-
-class _Section:
-    """Mixin: validates every field on construction; knows its TOML table name."""
-
-    section: str = ""
-
-    def __post_init__(self):
-        for f in fields(self):
-            value = _check_field(self.section, f, getattr(self, f.name))
-            object.__setattr__(self, f.name, value)
-        self._check_relations()
-
-    def _check_relations(self) -> None:
-        """Cross-field checks; sections override."""
-
-    def as_dict(self) -> dict[str, Any]:
-        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
-
-
-def _plain(value):
-    return list(value) if isinstance(value, tuple) else value
 
 
 # --------------------------------------------------------------------------- point features
 @dataclass(frozen=True)
 class GFTTParams(_Section):
-    """Shi-Tomasi "good features to track" (paper III.A; values are SPEC's choice, 1.1)."""
+    """Shi-Tomasi "good features to track" (paper III.A; the paper gives no values: icemap's)."""
 
     section = "gftt"
-    max_corners: int = _num(3000, 1, 1_000_000, integer=True, source="SPEC 1.1",
+    max_corners: int = _num(3000, 1, 1_000_000, integer=True,
+                            source="icemap: frazil must reach ~95 % cover (Table I)",
                             doc="most corners kept per frame (high: frazil reaches ~95 % cover)")
-    quality_level: float = _num(0.01, 0.0, 1.0, lo_open=True, source="SPEC 1.1",
+    quality_level: float = _num(0.01, 0.0, 1.0, lo_open=True,
+                                source="icemap: OpenCV's documented example",
                                 doc="minimum corner quality relative to the best corner")
-    min_distance: float = _num(10.0, 0.0, 1000.0, source="SPEC 1.1",
+    min_distance: float = _num(10.0, 0.0, 1000.0,
+                               source="icemap: a third of the 30 px anomaly box (III.B)",
                                doc="minimum distance between corners, px")
-    block_size: int = _num(3, 1, 31, integer=True, source="SPEC 1.1",
+    block_size: int = _num(3, 1, 31, integer=True, source="icemap: OpenCV's default",
                            doc="neighbourhood for the corner covariance, px")
 
 
 @dataclass(frozen=True)
 class SURFParams(_Section):
-    """Fast-Hessian (SURF detector), laid out as OpenCV's ``SURF_create`` (SPEC 1.1)."""
+    """Fast-Hessian (SURF detector), laid out as OpenCV's ``SURF_create``: pip's OpenCV has no
+    SURF, and the paper uses only the keypoints' locations."""
 
     section = "surf"
     hessian_threshold: float = _num(
-        400.0, 0.0, None, source="SPEC 1.1, calibrated on the simulator (docs/algorithms.md)",
+        400.0, 0.0, None, source="icemap: calibrated on the simulator to the paper's counts "
+                                 "(docs/algorithms.md)",
         doc="minimum det(H) response, same meaning as OpenCV's hessianThreshold")
     n_octaves: int = _num(4, 1, 6, integer=True, source="OpenCV SURF_create default",
                           doc="octaves of filter sizes (9 + 6 l) << octave")
     n_octave_layers: int = _num(3, 1, 6, integer=True, source="OpenCV SURF_create default",
                                 doc="layers per octave searched for maxima (+2 computed)")
-    backend: str = _choice("icemap", ("icemap", "opencv"), source="SPEC 1.1",
+    backend: str = _choice("icemap", ("icemap", "opencv"),
+                           source="icemap: works with every OpenCV build",
                            doc="icemap's own detector, or cv2.xfeatures2d where a build has it")
 
 
@@ -195,16 +91,19 @@ class PointAnomalyParams(_Section):
                                   doc="paper rule: box count > k * pct; ratio rule: share >= pct")
     box_px: int = _num(30, 1, 10_000, integer=True, source="paper III.B",
                        doc="side of the square box centred on each cluster mean, px")
-    rule: str = _choice("paper", ("paper", "ratio"), source="SPEC 1.3",
+    rule: str = _choice("paper", ("paper", "ratio"), source="paper Eq. 2 (prose: ratio)",
                         doc="'paper' = Eq. 2 and Fig. 2; 'ratio' = the prose's 80 % of the cluster")
-    min_cluster_points: int = _num(10, 1, 100_000, integer=True, source="SPEC 1.3",
+    min_cluster_points: int = _num(10, 1, 100_000, integer=True,
+                                   source="icemap: a ratio of few points means nothing",
                                    doc="ratio rule only: smallest cluster that can be an anomaly")
     detectors: tuple = _choice(("gftt", "surf"), ("gftt", "surf"), multi=True,
                                source="paper III.B (Table IV says SURF)",
                                doc="which keypoints are clustered")
-    kmeans_max_iter: int = _num(100, 1, 10_000, integer=True, source="SPEC",
+    kmeans_max_iter: int = _num(100, 1, 10_000, integer=True,
+                                source="icemap: bounds the work per frame",
                                 doc="k-means iterations at most (k-means++, seeded per frame)")
-    kmeans_epsilon: float = _num(0.01, 0.0, None, source="SPEC",
+    kmeans_epsilon: float = _num(0.01, 0.0, None,
+                                 source="icemap: far below a pixel",
                                  doc="k-means stops when no centre moves more than this, px")
 
 
@@ -218,9 +117,11 @@ class ColorParams(_Section):
                         doc="lowest hue (OpenCV 0..179) of the blue ice/water band, inclusive")
     hue_high: int = _num(151, 0, 179, integer=True, source="paper III.C",
                          doc="highest hue of the blue band, inclusive")
-    min_saturation: int = _num(40, 0, 255, integer=True, source="SPEC 1.4",
+    min_saturation: int = _num(40, 0, 255, integer=True,
+                               source="icemap: greys have no hue (paper: filtered, not how)",
                                doc="pixels less saturated than this are achromatic: not counted")
-    min_value: int = _num(40, 0, 255, integer=True, source="SPEC 1.4",
+    min_value: int = _num(40, 0, 255, integer=True,
+                          source="icemap: black has no hue (paper: ignored, not how)",
                           doc="pixels darker than this are achromatic: not counted")
 
     def _check_relations(self):
@@ -258,16 +159,17 @@ class HueAnomalyParams(_Section):
 @dataclass(frozen=True)
 class FusionParams(_Section):
     """icemap's fusion of colour and texture detections (beyond the paper: its section V.C
-    future work; SPEC 1.6). Not one of the paper's methods: they stay unchanged beside it."""
+    future work). Not one of the paper's methods: they stay unchanged beside it."""
 
     section = "fusion"
-    hue_method: str = _choice("hue-peaks", ("hue-peaks", "hue-threshold"), source="SPEC 1.6",
+    hue_method: str = _choice("hue-peaks", ("hue-peaks", "hue-threshold"),
+                              source="icemap: fewer false detections in the paper (Fig. 14)",
                               doc="hue method whose detections are always kept")
     max_texture_pct: float = _num(
-        15.0, 0.0, 100.0, source="SPEC 1.6, measured on the simulator (docs/results.md)",
+        15.0, 0.0, 100.0, source="icemap: measured on the simulator (docs/results.md)",
         doc="point-feature detections count only in frames whose point cover is at most this, "
             "%: in textured ice the texture hides anomalies (paper V.C)")
-    min_points_score: float = _num(0.0, 0.0, 1.0, source="SPEC 1.6",
+    min_points_score: float = _num(0.0, 0.0, 1.0, source="icemap: keep them all by default",
                                    doc="point-feature detections need at least this score")
 
 
@@ -345,21 +247,26 @@ class AdaptiveParams(_Section):
 # --------------------------------------------------------------------------- mapping
 @dataclass(frozen=True)
 class CameraParams(_Section):
-    """Camera model used to put frames and detections on the map (SPEC 2)."""
+    """Camera model used to put frames and detections on the map (paper V.A-V.D)."""
 
     section = "camera"
-    model: str = _choice("up", ("up", "forward"), source="SPEC 2",
+    model: str = _choice("up", ("up", "forward"), source="paper II (upward camera)",
                          doc="'up': pinhole looking up at the ice; 'forward': at the vehicle")
-    hfov_deg: float = _num(80.0, 0.0, 179.0, lo_open=True, source="SPEC 2",
+    hfov_deg: float = _num(80.0, 0.0, 179.0, lo_open=True,
+                           source="icemap: a typical underwater camera; set yours",
                            doc="horizontal field of view, degrees")
-    vfov_deg: float = _num(50.0, 0.0, 179.0, lo_open=True, source="SPEC 2",
+    vfov_deg: float = _num(50.0, 0.0, 179.0, lo_open=True,
+                           source="icemap: a typical underwater camera; set yours",
                            doc="vertical field of view, degrees")
-    image_top: str = _choice("forward", ("forward", "aft", "port", "starboard"), source="SPEC 2",
+    image_top: str = _choice("forward", ("forward", "aft", "port", "starboard"),
+                             source="icemap: the usual mounting",
                              doc="vehicle direction shown at the top of the image")
-    image_right: str = _choice("port", ("forward", "aft", "port", "starboard"), source="SPEC 2",
+    image_right: str = _choice("port", ("forward", "aft", "port", "starboard"),
+                               source="icemap: looking up, right is port",
                                doc="vehicle direction shown at the image's right side "
                                    "(port when looking up with top = forward)")
-    default_range_m: float = _num(None, 0.0, None, lo_open=True, optional=True, source="SPEC 2",
+    default_range_m: float = _num(None, 0.0, None, lo_open=True, optional=True,
+                                  source="icemap: no guess unless asked",
                                   doc="range to ice when the nav has none, m")
 
     def _check_relations(self):
@@ -370,26 +277,33 @@ class CameraParams(_Section):
                 f"({self.image_right}) must be perpendicular vehicle directions")
 
 
+_COLUMN = "icemap: short names with their units"
+
+
 @dataclass(frozen=True)
 class NavParams(_Section):
-    """Navigation log columns and coordinate reference (SPEC 2)."""
+    """Navigation log columns and coordinate reference (column names: icemap's, short and
+    with their units)."""
 
     section = "nav"
-    time: str = _text("time", source="SPEC 2", doc="time column: seconds since video start, Unix epoch or ISO")
-    x: str = _text("x", source="SPEC 2", doc="easting column, m (local or in nav.crs)")
-    y: str = _text("y", source="SPEC 2", doc="northing column, m (local or in nav.crs)")
-    lat: str = _text("lat", source="SPEC 2", doc="latitude column, WGS84 degrees")
-    lon: str = _text("lon", source="SPEC 2", doc="longitude column, WGS84 degrees")
-    range: str = _text("range_m", source="SPEC 2", doc="range from camera to ice column, m")
-    heading: str = _text("heading_deg", source="SPEC 2", doc="heading column, deg clockwise from N")
-    depth: str = _text("depth_m", source="SPEC 2",
+    time: str = _text("time", source=_COLUMN,
+                      doc="time column: seconds since video start, Unix epoch or ISO")
+    x: str = _text("x", source=_COLUMN, doc="easting column, m (local or in nav.crs)")
+    y: str = _text("y", source=_COLUMN, doc="northing column, m (local or in nav.crs)")
+    lat: str = _text("lat", source=_COLUMN, doc="latitude column, WGS84 degrees")
+    lon: str = _text("lon", source=_COLUMN, doc="longitude column, WGS84 degrees")
+    range: str = _text("range_m", source=_COLUMN, doc="range from camera to ice column, m")
+    heading: str = _text("heading_deg", source=_COLUMN, doc="heading column, deg clockwise from N")
+    depth: str = _text("depth_m", source=_COLUMN,
                        doc="vehicle depth column, m (range = depth - draft)")
-    draft: str = _text("ice_draft_m", source="SPEC 2", doc="per-row ice draft column, m")
-    ice_draft_m: float = _num(None, 0.0, None, optional=True, source="SPEC 2",
+    draft: str = _text("ice_draft_m", source=_COLUMN, doc="per-row ice draft column, m")
+    ice_draft_m: float = _num(None, 0.0, None, optional=True,
+                              source="icemap: no guess unless asked",
                               doc="constant ice draft when the nav has no draft column, m")
-    crs: str = _text(None, optional=True, source="SPEC 2",
+    crs: str = _text(None, optional=True, source="icemap: local metres unless declared",
                      doc="CRS of x/y (e.g. 'EPSG:3031'); unset = local metric frame")
-    max_gap_s: float = _num(None, 0.0, None, lo_open=True, optional=True, source="SPEC",
+    max_gap_s: float = _num(None, 0.0, None, lo_open=True, optional=True,
+                            source="icemap: interpolate across any gap unless asked",
                             doc="frames farther than this from any fix get no position "
                                 "(unset = no limit)")
 
@@ -401,30 +315,39 @@ PRIMARY_DEFAULT = "points"
 
 @dataclass(frozen=True)
 class PipelineParams(_Section):
-    """How a mission is analysed: which methods, chunking, frames of interest (SPEC 3)."""
+    """How a mission is analysed: which methods, chunking, frames of interest."""
 
     section = "pipeline"
-    methods: tuple = _choice(default_methods(), METHODS.keys(), multi=True, source="SPEC 3",
+    methods: tuple = _choice(default_methods(), METHODS.keys(), multi=True,
+                             source="paper III (its three methods)",
                              doc="anomaly detection methods that run (the paper's three; add "
                                  "'fusion' for icemap's combination)")
-    chunk_frames: int = _num(120, 1, 100_000, integer=True, source="SPEC",
+    chunk_frames: int = _num(120, 1, 100_000, integer=True,
+                             source="icemap: a few seconds of work, little lost to a crash",
                              doc="frames per work unit (written atomically, resumable)")
-    foi_height_sigma: float = _num(5.0, 0.0, None, source="SPEC",
+    foi_height_sigma: float = _num(5.0, 0.0, None,
+                                   source="icemap: rare peaks only (paper V.A, V.D)",
                                    doc="a texture/colour peak must rise this many robust standard "
                                        "deviations above the series' running median")
-    foi_baseline_s: float = _num(30.0, 0.0, None, lo_open=True, source="SPEC",
+    foi_baseline_s: float = _num(30.0, 0.0, None, lo_open=True,
+                                 source="icemap: longer than a passing feature",
                                  doc="window of the running median the peaks rise above, s")
-    foi_min_separation_s: float = _num(2.0, 0.0, None, source="SPEC",
+    foi_min_separation_s: float = _num(2.0, 0.0, None,
+                                       source="icemap: one frame per passing feature",
                                        doc="peaks of one series closer than this are merged, s")
-    link_max_gap_frames: int = _num(3, 0, 10_000, integer=True, source="SPEC",
+    link_max_gap_frames: int = _num(3, 0, 10_000, integer=True,
+                                    source="icemap: bridges a few missed frames",
                                     doc="detections this many frames apart may be one anomaly")
-    link_max_distance_px: float = _num(10.0, 0.0, None, source="SPEC",
+    link_max_distance_px: float = _num(10.0, 0.0, None,
+                                       source="icemap: the GFTT spacing",
                                        doc="without positions: boxes whose centres are closer "
                                            "than their half-diagonals plus this link, px")
-    link_max_distance_m: float = _num(0.05, 0.0, None, source="SPEC",
+    link_max_distance_m: float = _num(0.05, 0.0, None,
+                                      source="icemap: about the navigation's drift in a few frames",
                                       doc="with positions: detections whose world centres are "
                                           "closer than their half-diagonals plus this link, m")
-    static_min_fraction: float = _num(0.5, 0.0, 1.0, source="SPEC",
+    static_min_fraction: float = _num(0.5, 0.0, 1.0,
+                                      source="icemap: in view most of the run: not the ice",
                                       doc="an anomaly at the same pixels in more than this share "
                                           "of analysed frames is flagged static")
     link_revisit_size_ratio: float = _num(
@@ -470,6 +393,28 @@ class PipelineParams(_Section):
         return self.primary if self.primary in self.methods else self.methods[0]
 
 
+# --------------------------------------------------------------------------- evaluation
+@dataclass(frozen=True)
+class MatchRules(_Section):
+    """How ``icemap evaluate`` matches detections to the truth (docs/evaluation.md). The paper
+    does not state its matching; each rule is icemap's choice, with its reason."""
+
+    section = "match"
+    min_visible_fraction: float = _num(
+        0.0003, 0.0, 1.0, source="icemap: the hue methods' smallest component (paper III.D)",
+        doc="an anomaly showing less of the frame than this is a sliver: don't care")
+    grow_px: int = _num(15, 0, 10_000, integer=True,
+                        source="icemap: boxes are not pixel-exact; half the 30 px point box",
+                        doc="a detection box matches visible pixels this close, px (square "
+                            "growth)")
+    straddle_min_share: float = _num(
+        0.1, 0.0, 1.0, source="icemap: a tenth of the view is clearly a second type",
+        doc="a frame whose second ice type covers this share of it straddles two types")
+    colour_tolerance_pp: float = _num(
+        1.0, 0.0, 100.0, source="icemap: small on the series' 0-100 % scale",
+        doc="nonice_pct within this many percentage points of the truth is right")
+
+
 # --------------------------------------------------------------------------- all of it
 _SECTIONS = {
     "gftt": GFTTParams,
@@ -483,12 +428,14 @@ _SECTIONS = {
     "camera": CameraParams,
     "nav": NavParams,
     "pipeline": PipelineParams,
+    "match": MatchRules,
 }
 
 
 @dataclass(frozen=True)
 class AnalysisConfig:
-    """All parameters of an icemap run; the defaults are the paper's (or SPEC's, where marked)."""
+    """All parameters of an icemap run; the defaults are the paper's (or icemap's, where
+    marked)."""
 
     gftt: GFTTParams = field(default_factory=GFTTParams)
     surf: SURFParams = field(default_factory=SURFParams)
@@ -501,6 +448,7 @@ class AnalysisConfig:
     camera: CameraParams = field(default_factory=CameraParams)
     nav: NavParams = field(default_factory=NavParams)
     pipeline: PipelineParams = field(default_factory=PipelineParams)
+    match: MatchRules = field(default_factory=MatchRules)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, base: AnalysisConfig | None = None
@@ -561,16 +509,6 @@ class AnalysisConfig:
                     lines.append(f"{key} = {_toml_value(value)}")
             lines.append("")
         return "\n".join(lines)
-
-
-def _toml_value(value) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    return repr(value)
 
 
 def load_config(source: str | Path | Mapping[str, Any] | None = None) -> AnalysisConfig:

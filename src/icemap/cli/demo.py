@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import click
 
-from icemap.cli.options import parse_size, plural, setup_logging, verbosity_options
+from icemap.cli.options import (parse_size, plural, setup_logging, verbosity_options,
+                                workers_option)
 
 _MARKER = "icemap-demo.json"
 
@@ -31,8 +31,7 @@ def _prepare(out: Path) -> None:
 @click.option("--size", default="1280x720", show_default=True, callback=parse_size,
               help="Frame size WIDTHxHEIGHT.")
 @click.option("--seed", type=int, default=0, show_default=True, help="Simulation seed.")
-@click.option("--workers", type=int, default=lambda: os.cpu_count() or 1,
-              show_default="number of cores", help="Worker processes for the analysis.")
+@workers_option("Worker processes for the analysis.")
 @verbosity_options
 @click.pass_context
 def demo(ctx, out, frames, size, seed, workers, verbose, quiet):
@@ -43,7 +42,7 @@ def demo(ctx, out, frames, size, seed, workers, verbose, quiet):
     Running it again replaces an earlier demo in the same folder.
     """
     setup_logging(ctx, verbose, quiet)
-    from icemap.cli.analyze import BarProgress
+    from icemap.cli.progress import BarProgress, render_bar
     from icemap.config import load_config
     from icemap.evaluate.run import evaluate_run
     from icemap.pipeline.run import AnalyzeOptions, analyze_mission
@@ -57,16 +56,8 @@ def demo(ctx, out, frames, size, seed, workers, verbose, quiet):
 
     say(f"1/4 simulating {frames} frames of {size[0]}x{size[1]} under the ice ...")
     params = MissionParams(frames=frames, width_px=size[0], height_px=size[1], seed=seed)
-    if quiet:
-        simulate(mission, params, overwrite=True)
-    else:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeRemainingColumn
-
-        with Progress("rendering", BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(),
-                      transient=True) as bar:
-            task = bar.add_task("rendering", total=frames)
-            simulate(mission, params, overwrite=True,
-                     progress=lambda done, total: bar.update(task, completed=done))
+    with render_bar(frames, quiet=quiet) as progress:
+        simulate(mission, params, overwrite=True, progress=progress)
 
     say("2/4 analysing the video with its navigation ...")
     config = load_config(mission / "camera.toml")

@@ -6,33 +6,37 @@ from pathlib import Path
 
 import click
 
-from icemap.cli.options import plural, setup_logging, verbosity_options
+from icemap.cli.options import (config_option, plural, setup_logging, truth_option,
+                                verbosity_options)
+from icemap.config import MatchRules
 
 
 @click.command("evaluate")
 @click.argument("run", type=click.Path(path_type=Path))
-@click.option("--truth", "truth_path", required=True, type=click.Path(path_type=Path),
-              help="truth.json of icemap simulate, or annotations in VIAME CSV (DIVE export).")
+@truth_option("truth.json of icemap simulate, or annotations in VIAME CSV (DIVE export).",
+              required=True)
 @click.option("-o", "--out", type=click.Path(path_type=Path),
               help="Folder for evaluation.json and evaluation.md (default: RUN).")
 @click.option("--nonblue-class", "nonblue", multiple=True, metavar="CLASS",
               help="VIAME truth: an annotation class that is coloured (repeatable; default: "
                    "every class not named as a crack, hole, deformation, white or black).")
-@click.option("--grow", type=int, default=15, show_default=True,
-              help="A detection matches pixels of an anomaly this close, px (SPEC 4).")
+@config_option
+@click.option("--grow", type=click.IntRange(min=0),
+              help="A detection matches pixels of an anomaly this close, px (match.grow_px; "
+                   f"default {MatchRules().grow_px}).")
 @verbosity_options
 @click.pass_context
-def evaluate(ctx, run, truth_path, out, nonblue, grow, verbose, quiet):
+def evaluate(ctx, run, truth_path, out, nonblue, config_path, grow, verbose, quiet):
     """Score the icemap analyze output in RUN against TRUTH; write evaluation.json and .md.
 
     Example: icemap evaluate RUN --truth mission/truth.json
     """
     setup_logging(ctx, verbose, quiet)
-    from icemap.evaluate import MatchRules, evaluate_run
+    from icemap.config import load_config
+    from icemap.evaluate import evaluate_run
 
-    if grow < 0:
-        raise click.BadParameter(f"must be >= 0, got {grow}", param_hint="--grow")
-    result = evaluate_run(run, truth_path, out_dir=out, rules=MatchRules(grow_px=grow),
+    rules = load_config(config_path).with_values(match__grow_px=grow).match
+    result = evaluate_run(run, truth_path, out_dir=out, rules=rules,
                           nonblue_classes=tuple(nonblue) or None)
     if quiet:
         return

@@ -42,9 +42,11 @@ class LazyGroup(click.Group):
         try:
             return super().invoke(ctx)
         except IcemapError as exc:
+            from icemap.cli.options import error_message
+
             if ctx.obj and ctx.obj.get("verbose", 0) > 0:
                 logging.getLogger("icemap").exception("failed")
-            click.echo(f"icemap: error: {exc}", err=True)
+            click.echo(f"icemap: error: {error_message(exc)}", err=True)
             sys.exit(2)
 
 

@@ -1,5 +1,5 @@
-"""Scoring an ``icemap analyze`` run against ground truth (SPEC 4): simulator truth or VIAME
-annotations, the paper's figures beside icemap's.
+"""Scoring an ``icemap analyze`` run against ground truth (docs/evaluation.md): simulator truth
+or VIAME annotations, the paper's figures beside icemap's.
 """
 
 from icemap.evaluate.run import evaluate, evaluate_run, load_run

@@ -1,6 +1,6 @@
-"""The paper's published figures on its simulated mission, quoted as printed (SPEC 4).
+"""The paper's published figures on its simulated mission, quoted as printed.
 
-They are not all mutually consistent (SPEC 4): compare shapes and orders of magnitude.
+They are not all mutually consistent: compare shapes and orders of magnitude.
 """
 
 PAPER = {

@@ -1,4 +1,4 @@
-"""``evaluation.md``: the evaluation's figures beside the paper's (SPEC 4)."""
+"""``evaluation.md``: the evaluation's figures beside the paper's."""
 
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ def evaluation_markdown(result: dict) -> str:
         "are scored on non-blue anomalies, the others on all.",
         "",
         "The paper's figures are quoted as published; they are not all consistent with each "
-        "other (SPEC 4), so compare shapes and orders of magnitude.",
+        "other, so compare shapes and orders of magnitude.",
         "",
     ]
     tex = result.get("texture")

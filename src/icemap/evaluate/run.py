@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +16,7 @@ from icemap.evaluate.paper import PAPER
 from icemap.evaluate.scoring import (MatchRules, annotate_do_not_flag, colour_accuracy,
                                      score_method, straddling, texture_consistency)
 from icemap.evaluate.truth import Truth, load_truth
+from icemap.io.atomic import write_text
 from icemap.methods import METHODS, default_methods
 
 log = logging.getLogger(__name__)
@@ -86,7 +86,7 @@ def frame_size(info: dict, truth: Truth) -> tuple[int, int]:
 
 def evaluate(frames: pd.DataFrame, det: pd.DataFrame, truth: Truth, *, size: tuple[int, int],
              methods: list[str], rules: MatchRules = MatchRules()) -> dict:
-    """All figures of SPEC 4 for one run (pure: tables in, a dict out)."""
+    """All figures of docs/evaluation.md for one run (pure: tables in, a dict out)."""
     frame_area = int(size[0]) * int(size[1])
     analysed = pd.Index(frames["frame"].unique(), name="frame")
     if truth.kind == "sim":
@@ -168,15 +168,10 @@ def evaluate_run(run_dir: str | Path, truth_path: str | Path, *, out_dir: str | 
     out = Path(out_dir) if out_dir is not None else Path(run_dir)
     try:
         out.mkdir(parents=True, exist_ok=True)
-        _atomic_write(out / "evaluation.json", json.dumps(result, indent=2) + "\n")
-        _atomic_write(out / "evaluation.md", evaluation_markdown(result))
+        write_text(out / "evaluation.json", json.dumps(result, indent=2) + "\n")
+        write_text(out / "evaluation.md", evaluation_markdown(result))
     except OSError as exc:
         raise OutputError(f"cannot write the evaluation into {out}: {exc.strerror}") from None
     log.info("evaluation written to %s", out)
     return result
 
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)

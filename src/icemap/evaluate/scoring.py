@@ -1,4 +1,4 @@
-"""Scores of an analysis against ground truth, with the matching rules of SPEC 4.
+"""Scores of an analysis against ground truth, with the matching rules of docs/evaluation.md.
 
 Pure functions on pandas tables (``frames.csv``, ``detections.csv`` and a
 :class:`~icemap.evaluate.truth.Truth`); docs/evaluation.md states every rule.
@@ -6,11 +6,10 @@ Pure functions on pandas tables (``frames.csv``, ``detections.csv`` and a
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
-
 import numpy as np
 import pandas as pd
 
+from icemap.config import MatchRules
 from icemap.evaluate.truth import COLOR_CLASSES, ICE_TYPES, Truth, rle_decode
 from icemap.methods import METHODS
 
@@ -21,19 +20,6 @@ def scored_classes(method: str) -> tuple[str, ...]:
     """
     spec = METHODS.get(method)
     return ("non-blue",) if spec is not None and spec.scored_on == "non-blue" else COLOR_CLASSES
-
-
-@dataclass(frozen=True)
-class MatchRules:
-    """SPEC 4's matching rules; each value is SPEC's choice."""
-
-    min_visible_fraction: float = 0.0003   # of the frame; smaller slivers are "don't care"
-    grow_px: int = 15                      # a box matches pixels this close (square growth)
-    straddle_min_share: float = 0.1        # 2nd ice type covering this much: frame straddles
-    colour_tolerance_pp: float = 1.0       # nonice_pct within this of the truth is right
-
-    def as_dict(self) -> dict:
-        return asdict(self)
 
 
 # --------------------------------------------------------------------------- matching

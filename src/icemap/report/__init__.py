@@ -16,6 +16,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from icemap.errors import InputError, OutputError
+from icemap.io.atomic import write_text
 from icemap.report import exports as _exports
 from icemap.report import plots
 from icemap.report.frames import Gallery, render_frames
@@ -38,9 +39,10 @@ def _mapframe(tables: RunTables) -> plots.MapFrame:
     north = 0.0
     if crs:
         f = tables.frames
-        try:
-            from pyproj import Transformer
+        from pyproj import Transformer
+        from pyproj.exceptions import CRSError, ProjError
 
+        try:
             xc, yc = float(f["x"].median()), float(f["y"].median())
             to_ll = Transformer.from_crs(crs, "EPSG:4326", always_xy=True)
             to_xy = Transformer.from_crs("EPSG:4326", crs, always_xy=True)
@@ -48,7 +50,7 @@ def _mapframe(tables: RunTables) -> plots.MapFrame:
             x2, y2 = to_xy.transform(lon, min(lat + 0.001, 89.999))
             if all(map(math.isfinite, (x2, y2))) and (x2, y2) != (xc, yc):
                 north = math.degrees(math.atan2(x2 - xc, y2 - yc))
-        except Exception as exc:  # noqa: BLE001 - a map with a plain arrow beats no map
+        except (CRSError, ProjError) as exc:  # a map with a plain arrow beats no map
             log.warning("north arrow assumes +y is north: CRS %r not usable (%s)", crs, exc)
     if frame == "projected" and crs and abs(north) >= 0.5:
         return plots.MapFrame(north_deg=north, xlabel=f"x, {crs} (m)", ylabel=f"y, {crs} (m)")
@@ -230,11 +232,9 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
                     evaluation_md=evaluation_md, notes=notes)
     text = render_report(tables, art)
     page = out / "report.html"
-    tmp = out / ".report.html.tmp"
     try:
         _replace_dir(assets, out / "assets")
-        tmp.write_text(text, encoding="utf-8")
-        tmp.replace(page)
+        write_text(page, text)
         shutil.rmtree(work, ignore_errors=True)
     except OSError as exc:
         raise OutputError(f"cannot write the report into {out}: {exc.strerror}") from None

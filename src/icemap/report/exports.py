@@ -14,7 +14,6 @@ import csv
 import io
 import json
 import math
-import os
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from pathlib import Path
@@ -23,6 +22,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from icemap.io.atomic import write_text
 from icemap.report.style import method_colour
 from icemap.report.tables import RunTables, lonlat
 
@@ -62,9 +62,7 @@ def _methods(value) -> list[str]:
 
 
 def _atomic_write(path: Path, text: str) -> Path:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text, encoding="utf-8", newline="")
-    os.replace(tmp, path)
+    write_text(path, text, newline="")
     return path
 
 

@@ -18,6 +18,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from icemap.errors import IcemapError
 from icemap.report.style import GFTT_COLOUR, SURF_COLOUR, hex_to_bgr, method_colour
 from icemap.report.tables import RunTables
 
@@ -276,7 +277,7 @@ def render_frames(tables: RunTables, assets: Path, *, prefix: str = "assets",
     try:
         config = _run_config(tables)
         mask = _run_mask(tables)
-    except Exception as exc:  # noqa: BLE001 - the report must still build
+    except (IcemapError, OSError) as exc:  # the run's config or mask: the report still builds
         log.warning("frames of interest drawn without keypoints: %s", exc)
         config, mask = None, None
     dets = tables.detections
@@ -292,47 +293,58 @@ def render_frames(tables: RunTables, assets: Path, *, prefix: str = "assets",
     methods = tables.methods
     seen = 0
     features_ok = config is not None
-    try:
-        for index, _t, frame in read_frames(src, wanted, fps=tables.fps,
-                                            image_topic=tables.source.get("image_topic")):
-            seen += 1
-            if progress:
-                progress("frames of interest", seen, len(wanted))
-            boxes = by_frame.get(int(index), dets.iloc[0:0])
-            if int(index) in want_foi:
-                feats = None
-                if features_ok:
-                    try:
-                        feats = frame_features(frame, mask=mask, config=config)
-                    except Exception as exc:  # noqa: BLE001 - pictures without keypoints
-                        log.warning("keypoints not drawn: re-analysing frame %d failed: %s",
-                                    index, exc)
-                        features_ok = False
-                gallery.frames[int(index)] = _write_foi(frame, int(index), boxes, feats, mask,
-                                                        methods, assets, prefix)
-            for aid, bf in best.items():
-                if bf != int(index):
-                    continue
-                mine = boxes[boxes["anomaly_id"] == aid] if "anomaly_id" in boxes else \
-                    boxes.iloc[0:0]
-                method = str(mine["method"].iloc[0]) if len(mine) else "points"
-                thumb = annotate(frame, mine, width=ANOMALY_THUMB_WIDTH, mask=mask,
-                                 methods=methods)
-                name = f"anomalies/anomaly_{aid:04d}.jpg"
-                _write(assets / name, thumb)
-                gallery.anomaly_thumbs[aid] = f"{prefix}/{name}"
-                if aid in best_box:
-                    cname = f"anomalies/anomaly_{aid:04d}_chip.jpg"
-                    _write(assets / cname, chip(frame, best_box[aid], method=method))
-                    gallery.anomaly_chips[aid] = f"{prefix}/{cname}"
-    except Exception as exc:  # noqa: BLE001 - an unreadable source must not stop the report
-        gallery.problem = (f"the source {src} could not be read ({exc}); the frames of interest "
-                           f"are missing from the report")
-        log.warning("frames of interest not drawn: %s", exc)
+    for index, _t, frame in _frames_or_problem(src, wanted, tables, gallery):
+        seen += 1
+        if progress:
+            progress("frames of interest", seen, len(wanted))
+        boxes = by_frame.get(int(index), dets.iloc[0:0])
+        if int(index) in want_foi:
+            feats = None
+            if features_ok:
+                try:
+                    feats = frame_features(frame, mask=mask, config=config)
+                except IcemapError as exc:  # pictures without keypoints
+                    log.warning("keypoints not drawn: re-analysing frame %d failed: %s",
+                                index, exc)
+                    features_ok = False
+            gallery.frames[int(index)] = _write_foi(frame, int(index), boxes, feats, mask,
+                                                    methods, assets, prefix)
+        for aid, bf in best.items():
+            if bf != int(index):
+                continue
+            mine = boxes[boxes["anomaly_id"] == aid] if "anomaly_id" in boxes else \
+                boxes.iloc[0:0]
+            method = str(mine["method"].iloc[0]) if len(mine) else "points"
+            thumb = annotate(frame, mine, width=ANOMALY_THUMB_WIDTH, mask=mask,
+                             methods=methods)
+            name = f"anomalies/anomaly_{aid:04d}.jpg"
+            _write(assets / name, thumb)
+            gallery.anomaly_thumbs[aid] = f"{prefix}/{name}"
+            if aid in best_box:
+                cname = f"anomalies/anomaly_{aid:04d}_chip.jpg"
+                _write(assets / cname, chip(frame, best_box[aid], method=method))
+                gallery.anomaly_chips[aid] = f"{prefix}/{cname}"
     missing = want_foi - set(gallery.frames)
     if missing and gallery.problem is None:
         log.warning("%d frame(s) of interest could not be read from %s", len(missing), src)
     return gallery
+
+
+def _frames_or_problem(src, wanted, tables: RunTables, gallery: Gallery):
+    """The wanted frames of the source; when reading fails (an unreadable or changed source),
+    the gallery records the problem and the frames read so far are kept."""
+    frames = read_frames(src, wanted, fps=tables.fps, image_topic=tables.source.get("image_topic"))
+    while True:
+        try:
+            item = next(frames)
+        except StopIteration:
+            return
+        except (IcemapError, OSError) as exc:
+            gallery.problem = (f"the source {src} could not be read ({exc}); the frames of "
+                               f"interest are missing from the report")
+            log.warning("frames of interest not drawn: %s", exc)
+            return
+        yield item
 
 
 def _write_foi(frame, index, boxes, feats, mask, methods, assets: Path, prefix: str

@@ -1,0 +1,144 @@
+"""Typed, validated configuration fields: the machinery behind :mod:`icemap.config`.
+
+Each parameter is a dataclass field made by :func:`num`, :func:`choice`, :func:`text` or
+:func:`flag`, whose metadata holds its range or choices, where its default comes from and what it
+means; a :class:`Section` checks every field on construction and knows its TOML table.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import KeysView
+from dataclasses import field, fields
+from typing import Any
+
+from icemap.errors import ConfigError
+
+__all__ = ["Section", "check_field", "choice", "flag", "num", "plain", "text", "toml_value"]
+
+
+def num(default, lo=None, hi=None, *, source, doc, integer=False, lo_open=False, optional=False):
+    return field(
+        default=default,
+        metadata=dict(kind="int" if integer else "float", lo=lo, hi=hi, lo_open=lo_open,
+                      optional=optional, source=source, doc=doc),
+    )
+
+
+def choice(default, choices, *, source, doc, multi=False):
+    # A registry's keys stay a live view, so a method registered later is a valid choice.
+    choices = choices if isinstance(choices, KeysView) else tuple(choices)
+    return field(
+        default=default,
+        metadata=dict(kind="multi" if multi else "choice", choices=choices, source=source,
+                      doc=doc),
+    )
+
+
+def text(default, *, source, doc, optional=False):
+    return field(default=default, metadata=dict(kind="text", optional=optional, source=source,
+                                                doc=doc))
+
+
+def flag(default, *, source, doc):
+    return field(default=default, metadata=dict(kind="bool", source=source, doc=doc))
+
+
+def check_field(section: str, f: dataclasses.Field, value: Any) -> Any:
+    """Return ``value`` normalised for field ``f``, or raise ConfigError naming ``section.key``."""
+    meta = f.metadata
+    key = f"{section}.{f.name}" if section else f.name
+    kind = meta["kind"]
+    if value is None and meta.get("optional"):
+        return None
+    if kind in ("int", "float"):
+        lo, hi = meta["lo"], meta["hi"]
+        allowed = _rangetext(lo, hi, meta["lo_open"], kind == "int")
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{key} must be a number {allowed}, got {value!r}")
+        if kind == "int":
+            if isinstance(value, float) and not value.is_integer():
+                raise ConfigError(f"{key} must be an integer {allowed}, got {value!r}")
+            value = int(value)
+        else:
+            value = float(value)
+            if not math.isfinite(value):
+                raise ConfigError(f"{key} must be a finite number {allowed}, got {value!r}")
+        if (lo is not None and (value < lo or (meta["lo_open"] and value == lo))) or (
+            hi is not None and value > hi
+        ):
+            raise ConfigError(f"{key} = {value!r} is out of range: allowed {allowed}")
+        return value
+    if kind == "choice":
+        if value not in meta["choices"]:
+            raise ConfigError(
+                f"{key} = {value!r} is not allowed: choose one of {', '.join(meta['choices'])}"
+            )
+        return value
+    if kind == "multi":
+        if isinstance(value, str):
+            value = (value,)
+        if not isinstance(value, (list, tuple)) or not value:
+            raise ConfigError(
+                f"{key} must be a non-empty list drawn from {', '.join(meta['choices'])}, "
+                f"got {value!r}"
+            )
+        bad = [v for v in value if v not in meta["choices"]]
+        if bad:
+            raise ConfigError(
+                f"{key} contains {bad!r}: choose from {', '.join(meta['choices'])}"
+            )
+        return tuple(dict.fromkeys(value))
+    if kind == "text":
+        if not isinstance(value, str):
+            raise ConfigError(f"{key} must be a string, got {value!r}")
+        return value
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{key} must be true or false, got {value!r}")
+        return value
+    raise AssertionError(kind)
+
+
+def _rangetext(lo, hi, lo_open, integer) -> str:
+    what = "integer" if integer else "value"
+    if lo is not None and hi is not None:
+        return f"{lo} {'<' if lo_open else '<='} {what} <= {hi}"
+    if lo is not None:
+        return f"{what} {'>' if lo_open else '>='} {lo}"
+    if hi is not None:
+        return f"{what} <= {hi}"
+    return "(any number)"
+
+
+class Section:
+    """Mixin: validates every field on construction; knows its TOML table name."""
+
+    section: str = ""
+
+    def __post_init__(self):
+        for f in fields(self):
+            value = check_field(self.section, f, getattr(self, f.name))
+            object.__setattr__(self, f.name, value)
+        self._check_relations()
+
+    def _check_relations(self) -> None:
+        """Cross-field checks; sections override."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {f.name: plain(getattr(self, f.name)) for f in fields(self)}
+
+
+def plain(value):
+    return list(value) if isinstance(value, tuple) else value
+
+
+def toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, list):
+        return "[" + ", ".join(toml_value(v) for v in value) + "]"
+    return repr(value)
