@@ -4,7 +4,7 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: install test demo bench reproduce quality clean
+.PHONY: install test test-fast demo bench reproduce quality clean
 
 install: $(STAMP)
 
@@ -15,8 +15,13 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[test]'
 	@touch $(STAMP)
 
+# Every test and the examples in the docstrings; `make test-fast` leaves out the slow ones (the
+# demo, Dask clusters, whole reports, the browser), for a check in about a minute.
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --doctest-modules src/icemap tests
+
+test-fast: $(STAMP)
+	$(PY) -m pytest -q -m "not slow" --doctest-modules src/icemap tests
 
 demo: $(STAMP)
 	$(VENV)/bin/icemap demo icemap-demo

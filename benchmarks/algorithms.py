@@ -21,11 +21,11 @@ import numpy as np
 
 from icemap.config import AnalysisConfig
 from icemap.core.adaptive import _adaptive, fit_background
-from icemap.core.color import _hue_anomalies, _nonice_pct, hue_planes
-from icemap.core.features import _gftt, _surf, all_points, to_gray
+from icemap.core.color import _hue_anomalies, hue_planes, nonice_pct_of
+from icemap.core.features import all_points, gftt_keypoints, surf_keypoints, to_gray
 from icemap.core.frame import analyze_frame
 from icemap.core.points import point_anomalies
-from icemap.core.texture import _point_cover
+from icemap.core.texture import cover_of_keypoints
 from icemap.pipeline.chunks import tune_allocator
 
 
@@ -64,20 +64,20 @@ def measure(width: int, height: int, repeat: int) -> dict[str, float]:
     config = AnalysisConfig()
     frame = scene(width, height)
     gray = to_gray(frame)
-    gftt = _gftt(gray, None, config.gftt)
-    surf = _surf(gray, None, config.surf)
+    gftt = gftt_keypoints(gray, None, config.gftt)
+    surf = surf_keypoints(gray, None, config.surf)
     planes = hue_planes(frame, None, config.color)
     points = all_points(gftt, surf)
     row = {
         "grey": timed(lambda: to_gray(frame), repeat),
-        "GFTT": timed(lambda: _gftt(gray, None, config.gftt), repeat),
-        "SURF det.": timed(lambda: _surf(gray, None, config.surf), repeat),
-        "texture": timed(lambda: _point_cover(gftt, surf, gray.shape, None, config.texture,
+        "GFTT": timed(lambda: gftt_keypoints(gray, None, config.gftt), repeat),
+        "SURF det.": timed(lambda: surf_keypoints(gray, None, config.surf), repeat),
+        "texture": timed(lambda: cover_of_keypoints(gftt, surf, gray.shape, None, config.texture,
                                               False), repeat),
         "points": timed(lambda: point_anomalies(points, shape=gray.shape,
                                                 params=config.points), repeat),
         "HSV+masks": timed(lambda: hue_planes(frame, None, config.color), repeat),
-        "non-ice %": timed(lambda: _nonice_pct(planes), repeat),
+        "non-ice %": timed(lambda: nonice_pct_of(planes), repeat),
         "hue-peaks": timed(lambda: _hue_anomalies(planes, "hue-peaks", config.hue), repeat),
         "hue-thresh": timed(lambda: _hue_anomalies(planes, "hue-threshold", config.hue),
                             repeat),

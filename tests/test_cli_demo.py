@@ -2,9 +2,12 @@
 
 import json
 
+import pytest
 from click.testing import CliRunner
 
 from icemap.cli.main import cli
+
+pytestmark = pytest.mark.slow  # the whole chain: simulate, analyse, evaluate, report
 
 
 def test_demo_on_a_tiny_mission(tmp_path):

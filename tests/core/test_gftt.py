@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from icemap.config import GFTTParams
-from icemap.core.features import _gftt, detect_gftt, erode_valid
+from icemap.core.features import gftt_keypoints, detect_gftt, erode_valid
 from icemap.core.gftt import good_features, min_eigen_image
 
 
@@ -82,7 +82,7 @@ def test_checkerboard_ties_are_ordered_as_opencv():
 def test_detector_uses_the_kernel_or_opencv(block_size):
     gray = textured((96, 128), 2)
     params = GFTTParams(block_size=block_size)
-    kps = _gftt(gray, None, params)
+    kps = gftt_keypoints(gray, None, params)
     want = cv2.goodFeaturesToTrack(gray, maxCorners=params.max_corners,
                                    qualityLevel=params.quality_level,
                                    minDistance=params.min_distance, blockSize=block_size)

@@ -14,7 +14,7 @@ from conftest import make_out
 
 from icemap.report import build_report
 
-pytestmark = pytest.mark.chromium
+pytestmark = [pytest.mark.chromium, pytest.mark.slow]
 
 _IMAGES = """return Array.from(document.images).map(
     i => ({src: i.getAttribute('src'), complete: i.complete, width: i.naturalWidth}));"""

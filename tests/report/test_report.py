@@ -12,6 +12,8 @@ from conftest import HOSTILE, make_out
 from icemap.errors import InputError
 from icemap.report import build_report
 
+pytestmark = pytest.mark.slow  # whole reports: maps, plots, frames of interest
+
 
 class _Page(HTMLParser):
     """Collects what the tests look at; fails on unbalanced tags."""

@@ -17,6 +17,9 @@ from icemap.core.validate import check_frame, check_mask, valid_area
 if TYPE_CHECKING:
     from icemap.core.frame import FrameContext
 
+__all__ = ["HuePlanes", "hue_anomalies", "hue_histogram", "hue_peak_mask", "hue_peaks_method",
+           "hue_planes", "hue_threshold_method", "nonice_fraction", "nonice_pct_of", "peak_hues"]
+
 _KERNEL = np.ones((3, 3), np.uint8)
 
 
@@ -25,7 +28,7 @@ class HuePlanes:
     """The HSV planes of a frame and the pixels whose hue counts, computed once per frame."""
 
     hue: np.ndarray       # (H, W) uint8, OpenCV 0..179
-    counted: np.ndarray   # (H, W) uint8 0/255: valid and chromatic (SPEC 1.4)
+    counted: np.ndarray   # (H, W) uint8 0/255: valid and chromatic (greys have no hue)
     nonice: np.ndarray    # (H, W) uint8 0/255: counted and outside the blue band
     valid: np.ndarray | None
     area: int             # valid pixels: the image area of every percentage
@@ -87,7 +90,7 @@ def nonice_fraction(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
     params : ColorParams
         Blue band ``hue_low..hue_high`` (paper: 82..151, inclusive); pixels with saturation
         below ``min_saturation`` or value below ``min_value`` are achromatic and not counted
-        (SPEC 1.4; set both to 0 for the paper's literal pseudo code).
+        (icemap's choice; set both to 0 for the paper's literal pseudo code).
 
     Returns
     -------
@@ -102,10 +105,11 @@ def nonice_fraction(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
     """
     check_frame(frame)
     valid = check_mask(mask, frame.shape[:2])
-    return _nonice_pct(hue_planes(frame, valid, params))
+    return nonice_pct_of(hue_planes(frame, valid, params))
 
 
-def _nonice_pct(planes: HuePlanes) -> float:
+def nonice_pct_of(planes: HuePlanes) -> float:
+    """The non-ice share of the valid area, %, from planes already computed."""
     return 100.0 * planes.n_nonice / planes.area
 
 

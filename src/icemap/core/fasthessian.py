@@ -1,4 +1,4 @@
-"""The SURF keypoint detector (fast-Hessian), laid out as OpenCV's ``SURF_create`` (SPEC 1.1).
+"""The SURF keypoint detector (fast-Hessian), laid out as OpenCV's ``SURF_create``.
 
 pip builds of OpenCV lack SURF, and the paper only uses keypoint locations, so this module
 re-implements the detector of opencv_contrib ``xfeatures2d/src/surf.cpp``: box-filter Hessians on
@@ -17,6 +17,9 @@ import numpy as np
 from icemap.core.results import Keypoints
 from icemap.core.validate import check_gray, check_mask
 from icemap.errors import ConfigError
+
+__all__ = ["DXX_PATTERN", "DXY_PATTERN", "DYY_PATTERN", "HAAR_SIZE_INC", "fast_hessian",
+           "hessian_layer", "layer_sizes", "resize_haar_pattern"]
 
 # Filter side of the first layer of the first octave, and its growth per layer (surf.cpp).
 HAAR_SIZE0 = 9
@@ -689,7 +692,7 @@ def fast_hessian(gray, /, *, hessian_threshold: float = 400.0, n_octaves: int = 
         Layers per octave searched for maxima; two more are computed to bound them.
     mask : (H, W) array or None
         Non-zero = valid pixel. Keypoints whose support (see Notes) holds an invalid pixel are
-        dropped, so the mask outline creates no keypoints (SPEC 1.1).
+        dropped, so the mask outline creates no keypoints (icemap's choice).
     skip_quiet : bool
         Skip the cells whose grey range proves det(H) below the threshold (``_quiet_tiles``).
         The keypoints are the same either way; ``False`` is for tests and benchmarks.

@@ -1,4 +1,4 @@
-"""Point features of a frame: Shi-Tomasi GFTT and the SURF detector (paper III.A-B, SPEC 1.1)."""
+"""Point features of a frame: Shi-Tomasi GFTT and the SURF detector (paper III.A-B)."""
 
 from __future__ import annotations
 
@@ -9,6 +9,9 @@ from icemap.config import GFTTParams, SURFParams
 from icemap.core.results import Keypoints
 from icemap.core.validate import check_gray, check_mask
 from icemap.errors import ConfigError
+
+__all__ = ["all_points", "detect_gftt", "detect_surf", "drop_touching_invalid", "erode_valid",
+           "gftt_keypoints", "gftt_support_radius", "surf_keypoints", "to_gray"]
 
 
 def to_gray(frame: np.ndarray) -> np.ndarray:
@@ -34,7 +37,7 @@ def detect_gftt(gray: np.ndarray, /, *, mask: np.ndarray | None = None,
     gray : (H, W) uint8 array
     mask : (H, W) array, optional
         Valid pixels (non-zero). Corners whose support window touches an invalid pixel are not
-        reported (SPEC 1.1).
+        reported (icemap's choice: a mask outline makes no corners).
     params : GFTTParams
 
     Returns
@@ -50,10 +53,13 @@ def detect_gftt(gray: np.ndarray, /, *, mask: np.ndarray | None = None,
     """
     check_gray(gray, "gray")
     valid = check_mask(mask, gray.shape)
-    return _gftt(gray, valid, params)
+    return gftt_keypoints(gray, valid, params)
 
 
-def _gftt(gray: np.ndarray, valid: np.ndarray | None, params: GFTTParams) -> Keypoints:
+def gftt_keypoints(gray: np.ndarray, valid: np.ndarray | None, params: GFTTParams
+                   ) -> Keypoints:
+    """:func:`detect_gftt` on inputs already checked (``valid``: a boolean mask or None), as
+    :func:`~icemap.core.frame.analyze_frame` calls it."""
     radius = gftt_support_radius(params)
     search = None if valid is None else erode_valid(valid, radius)
     if params.block_size == 3:
@@ -90,16 +96,18 @@ def detect_surf(gray: np.ndarray, /, *, mask: np.ndarray | None = None,
     gray : (H, W) uint8 array
     mask : (H, W) array, optional
         Valid pixels (non-zero). Keypoints whose filter support touches an invalid pixel are
-        dropped (SPEC 1.1).
+        dropped (icemap's choice: a mask outline makes no keypoints).
     params : SURFParams
         ``hessian_threshold`` means what OpenCV's ``hessianThreshold`` means.
     """
     check_gray(gray, "gray")
     valid = check_mask(mask, gray.shape)
-    return _surf(gray, valid, params)
+    return surf_keypoints(gray, valid, params)
 
 
-def _surf(gray: np.ndarray, valid: np.ndarray | None, params: SURFParams) -> Keypoints:
+def surf_keypoints(gray: np.ndarray, valid: np.ndarray | None, params: SURFParams
+                   ) -> Keypoints:
+    """:func:`detect_surf` on inputs already checked (``valid``: a boolean mask or None)."""
     if params.backend == "opencv":
         return _surf_opencv(gray, valid, params)
     from icemap.core.fasthessian import fast_hessian

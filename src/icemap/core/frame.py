@@ -8,10 +8,10 @@ from typing import Any
 import numpy as np
 
 from icemap.config import AnalysisConfig
-from icemap.core.color import HuePlanes, _nonice_pct, hue_planes
-from icemap.core.features import _gftt, _surf, to_gray
+from icemap.core.color import HuePlanes, hue_planes, nonice_pct_of
+from icemap.core.features import gftt_keypoints, surf_keypoints, to_gray
 from icemap.core.results import Detection, FrameResult, Keypoints, TextureResult
-from icemap.core.texture import _point_cover
+from icemap.core.texture import cover_of_keypoints
 from icemap.core.validate import check_frame, check_mask
 from icemap.methods import get_method
 
@@ -63,7 +63,7 @@ def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
     ----------
     frame : (H, W, 3) uint8 BGR array
     mask : (H, W) array, optional
-        Valid pixels (non-zero); every algorithm ignores the others (SPEC 1).
+        Valid pixels (non-zero); every algorithm ignores the others.
     config : AnalysisConfig
         Parameters; ``config.pipeline.methods`` chooses the anomaly methods that run.
     keep_keypoints, keep_cover : bool
@@ -84,14 +84,14 @@ def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
     shape = frame.shape[:2]
     valid = check_mask(mask, shape)
     gray = to_gray(frame)
-    gftt = _gftt(gray, valid, config.gftt)
-    surf = _surf(gray, valid, config.surf)
-    texture = _point_cover(gftt, surf, shape, valid, config.texture, keep_cover)
+    gftt = gftt_keypoints(gray, valid, config.gftt)
+    surf = surf_keypoints(gray, valid, config.surf)
+    texture = cover_of_keypoints(gftt, surf, shape, valid, config.texture, keep_cover)
     planes = hue_planes(frame, valid, config.color)
     ctx = FrameContext(shape=shape, gftt=gftt, surf=surf, planes=planes, texture=texture,
                        config=config)
     detections = {name: ctx.detections(name) for name in config.pipeline.methods}
     return FrameResult(
-        texture=texture, n_gftt=len(gftt), n_surf=len(surf), nonice_pct=_nonice_pct(planes),
+        texture=texture, n_gftt=len(gftt), n_surf=len(surf), nonice_pct=nonice_pct_of(planes),
         detections=detections, values=ctx.frame_values(), gftt=gftt if keep_keypoints else None,
         surf=surf if keep_keypoints else None)

@@ -1,4 +1,4 @@
-"""Camera geometry (SPEC 2): the footprint of an upward pinhole camera and pixels on the ice.
+"""Camera geometry (paper V): the footprint of an upward pinhole camera and pixels on the ice.
 
 World frame: x east, y north, metres; heading in degrees clockwise from north. The image's top
 and right side show vehicle directions set by :class:`~icemap.config.CameraParams` (default:
@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 
 from icemap.config import CameraParams
+
+__all__ = ["footprint", "footprint_corners", "pixel_to_world", "vehicle_direction"]
 
 # Each vehicle direction as (forward, starboard) components
 _VEHICLE_AXES = {"forward": (1.0, 0.0), "aft": (-1.0, 0.0), "starboard": (0.0, 1.0),

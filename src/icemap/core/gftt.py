@@ -1,4 +1,4 @@
-"""Shi-Tomasi corners computed as ``cv2.goodFeaturesToTrack`` computes them, in numba (SPEC 1.1).
+"""Shi-Tomasi corners computed as ``cv2.goodFeaturesToTrack`` computes them, in numba (paper III.A).
 
 OpenCV builds the minimum-eigenvalue image in five passes over the whole frame (two Sobel
 filters, the gradient products, a box filter of a 3-channel float image, the eigenvalues), then
@@ -15,6 +15,8 @@ import numba
 import numpy as np
 from numba import types
 from numba.extending import intrinsic
+
+__all__ = ["good_features", "min_eigen_image"]
 
 # Smallest frame the kernel handles (reflected borders need 2 pixels; tiny frames use OpenCV).
 _MIN_SIZE = 4

@@ -16,6 +16,8 @@ from icemap.errors import InputError
 if TYPE_CHECKING:
     from icemap.core.frame import FrameContext
 
+__all__ = ["cluster_points", "densest_box_bound", "point_anomalies", "points_method"]
+
 
 def cluster_points(points_xy: np.ndarray, k: int, params: PointAnomalyParams
                    ) -> tuple[np.ndarray, np.ndarray]:

@@ -9,6 +9,8 @@ import numpy as np
 
 from icemap.schema import count_column
 
+__all__ = ["Detection", "FrameResult", "Keypoints", "TextureResult"]
+
 
 @dataclass(frozen=True, eq=False)
 class Keypoints:
@@ -92,7 +94,7 @@ class FrameResult:
     surf: Keypoints | None = field(default=None, repr=False, compare=False)
 
     def as_record(self) -> dict[str, Any]:
-        """The per-frame columns of ``frames.csv`` (SPEC 3) that the frame alone determines."""
+        """The per-frame columns of ``frames.csv`` that the frame alone determines."""
         record = dict(
             texture_px=self.texture.texture_px,
             texture_pct=self.texture.texture_pct,

@@ -10,6 +10,8 @@ from icemap.core.results import Keypoints, TextureResult
 from icemap.core.validate import check_mask, valid_area
 from icemap.errors import InputError
 
+__all__ = ["cover_mask", "cover_of_keypoints", "disk_half_widths", "point_cover"]
+
 
 def disk_half_widths(radius: int) -> np.ndarray:
     """``w[dy]`` = largest ``dx`` with ``dx^2 + dy^2 <= r^2``, for ``dy = -r..r``.
@@ -41,7 +43,7 @@ def cover_mask(points_xy: np.ndarray, shape: tuple[int, int], radius: int) -> np
     """(H, W) uint8 0/1 mask of the disks of ``radius`` px around the points (rounded to pixels)."""
     cover = np.zeros(shape, np.uint8)
     if len(points_xy):
-        # Round half up, the same for every detector (SPEC 1.2: nearest pixel).
+        # Round half up, the same for every detector (SURF points go to the nearest pixel).
         xy = np.floor(np.asarray(points_xy, np.float64) + 0.5).astype(np.int64)
         _stamp_disks(cover, xy[:, 0].copy(), xy[:, 1].copy(), disk_half_widths(radius))
     return cover
@@ -81,10 +83,11 @@ def point_cover(gftt: Keypoints, surf: Keypoints, /, *, shape: tuple[int, int],
     if len(shape) != 2 or min(shape) <= 0:
         raise InputError(f"shape must be (H, W) with H, W > 0, got {shape}")
     valid = check_mask(mask, shape)
-    return _point_cover(gftt, surf, tuple(shape), valid, params, keep_cover)
+    return cover_of_keypoints(gftt, surf, tuple(shape), valid, params, keep_cover)
 
 
-def _point_cover(gftt, surf, shape, valid, params: TextureParams, keep_cover: bool):
+def cover_of_keypoints(gftt, surf, shape, valid, params: TextureParams, keep_cover: bool):
+    """:func:`point_cover` on inputs already checked (``valid``: a boolean mask or None)."""
     r = params.radius_px
     if params.combine == "gftt":
         cover = cover_mask(gftt.xy, shape, r)

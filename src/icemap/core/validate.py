@@ -6,6 +6,8 @@ import numpy as np
 
 from icemap.errors import InputError
 
+__all__ = ["check_frame", "check_gray", "check_mask", "valid_area"]
+
 
 def check_frame(frame, name: str = "frame") -> np.ndarray:
     """Return ``frame`` if it is a non-empty (H, W, 3) uint8 BGR array, else raise InputError."""
@@ -50,5 +52,5 @@ def check_mask(mask, shape: tuple[int, int]) -> np.ndarray | None:
 
 
 def valid_area(mask: np.ndarray | None, shape: tuple[int, int]) -> int:
-    """Number of valid pixels: the 'image area' of every percentage (SPEC 1)."""
+    """Number of valid pixels: the 'image area' of every percentage."""
     return int(shape[0] * shape[1]) if mask is None else int(np.count_nonzero(mask))
