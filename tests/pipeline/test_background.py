@@ -1,6 +1,7 @@
 """The run's background-model pass: which frames it samples, how it is stored and shipped."""
 
 import json
+import signal
 import sys
 
 import numpy as np
@@ -261,13 +262,14 @@ def test_the_model_and_tables_do_not_depend_on_workers_or_engine(overlaid, small
 
 
 def test_resume_reuses_the_stored_model(overlaid, small_chunks, masked_all, tmp_path):
-    from helpers import assert_same_tables, run
+    from helpers import assert_same_tables, run, run_until_chunks
 
     out = tmp_path / "part"
     args = [overlaid, "-o", out, "--config", small_chunks, "--workers", 1, "-q",
             "--no-report", "--auto-mask", "all"]
-    stopped = run(args, env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "2"})
-    assert stopped.exit_code == 130, stopped.output
+    # Ctrl-C once the first chunk is saved (the model was fitted before the chunks)
+    status, stderr = run_until_chunks(args, out, sig=signal.SIGINT)
+    assert status == 130, stderr
     model_file = out / ".icemap" / "adaptive_model.npz"
     before = model_file.stat().st_mtime_ns, model_file.read_bytes()
     info = analyse(overlaid, out, small_chunks, "--workers", 1, "--auto-mask", "all",
