@@ -19,8 +19,14 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from icemap.config import _choice, _flag, _num, _plain, _Section, _text, _toml_value
 from icemap.errors import ConfigError
+from icemap.fields import Section as _Section
+from icemap.fields import choice as _choice
+from icemap.fields import flag as _flag
+from icemap.fields import num as _num
+from icemap.fields import plain as _plain
+from icemap.fields import text as _text
+from icemap.fields import toml_value as _toml_value
 from icemap.sim.mission import MissionParams
 
 

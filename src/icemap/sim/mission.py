@@ -12,9 +12,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from icemap.config import _flag, _num, _Section
 from icemap.core.geometry import footprint
 from icemap.errors import ConfigError
+from icemap.fields import Section as _Section
+from icemap.fields import flag as _flag
+from icemap.fields import num as _num
 
 
 @dataclass(frozen=True)
