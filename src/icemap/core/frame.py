@@ -32,6 +32,10 @@ class FrameContext:
     planes: HuePlanes
     texture: TextureResult
     config: AnalysisConfig
+    frame: np.ndarray | None = None   # the (H, W, 3) uint8 BGR frame
+    gray: np.ndarray | None = None    # its grey plane
+    valid: np.ndarray | None = None   # the valid-pixel mask, uint8 0/1 (None: all valid)
+    model: Any = None                 # the run's background model, for the methods that use one
     # Detections of the methods that already ran on this frame, so fusion reuses them.
     found: dict[str, tuple[Detection, ...]] = field(default_factory=dict)
     # What methods with frame columns returned (an object with ``detections`` and the columns).
@@ -55,8 +59,8 @@ class FrameContext:
 
 
 def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
-                  config: AnalysisConfig = AnalysisConfig(), keep_keypoints: bool = False,
-                  keep_cover: bool = False) -> FrameResult:
+                  config: AnalysisConfig = AnalysisConfig(), model: Any = None,
+                  keep_keypoints: bool = False, keep_cover: bool = False) -> FrameResult:
     """Run the texture, point-anomaly, colour and hue-anomaly algorithms on one frame.
 
     Parameters
@@ -66,6 +70,8 @@ def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
         Valid pixels (non-zero); every algorithm ignores the others.
     config : AnalysisConfig
         Parameters; ``config.pipeline.methods`` chooses the anomaly methods that run.
+    model : optional
+        The run's background model (``FrameContext.model``), for the methods that use one.
     keep_keypoints, keep_cover : bool
         Keep the keypoints and the point-cover mask in the result (for pictures).
 
@@ -89,7 +95,7 @@ def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
     texture = cover_of_keypoints(gftt, surf, shape, valid, config.texture, keep_cover)
     planes = hue_planes(frame, valid, config.color)
     ctx = FrameContext(shape=shape, gftt=gftt, surf=surf, planes=planes, texture=texture,
-                       config=config)
+                       config=config, frame=frame, gray=gray, valid=valid, model=model)
     detections = {name: ctx.detections(name) for name in config.pipeline.methods}
     return FrameResult(
         texture=texture, n_gftt=len(gftt), n_surf=len(surf), nonice_pct=nonice_pct_of(planes),
