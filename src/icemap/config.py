@@ -12,7 +12,6 @@ and what is allowed.
 
 from __future__ import annotations
 
-import dataclasses
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -24,6 +23,7 @@ from icemap.fields import Section as _Section
 from icemap.fields import choice as _choice
 from icemap.fields import num as _num
 from icemap.fields import plain as _plain
+from icemap.fields import replace_sections
 from icemap.fields import text as _text
 from icemap.fields import toml_value as _toml_value
 from icemap.methods import METHODS, default_methods
@@ -454,26 +454,7 @@ class AnalysisConfig:
     def from_dict(cls, data: Mapping[str, Any], *, base: AnalysisConfig | None = None
                   ) -> AnalysisConfig:
         """Build a config from nested ``{section: {key: value}}``, on top of ``base``."""
-        base = base or cls()
-        if not isinstance(data, Mapping):
-            raise ConfigError(
-                f"configuration must be a table of sections, got {type(data).__name__}")
-        sections = {}
-        for name, values in data.items():
-            if name not in _SECTIONS:
-                raise ConfigError(
-                    f"unknown configuration section [{name}]: allowed are "
-                    f"{', '.join(_SECTIONS)}")
-            if not isinstance(values, Mapping):
-                raise ConfigError(f"[{name}] must be a table of key = value, got {values!r}")
-            known = {f.name for f in fields(_SECTIONS[name])}
-            for key in values:
-                if key not in known:
-                    raise ConfigError(
-                        f"unknown configuration key {name}.{key}: [{name}] has "
-                        f"{', '.join(sorted(known))}")
-            sections[name] = dataclasses.replace(getattr(base, name), **values)
-        return dataclasses.replace(base, **sections)
+        return replace_sections(base or cls(), data, _SECTIONS)
 
     def with_values(self, **dotted: Any) -> AnalysisConfig:
         """Return a copy with ``section__key=value`` overrides (``None`` values are skipped)."""

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import KeysView
+from collections.abc import KeysView, Mapping
 from dataclasses import field, fields
 from typing import Any
 
 from icemap.errors import ConfigError
 
-__all__ = ["Section", "check_field", "choice", "flag", "num", "plain", "text", "toml_value"]
+__all__ = ["Section", "check_field", "choice", "flag", "num", "plain", "replace_sections", "text",
+           "toml_value"]
 
 
 def num(default, lo=None, hi=None, *, source, doc, integer=False, lo_open=False, optional=False):
@@ -142,3 +143,29 @@ def toml_value(value) -> str:
     if isinstance(value, list):
         return "[" + ", ".join(toml_value(v) for v in value) + "]"
     return repr(value)
+
+
+def replace_sections(base, data, sections, *, what: str = "configuration", keys=None):
+    """``base`` (a dataclass of sections) with the sections of nested ``data``
+    (``{section: {key: value}}``) replaced, every section and key checked.
+
+    ``sections`` maps table names to section classes; ``keys(cls)`` gives a section's keys
+    (default: all its fields); ``what`` names the kind of configuration in the messages.
+    """
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"a {what} must be a table of sections, got {type(data).__name__}")
+    keys = keys or (lambda cls: {f.name for f in fields(cls)})
+    replaced = {}
+    for name, values in data.items():
+        if name not in sections:
+            raise ConfigError(f"unknown {what} section [{name}]: allowed are "
+                              f"{', '.join(sections)}")
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"[{name}] must be a table of key = value, got {values!r}")
+        known = keys(sections[name])
+        for key in values:
+            if key not in known:
+                raise ConfigError(f"unknown {what} key {name}.{key}: [{name}] has "
+                                  f"{', '.join(sorted(known))}")
+        replaced[name] = dataclasses.replace(getattr(base, name), **values)
+    return dataclasses.replace(base, **replaced)

@@ -12,7 +12,6 @@ choice.
 
 from __future__ import annotations
 
-import dataclasses
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
@@ -25,6 +24,7 @@ from icemap.fields import choice as _choice
 from icemap.fields import flag as _flag
 from icemap.fields import num as _num
 from icemap.fields import plain as _plain
+from icemap.fields import replace_sections
 from icemap.fields import text as _text
 from icemap.fields import toml_value as _toml_value
 from icemap.sim.mission import MissionParams
@@ -199,23 +199,8 @@ class SimConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, base: SimConfig | None = None) -> SimConfig:
         """Build from nested ``{section: {key: value}}`` on top of ``base``."""
-        base = base or cls()
-        if not isinstance(data, Mapping):
-            raise ConfigError("a simulation configuration must be a table of sections")
-        sections = {}
-        for name, values in data.items():
-            if name not in _SIM_SECTIONS:
-                raise ConfigError(f"unknown simulation section [{name}]: allowed are "
-                                  f"{', '.join(_SIM_SECTIONS)}")
-            if not isinstance(values, Mapping):
-                raise ConfigError(f"[{name}] must be a table of key = value, got {values!r}")
-            known = {f.name for f in _documented(_SIM_SECTIONS[name])}
-            for key in values:
-                if key not in known:
-                    raise ConfigError(f"unknown simulation key {name}.{key}: [{name}] has "
-                                      f"{', '.join(sorted(known))}")
-            sections[name] = dataclasses.replace(getattr(base, name), **values)
-        return dataclasses.replace(base, **sections)
+        return replace_sections(base or cls(), data, _SIM_SECTIONS, what="simulation",
+                                keys=lambda section: {f.name for f in _documented(section)})
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
         return {name: {f.name: _plain(getattr(getattr(self, name), f.name))
