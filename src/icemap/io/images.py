@@ -42,7 +42,7 @@ def read_image(path: str | Path) -> np.ndarray:
     Examples
     --------
     >>> frame = read_image("ice.png")  # doctest: +SKIP
-    >>> frame.dtype, frame.ndim
+    >>> frame.dtype, frame.ndim  # doctest: +SKIP
     (dtype('uint8'), 3)
     """
     import cv2
