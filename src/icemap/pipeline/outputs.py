@@ -138,7 +138,9 @@ def run_info(plan, tables: RunTables, skipped: list, *, wall_s: float, analysis_
                     "model_fit_s": None if plan.model is None else round(plan.model.fit_s, 3),
                     "frames_per_s": round(len(frames) / analysis_s, 3) if analysis_s else None,
                     "workers": opts.workers, "engine": opts.engine},
-        "run_id": hashlib.sha256(json.dumps([source_desc.get("sha256"), config.as_dict()],
+        # of the analysis settings only: the evaluation's [match] rules do not change a run
+        "run_id": hashlib.sha256(json.dumps([source_desc.get("sha256"),
+                                             plan.fingerprint["config"]],
                                             default=str).encode()).hexdigest()[:12],
     }
 
