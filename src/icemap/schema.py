@@ -113,10 +113,11 @@ _DETECTIONS = (
                                  "are themselves of anomalous hue before morphology)"),
     Column("anomaly_id", "int", "", "the unique anomaly this detection belongs to "
                                     "(`anomalies.csv`)", ALWAYS, "run"),
-    Column("world_x", "float", "m", "detection centre on the ice, local metric frame (empty "
-                                    "without a heading)", WITH_NAV, "run"),
-    Column("world_y", "float", "m", "detection centre on the ice, local metric frame (empty "
-                                    "without a heading)", WITH_NAV, "run"),
+    Column("world_x", "float", "m", "detection centre on the ice, local metric frame; the "
+                                    "vehicle's position where it cannot be placed (no heading "
+                                    "or no range)", WITH_NAV, "run"),
+    Column("world_y", "float", "m", "detection centre on the ice, local metric frame (as "
+                                    "`world_x`)", WITH_NAV, "run"),
     Column("lat", "float", "deg", "WGS84 latitude of the detection centre", GEOGRAPHIC, "run"),
     Column("lon", "float", "deg", "WGS84 longitude of the detection centre", GEOGRAPHIC, "run"),
     "<method detection columns>",
