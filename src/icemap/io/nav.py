@@ -39,7 +39,7 @@ def load_nav(path, *, params: NavParams | None = None, video_start=None,
         CSV with a time column, a position (``x``/``y`` or ``lat``/``lon``), and optionally
         range to ice (or depth and ice draft) and heading; column names from ``params``.
     params : NavParams, optional
-        Column names, the CRS of x/y, the constant ice draft, ``max_gap_s`` (default: SPEC's).
+        Column names, the CRS of x/y, the constant ice draft, ``max_gap_s`` (default: icemap's).
     video_start : datetime or str, optional
         UTC time of the video's first frame (``--video-start``, else the file's
         ``creation_time``). Needed when the nav times are ISO timestamps.

@@ -360,7 +360,7 @@ def footprint_polygons(frames: pd.DataFrame, *, image_top: str = "forward",
     """(N, 4, 2) corners of each frame's footprint on the ice, in map x/y (upward camera).
 
     The footprint is ``footprint_w_m`` along the direction the image's right side shows and
-    ``footprint_h_m`` along the image top's direction (SPEC 2), both turned by the heading.
+    ``footprint_h_m`` along the image top's direction (camera.image_top), both turned by the heading.
     """
     x = frames["x"].to_numpy(float)
     y = frames["y"].to_numpy(float)
