@@ -50,6 +50,7 @@ def _with_overlays(frames, animal=True):
     return out
 
 
+@pytest.mark.slow
 def test_static_mask_finds_text_and_vehicle_part_but_not_a_moving_animal():
     frames = _with_overlays(_clip())
     model = fit_background(frames)
@@ -68,6 +69,7 @@ def test_static_mask_finds_text_and_vehicle_part_but_not_a_moving_animal():
     assert not any(d.y0 < 25 and d.y1 < 30 for d in found)
 
 
+@pytest.mark.slow
 def test_caption_appearing_part_way_is_masked():
     frames = _clip(n=30)
     for f in frames[18:]:
@@ -80,6 +82,7 @@ def test_caption_appearing_part_way_is_masked():
     assert static[caption != 0].mean() > 0.8
 
 
+@pytest.mark.slow
 def test_a_still_scene_gets_no_static_mask():
     # Nothing moves between the sampled frames: nothing tells overlay from scene.
     frame = _clip(n=1)[0]
@@ -88,6 +91,7 @@ def test_a_still_scene_gets_no_static_mask():
     assert model.static_mask.all()
 
 
+@pytest.mark.slow
 def test_flat_field_recovers_a_vignette():
     y, x = np.mgrid[0:H, 0:W]
     r2 = ((x - W / 2) / (W / 2)) ** 2 + ((y - H / 2) / (H / 2)) ** 2
@@ -105,6 +109,7 @@ def test_flat_field_recovers_a_vignette():
     assert adaptive_anomalies(frames[10], model=model).detections == ()
 
 
+@pytest.mark.slow
 def test_slow_change_of_ice_colour_is_a_change_of_kind_not_detections():
     world = _ice_world(seed=2, size=(H, 60 * 12 + W))
     green = np.array([90, 150, 60], np.float32)
@@ -128,6 +133,7 @@ def test_slow_change_of_ice_colour_is_a_change_of_kind_not_detections():
 
 @pytest.mark.parametrize("colour, reason", [((245, 245, 245), "brightness"),
                                             ((10, 10, 10), "brightness")])
+@pytest.mark.slow
 def test_white_and_black_features_on_smooth_ice(colour, reason):
     world = _ice_world(seed=3, amplitude=4.0, scale=8.0)          # smooth first-year ice
     frames = _clip(world=world)
@@ -164,6 +170,7 @@ def test_sensitivity_trades_recall_for_precision():
     assert low.colour_novelty_pct <= high.colour_novelty_pct
 
 
+@pytest.mark.slow
 def test_model_round_trip_gives_identical_results():
     frames = _with_overlays(_clip(n=12))
     model = fit_background(frames)
@@ -180,6 +187,7 @@ def test_model_round_trip_gives_identical_results():
                                                                             model=model)
 
 
+@pytest.mark.slow
 def test_fit_is_deterministic_and_results_do_not_depend_on_other_frames():
     frames = _with_overlays(_clip(n=12))
     a, b = fit_background(frames), fit_background(list(frames))

@@ -2,6 +2,7 @@
 answer is the same as with k-means."""
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -38,6 +39,7 @@ def _cloud(seed, n, spread, groups):
 
 @settings(max_examples=60, deadline=None)
 @given(clouds, st.sampled_from([10, 30, 45]))
+@pytest.mark.slow
 def test_bound_is_never_below_the_densest_box(pts, box):
     assert densest_box_bound(pts, box) >= brute_densest_box(pts, box)
 

@@ -142,7 +142,7 @@ def test_one_false_frame(tmp_path):
 
 
 def test_a_second_false_detection_in_a_frame_with_a_true_one(tmp_path):
-    """Counted twice as detections, once as a frame; the frame stays correct (docs/evaluation.md)."""
+    """Counted twice as detections, once as a frame; the frame stays correct (evaluation.md)."""
     frames, det = perfect_tables()
     extra = pd.DataFrame([(1, "points", 60, 30, 70, 40), (1, "points", 80, 0, 90, 5)],
                          columns=det.columns)

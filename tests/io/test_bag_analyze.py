@@ -14,6 +14,8 @@ from click.testing import CliRunner
 
 from icemap.cli.main import cli
 
+pytestmark = pytest.mark.slow  # whole analyses of bags, each a few seconds
+
 T0 = 1_730_541_600_000_000_000  # 2024-11-02T10:00:00Z, ns
 DT = 100_000_000                # 10 frames/s
 N, W, H = 20, 160, 96

@@ -10,6 +10,8 @@ import pytest
 from icemap.errors import OutputError
 from icemap.pipeline.background import frame_mask, sample_indices
 
+pytestmark = pytest.mark.slow  # whole runs with a model fit
+
 
 def test_the_sample_is_spread_evenly_over_the_selected_frames():
     assert sample_indices(0, 100, stride=1, n=4) == [12, 37, 62, 87]

@@ -45,6 +45,7 @@ def test_output_names_are_stems_made_unique():
         ["dive", "dive-2", "dive-2-2", "stills", "DIVE-3"]
 
 
+@pytest.mark.slow
 def test_batch_writes_one_complete_output_per_input(mission, dives, config, reference,
                                                     tmp_path):
     out = tmp_path / "season"
@@ -64,6 +65,7 @@ def test_batch_writes_one_complete_output_per_input(mission, dives, config, refe
     assert result.output.count("results in") == 3  # one summary line per input
 
 
+@pytest.mark.slow
 def test_manifest_gives_each_input_its_own_nav_and_mask(mission, dives, config, tmp_path):
     folder = tmp_path / "m"
     folder.mkdir()
@@ -86,6 +88,7 @@ def test_manifest_gives_each_input_its_own_nav_and_mask(mission, dives, config, 
     assert "x" not in pd.read_csv(out / "dive-2" / "frames.csv")
 
 
+@pytest.mark.slow
 def test_batch_resume_is_per_sub_folder(dives, config, reference, mission, tmp_path):
     out = tmp_path / "out"
     base = [dives["first"], dives["second"], "--mask", mission["mask"], "-o", out,

@@ -73,6 +73,7 @@ def test_static_vehicle_part_is_flagged_without_mask(mission, tmp_path, small_ch
     assert (static["best_x0"] < 44).all() and (static["best_y1"] > 160).all()
 
 
+@pytest.mark.slow
 def test_workers_and_chunking_give_identical_tables(mission, tmp_path, small_chunks):
     one, two = tmp_path / "one", tmp_path / "two"
     assert run([mission["video"], "-o", one, "--config", small_chunks, "--workers", 1, "-q",
@@ -90,6 +91,7 @@ def tiny_chunks(tmp_path):
     return str(path)
 
 
+@pytest.mark.slow
 def test_resume_after_a_crash_equals_uninterrupted(mission, tmp_path, tiny_chunks):
     full, part = tmp_path / "full", tmp_path / "part"
     base = ["--config", tiny_chunks, "--workers", 2, "-q", "--no-report"]
@@ -126,6 +128,7 @@ def test_a_finished_run_removes_its_chunks_and_resume_keeps_its_outputs(mission,
     assert_same_tables(out, kept)
 
 
+@pytest.mark.slow
 def test_ctrl_c_saves_the_chunks_and_says_how_to_resume(mission, tmp_path, tiny_chunks):
     full, part = tmp_path / "full", tmp_path / "part"
     base = ["--config", tiny_chunks, "--workers", 1, "-q", "--no-report"]
@@ -154,6 +157,7 @@ def test_chunks_start_on_keyframes(mission, tmp_path, small_chunks):
     assert ranges == [(0, 11), (11, 22), (22, 33), (33, 44), (44, 48)]
 
 
+@pytest.mark.slow
 def test_resume_ignores_chunks_of_another_plan(mission, tmp_path, tiny_chunks):
     full, part = tmp_path / "full", tmp_path / "part"
     base = ["--config", tiny_chunks, "--workers", 1, "-q", "--no-report"]

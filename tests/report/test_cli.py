@@ -1,9 +1,11 @@
+import pytest
 from click.testing import CliRunner
 from conftest import make_out
 
 from icemap.cli.main import cli
 
 
+@pytest.mark.slow
 def test_report_command_rebuilds_from_the_tables(tmp_path, fast_features):
     out = make_out(tmp_path / "out", nav="geographic")
     result = CliRunner().invoke(cli, ["report", str(out), "--max-gallery", "3"])
@@ -13,6 +15,7 @@ def test_report_command_rebuilds_from_the_tables(tmp_path, fast_features):
     assert len(list((out / "assets" / "foi").glob("*_thumb.jpg"))) == 3
 
 
+@pytest.mark.slow
 def test_report_command_quiet_prints_nothing(tmp_path, fast_features):
     out = make_out(tmp_path / "out", nav="local", write_source=False)
     result = CliRunner().invoke(cli, ["report", str(out), "-q"])

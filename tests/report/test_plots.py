@@ -25,6 +25,7 @@ def tables(tmp_path):
     return load_run(make_out(tmp_path / "out", nav="geographic", write_source=False))
 
 
+@pytest.mark.slow
 def test_maps_are_written_and_non_trivial(tables, tmp_path):
     f, d, a = tables.frames, tables.detections, tables.anomalies
     _check_png(plots.texture_map(f, tmp_path / "t.png"))

@@ -13,6 +13,8 @@ from pyproj import Transformer
 from icemap.cli.main import cli
 from icemap.config import load_config
 
+pytestmark = pytest.mark.slow  # the simulator renders whole missions
+
 FRAMES, W, H = 12, 320, 180
 
 

@@ -174,6 +174,7 @@ def test_overlay_pixels_are_identical_across_frames_and_in_the_truth(overlay_cam
     assert not ids[cam.vehicle_mask].any()
 
 
+@pytest.mark.slow
 def test_overlay_truth_is_written_and_read_back(tmp_path):
     out = tmp_path / "m"
     result = CliRunner().invoke(cli, ["simulate", str(out), "--preset", "overlay", "--frames",
@@ -280,6 +281,7 @@ def test_particles_are_in_the_truth_where_they_are_drawn():
 
 
 # --------------------------------------------------------------------------- anomalies
+@pytest.mark.slow
 def test_extra_anomalies_white_black_elongated_moving_small():
     cfg, world, cam, views = camera_for("lit", rect_w_m=48.0, rect_h_m=24.0)
     recs = {a["id"]: a for a in world.anomalies}
@@ -323,6 +325,7 @@ def test_sediment_is_a_fifth_ice_type_with_yellow_brown_colour():
     assert np.mean(h < 82) > 0.1
 
 
+@pytest.mark.slow
 def test_presets_are_deterministic_per_seed():
     cfg = preset_config("hard", mission={**SMALL, "seed": 4})
     frames = []
