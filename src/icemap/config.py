@@ -2,7 +2,8 @@
 
 Each algorithm has a frozen parameter dataclass; :class:`AnalysisConfig` groups them and loads
 from TOML (one table per section: ``[gftt]``, ``[surf]``, ``[texture]``, ``[points]``,
-``[color]``, ``[hue]``, ``[fusion]``, ``[adaptive]``, ``[camera]``, ``[nav]``, ``[pipeline]``).
+``[color]``, ``[hue]``, ``[fusion]``, ``[adaptive]``, ``[camera]``, ``[nav]``, ``[pipeline]``,
+``[report]``).
 Every field names where its default comes from: a paper section/figure/equation, "SPEC" where
 SPEC.md decided what the paper leaves open, or "icemap"/"tuned" for icemap's own methods.
 An unknown key or an out-of-range value raises :class:`~icemap.errors.ConfigError` naming the key
@@ -44,6 +45,10 @@ def _choice(default, choices, *, source, doc, multi=False):
 def _text(default, *, source, doc, optional=False):
     return field(default=default, metadata=dict(kind="text", optional=optional, source=source,
                                                 doc=doc))
+
+
+def _texts(default, *, source, doc):
+    return field(default=default, metadata=dict(kind="texts", source=source, doc=doc))
 
 
 def _flag(default, *, source, doc):
@@ -95,6 +100,13 @@ def _check_field(section: str, f: dataclasses.Field, value: Any) -> Any:
                 f"{key} contains {bad!r}: choose from {', '.join(meta['choices'])}"
             )
         return tuple(dict.fromkeys(value))
+    if kind == "texts":
+        if isinstance(value, str):
+            value = (value,)
+        if not isinstance(value, (list, tuple)) or not value or not all(
+                isinstance(v, str) and v.strip() for v in value):
+            raise ConfigError(f"{key} must be a non-empty list of names, got {value!r}")
+        return tuple(dict.fromkeys(v.strip() for v in value))
     if kind == "text":
         if not isinstance(value, str):
             raise ConfigError(f"{key} must be a string, got {value!r}")
@@ -470,6 +482,21 @@ class PipelineParams(_Section):
         return self.primary if self.primary in self.methods else self.methods[0]
 
 
+@dataclass(frozen=True)
+class ReportParams(_Section):
+    """What the report offers the analyst and how its GIS rasters are gridded (docs/report.md)."""
+
+    section = "report"
+    review_classes: tuple = _texts(
+        ("animal", "algae", "crack", "hole", "sediment", "vehicle", "other"),
+        source="icemap's choice: what under-ice dives show",
+        doc="classes the analyst can give a candidate in the report's review")
+    raster_cell_m: float = _num(None, 0.0, None, lo_open=True, optional=True,
+                                source="icemap's choice",
+                                doc="cell size of the GeoTIFFs in OUT/maps, m (unset = a quarter "
+                                    "of the median footprint's short side)")
+
+
 # --------------------------------------------------------------------------- all of it
 _SECTIONS = {
     "gftt": GFTTParams,
@@ -483,6 +510,7 @@ _SECTIONS = {
     "camera": CameraParams,
     "nav": NavParams,
     "pipeline": PipelineParams,
+    "report": ReportParams,
 }
 
 
@@ -501,6 +529,7 @@ class AnalysisConfig:
     camera: CameraParams = field(default_factory=CameraParams)
     nav: NavParams = field(default_factory=NavParams)
     pipeline: PipelineParams = field(default_factory=PipelineParams)
+    report: ReportParams = field(default_factory=ReportParams)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, base: AnalysisConfig | None = None

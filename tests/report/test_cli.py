@@ -10,7 +10,7 @@ def test_report_command_rebuilds_from_the_tables(tmp_path, fast_features):
     assert result.exit_code == 0, result.output
     assert f"report: {out / 'report.html'}" in result.output
     assert (out / "report.html").is_file() and (out / "viame.csv").is_file()
-    assert len(list((out / "assets" / "foi").glob("*_thumb.jpg"))) == 3
+    assert len(list((out / "assets" / "foi").glob("frame_???????_thumb.jpg"))) == 3
 
 
 def test_report_command_quiet_prints_nothing(tmp_path, fast_features):

@@ -23,6 +23,7 @@ class _Page(HTMLParser):
         self.stack, self.images, self.links, self.ids, self.text = [], [], [], set(), []
         self.rows = 0
         self.scripts = 0
+        self.script_attrs = []
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
@@ -32,6 +33,7 @@ class _Page(HTMLParser):
             self.links.append(a["href"])
         if tag == "script":
             self.scripts += 1
+            self.script_attrs.append(a)
         if "id" in a:
             self.ids.add(a["id"])
         if tag not in self.VOID:
@@ -71,7 +73,15 @@ def test_build_report_writes_everything(tmp_path, fast_features):
     # every image is a local file inside OUT
     assert p.images and all((out / src).is_file() for src in p.images)
     assert not re.search(r"https?://", html)
-    assert p.scripts == 0
+    # one inline script and its JSON data, nothing loaded from anywhere
+    assert p.scripts == 2 and not any("src" in a for a in p.script_attrs)
+    assert [a.get("type") for a in p.script_attrs] == ["application/json", None]
+    data = json.loads(re.search(r'<script type="application/json" id="icemap-data">(.*?)</script>',
+                                html, re.S).group(1))
+    an = pd.read_csv(out / "anomalies.csv")
+    assert [i["key"] for i in data["items"] if i["kind"] == "anomaly"] == \
+        [f"a:{i}" for i in an["anomaly_id"]]
+    assert data["classes"][:3] == ["animal", "algae", "crack"]
     # the gallery in rank order, with full-size images behind the thumbnails
     foi = pd.read_csv(out / "frames_of_interest.csv")
     cards = [int(m) for m in re.findall(r'id="frame-(\d+)"', html)]
@@ -95,31 +105,42 @@ def test_full_frames_are_not_copied_wholesale(tmp_path, fast_features):
     build_report(out, max_gallery=2)
     full = [f for f in (out / "assets" / "foi").glob("frame_*.jpg") if "_" not in f.stem[6:]]
     assert len(full) == 2
-    assert len(list((out / "assets" / "foi").glob("*_thumb.jpg"))) == 2
+    assert len(list((out / "assets" / "foi").glob("frame_???????_thumb.jpg"))) == 2
+    assert len(list((out / "assets" / "foi").glob("frame_???????_clean.jpg"))) == 2
 
 
 def test_hostile_file_name_is_escaped(tmp_path, fast_features):
     out = make_out(tmp_path / "out", nav="local", source_name=HOSTILE, write_source=False)
     html, p, text = _parse(build_report(out))
-    assert "<script>" not in html and p.scripts == 0
+    assert "<script>alert(1)" not in html and p.scripts == 2
     assert "&lt;script&gt;alert(1)&lt;/script&gt;.mp4" in html
     assert HOSTILE in text
+    # in the review script's data it is JSON with <, > escaped, so it cannot close the element
+    blob = re.search(r'id="icemap-data">(.*?)</script>', html, re.S).group(1)
+    assert "\\u003cscript\\u003ealert(1)" in blob
+    assert json.loads(blob)["run"]["source"] == HOSTILE
 
 
-def test_hostile_names_in_evaluation_tables_are_escaped(tmp_path, fast_features):
+def test_evaluation_is_the_tables_of_evaluation_md_escaped(tmp_path, fast_features):
     out = make_out(tmp_path / "out", nav="local", write_source=False)
     (out / "evaluation.json").write_text(json.dumps({
         "truth": {"path": "truth/truth.json"},
-        "frame_accuracy": {"first-year": {"points": 93.89, "hue-peaks": 98.33},
-                           "<img src=x onerror=alert(1)>": {"points": 1.0}},
-        "recall": [{"method": "points", "detected": 18, "of": 24}],
+        "methods": {"points": {"anomalies": {"detected_ids": [1, 2]}}},
+        "frames": {"frame_size": [1280, 720]},
     }), encoding="utf-8")
-    (out / "evaluation.md").write_text("# eval\n", encoding="utf-8")
+    (out / "evaluation.md").write_text(
+        "# icemap evaluation\n\n- truth: `<img src=x onerror=alert(1)>`\n\n"
+        "## Frame detection accuracy (Table IV)\n\n| ice type | points | paper |\n"
+        "|---|---:|---:|\n| first-year <b>x</b> | 93.89 % (12) | 98.33 % |\n", encoding="utf-8")
     html, p, text = _parse(build_report(out))
     assert "<img src=x" not in html and "&lt;img src=x onerror=alert(1)&gt;" in html
-    assert "evaluation" in p.ids
-    assert "93.89" in text and "98.33" in text and "18" in text
-    assert "evaluation.md" in p.links
+    assert "<b>x</b>" not in html
+    assert "evaluation" in p.ids and "evaluation.md" in p.links
+    section = html[html.index('id="evaluation"'):html.index('id="files"')]
+    assert "Frame detection accuracy (Table IV)" in section
+    assert re.search(r"<td[^>]*>93.89 % \(12\)</td>\s*<td[^>]*>98.33 %</td>", section)
+    # no JSON dump: neither its keys nor the old headed blocks
+    assert "detected_ids" not in section and "frame_size" not in section and "›" not in section
 
 
 def test_truth_map_is_shown_beside_the_maps(tmp_path, fast_features):

@@ -16,11 +16,15 @@ from icemap.cli.options import setup_logging, verbosity_options
                    "truth_map.png is shown beside the maps.")
 @click.option("--max-gallery", type=click.IntRange(min=0), default=24, show_default=True,
               help="Frames of interest drawn in the gallery, best ranks first.")
+@click.option("--review", type=click.Path(path_type=Path, dir_okay=False),
+              help="decisions.json exported from the report's review: show each method's "
+                   "precision against the analyst's decisions (the page starts from them).")
 @verbosity_options
 @click.pass_context
-def report(ctx, out, truth, max_gallery, verbose, quiet):
-    """Rebuild OUT/report.html, its assets/ and the exports (viame.csv, anomalies.geojson,
-    anomalies.kml) from the tables `icemap analyze` wrote, without re-analysing.
+def report(ctx, out, truth, max_gallery, review, verbose, quiet):
+    """Rebuild OUT/report.html, its assets/ and the exports (viame.csv, coco.json,
+    anomalies.geojson, anomalies.kml, maps/*.tif) from the tables `icemap analyze` wrote,
+    without re-analysing.
 
     The frames of interest are drawn from the run's source video or images when they are
     still where run.json says.
@@ -34,6 +38,18 @@ def report(ctx, out, truth, max_gallery, verbose, quiet):
             if done == total:
                 click.echo(f"  {stage}: done", err=True)
 
-    page = build_report(out, truth=truth, max_gallery=max_gallery, progress=progress)
+    page = build_report(out, truth=truth, max_gallery=max_gallery, progress=progress,
+                        review=review)
     if not quiet:
         click.echo(f"report: {page}")
+        if review is not None:
+            _echo_precision(page.parent, review)
+
+
+def _echo_precision(out, review):
+    from icemap.report import review_precision
+
+    for r in review_precision(out, review):
+        p = "n/a" if r["precision_pct"] is None else f"{r['precision_pct']:.1f} %"
+        click.echo(f"  {r['method']:14s} reviewed {r['reviewed']}/{r['anomalies']} anomalies, "
+                   f"accepted {r['accepted']}, rejected {r['rejected']}: precision {p}")

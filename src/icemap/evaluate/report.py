@@ -101,6 +101,7 @@ def evaluation_markdown(result: dict) -> str:
         if missed:
             lines.append(f"- {m} missed anomalies: {', '.join(str(i) for i in missed)}")
     lines.append("")
+    lines += matches_markdown(result.get("matches"))
     col = result.get("colour")
     if col and col.get("frames"):
         lines += ["## Colour estimate (section V.D)", "",
@@ -110,6 +111,28 @@ def evaluation_markdown(result: dict) -> str:
                   f"- mean absolute error {col['mean_abs_error_pp']:.3f} pp, largest "
                   f"{col['max_abs_error_pp']:.3f} pp", ""]
     return "\n".join(lines)
+
+
+MATCHES_HEADING = "## Truth anomalies and the icemap anomalies that found them"
+
+
+def matches_markdown(matches) -> list[str]:
+    """The table of truth id -> icemap anomaly id, method and first detected frame."""
+    if not matches:
+        return []
+    lines = [MATCHES_HEADING, "",
+             "One row per truth anomaly and icemap anomaly (`anomalies.csv` id) whose detections "
+             "by a method matched it; '-' = no method found it.", "",
+             "| truth id | kind | class | method | icemap anomaly | first detected frame | "
+             "frames | detections |",
+             "|---:|---|---|---|---:|---:|---:|---:|"]
+    for r in matches:
+        def cell(v):
+            return "-" if v is None else str(v).replace("|", "\\|")
+        lines.append(f"| {r['truth_id']} | {cell(r.get('kind'))} | {cell(r.get('color_class'))} "
+                     f"| {cell(r['method'])} | {cell(r['anomaly_id'])} | "
+                     f"{cell(r['first_frame'])} | {r['frames']} | {r['detections']} |")
+    return lines + [""]
 
 
 def _num(v) -> str:

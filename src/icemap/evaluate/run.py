@@ -15,7 +15,8 @@ from icemap import __version__
 from icemap.errors import InputError, OutputError
 from icemap.evaluate.paper import PAPER
 from icemap.evaluate.scoring import (MatchRules, annotate_do_not_flag, colour_accuracy,
-                                     score_method, straddling, texture_consistency)
+                                     match_detections, score_method, straddling,
+                                     texture_consistency)
 from icemap.evaluate.truth import Truth, load_truth
 from icemap.methods import METHODS, default_methods
 
@@ -115,6 +116,8 @@ def evaluate(frames: pd.DataFrame, det: pd.DataFrame, truth: Truth, *, size: tup
     for m in methods:
         out["methods"][m] = score_method(det, truth, known, method=m, frame_area=frame_area,
                                          rules=rules, ice_type=ice_type, straddle=straddle)
+    out["matches"] = truth_matches(det[det["frame"].isin(known)], truth, methods=methods,
+                                   frame_area=frame_area, rules=rules)
     if truth.kind == "sim":
         out["ice_types"] = {t: int(n) for t, n in ice_type.value_counts().items()}
         if "texture_pct" in fr:
@@ -133,6 +136,48 @@ def evaluate(frames: pd.DataFrame, det: pd.DataFrame, truth: Truth, *, size: tup
                                             tolerance_pp=rules.colour_tolerance_pp)
     out["paper"] = PAPER
     return out
+
+
+def truth_matches(det: pd.DataFrame, truth: Truth, *, methods: list[str], frame_area: int,
+                  rules: MatchRules = MatchRules()) -> list[dict]:
+    """Which icemap anomalies found which truth anomaly, and from which frame on.
+
+    One row per (truth anomaly, method, icemap anomaly) whose true detections matched it, in
+    order of truth id then first frame; a truth anomaly no method found gets one row with
+    ``method`` None.  ``anomaly_id`` is None for detections not linked to an anomaly.
+    """
+    rows: list[dict] = []
+    found: set[int] = set()
+    for m in methods:
+        scored, _ = match_detections(det, truth, method=m, frame_area=frame_area, rules=rules)
+        true = scored[scored["outcome"] == "true"]
+        if not len(true):
+            continue
+        aid = (pd.to_numeric(true["anomaly_id"], errors="coerce") if "anomaly_id" in true
+               else pd.Series(np.nan, index=true.index))
+        true = true.assign(_aid=aid.fillna(-1).astype(np.int64))
+        for (tid, a), g in true.groupby(["truth_id", "_aid"]):
+            first = g.sort_values("frame").iloc[0]
+            rows.append(dict(truth_id=int(tid), method=m, anomaly_id=None if a < 0 else int(a),
+                             first_frame=int(first["frame"]),
+                             first_time_s=(float(first["time_s"]) if "time_s" in g
+                                           and pd.notna(first["time_s"]) else None),
+                             detections=len(g), frames=int(g["frame"].nunique())))
+            found.add(int(tid))
+    kinds = truth.anomalies.set_index("anomaly_id") if len(truth.anomalies) else None
+    for tid in sorted(int(t) for t in truth.visible["anomaly_id"].unique()):
+        if tid not in found:
+            rows.append(dict(truth_id=tid, method=None, anomaly_id=None, first_frame=None,
+                             first_time_s=None, detections=0, frames=0))
+    for r in rows:
+        k = kinds.loc[r["truth_id"]] if kinds is not None and r["truth_id"] in kinds.index \
+            else None
+        r["kind"] = None if k is None else str(k["kind"])
+        r["color_class"] = None if k is None else str(k["color_class"])
+    order = {m: i for i, m in enumerate(methods)}
+    rows.sort(key=lambda r: (r["truth_id"], r["first_frame"] is None, r["first_frame"] or 0,
+                             order.get(r["method"], len(order)), r["anomaly_id"] or 0))
+    return rows
 
 
 def evaluate_run(run_dir: str | Path, truth_path: str | Path, *, out_dir: str | Path | None = None,

@@ -1,8 +1,9 @@
 """Pictures, an offline HTML report and exports, rebuilt from the tables of an output folder.
 
 :func:`build_report` writes into OUT: ``report.html`` and its ``assets/`` (maps, time series,
-frames of interest, anomaly thumbnails), ``viame.csv``, and ``anomalies.geojson`` /
-``anomalies.kml`` when positions are geographic.  It reads the tables ``icemap analyze`` wrote
+frames of interest, anomaly thumbnails), ``viame.csv``, ``coco.json``, ``anomalies.geojson`` /
+``anomalies.kml`` when positions are geographic and the GeoTIFFs ``maps/*.tif`` when they are
+in a known CRS.  It reads the tables ``icemap analyze`` wrote
 (docs/outputs.md) and, for the pictures of single frames only, the run's source video or images.
 """
 
@@ -19,11 +20,11 @@ from icemap.errors import InputError, OutputError
 from icemap.report import exports as _exports
 from icemap.report import plots
 from icemap.report.frames import Gallery, render_frames
-from icemap.report.html import Artifacts, Figure, load_evaluation, render_report
+from icemap.report.html import Artifacts, Figure, load_evaluation, primary_first, render_report
 from icemap.report.style import method_label
 from icemap.report.tables import RunTables, load_run
 
-__all__ = ["RunTables", "build_report", "load_run", "write_exports"]
+__all__ = ["RunTables", "build_report", "load_run", "review_precision", "write_exports"]
 
 log = logging.getLogger(__name__)
 
@@ -53,6 +54,58 @@ def _mapframe(tables: RunTables) -> plots.MapFrame:
     if frame == "projected" and crs and abs(north) >= 0.5:
         return plots.MapFrame(north_deg=north, xlabel=f"x, {crs} (m)", ylabel=f"y, {crs} (m)")
     return plots.MapFrame(north_deg=north)
+
+
+def _truth_json(truth: str | Path | None, out_dir: Path, evaluation) -> Path | None:
+    """The simulator's ``truth.json``: given, beside what was given, or named by
+    evaluation.json."""
+    candidates: list[Path] = []
+    if truth is not None:
+        t = Path(truth)
+        candidates += [t] if t.suffix.lower() == ".json" else []
+        candidates.append((t if t.is_dir() else t.parent) / "truth.json")
+    ref = (evaluation or {}).get("truth") if isinstance(evaluation, dict) else None
+    ref = ref.get("path") if isinstance(ref, dict) else None
+    if isinstance(ref, str) and ref.lower().endswith(".json"):
+        candidates += [Path(ref), out_dir / ref]
+    return next((c for c in candidates if c.is_file()), None)
+
+
+def _truth_anomalies(path: Path, tables: RunTables) -> list[dict] | None:
+    """The truth anomalies of a simulator ``truth.json``, their x/y in the run's frame."""
+    import json
+
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    if not isinstance(doc, dict) or doc.get("format") != "icemap-sim-truth":
+        return None
+    out = []
+    for a in doc.get("anomalies") or []:
+        try:
+            out.append(dict(id=int(a["id"]), kind=str(a.get("kind", "")),
+                            color_class=str(a.get("color_class", "")), x=float(a["x"]),
+                            y=float(a["y"]), outline_xy=[[float(u), float(v)]
+                                                         for u, v in a.get("outline_xy") or []]))
+        except (KeyError, TypeError, ValueError):
+            return None
+    src = ((doc.get("coordinates") or {}).get("crs"))
+    dst = tables.coordinates.get("crs")
+    if src and dst and src != dst:
+        from pyproj import Transformer
+
+        try:
+            tr = Transformer.from_crs(src, dst, always_xy=True)
+        except Exception as exc:  # noqa: BLE001 - without the transform, no truth map
+            log.warning("truth map not drawn: cannot transform %s to %s (%s)", src, dst, exc)
+            return None
+        for a in out:
+            a["x"], a["y"] = (float(v) for v in tr.transform(a["x"], a["y"]))
+            if a["outline_xy"]:
+                u, v = tr.transform(*zip(*a["outline_xy"]))
+                a["outline_xy"] = [[float(p), float(q)] for p, q in zip(u, v)]
+    return out
 
 
 def _truth_map(truth: str | Path | None, out_dir: Path, evaluation) -> Path | None:
@@ -159,7 +212,8 @@ def _replace_dir(new: Path, dest: Path) -> None:
 
 
 def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
-                 max_gallery: int = 24, progress: Progress | None = None) -> Path:
+                 max_gallery: int = 24, progress: Progress | None = None,
+                 review: str | Path | None = None) -> Path:
     """Build ``report.html``, its ``assets/`` and the exports in ``out_dir``; return the page.
 
     Parameters
@@ -174,6 +228,9 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
         Frames of interest drawn in the gallery, best ranks first.
     progress : callable, optional
         Called as ``progress(stage, done, total)`` while the report is built.
+    review : path, optional
+        A ``decisions.json`` exported from the report's review: the report shows each method's
+        precision against it, and the page starts from these decisions.
 
     Returns
     -------
@@ -190,6 +247,11 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
         raise InputError(f"max_gallery must be a non-negative integer, got {max_gallery!r}")
     tables = load_run(out_dir)
     out = tables.out_dir
+    review_doc = None
+    if review is not None:
+        from icemap.report.review import load_decisions
+
+        review_doc = load_decisions(review)
     work = out / ".report-build"
     try:
         if work.exists():
@@ -204,17 +266,29 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
                                      progress=progress)
     evaluation, evaluation_md = load_evaluation(out)
     truth_fig = None
+    tj = _truth_json(truth, out, evaluation)
+    truth_an = _truth_anomalies(tj, tables) if tj is not None and tables.has_positions else None
     tm = _truth_map(truth, out, evaluation)
-    if tm is not None:
+    if truth_an is not None:
+        plots.truth_map(tables.frames, truth_an, assets / "maps" / "truth_map.png",
+                        anomalies=tables.anomalies, mapframe=_mapframe(tables))
+        truth_fig = Figure("assets/maps/truth_map.png",
+                           "Ground truth of the simulated mission in the frame and extent of "
+                           "the other maps (east to the right): numbers are truth ids, coloured "
+                           "by colour class; blue dots are icemap's anomalies; cf. paper Fig. 6. "
+                           "The table under Evaluation pairs the ids.")
+    elif tm is not None:
         shutil.copyfile(tm, assets / "maps" / "truth_map.png")
         truth_fig = Figure("assets/maps/truth_map.png",
-                           "Ground truth of the simulated mission (cf. paper Fig. 6).")
+                           "Ground truth as the simulator drew it: seen from below, so east is "
+                           "to the LEFT, unlike the other maps (cf. paper Fig. 6).")
     elif truth is not None:
         notes.append(f"No truth_map.png was found beside {Path(truth).name}, so the maps are "
                      f"shown without the truth map.")
     if progress:
         progress("exports", 0, 1)
     exported = _exports.write_exports(tables, thumbs=gallery.anomaly_thumbs)
+    rasters = _write_rasters(tables, notes)
     if progress:
         progress("exports", 1, 1)
     if not tables.geographic:
@@ -225,9 +299,23 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
                      f"in metres where known, are in anomalies.csv. Give geographic "
                      f"navigation (lat/lon columns, or x/y with nav.crs such as EPSG:3031) to "
                      f"get them.")
+    primary = tables.primary or ((tables.run.get("config") or {}).get("pipeline")
+                                 or {}).get("primary")
+    methods = primary_first(tables.methods, primary)
+    summary = None
+    if review_doc is not None:
+        from icemap.report.review import review_summary
+
+        summary = review_summary(tables, review_doc, methods)
+    from icemap.report.svgmap import interactive_map
+
+    svg = interactive_map(tables, methods, _mapframe(tables)) if tables.has_positions else None
+    static_mask = "static_mask.png" if (out / "static_mask.png").is_file() else None
     art = Artifacts(maps=maps, overview=overview, truth_map=truth_fig, series=series,
                     gallery=gallery, exports=exported, evaluation=evaluation,
-                    evaluation_md=evaluation_md, notes=notes)
+                    evaluation_md=evaluation_md, notes=notes, review=summary,
+                    review_doc=review_doc, rasters=rasters, svg_map=svg,
+                    static_mask=static_mask)
     text = render_report(tables, art)
     page = out / "report.html"
     tmp = out / ".report.html.tmp"
@@ -242,6 +330,22 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
         progress("report", 1, 1)
     log.info("report written to %s", page)
     return page
+
+
+def _write_rasters(tables: RunTables, notes: list[str]) -> dict[str, Path]:
+    """The GeoTIFFs of OUT/maps, or a note saying why there are none."""
+    from icemap.report.rasters import raster_crs, write_rasters
+
+    cell = ((tables.run.get("config") or {}).get("report") or {}).get("raster_cell_m")
+    try:
+        written = write_rasters(tables, tables.out_dir / "maps", cell_m=cell)
+    except OSError as exc:
+        raise OutputError(f"cannot write the GeoTIFFs into {tables.out_dir / 'maps'}: "
+                          f"{exc.strerror or exc}") from None
+    if not written and tables.has_positions and raster_crs(tables) is None:
+        notes.append("No GeoTIFFs in maps/: the positions are in a local frame without a CRS. "
+                     "Give geographic navigation (lat/lon) or nav.crs to get rasters for GIS.")
+    return written
 
 
 def write_exports(out_dir: str | Path) -> dict[str, Path | None]:
@@ -260,3 +364,14 @@ def write_exports(out_dir: str | Path) -> dict[str, Path | None]:
             if m:
                 thumbs[int(m.group(1))] = f"assets/anomalies/{p.name}"
     return _exports.write_exports(tables, thumbs=thumbs)
+
+
+def review_precision(out_dir: str | Path, review: str | Path) -> list[dict]:
+    """Each method's precision against the decisions in ``review`` (a ``decisions.json``)."""
+    from icemap.report.review import load_decisions, review_summary
+
+    tables = load_run(out_dir)
+    primary = tables.primary or ((tables.run.get("config") or {}).get("pipeline")
+                                 or {}).get("primary")
+    return review_summary(tables, load_decisions(review),
+                          primary_first(tables.methods, primary))["precision"]

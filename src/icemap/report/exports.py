@@ -6,6 +6,9 @@
   balloon.
 * ``viame.csv``: VIAME CSV as DIVE reads and writes it, one track per (anomaly, method) and
   never two boxes of one track in one frame.
+* ``coco.json``: the same detections and tracks as a COCO file in kwcoco's video form (a
+  ``videos`` table, ``images`` with ``video_id`` and ``frame_index``, ``tracks``), which DIVE
+  and most annotation tools import.
 """
 
 from __future__ import annotations
@@ -265,6 +268,78 @@ def viame_csv(tables: RunTables, *, fps: float | None = None) -> str:
     return buf.getvalue()
 
 
+COCO_INFO_VERSION = 1
+
+
+def coco_document(tables: RunTables) -> dict[str, Any]:
+    """The detections as a kwcoco-style COCO dictionary (video form).
+
+    One image per frame that has a detection (``frame_index`` = the source's frame index;
+    ``file_name`` = the image's file for image folders, ``None`` for a video, whose frames are
+    not files); categories = the methods; one track per (anomaly, method) as in ``viame.csv``;
+    ``bbox`` = ``[x0, y0, x1 - x0, y1 - y0]`` of the half-open box.
+    """
+    d = tables.detections
+    src = tables.source
+    size = tables.frame_size
+    video_name = Path(str(src.get("path") or tables.out_dir.name)).name or "video"
+    video: dict[str, Any] = {"id": 1, "name": video_name}
+    if size:
+        video.update(width=size[0], height=size[1])
+    if tables.fps:
+        video["target_fps"] = round(float(tables.fps), 6)
+    if src.get("frame_count"):
+        video["num_frames"] = int(src["frame_count"])
+    methods = list(tables.methods) + sorted(set(map(str, d["method"])) - set(tables.methods)) \
+        if len(d) else list(tables.methods)
+    categories = [{"id": i + 1, "name": m} for i, m in enumerate(methods)]
+    cat = {m: i + 1 for i, m in enumerate(methods)}
+    doc: dict[str, Any] = {
+        "info": [{"type": "icemap", "version": COCO_INFO_VERSION,
+                  "description": "icemap detections (detections.csv) in kwcoco's video form"}],
+        "videos": [video], "images": [], "categories": categories, "tracks": [],
+        "annotations": [],
+    }
+    if not len(d):
+        return doc
+    names = _frame_names(tables)
+    is_video = src.get("kind", "video") == "video"
+    times = dict(zip(tables.frames["frame"].astype(int), tables.frames["time_s"].astype(float)))
+    frames = sorted({int(f) for f in d["frame"]})
+    image_id = {f: i + 1 for i, f in enumerate(frames)}
+    for f in frames:
+        img: dict[str, Any] = {"id": image_id[f], "video_id": 1, "frame_index": f,
+                               "name": f"{video_name}:{f:07d}",
+                               "file_name": None if is_video else names.get(f)}
+        if size:
+            img.update(width=size[0], height=size[1])
+        if f in times and math.isfinite(times[f]):
+            img["timestamp"] = round(times[f], 6)
+        doc["images"].append(img)
+    tracks = viame_tracks(d)
+    aid = pd.to_numeric(d["anomaly_id"], errors="coerce") if "anomaly_id" in d else \
+        pd.Series(np.nan, index=d.index)
+    seen: dict[int, dict[str, Any]] = {}
+    d = d.assign(_track=tracks, _aid=aid).sort_values(["frame", "_track"], kind="stable")
+    for n, row in enumerate(d.to_dict("records"), 1):
+        t = int(row["_track"])
+        if t not in seen:
+            a = row["_aid"]
+            label = f"anomaly {int(a)}" if pd.notna(a) else "unlinked detection"
+            seen[t] = {"id": t + 1, "name": f"{label}, {row['method']} (track {t})"}
+        x0, y0, x1, y1 = (int(row[c]) for c in ("x0", "y0", "x1", "y1"))
+        score = _clean(row.get("score"))
+        ann = {"id": n, "image_id": image_id[int(row["frame"])],
+               "category_id": cat[str(row["method"])], "track_id": t + 1,
+               "bbox": [x0, y0, x1 - x0, y1 - y0], "area": (x1 - x0) * (y1 - y0),
+               "score": 1.0 if score is None else float(score)}
+        if pd.notna(row["_aid"]):
+            ann["anomaly_id"] = int(row["_aid"])
+        doc["annotations"].append(ann)
+    doc["tracks"] = sorted(seen.values(), key=lambda t: t["id"])
+    return doc
+
+
 def _frame_names(tables: RunTables) -> dict[int, str]:
     """Image name per frame for image folders (frames.csv ``image`` column, when present)."""
     for col in ("image", "image_name", "file"):
@@ -276,14 +351,18 @@ def _frame_names(tables: RunTables) -> dict[int, str]:
 
 def write_exports(tables: RunTables, *, thumbs: Mapping[int, str] | None = None
                   ) -> dict[str, Path | None]:
-    """Write viame.csv always, anomalies.geojson/.kml when positions are geographic.
+    """Write viame.csv and coco.json always, anomalies.geojson/.kml when positions are
+    geographic.
 
     Returns the written paths by name (``None`` for an export that does not apply; a stale one
     from an earlier build is removed so OUT never contradicts itself).
     """
     out = tables.out_dir
     written: dict[str, Path | None] = {
-        "viame.csv": _atomic_write(out / "viame.csv", viame_csv(tables))}
+        "viame.csv": _atomic_write(out / "viame.csv", viame_csv(tables)),
+        "coco.json": _atomic_write(out / "coco.json",
+                                   json.dumps(coco_document(tables), indent=1,
+                                              allow_nan=False) + "\n")}
     gj = anomalies_geojson(tables)
     kml = anomalies_kml(tables, thumbs=thumbs)
     for name, text in (("anomalies.geojson", None if gj is None else

@@ -33,9 +33,12 @@ class FrameImages:
     """Files written for one frame of interest, relative to the output folder."""
 
     frame: int
-    full: str
-    thumb: str
-    cover: str | None
+    full: str              # full size, boxes (and keypoints on frames without a detection)
+    thumb: str             # the same, thumbnail
+    cover: str | None      # point-cover mask, thumbnail
+    clean: str = ""        # full size, nothing drawn
+    clean_thumb: str = ""  # thumbnail of it
+    keypoints: str | None = None  # full size with keypoints, where ``full`` has none
 
 
 @dataclass
@@ -337,15 +340,33 @@ def render_frames(tables: RunTables, assets: Path, *, prefix: str = "assets",
 
 def _write_foi(frame, index, boxes, feats, mask, methods, assets: Path, prefix: str
                ) -> FrameImages:
+    """The pictures of one frame of interest.
+
+    A frame with detections is drawn with its boxes only (keypoints would bury a small
+    animal); its keypoints go to a separate full-size picture.  A frame without detections (a
+    texture or colour peak) shows its keypoints, which are what made it interesting.
+    """
     stem = f"foi/frame_{index:07d}"
+    has_boxes = len(boxes) > 0
+    shown = None if has_boxes else feats
     _write(assets / f"{stem}.jpg",
-           annotate(frame, boxes, features=feats, mask=mask, methods=methods), quality=90)
+           annotate(frame, boxes, features=shown, mask=mask, methods=methods), quality=90)
     _write(assets / f"{stem}_thumb.jpg",
-           annotate(frame, boxes, features=feats, mask=mask, width=THUMB_WIDTH, methods=methods))
+           annotate(frame, boxes, features=shown, mask=mask, width=THUMB_WIDTH, methods=methods))
+    _write(assets / f"{stem}_clean.jpg", frame, quality=92)
+    small, _ = _scaled(frame, THUMB_WIDTH)
+    _write(assets / f"{stem}_clean_thumb.jpg", small)
+    keypoints = None
+    if has_boxes and feats is not None:
+        _write(assets / f"{stem}_keypoints.jpg",
+               annotate(frame, boxes, features=feats, mask=mask, methods=methods), quality=90)
+        keypoints = f"{prefix}/{stem}_keypoints.jpg"
     cover = None
     if feats is not None and feats.cover is not None:
         _write(assets / f"{stem}_cover.png", cover_image(feats.cover, mask=mask,
                                                          width=THUMB_WIDTH))
         cover = f"{prefix}/{stem}_cover.png"
     return FrameImages(frame=index, full=f"{prefix}/{stem}.jpg",
-                       thumb=f"{prefix}/{stem}_thumb.jpg", cover=cover)
+                       thumb=f"{prefix}/{stem}_thumb.jpg", cover=cover,
+                       clean=f"{prefix}/{stem}_clean.jpg",
+                       clean_thumb=f"{prefix}/{stem}_clean_thumb.jpg", keypoints=keypoints)

@@ -1,7 +1,10 @@
-"""``report.html``: one offline page (inline CSS, no scripts, no external URL) over the run.
+"""``report.html``: one offline page over the run (inline CSS and script, no external URL).
 
 Everything a user typed or named (file names, column names, the command line) reaches the page
-only through Jinja2 with autoescape on, so ``<script>alert(1)</script>.mp4`` shows as text.
+only through Jinja2 with autoescape on, so ``<script>alert(1)</script>.mp4`` shows as text; the
+review script's data is JSON inside ``<script type="application/json">`` with ``<``, ``>`` and
+``&`` escaped (Jinja2's ``tojson``), so no string can end that element.  ``evaluation.md`` is
+rendered by markdown-it with raw HTML off, so its text is escaped too.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from urllib.parse import quote
 import jinja2
 import numpy as np
 import pandas as pd
+from markupsafe import Markup
 
 from icemap import __version__
 from icemap.report.frames import Gallery
@@ -54,6 +58,11 @@ class Artifacts:
     evaluation: dict[str, Any] | None = None
     evaluation_md: str | None = None
     notes: list[str] = field(default_factory=list)
+    review: dict[str, Any] | None = None   # review_summary() of a --review file
+    review_doc: dict[str, Any] | None = None  # the file itself, as the page's first state
+    rasters: dict[str, Path] = field(default_factory=dict)
+    svg_map: dict[str, Any] | None = None
+    static_mask: str | None = None
 
 
 # ------------------------------------------------------------------ formatting
@@ -234,10 +243,10 @@ def _summary(tables: RunTables) -> dict[str, list[tuple[str, str]]]:
             "Run": run_rows}
 
 
-def _counts(tables: RunTables) -> list[dict[str, Any]]:
+def _counts(tables: RunTables, methods: list[str]) -> list[dict[str, Any]]:
     d, a = tables.detections, tables.anomalies
     rows = []
-    for m in tables.methods:
+    for m in methods:
         dm = d[d["method"] == m]
         n_an = int(a["methods"].fillna("").map(lambda s, m=m: m in s.split(";")).sum()) \
             if "methods" in a and len(a) else 0
@@ -310,53 +319,103 @@ def _gallery_rows(tables: RunTables, gallery: Gallery) -> list[dict[str, Any]]:
     return rows
 
 
-def _eval_blocks(data: Any, title: str = "", depth: int = 0) -> list[dict[str, Any]]:
-    """Turn evaluation.json, whatever its shape, into headed tables.
+def evaluation_html(md_text: str, *, drop: tuple[str, ...] = ()) -> Markup:
+    """``evaluation.md`` as HTML: its tables (the paper's figures beside icemap's) and notes.
 
-    A list of objects is a table; an object of scalars is a two-column table; an object whose
-    values are objects of scalars is a table with one row per key; anything else recurses.
+    The page's own heading is dropped, and any ``## `` section whose heading is in ``drop``
+    (the report draws those itself).  Raw HTML in the Markdown is escaped, never passed on.
     """
-    def scalar(v):
-        return v is None or isinstance(v, (str, int, float, bool))
+    from markdown_it import MarkdownIt
 
-    blocks: list[dict[str, Any]] = []
-    if isinstance(data, list) and data and all(isinstance(x, Mapping) for x in data) \
-            and all(all(scalar(v) for v in x.values()) for x in data):
-        cols = list(dict.fromkeys(k for x in data for k in x))
-        blocks.append(dict(title=title, columns=cols,
-                           rows=[[x.get(c) for c in cols] for x in data], depth=depth))
-    elif isinstance(data, Mapping) and data and all(scalar(v) for v in data.values()):
-        blocks.append(dict(title=title, columns=["", "value"],
-                           rows=[[k, v] for k, v in data.items()], depth=depth))
-    elif isinstance(data, Mapping) and data and all(
-            isinstance(v, Mapping) and v and all(scalar(x) for x in v.values())
-            for v in data.values()):
-        cols = list(dict.fromkeys(k for v in data.values() for k in v))
-        blocks.append(dict(title=title, columns=[""] + cols,
-                           rows=[[k] + [v.get(c) for c in cols] for k, v in data.items()],
-                           depth=depth))
-    elif isinstance(data, Mapping):
-        scalars = {k: v for k, v in data.items() if scalar(v)}
-        if scalars:
-            blocks.append(dict(title=title, columns=["", "value"],
-                               rows=[[k, v] for k, v in scalars.items()], depth=depth))
-        for k, v in data.items():
-            if not scalar(v):
-                blocks += _eval_blocks(v, f"{title} › {k}" if title else str(k), depth + 1)
-    elif isinstance(data, list):
-        if all(scalar(x) for x in data):
-            blocks.append(dict(title=title, columns=["values"],
-                               rows=[[", ".join(_num(x) for x in data)]], depth=depth))
-        else:
-            for i, v in enumerate(data):
-                blocks += _eval_blocks(v, f"{title} [{i + 1}]", depth + 1)
-    return blocks
+    keep, skipping = [], False
+    for line in md_text.splitlines():
+        if line.startswith("# "):
+            continue
+        if line.startswith("## "):
+            skipping = line.strip() in drop
+        if not skipping:
+            keep.append(line)
+    md = MarkdownIt("commonmark", {"html": False}).enable("table")
+    html = md.render("\n".join(keep))
+    html = html.replace("<h2>", "<h3>").replace("</h2>", "</h3>")
+    html = html.replace("<table>", '<div class="scroll"><table class="data eval">')
+    html = html.replace("</table>", "</table></div>")
+    return Markup(html)  # noqa: S704 - markdown-it escaped every character of the source
+
+
+def _match_rows(evaluation: Mapping[str, Any] | None, gallery: Gallery,
+                anomaly_ids: set[int]) -> list[dict[str, Any]]:
+    rows = []
+    for r in (evaluation or {}).get("matches") or []:
+        aid = r.get("anomaly_id")
+        rows.append(dict(r, chip=gallery.anomaly_chips.get(aid) if aid is not None else None,
+                         linked=aid in anomaly_ids))
+    return rows
+
+
+def primary_first(methods: Sequence[str], primary: str | None) -> list[str]:
+    """``methods`` with the run's primary method (``pipeline.primary``) first."""
+    methods = list(methods)
+    if primary in methods:
+        methods.remove(primary)
+        methods.insert(0, primary)
+    return methods
+
+
+def review_data(tables: RunTables, gallery: Gallery, *, methods: list[str],
+                doc: Mapping[str, Any] | None = None,
+                matched: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """What the page's review script needs: the run's key, classes, candidates and boxes."""
+    from icemap.report.exports import _frame_names
+    from icemap.report.review import anomaly_boxes, candidates, run_key
+
+    src = tables.source
+    classes = list(((tables.run.get("config") or {}).get("report") or {}).get("review_classes")
+                   or _default_classes())
+    size = tables.frame_size
+    boxes = anomaly_boxes(tables)
+    items = candidates(tables)
+    for it in items:
+        if it["kind"] == "anomaly":
+            it["boxes"] = boxes.get(it["id"], [])
+    imported = None
+    if doc is not None and matched is not None:
+        imported = {k: {f: d.get(f) for f in ("status", "class", "note")}
+                    for k, d in matched.items()}
+    return dict(
+        format="icemap-review", version=1,
+        run=dict(key=run_key(tables), source=str(src.get("path") or ""),
+                 sha256=str(src.get("sha256") or ""), out=tables.out_dir.name),
+        classes=classes, methods=methods,
+        video=Path(str(src.get("path") or "")).name,
+        frame_names={str(k): v for k, v in _frame_names(tables).items()},
+        fps=tables.fps, width=size[0] if size else None, height=size[1] if size else None,
+        items=items, imported=imported,
+    )
+
+
+def _default_classes() -> tuple[str, ...]:
+    from icemap.config import ReportParams
+
+    return ReportParams().review_classes
 
 
 def render_report(tables: RunTables, art: Artifacts) -> str:
     """The text of report.html."""
     src_name = Path(str(tables.source.get("path") or tables.out_dir.name)).name
     gallery = art.gallery
+    primary = tables.primary or ((tables.run.get("config") or {}).get("pipeline")
+                                 or {}).get("primary")
+    methods = primary_first(tables.methods, primary)
+    anomalies = _anomaly_rows(tables, gallery)
+    evaluation_body = None
+    if art.evaluation_md:
+        from icemap.evaluate.report import MATCHES_HEADING
+
+        text = (tables.out_dir / art.evaluation_md).read_text(encoding="utf-8")
+        drop = (MATCHES_HEADING,) if (art.evaluation or {}).get("matches") else ()
+        evaluation_body = evaluation_html(text, drop=drop)
+    review = art.review
     context = dict(
         title=src_name,
         out_name=tables.out_dir.name,
@@ -364,19 +423,26 @@ def render_report(tables: RunTables, art: Artifacts) -> str:
         built=_dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
         summary=_summary(tables),
         differences=_config_differences(tables.run),
-        counts=_counts(tables),
+        counts=_counts(tables, methods),
         n_frames=len(tables.frames),
         n_anomalies=len(tables.anomalies),
         n_foi=len(tables.foi),
-        methods=tables.methods,
+        methods=methods, primary=primary if primary in methods else None,
         has_positions=tables.has_positions,
         geographic=tables.geographic,
         overview=art.overview, maps=art.maps, truth_map=art.truth_map, series=art.series,
         gallery=_gallery_rows(tables, gallery), gallery_problem=gallery.problem,
-        anomalies=_anomaly_rows(tables, gallery),
+        anomalies=anomalies,
         exports=[dict(name=k, exists=v is not None) for k, v in art.exports.items()],
-        evaluation=_eval_blocks(art.evaluation) if art.evaluation is not None else None,
+        evaluation=art.evaluation is not None or evaluation_body is not None,
+        evaluation_body=evaluation_body,
         evaluation_md=art.evaluation_md,
+        matches=_match_rows(art.evaluation, gallery, {a["id"] for a in anomalies}),
+        review=review,
+        review_json=review_data(tables, gallery, methods=methods, doc=art.review_doc,
+                                matched=(review or {}).get("matched")),
+        rasters=[dict(name=k, path=f"maps/{v.name}") for k, v in art.rasters.items()],
+        svg=art.svg_map, static_mask=art.static_mask,
         notes=art.notes,
         cover_radius=((tables.run.get("config") or {}).get("texture") or {}).get("radius_px", 20),
         texture_label=TEXTURE_LABEL, nonice_label=NONICE_LABEL,

@@ -164,10 +164,13 @@ def _north_arrow(ax, north_deg: float) -> None:
 def _track(ax, pos: pd.DataFrame, *, colour=_TRACK_COLOUR, width=1.0, zorder=1, label=None):
     ax.plot(pos["x"], pos["y"], color=colour, linewidth=width, zorder=zorder, label=label)
     if len(pos):
-        ax.plot(pos["x"].iloc[0], pos["y"].iloc[0], marker="^", markersize=9, color="black",
-                markerfacecolor="white", zorder=6, linestyle="none", label="start")
-        ax.plot(pos["x"].iloc[-1], pos["y"].iloc[-1], marker="s", markersize=8, color="black",
-                markerfacecolor="white", zorder=6, linestyle="none", label="end")
+        # The end is a large open square and the start a small filled triangle drawn above it,
+        # so a mission that ends where it started shows both (the triangle inside the square).
+        ax.plot(pos["x"].iloc[-1], pos["y"].iloc[-1], marker="s", markersize=12, color="black",
+                markerfacecolor="none", markeredgewidth=1.4, zorder=6, linestyle="none",
+                label="end")
+        ax.plot(pos["x"].iloc[0], pos["y"].iloc[0], marker="^", markersize=7, color="black",
+                markerfacecolor="white", zorder=7, linestyle="none", label="start")
 
 
 def value_map(frames: pd.DataFrame, path: str | Path, *, column: str, label: str, title: str,
@@ -307,7 +310,7 @@ def anomaly_map(frames: pd.DataFrame, anomalies: pd.DataFrame, path: str | Path,
                        marker="X" if static else "o", color=method_colour(first),
                        edgecolors="black", linewidths=1.8 if len(ms) > 1 else 0.6, zorder=5)
         if len(an) <= max_labels:
-            _place_labels(fig, ax, an)
+            _place_labels(fig, ax, an, avoid=pos.iloc[[0, -1]] if len(pos) else pos)
         handles = [Line2D([], [], marker="o", linestyle="none", color=method_colour(m),
                           markeredgecolor="black", markersize=8,
                           label=method_label(m))
@@ -320,32 +323,45 @@ def anomaly_map(frames: pd.DataFrame, anomalies: pd.DataFrame, path: str | Path,
                                   markersize=8, label="static (same pixels all run)"))
         handles += [Line2D([], [], color="#8a8a8a", label="trajectory"),
                     Line2D([], [], marker="^", linestyle="none", color="black",
-                           markerfacecolor="white", markersize=8, label="start"),
+                           markerfacecolor="white", markersize=7, label="start"),
                     Line2D([], [], marker="s", linestyle="none", color="black",
-                           markerfacecolor="white", markersize=7, label="end")]
+                           markerfacecolor="none", markersize=10, label="end")]
         _legend(fig, handles)
         return _finish_map(fig, ax, mapframe, path)
 
 
-def _place_labels(fig, ax, an: pd.DataFrame) -> None:
+def _place_labels(fig, ax, an: pd.DataFrame, *, avoid: pd.DataFrame | None = None) -> None:
     """Number the anomalies, moving a label to another side of its marker where it would
-    cover an earlier label (greedy; enough for the dozens an overview map shows)."""
+    cover an earlier label, a marker or the start/end markers in ``avoid`` (greedy; enough
+    for the dozens an overview map shows; with no free side, the least covered one)."""
     fig.canvas.draw()
     px = fig.dpi / 72.0
     offsets = [(7, 6), (7, -15), (-16, 6), (-16, -15), (12, -4), (-22, -4), (-4, 12),
-               (-4, -22)]
-    taken: list[tuple[float, float, float, float]] = []
+               (-4, -22), (16, 12), (-26, 12), (16, -22), (-26, -22)]
     pts = ax.transData.transform(np.c_[an["world_x"].to_numpy(float),
                                        an["world_y"].to_numpy(float)])
+    r = 5.5 * px  # half the size of a marker, points -> pixels
+    taken: list[tuple[float, float, float, float]] = [(x - r, y - r, x + r, y + r)
+                                                      for x, y in pts]
+    if avoid is not None and len(avoid):
+        for x, y in ax.transData.transform(np.c_[avoid["x"].to_numpy(float),
+                                                 avoid["y"].to_numpy(float)]):
+            taken.append((x - 8 * px, y - 8 * px, x + 8 * px, y + 8 * px))
+
+    def overlap(a, b):
+        return max(0.0, min(a[2], b[2]) - max(a[0], b[0])) * \
+            max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
+
     for (x, y), aid in zip(pts, an["anomaly_id"]):
         text = str(int(aid))
         w, h = (6.0 * len(text) + 4) * px, 12.0 * px
-        choice = offsets[0]
+        best, choice = None, offsets[0]
         for dx, dy in offsets:
             box = (x + dx * px, y + dy * px, x + dx * px + w, y + dy * px + h)
-            if all(box[2] < b[0] or box[0] > b[2] or box[3] < b[1] or box[1] > b[3]
-                   for b in taken):
-                choice = (dx, dy)
+            cover = sum(overlap(box, b) for b in taken)
+            if best is None or cover < best:
+                best, choice = cover, (dx, dy)
+            if cover == 0:
                 break
         dx, dy = choice
         taken.append((x + dx * px, y + dy * px, x + dx * px + w, y + dy * px + h))
@@ -427,8 +443,27 @@ def _time_unit(span_s: float) -> tuple[float, str]:
     return 1.0, "s"
 
 
+def _label_rows(xs: np.ndarray, widths: np.ndarray) -> np.ndarray:
+    """Row (0 = top) of each label at ``xs`` with ``widths`` so that labels of a row do not
+    overlap (greedy, left to right; same units for both)."""
+    order = np.argsort(xs, kind="stable")
+    ends: list[float] = []
+    rows = np.zeros(len(xs), int)
+    for i in order:
+        left = xs[i] - widths[i] / 2
+        for r, end in enumerate(ends):
+            if left > end:
+                break
+        else:
+            r = len(ends)
+            ends.append(-np.inf)
+        ends[r] = xs[i] + widths[i] / 2
+        rows[i] = r
+    return rows
+
+
 def time_series(frames: pd.DataFrame, detections: pd.DataFrame, foi: pd.DataFrame,
-                path: str | Path, *, methods: list[str], max_rank_labels: int = 12) -> Path:
+                path: str | Path, *, methods: list[str], max_rank_labels: int = 60) -> Path:
     """Texture and non-ice colour over the dive, frames of interest marked, detection ticks.
 
     Needs no navigation (the time version of Fig. 9 and the curve of Fig. 16).
@@ -458,18 +493,29 @@ def time_series(frames: pd.DataFrame, detections: pd.DataFrame, foi: pd.DataFram
                 fv = np.interp(ft, t / scale, np.nan_to_num(v)) if len(t) else ft * 0
                 ax.scatter(ft, fv, marker="v", s=22, color="black", zorder=4,
                            label="frame of interest")
-        for row in top.itertuples(index=False):
+        # Every frame of interest numbered by rank; labels that would touch go to a lower
+        # row (the axes width in points maps time to label widths).
+        lrows = np.zeros(0, int)
+        if len(top) and len(t):
+            lo, hi = float(np.nanmin(t)) / scale, float(np.nanmax(t)) / scale
+            width_pt = axes[0].get_position().width * fig.get_figwidth() * 72
+            per_pt = max(hi - lo, 1e-9) / max(width_pt, 1.0)
+            labels = top["rank"].astype(int).astype(str).to_numpy()
+            widths = np.array([(5.2 * len(s) + 5) * per_pt for s in labels])
+            lrows = _label_rows(top["time_s"].to_numpy(float) / scale, widths)
+        for row, lr in zip(top.itertuples(index=False), lrows):
             for ax in axes[:2]:
                 ax.axvline(row.time_s / scale, color="#444444", linewidth=0.6, linestyle=":",
                            zorder=1)
             axes[0].annotate(str(int(row.rank)), (row.time_s / scale, 1.0),
-                             xycoords=("data", "axes fraction"), xytext=(0, -3),
+                             xycoords=("data", "axes fraction"), xytext=(0, -3 - 11 * lr),
                              textcoords="offset points", ha="center", va="top", fontsize=8,
                              zorder=6,
                              bbox=dict(boxstyle="round,pad=0.12", fc="#fff3b0", ec="#888888",
                                        lw=0.5))
+        n_rows = int(lrows.max()) + 1 if len(lrows) else 1
         for ax in axes[:2]:
-            ax.set_ylim(0, ax.get_ylim()[1] * 1.12)  # room for the rank labels
+            ax.set_ylim(0, ax.get_ylim()[1] * (1.12 + 0.07 * (n_rows - 1)))  # room for labels
         axes[0].set_title("Texture and non-ice colour over the dive  (\u25bc frames of interest; "
                           "numbers: their rank)")
         ax = axes[2]
@@ -498,3 +544,63 @@ def time_series(frames: pd.DataFrame, detections: pd.DataFrame, foi: pd.DataFram
         fig.savefig(path, dpi=DPI)
         plt.close(fig)
     return path
+
+
+_TRUTH_CLASS_COLOURS = {"non-blue": "#d89a00", "achromatic": "#6b6b6b", "texture-only": "#d7301f"}
+
+
+def truth_map(frames: pd.DataFrame, truth: list[dict], path: str | Path, *,
+              anomalies: pd.DataFrame | None = None, mapframe: MapFrame = MapFrame()) -> Path:
+    """The simulated mission's ground truth in the frame and extent of the other maps.
+
+    ``truth`` holds one dict per truth anomaly with ``id``, ``kind``, ``color_class``, ``x``,
+    ``y`` and ``outline_xy`` (already in the run's x/y); icemap's anomalies, when given, are
+    drawn as small dots so the two can be compared.  Seen from above like every other map
+    (east to the right), unlike the simulator's own picture, which is seen from below.
+    """
+    path = Path(path)
+    pos = _positions(frames)
+    an = _world(anomalies) if anomalies is not None else None
+    xs = [pos["x"].to_numpy(float)] + [np.asarray(t["outline_xy"], float)[:, 0] for t in truth
+                                       if t.get("outline_xy")]
+    ys = [pos["y"].to_numpy(float)] + [np.asarray(t["outline_xy"], float)[:, 1] for t in truth
+                                       if t.get("outline_xy")]
+    if an is not None and len(an):
+        xs.append(an["world_x"].to_numpy(float))
+        ys.append(an["world_y"].to_numpy(float))
+    extent = _extent(np.concatenate(xs), np.concatenate(ys))
+    with plt.rc_context(_RC):
+        fig, ax = _new_map("Ground truth of the simulated mission (cf. paper Fig. 6)", mapframe,
+                           extent, colourbar=False)
+        _track(ax, pos, colour="#8a8a8a", width=1.0)
+        used = set()
+        for t in truth:
+            colour = _TRUTH_CLASS_COLOURS.get(t.get("color_class"), "#1f5fd6")
+            used.add(t.get("color_class"))
+            poly = np.asarray(t.get("outline_xy") or [], float)
+            if len(poly) >= 3:
+                ax.fill(poly[:, 0], poly[:, 1], facecolor=colour, alpha=0.35, edgecolor=colour,
+                        linewidth=1.2, zorder=3)
+            else:
+                ax.scatter([t["x"]], [t["y"]], s=50, color=colour, zorder=3)
+        if an is not None and len(an):
+            ax.scatter(an["world_x"], an["world_y"], s=14, color="#1f5fd6", edgecolors="white",
+                       linewidths=0.5, zorder=5)
+        tr = pd.DataFrame({"anomaly_id": [t["id"] for t in truth],
+                           "world_x": [t["x"] for t in truth],
+                           "world_y": [t["y"] for t in truth]})
+        if len(tr):
+            _place_labels(fig, ax, tr, avoid=pos.iloc[[0, -1]] if len(pos) else pos)
+        handles = [Line2D([], [], marker="s", linestyle="none", color=c, alpha=0.6,
+                          markersize=9, label=f"truth anomaly: {k}")
+                   for k, c in _TRUTH_CLASS_COLOURS.items() if k in used]
+        if an is not None and len(an):
+            handles.append(Line2D([], [], marker="o", linestyle="none", color="#1f5fd6",
+                                  markersize=5, label="icemap anomaly"))
+        handles += [Line2D([], [], color="#8a8a8a", label="trajectory"),
+                    Line2D([], [], marker="^", linestyle="none", color="black",
+                           markerfacecolor="white", markersize=7, label="start"),
+                    Line2D([], [], marker="s", linestyle="none", color="black",
+                           markerfacecolor="none", markersize=10, label="end")]
+        _legend(fig, handles)
+        return _finish_map(fig, ax, mapframe, path)

@@ -1,0 +1,442 @@
+/* icemap report: the analyst's review and the interactive map. Hand-written, no library, offline.
+   Decisions live in localStorage under "icemap-review:v1:<run key>" (every report opened from disk
+   shares one origin, so the run key keeps runs apart). A run with none starts from the decisions
+   read back with `icemap report --review`, else from the newest decisions kept for another run of
+   the same source, carried over by time and position (the rule of icemap/report/review.py). */
+(function () {
+  "use strict";
+  var D = JSON.parse(document.getElementById("icemap-data").textContent);
+  var PREFIX = "icemap-review:v1:";
+  var KEY = PREFIX + D.run.key;
+  var TIME_SLACK_S = 1.0, DISTANCE_M = 1.0;
+  var items = {};
+  D.items.forEach(function (it) { items[it.key] = it; });
+  var state = {run: D.run, decisions: {}, updated: null};
+  var storageOk = true;
+
+  function $(id) { return document.getElementById(id); }
+  function nowIso() { return new Date().toISOString(); }
+  function note(text) { var n = $("rv-note"); n.textContent = text; n.hidden = !text; }
+
+  // ------------------------------------------------------------------ storage and carry-over
+  function fits(d, it) {
+    var dt0 = d.t0 != null ? d.t0 : d.time_s, dt1 = d.t1 != null ? d.t1 : d.time_s;
+    if (dt0 == null || dt1 == null || it.t0 == null || it.t1 == null) return null;
+    if (it.t0 > dt1 + TIME_SLACK_S || dt0 > it.t1 + TIME_SLACK_S) return null;
+    var cost = Math.abs((d.time_s != null ? d.time_s : dt0) - (it.time_s != null ? it.time_s : it.t0));
+    if (d.x != null && d.y != null && it.x != null && it.y != null) {
+      var dist = Math.hypot(d.x - it.x, d.y - it.y);
+      if (dist > Math.max(DISTANCE_M, it.size_m || 0)) return null;
+      cost += dist;
+    }
+    return cost;
+  }
+  function carryOver(decisions) {  // decisions: list of {key, kind, t0, ...} -> {key: decision}
+    var out = {}, later = [], pairs = [];
+    decisions.forEach(function (d) {
+      var it = items[d.key];
+      if (it && it.kind === d.kind && fits(d, it) !== null) { if (!out[it.key]) out[it.key] = d; }
+      else later.push(d);
+    });
+    later.forEach(function (d, n) {
+      D.items.forEach(function (it) {
+        if (it.kind !== d.kind || out[it.key]) return;
+        var c = fits(d, it);
+        if (c !== null) pairs.push([c, n, it.key]);
+      });
+    });
+    pairs.sort(function (a, b) { return a[0] - b[0]; });
+    var used = {};
+    pairs.forEach(function (p) {
+      if (!used[p[1]] && !out[p[2]]) { out[p[2]] = later[p[1]]; used[p[1]] = true; }
+    });
+    var res = {};
+    Object.keys(out).forEach(function (k) {
+      var d = out[k];
+      res[k] = {status: d.status || null, "class": d["class"] || null, note: d.note || "",
+                updated: d.updated || null};
+    });
+    return res;
+  }
+  function asList(st) {
+    return Object.keys(st.decisions).map(function (k) {
+      var d = st.decisions[k], it = (st.items || {})[k] || items[k] || {};
+      return {key: k, kind: it.kind, status: d.status, "class": d["class"], note: d.note,
+              time_s: it.time_s, t0: it.t0, t1: it.t1, x: it.x, y: it.y};
+    });
+  }
+  function load() {
+    var raw = null;
+    try { raw = window.localStorage.getItem(KEY); } catch (e) { storageOk = false; }
+    if (raw) {
+      try { state = JSON.parse(raw); state.decisions = state.decisions || {}; return; }
+      catch (e) { /* a damaged entry: start again */ }
+    }
+    if (D.imported) {
+      state.decisions = D.imported;
+      note(Object.keys(D.imported).length + " decisions from the review file given to icemap report --review.");
+      save();
+      return;
+    }
+    if (!storageOk) return;
+    var best = null;
+    for (var i = 0; i < window.localStorage.length; i++) {
+      var k = window.localStorage.key(i);
+      if (!k || k.indexOf(PREFIX) !== 0 || k === KEY) continue;
+      try {
+        var o = JSON.parse(window.localStorage.getItem(k));
+        var same = o.run && ((D.run.sha256 && o.run.sha256 === D.run.sha256) ||
+                             (!D.run.sha256 && o.run.source === D.run.source));
+        if (same && o.decisions && (!best || (o.updated || "") > (best.updated || ""))) best = o;
+      } catch (e) { /* not ours */ }
+    }
+    if (best) {
+      state.decisions = carryOver(asList(best));
+      var n = Object.keys(state.decisions).length;
+      if (n) {
+        note(n + " decisions carried over from an earlier run of this video (" + best.run.out +
+             "), matched by time and position.");
+        save();
+      }
+    }
+  }
+  function save() {
+    state.updated = nowIso();
+    state.run = D.run;
+    state.items = {};
+    Object.keys(state.decisions).forEach(function (k) {
+      var it = items[k];
+      if (it) state.items[k] = {kind: it.kind, time_s: it.time_s, t0: it.t0, t1: it.t1, x: it.x,
+                                y: it.y, size_m: it.size_m};
+    });
+    try { window.localStorage.setItem(KEY, JSON.stringify(state)); }
+    catch (e) {
+      storageOk = false;
+      note("This browser does not keep the decisions (storage is off or full): export them before closing the page.");
+    }
+  }
+
+  // ------------------------------------------------------------------ controls
+  var els = Array.prototype.slice.call(document.querySelectorAll("[data-rv]"));
+  var current = -1;
+  function decision(key) { return state.decisions[key] || {status: null, "class": null, note: ""}; }
+  function setDecision(key, change) {
+    var d = Object.assign({}, decision(key), change, {updated: nowIso()});
+    if (!d.status && !d["class"] && !d.note) delete state.decisions[key];
+    else state.decisions[key] = d;
+    save();
+    paint(key);
+    summarise();
+  }
+  function build(el) {
+    var key = el.getAttribute("data-rv"), box = el.querySelector(".rv-ctl");
+    if (!box) return;
+    var acc = document.createElement("button"), rej = document.createElement("button");
+    acc.type = rej.type = "button";
+    acc.className = "acc"; acc.textContent = "✓ accept"; acc.title = "accept (a)";
+    rej.className = "rej"; rej.textContent = "✗ reject"; rej.title = "reject (x)";
+    acc.addEventListener("click", function () {
+      select(els.indexOf(el), false);
+      setDecision(key, {status: decision(key).status === "accepted" ? null : "accepted"});
+    });
+    rej.addEventListener("click", function () {
+      select(els.indexOf(el), false);
+      setDecision(key, {status: decision(key).status === "rejected" ? null : "rejected"});
+    });
+    var sel = document.createElement("select");
+    sel.title = "class (1-9)";
+    var o = document.createElement("option"); o.value = ""; o.textContent = "class…"; sel.appendChild(o);
+    D.classes.forEach(function (c, i) {
+      var op = document.createElement("option"); op.value = c;
+      op.textContent = (i < 9 ? (i + 1) + " " : "") + c; sel.appendChild(op);
+    });
+    sel.addEventListener("change", function () { setDecision(key, {"class": sel.value || null}); });
+    var txt = document.createElement("input");
+    txt.type = "text"; txt.placeholder = "note (t)"; txt.maxLength = 500;
+    txt.addEventListener("change", function () { setDecision(key, {note: txt.value}); });
+    txt.addEventListener("keydown", function (ev) {
+      if (ev.key === "Enter" || ev.key === "Escape") { txt.blur(); setDecision(key, {note: txt.value}); }
+    });
+    box.appendChild(acc); box.appendChild(rej); box.appendChild(sel); box.appendChild(txt);
+    el.addEventListener("click", function (ev) {
+      if (ev.target.closest("a,button,select,input")) return;
+      select(els.indexOf(el), false);
+    });
+    el.addEventListener("focusin", function () {
+      if (els[current] !== el) select(els.indexOf(el), false);
+    });
+  }
+  function paint(key) {
+    var d = decision(key);
+    els.forEach(function (el) {
+      if (el.getAttribute("data-rv") !== key) return;
+      el.classList.toggle("rv-accepted", d.status === "accepted");
+      el.classList.toggle("rv-rejected", d.status === "rejected");
+      var b = el.querySelector(".rv-ctl");
+      if (!b) return;
+      b.querySelector(".acc").classList.toggle("on", d.status === "accepted");
+      b.querySelector(".rej").classList.toggle("on", d.status === "rejected");
+      b.querySelector("select").value = d["class"] || "";
+      var t = b.querySelector("input");
+      if (document.activeElement !== t) t.value = d.note || "";
+    });
+    document.querySelectorAll('[data-rv-status="' + key + '"]').forEach(function (td) {
+      td.textContent = (d.status || "") + (d["class"] ? " · " + d["class"] : "");
+      td.className = "nowrap" + (d.status ? " st-" + d.status : "");
+    });
+    var g = document.querySelector('#map-svg .an[data-key="' + key + '"]');
+    if (g) {
+      g.classList.toggle("rv-accepted", d.status === "accepted");
+      g.classList.toggle("rv-rejected", d.status === "rejected");
+    }
+  }
+  function summarise() {
+    var acc = 0, rej = 0, total = D.items.length;
+    D.items.forEach(function (it) {
+      var s = decision(it.key).status;
+      if (s === "accepted") acc++; else if (s === "rejected") rej++;
+    });
+    $("rv-counts").textContent = acc + " accepted · " + rej + " rejected · " +
+      (total - acc - rej) + " undecided";
+    document.querySelectorAll("#rv-live tr[data-method]").forEach(function (tr) {
+      var m = tr.getAttribute("data-method"), n = 0, a = 0, r = 0;
+      D.items.forEach(function (it) {
+        if (it.kind !== "anomaly" || it.methods.indexOf(m) < 0) return;
+        n++;
+        var s = decision(it.key).status;
+        if (s === "accepted") a++; else if (s === "rejected") r++;
+      });
+      var td = tr.querySelectorAll("td");
+      td[1].textContent = n; td[2].textContent = a + r; td[3].textContent = a; td[4].textContent = r;
+      td[5].textContent = a + r ? (100 * a / (a + r)).toFixed(1) + " %" : "n/a";
+    });
+    var cls = $("rv-class"), have = {};
+    Array.prototype.forEach.call(cls.options, function (o) { have[o.value] = true; });
+    Object.keys(state.decisions).forEach(function (k) {
+      var c = state.decisions[k]["class"];
+      if (c && !have[c]) { var o = document.createElement("option"); o.value = o.textContent = c; cls.appendChild(o); have[c] = true; }
+    });
+  }
+
+  // ------------------------------------------------------------------ filters and moving
+  function visible(el) {
+    var key = el.getAttribute("data-rv"), it = items[key] || {}, d = decision(key);
+    var kind = $("rv-kind").value, m = $("rv-method").value, c = $("rv-class").value, s = $("rv-status").value;
+    if (kind && it.kind !== kind) return false;
+    if (m && (it.methods || []).indexOf(m) < 0) return false;
+    if (c === "-" && d["class"]) return false;
+    if (c && c !== "-" && d["class"] !== c) return false;
+    if (s === "undecided" && d.status) return false;
+    if (s && s !== "undecided" && d.status !== s) return false;
+    return true;
+  }
+  function filter() {
+    els.forEach(function (el) { el.classList.toggle("filtered", !visible(el)); });
+    document.querySelectorAll("#map-svg .an").forEach(function (g) {
+      var el = document.querySelector('[data-rv="' + g.getAttribute("data-key") + '"]');
+      g.classList.toggle("hidden", !!el && el.classList.contains("filtered"));
+    });
+  }
+  function select(i, scroll) {
+    if (current >= 0 && els[current]) els[current].classList.remove("current");
+    document.querySelectorAll("#map-svg .an.current").forEach(function (g) { g.classList.remove("current"); });
+    current = i;
+    var el = els[i];
+    if (!el) return;
+    el.classList.add("current");
+    var g = document.querySelector('#map-svg .an[data-key="' + el.getAttribute("data-rv") + '"]');
+    if (g) g.classList.add("current");
+    if (scroll !== false) el.scrollIntoView({block: "nearest"});
+    el.focus({preventScroll: true});
+  }
+  function step(delta) {
+    var n = els.length, i = current;
+    for (var k = 0; k < n; k++) {
+      i = (i + delta + n) % n;
+      if (i < 0) i = 0;
+      if (!els[i].classList.contains("filtered")) { select(i); return; }
+    }
+  }
+  function toggleClean(card) {
+    var b = card && card.querySelector(".cleanbtn");
+    if (!b) return;
+    var img = card.querySelector(".frameimg"), link = card.querySelector(".framelink");
+    var clean = b.classList.toggle("on");
+    img.src = b.getAttribute(clean ? "data-clean" : "data-annotated");
+    link.href = b.getAttribute(clean ? "data-clean-full" : "data-annotated-full");
+    b.textContent = clean ? "annotated" : "clean";
+  }
+  document.querySelectorAll(".cleanbtn").forEach(function (b) {
+    b.addEventListener("click", function () { toggleClean(b.closest(".card")); });
+  });
+  document.addEventListener("keydown", function (ev) {
+    var t = ev.target;
+    if (ev.ctrlKey || ev.metaKey || ev.altKey) return;
+    if (t && (t.tagName === "INPUT" || t.tagName === "SELECT" || t.tagName === "TEXTAREA")) return;
+    var el = els[current], key = el && el.getAttribute("data-rv");
+    var k = ev.key;
+    if (k === "j" || k === "ArrowDown" && current >= 0) { step(1); }
+    else if (k === "k" || k === "ArrowUp" && current >= 0) { step(-1); }
+    else if (k === "?") { $("rv-help").hidden = !$("rv-help").hidden; }
+    else if (k === "Escape") { $("rv-help").hidden = true; }
+    else if (!key) { return; }
+    else if (k === "a") { setDecision(key, {status: "accepted"}); }
+    else if (k === "x" || k === "r") { setDecision(key, {status: "rejected"}); }
+    else if (k === "u") { setDecision(key, {status: null}); }
+    else if (k >= "1" && k <= "9" && D.classes[+k - 1]) { setDecision(key, {"class": D.classes[+k - 1]}); }
+    else if (k === "t") { el.querySelector(".rv-ctl input").focus(); }
+    else if (k === "c") { toggleClean(el); }
+    else if (k === "o") { var a = el.querySelector("a[href]"); if (a) window.open(a.href, "_blank"); }
+    else { return; }
+    ev.preventDefault();
+  });
+
+  // ------------------------------------------------------------------ exports
+  function download(name, text, type) {
+    var a = document.createElement("a");
+    a.href = URL.createObjectURL(new Blob([text], {type: type}));
+    a.download = name;
+    document.body.appendChild(a);
+    a.click();
+    setTimeout(function () { URL.revokeObjectURL(a.href); a.remove(); }, 2000);
+  }
+  function exportJson() {
+    var rows = Object.keys(state.decisions).map(function (k) {
+      var d = state.decisions[k], it = items[k] || (state.items || {})[k] || {};
+      return {kind: it.kind, key: k, id: it.id, status: d.status || null, "class": d["class"] || null,
+              note: d.note || "", frame: it.frame, time_s: it.time_s, t0: it.t0, t1: it.t1,
+              x: it.x, y: it.y, methods: it.methods || [], updated: d.updated || null};
+    });
+    var doc = {format: "icemap-review", version: 1, run: D.run, exported_utc: nowIso(),
+               classes: D.classes, decisions: rows};
+    download(D.run.out + "_decisions.json", JSON.stringify(doc, null, 1) + "\n", "application/json");
+    return doc;
+  }
+  function csvCell(v) {
+    v = String(v);
+    return /[",\n]/.test(v) ? '"' + v.replace(/"/g, '""') + '"' : v;
+  }
+  function exportCsv() {
+    var lines = ["# 1: Detection or Track-id,2: Video or Image Identifier,3: Unique Frame Identifier," +
+                 "4-7: Img-bbox(TL_x,TL_y,BR_x,BR_y),8: Detection or Length Confidence," +
+                 "9: Target Length (0 or -1 if invalid),10-11+: Repeated Species,Confidence Pairs or Attributes"];
+    var meta = ["# metadata"];
+    if (D.fps) meta.push("fps: " + (+D.fps.toFixed(6)));
+    meta.push("exported_by: icemap review");
+    lines.push(meta.join(","));
+    var rows = [];
+    D.items.forEach(function (it) {
+      var d = decision(it.key);
+      if (it.kind !== "anomaly" || d.status !== "accepted") return;
+      (it.boxes || []).forEach(function (b) {
+        rows.push([b[0], it.id, b]);
+        rows[rows.length - 1].push(d["class"] || "unclassified");
+      });
+    });
+    rows.sort(function (a, b) { return a[0] - b[0] || a[1] - b[1]; });
+    rows.forEach(function (r) {
+      var b = r[2], name = D.frame_names[String(b[0])] || D.video;
+      lines.push([r[1], csvCell(name), b[0], b[1], b[2], b[3], b[4], 1, -1, csvCell(r[3]), 1].join(","));
+    });
+    download(D.run.out + "_reviewed.csv", lines.join("\n") + "\n", "text/csv");
+    return lines;
+  }
+
+  // ------------------------------------------------------------------ the map
+  function initMap() {
+    var svg = $("map-svg");
+    if (!svg) return;
+    var W = +svg.getAttribute("data-w"), H = +svg.getAttribute("data-h");
+    var vb = {x: 0, y: 0, w: W, h: H};
+    function perPixel() {
+      var r = svg.getBoundingClientRect();
+      return Math.max(vb.w / Math.max(r.width, 1), vb.h / Math.max(r.height, 1));
+    }
+    function draw() {
+      svg.setAttribute("viewBox", [vb.x, vb.y, vb.w, vb.h].join(" "));
+      var k = perPixel();
+      svg.querySelectorAll(".an").forEach(function (g) {
+        var c = g.querySelector("circle"), t = g.querySelector("text");
+        var x = +g.getAttribute("data-x"), y = +g.getAttribute("data-y");
+        c.setAttribute("r", 6 * k);
+        t.setAttribute("x", x + 8 * k); t.setAttribute("y", y - 6 * k);
+        t.style.fontSize = (11 * k) + "px"; t.style.strokeWidth = (3 * k) + "px";
+      });
+      svg.querySelectorAll(".foimark").forEach(function (p) {
+        var x = +p.getAttribute("data-x"), y = +p.getAttribute("data-y"), s = 3.5 * k;
+        p.setAttribute("d", "M" + x + " " + (y - s) + "L" + (x + s) + " " + y + "L" + x + " " + (y + s) + "L" + (x - s) + " " + y + "Z");
+      });
+      var st = svg.querySelector(".startmark");
+      if (st) {
+        var sx = +st.getAttribute("data-x"), sy = +st.getAttribute("data-y"), s2 = 4.5 * k;
+        st.setAttribute("d", "M" + sx + " " + (sy - s2) + "L" + (sx + s2) + " " + (sy + s2 * 0.8) + "L" + (sx - s2) + " " + (sy + s2 * 0.8) + "Z");
+      }
+      var en = svg.querySelector(".endmark");
+      if (en) {
+        var e = 7 * k;
+        en.setAttribute("x", +en.getAttribute("data-x") - e); en.setAttribute("y", +en.getAttribute("data-y") - e);
+        en.setAttribute("width", 2 * e); en.setAttribute("height", 2 * e);
+      }
+      var target = 110 * k, p10 = Math.pow(10, Math.floor(Math.log10(target))), len = p10;
+      [5, 2, 1].some(function (m) { if (m * p10 <= target) { len = m * p10; return true; } return false; });
+      var sc = $("map-scale");
+      sc.innerHTML = "";
+      var bar = document.createElement("div"); bar.style.width = (len / k) + "px";
+      var lab = document.createElement("span");
+      lab.textContent = len >= 1000 ? len / 1000 + " km" : len >= 1 ? len + " m" : Math.round(len * 100) + " cm";
+      sc.appendChild(lab); sc.appendChild(bar);
+    }
+    function zoom(f, cx, cy) {
+      var r = svg.getBoundingClientRect(), k = perPixel();
+      // the point under (cx, cy) stays put; preserveAspectRatio centres the content
+      var ox = vb.x + (vb.w - r.width * k) / 2, oy = vb.y + (vb.h - r.height * k) / 2;
+      var px = cx == null ? vb.x + vb.w / 2 : ox + (cx - r.left) * k;
+      var py = cy == null ? vb.y + vb.h / 2 : oy + (cy - r.top) * k;
+      vb.w *= f; vb.h *= f;
+      vb.x = px - (px - vb.x) * f; vb.y = py - (py - vb.y) * f;
+      draw();
+    }
+    svg.addEventListener("wheel", function (ev) {
+      ev.preventDefault();
+      zoom(ev.deltaY > 0 ? 1.25 : 0.8, ev.clientX, ev.clientY);
+    }, {passive: false});
+    var drag = null;
+    svg.addEventListener("pointerdown", function (ev) {
+      if (ev.target.closest(".an")) return;
+      drag = {x: ev.clientX, y: ev.clientY, vx: vb.x, vy: vb.y, k: perPixel()};
+      svg.setPointerCapture(ev.pointerId); svg.classList.add("dragging");
+    });
+    svg.addEventListener("pointermove", function (ev) {
+      if (!drag) return;
+      vb.x = drag.vx - (ev.clientX - drag.x) * drag.k; vb.y = drag.vy - (ev.clientY - drag.y) * drag.k;
+      draw();
+    });
+    function end() { drag = null; svg.classList.remove("dragging"); }
+    svg.addEventListener("pointerup", end); svg.addEventListener("pointercancel", end);
+    svg.querySelectorAll(".an").forEach(function (g) {
+      g.addEventListener("click", function () {
+        var i = els.findIndex(function (el) { return el.getAttribute("data-rv") === g.getAttribute("data-key"); });
+        if (i >= 0) select(i);
+      });
+    });
+    $("map-in").addEventListener("click", function () { zoom(0.67); });
+    $("map-out").addEventListener("click", function () { zoom(1.5); });
+    $("map-reset").addEventListener("click", function () { vb = {x: 0, y: 0, w: W, h: H}; draw(); });
+    window.addEventListener("resize", draw);
+    draw();
+  }
+
+  // ------------------------------------------------------------------ start
+  load();
+  els.forEach(build);
+  Object.keys(items).forEach(paint);
+  summarise();
+  ["rv-kind", "rv-method", "rv-class", "rv-status"].forEach(function (id) { $(id).addEventListener("change", filter); });
+  $("rv-export-json").addEventListener("click", exportJson);
+  $("rv-export-csv").addEventListener("click", exportCsv);
+  $("rv-help-btn").addEventListener("click", function () { $("rv-help").hidden = !$("rv-help").hidden; });
+  $("rv-bar").hidden = false;
+  initMap();
+  window.icemapReview = {state: function () { return state; }, exportJson: exportJson, exportCsv: exportCsv,
+                         select: select, key: KEY};
+})();
