@@ -222,3 +222,19 @@ def test_frame_of_interest_labels_never_overlap():
         mine = np.sort(xs[rows == r])
         assert np.all(np.diff(mine) > 2.0)
     assert rows[3] == 0  # a label with room stays on the top row
+
+
+def test_frame_labels_of_one_object_are_one_label_and_labels_never_overlap():
+    from icemap.report.frames import _draw_labels, _label_groups
+
+    # four methods' anomalies on one object, a fifth anomaly beside it, a sixth far away
+    boxes = {21: (100, 100, 140, 140), 45: (102, 101, 141, 139), 69: (99, 98, 142, 141),
+             89: (101, 100, 140, 142), 7: (141, 100, 170, 130), 3: (10, 10, 30, 30)}
+    groups = _label_groups(boxes)
+    assert [ids for ids, _ in groups] == [[3], [7], [21, 45, 69, 89]]
+    img = np.zeros((200, 300, 3), np.uint8)
+    rects = _draw_labels(img, boxes, font_scale=0.42, lw=1, gap=2)
+    assert len(rects) == 3
+    for i, a in enumerate(rects):
+        for b in rects[i + 1:]:
+            assert a[2] < b[0] or a[0] > b[2] or a[3] < b[1] or a[1] > b[3], (a, b)

@@ -155,19 +155,61 @@ def annotate(frame: np.ndarray, boxes: pd.DataFrame, *, features: FrameFeatures 
         labelled[key] = (min(x0, old[0]), min(y0, old[1]), max(x1, old[2]), max(y1, old[3])) \
             if old else (x0, y0, x1, y1)
     if labels:
-        lw = max(1, round(unit))
-        for key, (x0, y0, x1, y1) in labelled.items():
-            if not isinstance(key, int):
-                continue
-            text = f"#{key}"
-            (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, font_scale, lw)
-            ty = y0 - thick if y0 - th - thick - 2 > 0 else y1 + th + thick + 2
-            tx = min(max(x0, 0), max(w - tw - 2, 0))
-            cv2.rectangle(img, (tx - 2, ty - th - 2), (tx + tw + 2, ty + base), (255, 255, 255),
-                          -1)
-            cv2.putText(img, text, (tx, ty), cv2.FONT_HERSHEY_SIMPLEX, font_scale, (0, 0, 0), lw,
-                        cv2.LINE_AA)
+        _draw_labels(img, {k: b for k, b in labelled.items() if isinstance(k, int)},
+                     font_scale=font_scale, lw=max(1, round(unit)), gap=thick)
     return img
+
+
+def _label_groups(boxes: dict[int, tuple[int, int, int, int]]) -> list[tuple[list[int], tuple]]:
+    """Anomalies whose boxes overlap by more than a third (one object found by several
+    methods) share one label; returns (ids, union box) per label, in id order."""
+    groups: list[tuple[list[int], list[int]]] = []
+    for key in sorted(boxes):
+        b = boxes[key]
+        for ids, u in groups:
+            iw = min(b[2], u[2]) - max(b[0], u[0])
+            ih = min(b[3], u[3]) - max(b[1], u[1])
+            small = min((b[2] - b[0]) * (b[3] - b[1]), (u[2] - u[0]) * (u[3] - u[1]))
+            if iw > 0 and ih > 0 and iw * ih > small / 3:
+                ids.append(key)
+                u[:] = [min(b[0], u[0]), min(b[1], u[1]), max(b[2], u[2]), max(b[3], u[3])]
+                break
+        else:
+            groups.append(([key], list(b)))
+    return [(ids, tuple(u)) for ids, u in groups]
+
+
+def _draw_labels(img: np.ndarray, boxes: dict[int, tuple[int, int, int, int]], *,
+                 font_scale: float, lw: int, gap: int) -> list[tuple[int, int, int, int]]:
+    """``#id`` labels at a corner of their boxes, moved to another corner (or pushed down)
+    where they would cover a label already drawn."""
+    h, w = img.shape[:2]
+    placed: list[tuple[int, int, int, int]] = []
+
+    def free(r):
+        return all(r[2] < q[0] or r[0] > q[2] or r[3] < q[1] or r[1] > q[3] for q in placed)
+
+    for ids, (x0, y0, x1, y1) in _label_groups(boxes):
+        text = "#" + "/".join(str(i) for i in ids)
+        (tw, th), base = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, font_scale, lw)
+        spots = [(x0, y0 - gap), (x1 - tw, y0 - gap), (x0, y1 + th + gap + 2),
+                 (x1 - tw, y1 + th + gap + 2)]
+        rects = []
+        for sx, sy in spots:
+            tx = int(min(max(sx, 2), max(w - tw - 2, 2)))
+            ty = int(min(max(sy, th + 2), h - base - 1))
+            rects.append((tx - 2, ty - th - 2, tx + tw + 2, ty + base))
+        rect = next((r for r in rects if free(r)), None)
+        if rect is None:  # every corner taken: below the lowest label that covers the first
+            r = rects[0]
+            while not free(r) and r[3] + th + base + 4 < h:
+                r = (r[0], r[1] + th + base + 4, r[2], r[3] + th + base + 4)
+            rect = r
+        placed.append(rect)
+        cv2.rectangle(img, rect[:2], rect[2:], (255, 255, 255), -1)
+        cv2.putText(img, text, (rect[0] + 2, rect[3] - base), cv2.FONT_HERSHEY_SIMPLEX,
+                    font_scale, (0, 0, 0), lw, cv2.LINE_AA)
+    return placed
 
 
 def cover_image(cover: np.ndarray, *, mask: np.ndarray | None = None,

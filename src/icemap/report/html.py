@@ -343,14 +343,31 @@ def evaluation_html(md_text: str, *, drop: tuple[str, ...] = ()) -> Markup:
     return Markup(html)  # noqa: S704 - markdown-it escaped every character of the source
 
 
-def _match_rows(evaluation: Mapping[str, Any] | None, gallery: Gallery,
-                anomaly_ids: set[int]) -> list[dict[str, Any]]:
-    rows = []
+def _match_rows(evaluation: Mapping[str, Any] | None, gallery: Gallery, methods: list[str],
+                anomaly_ids: set[int]) -> dict[str, Any]:
+    """evaluation.json's matches as one row per truth anomaly, one cell per method."""
+    rows: dict[int, dict[str, Any]] = {}
+    found = list(methods)
     for r in (evaluation or {}).get("matches") or []:
+        row = rows.setdefault(int(r["truth_id"]), dict(
+            truth_id=int(r["truth_id"]), kind=r.get("kind"), color_class=r.get("color_class"),
+            cells={}, chip=None))
+        m = r.get("method")
+        if m is None:
+            continue
+        if m not in found:
+            found.append(m)
         aid = r.get("anomaly_id")
-        rows.append(dict(r, chip=gallery.anomaly_chips.get(aid) if aid is not None else None,
-                         linked=aid in anomaly_ids))
-    return rows
+        row["cells"].setdefault(m, []).append(dict(
+            id=aid, linked=aid in anomaly_ids, first_frame=r.get("first_frame"),
+            first_time_s=r.get("first_time_s"), frames=r.get("frames")))
+    for row in rows.values():
+        for m in found:  # the chip of the first method (primary first) that found it
+            for c in row["cells"].get(m, []):
+                if row["chip"] is None and c["id"] is not None:
+                    row["chip"] = gallery.anomaly_chips.get(c["id"])
+    used = [m for m in found if any(m in r["cells"] for r in rows.values())]
+    return dict(methods=used, rows=[rows[k] for k in sorted(rows)])
 
 
 def primary_first(methods: Sequence[str], primary: str | None) -> list[str]:
@@ -437,7 +454,7 @@ def render_report(tables: RunTables, art: Artifacts) -> str:
         evaluation=art.evaluation is not None or evaluation_body is not None,
         evaluation_body=evaluation_body,
         evaluation_md=art.evaluation_md,
-        matches=_match_rows(art.evaluation, gallery, {a["id"] for a in anomalies}),
+        matches=_match_rows(art.evaluation, gallery, methods, {a["id"] for a in anomalies}),
         review=review,
         review_json=review_data(tables, gallery, methods=methods, doc=art.review_doc,
                                 matched=(review or {}).get("matched")),

@@ -79,10 +79,13 @@ def interactive_map(tables: RunTables, methods: list[str], mapframe: MapFrame = 
         ms = [m for m in str(r.get("methods") or "").split(";") if m and m != "nan"]
         ms.sort(key=lambda m: rank.get(m, len(rank)))
         marks.append(dict(key=f"a:{int(r['anomaly_id'])}", id=int(r["anomaly_id"]),
+                          method=ms[0] if ms else "",
                           x=_fmt(ax[i] - x0), y=_fmt(y1 - ay[i]),
                           colour=method_colour(ms[0]) if ms else "#777777",
                           several=len(ms) > 1, methods=", ".join(ms),
                           t=r.get("best_time_s")))
+    # drawn in reverse method order, so the primary's (first) anomalies are on top
+    marks.sort(key=lambda m: -rank.get(m["method"], len(rank)))
     foi = []
     for r in tables.foi.to_dict("records"):
         px, py = r.get("x"), r.get("y")
