@@ -345,6 +345,9 @@ def _write_rasters(tables: RunTables, notes: list[str]) -> dict[str, Path]:
     if not written and tables.has_positions and raster_crs(tables) is None:
         notes.append("No GeoTIFFs in maps/: the positions are in a local frame without a CRS. "
                      "Give geographic navigation (lat/lon) or nav.crs to get rasters for GIS.")
+    elif not written and tables.has_positions and "footprint_w_m" in tables.frames:
+        notes.append("No GeoTIFFs in maps/: no frame has a known footprint and heading, so "
+                     "where each frame looked on the ice is not known well enough to grid it.")
     return written
 
 
