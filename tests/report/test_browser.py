@@ -285,4 +285,28 @@ def test_interactive_map_selects_tiles_and_zooms(tmp_path, browser, fast_feature
     # markers keep their size on screen: the radius shrinks in metres as the map zooms in
     r = browser.js("return +document.querySelector('#map-svg .an circle').getAttribute('r');")
     assert r > 0
+    # the labels shown never cover each other
+    boxes = browser.js("return Array.from(document.querySelectorAll('#map-svg .an text'))"
+                       ".filter(t => t.style.display !== 'none').map(t => {"
+                       "const b = t.getBoundingClientRect(); return [b.left, b.top, b.right,"
+                       " b.bottom];});")
+    assert boxes
+    for i, a in enumerate(boxes):
+        for b in boxes[i + 1:]:
+            assert a[2] <= b[0] or a[0] >= b[2] or a[3] <= b[1] or a[1] >= b[3], (a, b)
+    assert browser.console_errors() == []
+
+
+def test_map_labels_at_one_place_do_not_cover_each_other(tmp_path, browser, fast_features):
+    import pandas as pd
+
+    out = make_out(tmp_path / "out", nav="geographic")
+    an = pd.read_csv(out / "anomalies.csv")
+    an.loc[an["anomaly_id"] == 2, ["world_x", "world_y"]] = \
+        an.loc[an["anomaly_id"] == 1, ["world_x", "world_y"]].to_numpy()
+    an.to_csv(out / "anomalies.csv", index=False)
+    browser.open(build_report(out).resolve().as_uri())
+    shown = browser.js("return Array.from(document.querySelectorAll('#map-svg .an text'))"
+                       ".filter(t => t.style.display !== 'none').map(t => t.textContent);")
+    assert sorted(shown) == ["1", "3"]  # 2 sits under 1: its label waits for a closer zoom
     assert browser.console_errors() == []

@@ -84,8 +84,9 @@ def interactive_map(tables: RunTables, methods: list[str], mapframe: MapFrame = 
                           colour=method_colour(ms[0]) if ms else "#777777",
                           several=len(ms) > 1, methods=", ".join(ms),
                           t=r.get("best_time_s")))
-    # drawn in reverse method order, so the primary's (first) anomalies are on top
-    marks.sort(key=lambda m: -rank.get(m["method"], len(rank)))
+    # drawn in reverse order of method, then id: the primary's (first) anomalies on top, and
+    # the lowest id of a place labelled first
+    marks.sort(key=lambda m: (-rank.get(m["method"], len(rank)), -m["id"]))
     foi = []
     for r in tables.foi.to_dict("records"):
         px, py = r.get("x"), r.get("y")

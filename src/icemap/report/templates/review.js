@@ -230,12 +230,14 @@
     if (s && s !== "undecided" && d.status !== s) return false;
     return true;
   }
+  var redrawMap = function () {};
   function filter() {
     els.forEach(function (el) { el.classList.toggle("filtered", !visible(el)); });
     document.querySelectorAll("#map-svg .an").forEach(function (g) {
       var el = document.querySelector('[data-rv="' + g.getAttribute("data-key") + '"]');
       g.classList.toggle("hidden", !!el && el.classList.contains("filtered"));
     });
+    redrawMap();
   }
   function select(i, scroll) {
     if (current >= 0 && els[current]) els[current].classList.remove("current");
@@ -354,13 +356,21 @@
     }
     function draw() {
       svg.setAttribute("viewBox", [vb.x, vb.y, vb.w, vb.h].join(" "));
-      var k = perPixel();
-      svg.querySelectorAll(".an").forEach(function (g) {
+      var k = perPixel(), placed = [];
+      // labels: the topmost marker's first (the primary's are drawn last); a label that would
+      // cover one already placed waits until the map is zoomed in far enough to part them
+      Array.prototype.slice.call(svg.querySelectorAll(".an")).reverse().forEach(function (g) {
         var c = g.querySelector("circle"), t = g.querySelector("text");
         var x = +g.getAttribute("data-x"), y = +g.getAttribute("data-y");
         c.setAttribute("r", 6 * k);
         t.setAttribute("x", x + 8 * k); t.setAttribute("y", y - 6 * k);
         t.style.fontSize = (11 * k) + "px"; t.style.strokeWidth = (3 * k) + "px";
+        var r = [x + 7 * k, y - 17 * k, x + (9 + 7 * t.textContent.length) * k, y - 4 * k];
+        var free = g.classList.contains("hidden") ? false : placed.every(function (q) {
+          return r[2] < q[0] || r[0] > q[2] || r[3] < q[1] || r[1] > q[3];
+        });
+        t.style.display = free ? "" : "none";
+        if (free) placed.push(r);
       });
       svg.querySelectorAll(".foimark").forEach(function (p) {
         var x = +p.getAttribute("data-x"), y = +p.getAttribute("data-y"), s = 3.5 * k;
@@ -423,6 +433,7 @@
     $("map-out").addEventListener("click", function () { zoom(1.5); });
     $("map-reset").addEventListener("click", function () { vb = {x: 0, y: 0, w: W, h: H}; draw(); });
     window.addEventListener("resize", draw);
+    redrawMap = draw;
     draw();
   }
 
