@@ -100,10 +100,11 @@ def simulate_case(case: Case, work: Path) -> dict:
     wanted = f"# simulator code {code.hexdigest()[:16]}\n" + sim_config_toml(sim)
     if stamp.is_file() and stamp.read_text() == wanted and (mission / "truth.json").is_file():
         return dict(case=case, render_s=0.0, reused=True)
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     simulate(mission, sim=sim, overwrite=True)
     stamp.write_text(wanted)
-    return dict(case=case, render_s=time.perf_counter() - t, reused=False)
+    return dict(case=case, render_s=time.perf_counter() - t,
+                render_cpu_s=time.process_time() - cpu, reused=False)
 
 
 def analyse_case(case: Case, work: Path, methods: list[str], reanalyse: bool) -> dict:
@@ -115,7 +116,7 @@ def analyse_case(case: Case, work: Path, methods: list[str], reanalyse: bool) ->
     config = base / "analysis.toml"
     text = (mission / "camera.toml").read_text() + "\n[pipeline]\nmethods = [" + ", ".join(
         f'"{m}"' for m in methods) + "]\n"
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), _children_cpu()
     stale = not (run / "frames.csv").is_file() or not config.is_file() \
         or config.read_text() != text or reanalyse
     if stale:
@@ -128,13 +129,22 @@ def analyse_case(case: Case, work: Path, methods: list[str], reanalyse: bool) ->
             raise RuntimeError(f"{case.name}: icemap analyze failed: "
                                f"{(done.stderr or done.stdout).strip().splitlines()[-1:]}")
     analyse_s = time.perf_counter() - t if stale else 0.0
+    analyse_cpu_s = _children_cpu() - cpu if stale else 0.0
     result = evaluate_run(run, mission / "truth.json")
     truth = json.loads((mission / "truth.json").read_text())
     summary = summarise(result, truth, run, methods)
     for m, where in false_locations(run, mission / "truth.json", truth, methods).items():
         if m in summary:
             summary[m]["false_where"] = where
-    return dict(case=case, analyse_s=analyse_s, evaluation=result, summary=summary)
+    return dict(case=case, analyse_s=analyse_s, analyse_cpu_s=analyse_cpu_s, evaluation=result,
+                summary=summary)
+
+
+def _children_cpu() -> float:
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
 
 
 def false_locations(run: Path, truth_path: Path, truth_doc: dict, methods: list[str]) -> dict:
@@ -186,6 +196,7 @@ def run_case(case: Case, work: Path, methods: list[str], reanalyse: bool) -> dic
     sim = simulate_case(case, work)
     out = analyse_case(case, work, methods, reanalyse)
     out["render_s"] = sim["render_s"]
+    out["render_cpu_s"] = sim.get("render_cpu_s", 0.0)
     out["reused"] = sim["reused"]
     return out
 
@@ -277,6 +288,7 @@ def paragraph(summary: dict) -> str:
 
 
 def document(results: list[dict], methods: list[str], wall_s: float, jobs: int) -> str:
+    cpu_s = sum(r.get("render_cpu_s", 0.0) + r.get("analyse_cpu_s", 0.0) for r in results)
     lines = [
         "# Detection quality on the simulator's presets",
         "",
@@ -301,16 +313,44 @@ def document(results: list[dict], methods: list[str], wall_s: float, jobs: int) 
         "where the lamps do not reach; else plain ice of a type, '(lit)' in the lamps' hot "
         "spot), what it misses and its worst ice type.",
         "",
-        f"Whole run: {wall_s / 60:.1f} min with {jobs} parallel jobs (the machine's other work "
-        "makes timings noisy).",
+        f"Whole run: {wall_s / 60:.1f} min with {jobs} parallel jobs; "
+        f"{cpu_s / 60:.1f} min of CPU in all, i.e. {cpu_s / 60 / max(jobs, 1):.1f} min on "
+        f"{jobs} otherwise idle cores (the machine's other work makes wall times noisy).",
         "",
     ]
     for r in results:
         ice = r["ice_types"]
-        timing = (f"Rendered in {r['render_s']:.0f} s, analysed in {r['analyse_s']:.0f} s"
+        timing = (f"Rendered in {r['render_s']:.0f} s ({r['render_cpu_s']:.0f} s of CPU), "
+                  f"analysed in {r['analyse_s']:.0f} s ({r['analyse_cpu_s']:.0f} s of CPU)"
                   + (" (render reused)" if r.get("reused") else "") + ".")
         lines.append(preset_markdown(r["case"], r["summary"], ice, timing))
     return "\n".join(lines)
+
+
+# The frame of each preset shown in docs/simulator.md (of 600: where its effect shows best).
+DOC_FRAMES = {"paper": 410, "lit": 262, "sediment": 250, "algae": 400, "murky": 52,
+              "overlay": 300, "artefacts": 120, "hard": 345}
+
+
+def write_doc_frames(work: Path, frames: int, size: tuple[int, int], out_dir: Path) -> None:
+    """One frame of every rendered preset, decoded from its video, as a 640x360 JPEG."""
+    import av
+    import cv2
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for preset, index in DOC_FRAMES.items():
+        video = work / Case(preset, size, frames).name / "mission" / "mission.mp4"
+        if not video.is_file():
+            continue
+        want = round(index * (frames - 1) / 599)
+        with av.open(str(video)) as container:
+            for i, frame in enumerate(container.decode(video=0)):
+                if i == want:
+                    img = cv2.resize(frame.to_ndarray(format="bgr24"), (640, 360),
+                                     interpolation=cv2.INTER_AREA)
+                    cv2.imwrite(str(out_dir / f"sim-{preset}.jpg"), img,
+                                [cv2.IMWRITE_JPEG_QUALITY, 80])
+                    break
 
 
 def main(argv=None) -> int:
@@ -334,6 +374,9 @@ def main(argv=None) -> int:
     ap.add_argument("--reanalyse", action="store_true",
                     help="analyse again even where the run's settings are unchanged")
     ap.add_argument("--clean", action="store_true", help="delete WORK first")
+    ap.add_argument("--doc-frames", type=Path, default=None, metavar="DIR",
+                    help="also write one frame of each preset as DIR/sim-PRESET.jpg (640x360; "
+                         "docs/simulator.md shows those of docs/img)")
     args = ap.parse_args(argv)
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
@@ -373,6 +416,8 @@ def main(argv=None) -> int:
                   f"{hp.get('found')} / {hp.get('total')}  "
                   f"[{(time.perf_counter() - t0) / 60:.1f} min]", flush=True)
     wall = time.perf_counter() - t0
+    if args.doc_frames:
+        write_doc_frames(args.work, args.frames, (width, height), args.doc_frames)
     ordered = [results[c.name] for c in cases]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(document(ordered, methods, wall, args.jobs))

@@ -381,12 +381,12 @@ def vehicle_part_layer(size, part: str) -> tuple[np.ndarray, np.ndarray]:
             thick = max(2, int(round((16 - 4 * k) * s)))
             cv2.line(mask, tuple(np.round(p).astype(int)), tuple(np.round(q).astype(int)), 255,
                      thick, cv2.LINE_8)
-        col[mask > 0] = (38, 44, 42)
+        col[mask > 0] = (36, 37, 37)  # a black cable: grey, as good as colourless
         # the cable's own highlight, so that it has a texture of its own
         hl = np.zeros_like(mask)
         cv2.line(hl, tuple(np.round(pts[0] - [3 * s, 0]).astype(int)),
                  tuple(np.round(pts[2] - [2 * s, 0]).astype(int)), 255, max(1, int(2 * s)))
-        col[(hl > 0) & (mask > 0)] = (70, 84, 80)
+        col[(hl > 0) & (mask > 0)] = (74, 76, 76)
     else:
         top = int(height - 46 * s)
         cv2.rectangle(mask, (0, top), (width - 1, height - 1), 255, -1)
