@@ -514,6 +514,32 @@ _SECTIONS = {
 }
 
 
+def replace_sections(base, data: Mapping[str, Any], sections: Mapping[str, type], *,
+                     what: str = "configuration"):
+    """``base`` (a dataclass of sections) with the nested ``{section: {key: value}}`` of
+    ``data`` applied and validated; unknown sections and keys raise :class:`ConfigError`.
+
+    Shared by :class:`AnalysisConfig` and the simulator's ``SimConfig`` (``what`` names the
+    kind of configuration in the messages).
+    """
+    if not isinstance(data, Mapping):
+        raise ConfigError(f"{what} must be a table of sections, got {type(data).__name__}")
+    new = {}
+    for name, values in data.items():
+        if name not in sections:
+            raise ConfigError(
+                f"unknown {what} section [{name}]: allowed are {', '.join(sections)}")
+        if not isinstance(values, Mapping):
+            raise ConfigError(f"[{name}] must be a table of key = value, got {values!r}")
+        known = {f.name for f in fields(sections[name])}
+        for key in values:
+            if key not in known:
+                raise ConfigError(f"unknown {what} key {name}.{key}: [{name}] has "
+                                  f"{', '.join(sorted(known))}")
+        new[name] = dataclasses.replace(getattr(base, name), **values)
+    return dataclasses.replace(base, **new)
+
+
 @dataclass(frozen=True)
 class AnalysisConfig:
     """All parameters of an icemap run; the defaults are the paper's (or SPEC's, where marked)."""
@@ -535,26 +561,7 @@ class AnalysisConfig:
     def from_dict(cls, data: Mapping[str, Any], *, base: AnalysisConfig | None = None
                   ) -> AnalysisConfig:
         """Build a config from nested ``{section: {key: value}}``, on top of ``base``."""
-        base = base or cls()
-        if not isinstance(data, Mapping):
-            raise ConfigError(
-                f"configuration must be a table of sections, got {type(data).__name__}")
-        sections = {}
-        for name, values in data.items():
-            if name not in _SECTIONS:
-                raise ConfigError(
-                    f"unknown configuration section [{name}]: allowed are "
-                    f"{', '.join(_SECTIONS)}")
-            if not isinstance(values, Mapping):
-                raise ConfigError(f"[{name}] must be a table of key = value, got {values!r}")
-            known = {f.name for f in fields(_SECTIONS[name])}
-            for key in values:
-                if key not in known:
-                    raise ConfigError(
-                        f"unknown configuration key {name}.{key}: [{name}] has "
-                        f"{', '.join(sorted(known))}")
-            sections[name] = dataclasses.replace(getattr(base, name), **values)
-        return dataclasses.replace(base, **sections)
+        return replace_sections(base or cls(), data, _SECTIONS)
 
     def with_values(self, **dotted: Any) -> AnalysisConfig:
         """Return a copy with ``section__key=value`` overrides (``None`` values are skipped)."""

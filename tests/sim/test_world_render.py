@@ -10,8 +10,13 @@ from icemap.config import CameraParams
 from icemap.core.geometry import pixel_to_world
 from icemap.evaluate.truth import ICE_TYPES, rle_decode, rle_encode
 from icemap.sim.anomalies import AnomalySpec, default_anomalies
-from icemap.sim.mission import (MissionParams, mission_to_pixel, mission_to_xy,
-                                pixel_to_mission, trajectory)
+from icemap.sim.mission import (
+    MissionParams,
+    mission_to_pixel,
+    mission_to_xy,
+    pixel_to_mission,
+    trajectory,
+)
 from icemap.sim.render import Camera, View, world_affine
 from icemap.sim.truth import frame_truth
 from icemap.sim.world import build_world

@@ -86,6 +86,16 @@ def mask_region(mask: np.ndarray) -> dict | None:
                 px=int(np.count_nonzero(mask)))
 
 
+def do_not_flag_regions(masks: dict[str, np.ndarray] | None) -> list[dict]:
+    """``[{"cause", "box", "rle"}, ...]`` of the non-empty masks of ``{cause: (H, W) bool}``."""
+    out = []
+    for cause, mask in (masks or {}).items():
+        region = mask_region(mask)
+        if region is not None:
+            out.append(dict(cause=cause, box=region["box"], rle=region["rle"]))
+    return out
+
+
 def sim_truth_document(*, mission: dict, frame_size, camera: dict, coordinates: dict,
                        ice_types, anomalies: list[dict], frames: list[dict],
                        do_not_flag_static: list[dict], icemap_version: str) -> dict:

@@ -12,14 +12,22 @@ choice.
 
 from __future__ import annotations
 
-import dataclasses
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
-from icemap.config import _choice, _flag, _num, _plain, _Section, _text, _toml_value
+from icemap.config import (
+    _choice,
+    _flag,
+    _num,
+    _plain,
+    _Section,
+    _text,
+    _toml_value,
+    replace_sections,
+)
 from icemap.errors import ConfigError
 from icemap.sim.mission import MissionParams
 
@@ -193,23 +201,7 @@ class SimConfig:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, base: SimConfig | None = None) -> SimConfig:
         """Build from nested ``{section: {key: value}}`` on top of ``base``."""
-        base = base or cls()
-        if not isinstance(data, Mapping):
-            raise ConfigError("a simulation configuration must be a table of sections")
-        sections = {}
-        for name, values in data.items():
-            if name not in _SIM_SECTIONS:
-                raise ConfigError(f"unknown simulation section [{name}]: allowed are "
-                                  f"{', '.join(_SIM_SECTIONS)}")
-            if not isinstance(values, Mapping):
-                raise ConfigError(f"[{name}] must be a table of key = value, got {values!r}")
-            known = {f.name for f in _documented(_SIM_SECTIONS[name])}
-            for key in values:
-                if key not in known:
-                    raise ConfigError(f"unknown simulation key {name}.{key}: [{name}] has "
-                                      f"{', '.join(sorted(known))}")
-            sections[name] = dataclasses.replace(getattr(base, name), **values)
-        return dataclasses.replace(base, **sections)
+        return replace_sections(base or cls(), data, _SIM_SECTIONS, what="simulation")
 
     def as_dict(self) -> dict[str, dict[str, Any]]:
         return {name: {f.name: _plain(getattr(getattr(self, name), f.name))
@@ -222,7 +214,7 @@ class SimConfig:
 
 
 def _documented(cls):
-    return [f for f in fields(cls) if "doc" in f.metadata]
+    return fields(cls)
 
 
 _HARD_TITLE = "ICEMAP AUV-2  DIVE 07  UNDER-ICE SURVEY"

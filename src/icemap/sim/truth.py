@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from icemap.evaluate.truth import PAPER_ICE_TYPES, mask_region, rle_encode
+from icemap.evaluate.truth import PAPER_ICE_TYPES, do_not_flag_regions, rle_encode
 
 
 def frame_truth(ice: np.ndarray, ids: np.ndarray, *, anomalies: dict[int, dict],
@@ -29,7 +29,8 @@ def frame_truth(ice: np.ndarray, ids: np.ndarray, *, anomalies: dict[int, dict],
     valid : (H, W) bool, optional
         Pixels not hidden by the vehicle.
     ice_types : tuple of str
-        The ice types the world has (the label values index :data:`ICE_TYPES`).
+        The ice types the world has (the label values index
+        :data:`icemap.evaluate.truth.ICE_TYPES`).
     algae : (H, W) bool, optional
         Background covered by ice algae (not anomalies): ``algae_coverage`` is its share of the
         valid pixels.
@@ -58,11 +59,6 @@ def frame_truth(ice: np.ndarray, ids: np.ndarray, *, anomalies: dict[int, dict],
     algae_px = 0
     if algae is not None:
         algae_px = int(np.count_nonzero(algae if valid is None else algae & valid))
-    regions = []
-    for cause, mask in (do_not_flag or {}).items():
-        region = mask_region(mask)
-        if region is not None:
-            regions.append(dict(cause=cause, box=region["box"], rle=region["rle"]))
     return dict(
         ice_type=ice_types[majority],
         ice_fractions={t: round(float(s), 5) for t, s in zip(ice_types, shares)},
@@ -71,7 +67,7 @@ def frame_truth(ice: np.ndarray, ids: np.ndarray, *, anomalies: dict[int, dict],
         nonice_px=nonice_px,
         algae_coverage=round(algae_px / max(n_valid, 1), 7),
         anomalies=visible,
-        do_not_flag=regions,
+        do_not_flag=do_not_flag_regions(do_not_flag),
     )
 
 

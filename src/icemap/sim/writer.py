@@ -20,7 +20,7 @@ import numpy as np
 
 from icemap import __version__
 from icemap.errors import OutputError
-from icemap.evaluate.truth import mask_region, sim_truth_document, write_sim_truth
+from icemap.evaluate.truth import do_not_flag_regions, sim_truth_document, write_sim_truth
 from icemap.sim.config import SimConfig
 from icemap.sim.mission import MissionParams, Trajectory, trajectory
 from icemap.sim.render import Camera, Optics, View
@@ -239,11 +239,6 @@ def truth_document(params: MissionParams, world: World, traj: Trajectory, frames
     mission.update(world_res_m=world.res, duration_s=params.duration_s)
     if sim is not None and sim.effects_on:
         mission["effects"] = {k: v for k, v in sim.as_dict().items() if k != "mission"}
-    regions = []
-    for cause, mask in (static or {}).items():
-        region = mask_region(mask)
-        if region is not None:
-            regions.append(dict(cause=cause, box=region["box"], rle=region["rle"]))
     return sim_truth_document(
         mission=mission, frame_size=params.size,
         camera=dict(model="up", hfov_deg=params.hfov_deg, vfov_deg=params.vfov_deg,
@@ -251,7 +246,7 @@ def truth_document(params: MissionParams, world: World, traj: Trajectory, frames
         coordinates=dict(frame="local", crs=aeqd_crs(params.origin_lat, params.origin_lon),
                          origin=dict(lat=params.origin_lat, lon=params.origin_lon)),
         ice_types=world.ice_types, anomalies=anomalies, frames=frames,
-        do_not_flag_static=regions, icemap_version=__version__)
+        do_not_flag_static=do_not_flag_regions(static), icemap_version=__version__)
 
 
 def _write_nav(path: Path, traj: Trajectory, lat, lon) -> None:
