@@ -114,8 +114,10 @@ def analyse_case(case: Case, work: Path, methods: list[str], reanalyse: bool) ->
     base = work / case.name
     mission, run = base / "mission", base / "run"
     config = base / "analysis.toml"
-    text = (mission / "camera.toml").read_text() + "\n[pipeline]\nmethods = [" + ", ".join(
-        f'"{m}"' for m in methods) + "]\n"
+    # the render it analyses is part of the settings: a new render is analysed again
+    render = hashlib.sha256((mission / "sim_config.toml").read_bytes()).hexdigest()[:16]
+    text = f"# render {render}\n" + (mission / "camera.toml").read_text() + (
+        "\n[pipeline]\nmethods = [" + ", ".join(f'"{m}"' for m in methods) + "]\n")
     t, cpu = time.perf_counter(), _children_cpu()
     stale = not (run / "frames.csv").is_file() or not config.is_file() \
         or config.read_text() != text or reanalyse
@@ -287,11 +289,13 @@ def paragraph(summary: dict) -> str:
     return " ".join(parts)
 
 
-def document(results: list[dict], methods: list[str], wall_s: float, jobs: int) -> str:
+def document(results: list[dict], methods: list[str], wall_s: float, jobs: int, *,
+             pending: list[str] = ()) -> str:
     cpu_s = sum(r.get("render_cpu_s", 0.0) + r.get("analyse_cpu_s", 0.0) for r in results)
-    lines = [
-        "# Detection quality on the simulator's presets",
-        "",
+    lines = ["# Detection quality on the simulator's presets", ""]
+    if pending:
+        lines += [f"**Partial: still running {', '.join(pending)}.**", ""]
+    lines += [
         "Written by `make quality` (`benchmarks/quality.py`); do not edit by hand. Each preset of",
         "`icemap simulate` (docs/simulator.md) is rendered with seed 0, analysed with every",
         f"method the pipeline accepts ({', '.join(f'`{m}`' for m in methods)}) and scored by",
@@ -409,6 +413,11 @@ def main(argv=None) -> int:
 
             r["ice_types"] = [t for t in ICE_TYPES if t in r["ice_types"]]
             results[c.name] = r
+            # the page so far, after every case: a long run shows its results as they come
+            done = [results[k.name] for k in cases if k.name in results]
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(document(done, methods, time.perf_counter() - t0, args.jobs,
+                                    pending=[k.name for k in cases if k.name not in results]))
             hp = r["summary"].get("hue-peaks", {})
             print(f"quality: {c.name}: rendered {r['render_s']:.0f} s, analysed "
                   f"{r['analyse_s']:.0f} s; hue-peaks false frames "
