@@ -274,7 +274,8 @@ def paragraph(summary: dict) -> str:
     for m, s in summary.items():
         where = s.get("false_where", {})
         cause_txt = ", ".join(f"{c} {n}" for c, n in list(where.items())[:4])
-        bits = [f"`{m}` flags {s['false_frames']} frames falsely "
+        n = s["false_frames"]
+        bits = [f"`{m}` flags {n} frame{'' if n == 1 else 's'} falsely "
                 f"({s['false_frames_pct']:.0f} %)"]
         if cause_txt:
             bits.append(f"frames with false detections on {cause_txt}")
@@ -336,25 +337,26 @@ DOC_FRAMES = {"paper": 410, "lit": 262, "sediment": 250, "algae": 400, "murky": 
               "overlay": 300, "artefacts": 120, "hard": 345}
 
 
-def write_doc_frames(work: Path, frames: int, size: tuple[int, int], out_dir: Path) -> None:
-    """One frame of every rendered preset, decoded from its video, as a 640x360 JPEG."""
-    import av
+def write_doc_frames(out_dir: Path, size: tuple[int, int] = (1280, 720)) -> None:
+    """One frame of every preset (the camera's render, before H.264) as a 640x360 JPEG."""
     import cv2
+
+    from icemap.sim.config import preset_config
+    from icemap.sim.mission import trajectory
+    from icemap.sim.world import build_world
+    from icemap.sim.writer import frame_views, make_camera
 
     out_dir.mkdir(parents=True, exist_ok=True)
     for preset, index in DOC_FRAMES.items():
-        video = work / Case(preset, size, frames).name / "mission" / "mission.mp4"
-        if not video.is_file():
-            continue
-        want = round(index * (frames - 1) / 599)
-        with av.open(str(video)) as container:
-            for i, frame in enumerate(container.decode(video=0)):
-                if i == want:
-                    img = cv2.resize(frame.to_ndarray(format="bgr24"), (640, 360),
-                                     interpolation=cv2.INTER_AREA)
-                    cv2.imwrite(str(out_dir / f"sim-{preset}.jpg"), img,
-                                [cv2.IMWRITE_JPEG_QUALITY, 80])
-                    break
+        sim = preset_config(preset, mission=dict(width_px=size[0], height_px=size[1],
+                                                 seed=SEED, fps=FPS))
+        camera = make_camera(build_world(sim.mission, sim=sim), sim)
+        views = frame_views(trajectory(sim.mission), FPS)
+        for i in range(max(0, index - 20), index + 1):  # the auto-exposure settles
+            img = camera.render(views[i], i)
+        img = cv2.resize(img, (640, 360), interpolation=cv2.INTER_AREA)
+        cv2.imwrite(str(out_dir / f"sim-{preset}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, 80])
+        print(f"quality: wrote {out_dir / f'sim-{preset}.jpg'}", flush=True)
 
 
 def main(argv=None) -> int:
@@ -379,9 +381,12 @@ def main(argv=None) -> int:
                     help="analyse again even where the run's settings are unchanged")
     ap.add_argument("--clean", action="store_true", help="delete WORK first")
     ap.add_argument("--doc-frames", type=Path, default=None, metavar="DIR",
-                    help="also write one frame of each preset as DIR/sim-PRESET.jpg (640x360; "
-                         "docs/simulator.md shows those of docs/img)")
+                    help="only write one frame of each preset as DIR/sim-PRESET.jpg (640x360; "
+                         "docs/simulator.md shows those of docs/img) and exit")
     args = ap.parse_args(argv)
+    if args.doc_frames:
+        write_doc_frames(args.doc_frames)
+        return 0
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
@@ -425,8 +430,6 @@ def main(argv=None) -> int:
                   f"{hp.get('found')} / {hp.get('total')}  "
                   f"[{(time.perf_counter() - t0) / 60:.1f} min]", flush=True)
     wall = time.perf_counter() - t0
-    if args.doc_frames:
-        write_doc_frames(args.work, args.frames, (width, height), args.doc_frames)
     ordered = [results[c.name] for c in cases]
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(document(ordered, methods, wall, args.jobs))
