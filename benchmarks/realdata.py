@@ -82,9 +82,10 @@ def buoys(root: Path, params: AdaptiveParams, pictures: Path | None) -> None:
             cv2.imwrite(str(pictures / f"{name}_static_overlay.png"), mid)
     chl = np.array(pooled["chl"])
     green, clean = chl >= 1.0, chl < 0.2
+    cnov, nonice = np.array(pooled["cnov"]), np.array(pooled["nonice"])
     print(f"ROC AUC, chl >= 1 ({green.sum()}) vs chl < 0.2 ({clean.sum()}), both buoys: "
-          f"colour_novelty_pct {auc(np.array(pooled['cnov'])[green], np.array(pooled['cnov'])[clean]):.3f}, "
-          f"nonice_pct {auc(np.array(pooled['nonice'])[green], np.array(pooled['nonice'])[clean]):.3f}")
+          f"colour_novelty_pct {auc(cnov[green], cnov[clean]):.3f}, "
+          f"nonice_pct {auc(nonice[green], nonice[clean]):.3f}")
 
 
 def read_video(path: Path) -> list[np.ndarray]:

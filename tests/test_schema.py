@@ -39,7 +39,8 @@ def test_chunk_columns_are_what_a_frame_alone_gives():
         "nonice_pct"]
     assert chunk_columns("detections", ["points"]) == [
         "frame", "time_s", "method", "x0", "y0", "x1", "y1", "cx", "cy", "area_px", "score",
-        "n_box_points", "cluster_size", "mean_hue", "sources", "mean_l", "mean_a", "mean_b"]
+        "n_box_points", "cluster_size", "mean_hue", "sources", "reason", "mean_l", "mean_a",
+        "mean_b"]
 
 
 def test_names_are_unique_and_text_columns_known():

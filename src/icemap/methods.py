@@ -114,6 +114,20 @@ _ENTRIES = (
         detection_columns=(_N_BOX_POINTS, _CLUSTER_SIZE, _MEAN_HUE, Column(
             "sources", "text", "", "which methods' boxes it came from: the hue method, "
                                    "`points`, or both joined by `+`"))),
+    AnomalyMethod(
+        name="adaptive", source="icemap", label="adaptive (icemap)",
+        colour="#D55E00", scored_on="all", target="icemap.core.adaptive:adaptive_method",
+        detection_columns=(Column(
+            "reason", "text", "", "why the region is novel for the run's background: "
+                                  "`colour`, `brightness`, `texture`, or several joined by "
+                                  "`+`"),),
+        frame_columns=(
+            Column("colour_novelty_pct", "float", "%",
+                   "share of valid pixels whose colour the run's reference (clean-ice) "
+                   "background does not explain (graded)"),
+            Column("texture_novelty", "float", "%",
+                   "share of valid pixels whose texture is novel for the frame's scene kind"),
+            Column("scene_kind", "int", "", "the run's scene kind nearest to the frame"))),
 )
 
 #: The methods by name, in the order the docs, tables and report list them.

@@ -201,3 +201,24 @@ def test_errors_say_what_is_wrong():
     with pytest.raises(InputError, match="lacks 'mode_mean'"):
         BackgroundModel.from_arrays({k: v for k, v in model.to_arrays().items()
                                      if k != "mode_mean"})
+
+
+def test_analyze_frame_runs_adaptive_as_a_registered_method():
+    from icemap.config import AnalysisConfig
+    from icemap.core.frame import analyze_frame
+
+    frames = _clip(n=12)
+    frame = frames[5].copy()
+    cv2.circle(frame, (120, 60), 10, (20, 200, 230), -1)          # a yellow sponge
+    config = AnalysisConfig().with_values(pipeline__methods=["points", "adaptive"])
+    model = fit_background(frames)
+    result = analyze_frame(frame, config=config, model=model)
+    alone = adaptive_anomalies(frame, model=model)
+    assert result.detections["adaptive"] == alone.detections and alone.detections
+    assert result.values == dict(colour_novelty_pct=alone.colour_novelty_pct,
+                                 texture_novelty=alone.texture_novelty,
+                                 scene_kind=alone.scene_kind)
+    # Without a model the frame is its own background (a single image).
+    single = analyze_frame(frame, config=config)
+    assert single.detections["adaptive"] == adaptive_anomalies(
+        frame, model=fit_background([frame])).detections

@@ -754,6 +754,20 @@ def _reason(lab_d, ab_d, tex_d, greyer: bool, threshold: float) -> str:
     return "+".join(picked)
 
 
+def adaptive_method(ctx) -> AdaptiveResult:
+    """The ``adaptive`` entry of :mod:`icemap.methods`: this frame against ``ctx.model`` (or,
+    without one, against a model fitted on the frame alone), reusing its grey plane."""
+    model = ctx.model
+    if model is None:
+        model = fit_background([ctx.frame], mask=ctx.valid, params=ctx.config.adaptive)
+    elif tuple(model.shape) != tuple(ctx.shape):
+        raise InputError(f"frame is {ctx.shape[1]}x{ctx.shape[0]} but the adaptive model was "
+                         f"fitted on {model.shape[1]}x{model.shape[0]} frames: fit it on "
+                         "frames of this input")
+    return _adaptive(ctx.frame, model, _combined_valid(model, ctx.valid), ctx.config.adaptive,
+                     ctx.gray)
+
+
 def colour_novelty_pct(frame: np.ndarray, /, *, model: BackgroundModel,
                        mask: np.ndarray | None = None,
                        params: AdaptiveParams = AdaptiveParams()) -> float:

@@ -36,6 +36,12 @@ class FrameContext:
     found: dict[str, tuple[Detection, ...]] = field(default_factory=dict)
     # What methods with frame columns returned (an object with ``detections`` and the columns).
     outputs: dict[str, Any] = field(default_factory=dict)
+    # The frame itself, its grey plane and valid pixels, and the run's background model (for
+    # the ``adaptive`` method; None: it fits one on this frame alone).
+    frame: np.ndarray | None = None
+    gray: np.ndarray | None = None
+    valid: np.ndarray | None = None
+    model: Any = None
 
     def detections(self, method: str) -> tuple[Detection, ...]:
         """``method``'s detections on this frame (computed on first request)."""
@@ -56,7 +62,7 @@ class FrameContext:
 
 def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
                   config: AnalysisConfig = AnalysisConfig(), keep_keypoints: bool = False,
-                  keep_cover: bool = False) -> FrameResult:
+                  keep_cover: bool = False, model=None) -> FrameResult:
     """Run the texture, point-anomaly, colour and hue-anomaly algorithms on one frame.
 
     Parameters
@@ -68,6 +74,9 @@ def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
         Parameters; ``config.pipeline.methods`` chooses the anomaly methods that run.
     keep_keypoints, keep_cover : bool
         Keep the keypoints and the point-cover mask in the result (for pictures).
+    model : icemap.core.adaptive.BackgroundModel, optional
+        The run's background model for the ``adaptive`` method; without one it is fitted on
+        this frame alone (a single image: its dominant mode is the background).
 
     Returns
     -------
@@ -89,7 +98,7 @@ def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
     texture = _point_cover(gftt, surf, shape, valid, config.texture, keep_cover)
     planes = hue_planes(frame, valid, config.color)
     ctx = FrameContext(shape=shape, gftt=gftt, surf=surf, planes=planes, texture=texture,
-                       config=config)
+                       config=config, frame=frame, gray=gray, valid=valid, model=model)
     detections = {name: ctx.detections(name) for name in config.pipeline.methods}
     return FrameResult(
         texture=texture, n_gftt=len(gftt), n_surf=len(surf), nonice_pct=_nonice_pct(planes),
