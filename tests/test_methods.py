@@ -103,6 +103,6 @@ def test_a_new_method_is_one_function_and_one_entry(monkeypatch):
     frames = output_columns("frames", list(record) + ["frame", "time_s"], ["points", "quarter"])
     assert frames[-3:] == ["corners", "n_points_anomalies", "n_quarter_anomalies"]
     names = [c.name for c in table_columns("detections")]
-    assert names.index("corner") == names.index("sources") + 1  # after the other methods'
+    assert names.index("corner") == names.index("reason") + 1  # after the other methods'
     assert method_colour("quarter") == "#123456" and method_label("quarter") == "top-left quarter"
     assert scored_classes("quarter") == ("non-blue",)
