@@ -1,4 +1,5 @@
-"""Keyframe indices of a video, and chunk boundaries moved onto them (less decoding per chunk)."""
+"""Keyframe indices of a video, and chunk boundaries moved onto them (less decoding per chunk);
+the planner between keyframes is tested in tests/pipeline/test_planner.py."""
 
 import numpy as np
 from conftest import decode_pattern, write_video
@@ -29,10 +30,11 @@ def test_boundaries_move_to_the_next_keyframe():
     assert [(c.id, c.start, c.stop) for c in chunks] == [(0, 0, 37), (1, 37, 60), (2, 60, 82)]
 
 
-def test_boundary_stays_when_no_keyframe_before_the_next_one():
-    # no keyframe in [25, 50): the boundary at 25 stays; 50 moves to 62
+def test_boundary_without_keyframe_before_the_next_one_is_dropped_for_one_worker():
+    # no keyframe in [25, 50) nor after 75: those boundaries go; 50 moves to 62. One worker
+    # gains nothing from chunks between keyframes, so every chunk starts on one.
     chunks = plan_chunks(0, 100, stride=1, chunk_frames=25, keyframes=[0, 62, 65])
-    assert [(c.start, c.stop) for c in chunks] == [(0, 25), (25, 62), (62, 75), (75, 100)]
+    assert [(c.start, c.stop) for c in chunks] == [(0, 62), (62, 100)]
 
 
 def test_the_last_two_spans_are_cut_four_times_finer():
@@ -53,12 +55,12 @@ def test_fine_tail_boundaries_move_onto_keyframes():
     kf = list(range(0, 1000, 60))  # a 2 s GOP at 30 frames/s
     chunks = plan_chunks(0, 1000, stride=1, chunk_frames=120, keyframes=kf)
     # 870 and 930 have no keyframe before the next boundary; 900 and 960 are keyframes
-    assert [(c.start, c.stop) for c in chunks][-6:] == [
-        (840, 870), (870, 900), (900, 930), (930, 960), (960, 990), (990, 1000)]
+    assert [(c.start, c.stop) for c in chunks][-3:] == [(840, 900), (900, 960), (960, 1000)]
     kf = [0, 845, 880, 899, 931, 995]
     chunks = plan_chunks(0, 1000, stride=1, chunk_frames=120, keyframes=kf)
-    assert [(c.start, c.stop) for c in chunks][-6:] == [
-        (845, 880), (880, 900), (900, 931), (931, 960), (960, 995), (995, 1000)]
+    # 840 -> 845, 870 -> 880; 900 has no keyframe before 930 (899 is behind it): dropped
+    assert [(c.start, c.stop) for c in chunks] == [
+        (0, 845), (845, 880), (880, 931), (931, 995), (995, 1000)]
 
 
 def test_aligned_chunks_cover_every_frame_once():

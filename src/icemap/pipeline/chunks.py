@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from icemap.config import AnalysisConfig
+from icemap.pipeline.planner import DEFAULT_DECODE_SHARE, Chunk, plan
 from icemap.schema import chunk_columns
 
 if TYPE_CHECKING:
@@ -34,19 +35,6 @@ _progress_queue = None
 _TICK_FRAMES = 4
 # Tests: once this file exists in OUT/.icemap, ``fail_after_frames`` no longer kills a worker.
 KILL_ONCE_MARKER = "test-kill-once"
-
-
-@dataclass(frozen=True)
-class Chunk:
-    """Source frames ``start <= index < stop`` (those with ``index % stride == 0``)."""
-
-    id: int
-    start: int
-    stop: int
-
-    @property
-    def name(self) -> str:
-        return f"chunk-{self.id:06d}"
 
 
 @dataclass(frozen=True)
@@ -65,45 +53,18 @@ class ChunkTask:
     model: str | None = None  # the run's background model file (OUT/.icemap), when fitted
 
 
-# The end of a run is cut this much finer, into chunks of at least this many frames.
-_TAIL_SPLIT, _MIN_TAIL_FRAMES = 4, 10
+def plan_chunks(start: int, stop: int, *, stride: int, chunk_frames: int, keyframes=None,
+                workers: int = 1, decode_share: float = DEFAULT_DECODE_SHARE) -> list[Chunk]:
+    """Cut ``[start, stop)`` into chunks of about ``chunk_frames`` selected frames.
 
-
-def plan_chunks(start: int, stop: int, *, stride: int, chunk_frames: int,
-                keyframes=None) -> list[Chunk]:
-    """Cut ``[start, stop)`` into chunks of ``chunk_frames`` selected frames.
-
-    Boundaries are multiples of ``chunk_frames * stride`` in source frames, so they depend on
-    neither the number of workers nor where a resumed run restarts. The last two such spans
-    are cut four times finer (when that leaves at least 10 frames a chunk): the workers then
-    run out of work at about the same time, instead of one of them finishing a whole chunk
-    alone while the others wait.
-
-    ``keyframes`` (sorted source frame indices where decoding can start, e.g.
-    ``VideoSource.keyframe_indices()``) moves each boundary forward to the first keyframe at
-    or after it, when there is one before the next boundary: a chunk that starts between
-    keyframes first decodes the frames since the last keyframe just to reach its start (half
-    a GOP on average, about a quarter more decoding for 120-frame chunks of a 2 s GOP). The
-    boundaries still depend on the video alone.
+    Without ``keyframes`` the edges are multiples of ``chunk_frames * stride``, the last two
+    spans cut four times finer. With them (sorted source indices where decoding can start,
+    ``VideoSource.keyframe_indices()``), chunks start on keyframes, and between keyframes where
+    that keeps ``workers`` processes busy for less time in all than the leading frames cost to
+    decode (:mod:`icemap.pipeline.planner`, which also gives how the plan was chosen).
     """
-    span = chunk_frames * stride
-    edges = list(range((start // span) * span, stop, span)) + [stop]
-    fine = chunk_frames // _TAIL_SPLIT
-    if len(edges) > 3 and fine >= _MIN_TAIL_FRAMES:
-        edges = edges[:-3] + list(range(edges[-3], stop, fine * stride)) + [stop]
-    if keyframes is not None and len(keyframes):
-        kf = np.asarray(keyframes, np.int64)
-        nominal = list(edges)
-        for k in range(1, len(edges) - 1):
-            at = kf[np.searchsorted(kf, nominal[k])] if nominal[k] <= kf[-1] else None
-            if at is not None and at < nominal[k + 1]:
-                edges[k] = int(at)
-    chunks = []
-    for lo, hi in zip(edges[:-1], edges[1:]):
-        lo, hi = max(lo, start), min(hi, stop)
-        if lo < hi:
-            chunks.append(Chunk(len(chunks), lo, hi))
-    return chunks
+    return plan(start, stop, stride=stride, chunk_frames=chunk_frames, keyframes=keyframes,
+                workers=workers, decode_share=decode_share).chunks
 
 
 def init_worker(queue=None, warm: bool = True) -> None:

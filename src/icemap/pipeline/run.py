@@ -29,6 +29,7 @@ from icemap.pipeline.background import STATIC_MASK_FILE, fit_run_model, needs_mo
 from icemap.pipeline.chunks import Chunk, ChunkTask, chunk_done, load_chunk, plan_chunks
 from icemap.pipeline.interest import frames_of_interest
 from icemap.pipeline.linking import link_detections, summarise_anomalies
+from icemap.pipeline.planner import decode_share_of
 from icemap.schema import count_column, output_columns
 
 logger = logging.getLogger(__name__)
@@ -407,11 +408,13 @@ def plan_mission(plan: MissionPlan, progress: Progress | None = None) -> Mission
                                    mask_digest=plan.fingerprint["mask"], resume=opts.resume,
                                    progress=progress)
     work = plan.work
-    # chunk boundaries on keyframes: no chunk decodes frames before its start just to reach it
+    # chunks on keyframes, or between them where that keeps the workers busy (planner.py)
     keyframes = getattr(plan.source, "keyframe_indices", None)
     chunks = plan_chunks(plan.start, plan.stop, stride=opts.stride,
                          chunk_frames=plan.config.pipeline.chunk_frames,
-                         keyframes=None if keyframes is None else keyframes())
+                         keyframes=None if keyframes is None else keyframes(),
+                         workers=opts.workers,
+                         decode_share=decode_share_of(getattr(plan.source, "codec", None)))
     index = plan.source.index_state()
     plan.source.close()
     todo = [c for c in chunks if not (opts.resume and chunk_done(work, c))]
