@@ -261,8 +261,9 @@ def _refine(edges: list[int], model: _CostModel, workers: int) -> list[int]:
     Only the last chunks of a long plan are changed: the run's body keeps every worker busy by
     itself. Each step tries, for each of them, a cut at a keyframe inside it near its middle,
     at its middle, at its thirds and where the two halves cost the same given the frames the
-    second decodes to reach its start; it keeps the cut that shortens the run most. The search ranks plans by the workers' finishing times, latest
-    first (so that a cut that makes one of two equally late workers earlier counts).
+    second decodes to reach its start, and all the largest chunks at once; it keeps the change
+    that shortens the run most. Plans are ranked by the workers' finishing times, latest first
+    (so that a cut that makes one of two equally late workers earlier counts).
     """
     if workers <= 1 or len(edges) < 2:
         return edges
