@@ -1,4 +1,5 @@
-# `make test` and `make demo` build their own virtual environment with the pinned dependencies.
+# `make test` and `make demo` build their own virtual environment with the pinned dependencies;
+# `make install` also compiles the analysis kernels once (`icemap warm-up`).
 PYTHON ?= python3.11
 VENV ?= .venv
 PY := $(VENV)/bin/python
@@ -13,6 +14,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -c constraints.txt -e '.[test]'
+	$(VENV)/bin/icemap warm-up
 	@touch $(STAMP)
 
 test: $(STAMP)

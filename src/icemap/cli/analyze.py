@@ -169,6 +169,7 @@ def analyze(ctx, inputs, out, manifest, nav, image_topic, nav_topic, nav_offset,
     if scheduler is not None and engine != "dask":
         raise InputError("--scheduler is the address of a Dask cluster: add --engine dask")
     with _early_pool(engine, workers) as pool:
+        compile_s = _first_run(pool, engine, quiet)
         from icemap.config import load_config
         from icemap.pipeline.run import AnalyzeOptions, Interrupted, analyze_mission
 
@@ -183,7 +184,7 @@ def analyze(ctx, inputs, out, manifest, nav, image_topic, nav_topic, nav_offset,
             exif_utc_offset=exif_utc_offset, workers=workers,
             engine=engine, scheduler=scheduler, resume=resume, overwrite=overwrite,
             keep_chunks=keep_chunks,
-            command=command,
+            command=command, compile_s=compile_s,
             abort_after_chunks=_int_env("ICEMAP_TEST_ABORT_AFTER_CHUNKS"),
             fail_first_chunk_once=bool(_int_env("ICEMAP_TEST_KILL_WORKER_ONCE")))
 
@@ -229,6 +230,30 @@ def _early_pool(engine: str, workers: int):
     from icemap.pipeline.engines import LocalPool
 
     return LocalPool(workers)
+
+
+def _first_run(pool, engine: str, quiet: bool) -> float | None:
+    """On the first run after installing, say so and compile the kernels now, timed apart from
+    the analysis (the local workers compile them in parallel, as they start); None when they
+    are already compiled, or the engine is Dask (whose workers compile their own)."""
+    if engine != "local":
+        return None
+    from icemap.warmup import is_warm
+
+    if is_warm():
+        return None
+    if not quiet:
+        click.echo("icemap: first run after installing: compiling the analysis kernels once "
+                   "(about 15 s of one core; `icemap warm-up` does this ahead) ...", err=True)
+    if pool is None:
+        from icemap.warmup import timed_warm_up
+
+        seconds = timed_warm_up()[1]
+    else:
+        seconds = pool.wait_ready()
+    if not quiet:
+        click.echo(f"icemap: compiled in {seconds:.1f} s", err=True)
+    return seconds
 
 
 def _int_env(name: str) -> int | None:

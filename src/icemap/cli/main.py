@@ -24,6 +24,7 @@ COMMANDS = {
     "demo": "icemap.cli.demo:demo",
     "report": "icemap.cli.report:report",
     "simulate": "icemap.cli.simulate:simulate",
+    "warm-up": "icemap.cli.warm_up:warm_up",
 }
 
 

@@ -151,6 +151,16 @@ def _split_phases(integral, phased):
                 dst[k] = src[k * step + p]
 
 
+@numba.njit(cache=True, nogil=True)
+def _copy_rows(src, dst, n):
+    # dst[:n] = src[:n] as loops: an array-to-array slice assignment makes numba compile its
+    # shape-mismatch error message (string formatting, about 5 s on the first run) into the
+    # kernel, so kernels copy element by element.
+    for i in range(n):
+        for k in range(src.shape[1]):
+            dst[i, k] = src[i, k]
+
+
 # Grey minimum and maximum are first taken over blocks of this many rows and columns.
 _BLOCK_ROWS, _BLOCK_COLS = 8, 4
 
@@ -167,8 +177,10 @@ def _block_ranges(gray):
     col_max = np.empty(cols, np.uint8)
     for br in range(n_br):
         y0 = br * _BLOCK_ROWS
-        col_min[:] = gray[y0]
-        col_max[:] = gray[y0]
+        first = gray[y0]
+        for x in range(cols):  # element loops, not slice copies: see _copy_rows
+            col_min[x] = first[x]
+            col_max[x] = first[x]
         for y in range(y0 + 1, min(y0 + _BLOCK_ROWS, rows)):
             g = gray[y]
             for x in range(cols):  # vectorised: a select per byte
@@ -177,8 +189,9 @@ def _block_ranges(gray):
                 col_max[x] = v if v > col_max[x] else col_max[x]
         out_min = block_min[br]
         out_max = block_max[br]
-        out_min[:] = col_min[::_BLOCK_COLS]
-        out_max[:] = col_max[::_BLOCK_COLS]
+        for bc in range(n_bc):
+            out_min[bc] = col_min[bc * _BLOCK_COLS]
+            out_max[bc] = col_max[bc * _BLOCK_COLS]
         for k in range(1, _BLOCK_COLS):
             part_min = col_min[k::_BLOCK_COLS]
             part_max = col_max[k::_BLOCK_COLS]
@@ -218,8 +231,9 @@ def _quiet_tiles(block_min, block_max, rows, cols, step, size, threshold):
         if y0 >= y1:
             continue
         br0, br1 = y0 // _BLOCK_ROWS, (y1 - 1) // _BLOCK_ROWS
-        band_min[:] = block_min[br0]
-        band_max[:] = block_max[br0]
+        for bc in range(len(band_min)):
+            band_min[bc] = block_min[br0, bc]
+            band_max[bc] = block_max[br0, bc]
         for br in range(br0 + 1, br1 + 1):
             for bc in range(len(band_min)):
                 v = block_min[br, bc]
@@ -483,8 +497,9 @@ def _candidates(here, margin, threshold, quiet):
             cap = 2 * cap + n_cols
             ci2 = np.empty(cap, np.int64)
             cj2 = np.empty(cap, np.int64)
-            ci2[:n] = ci[:n]
-            cj2[:n] = cj[:n]
+            for k in range(n):
+                ci2[k] = ci[k]
+                cj2[k] = cj[k]
             ci, cj = ci2, cj2
         for w in range(len(words)):
             if words[w] == 0:
@@ -521,7 +536,10 @@ def _outer_layer(phased, rows, cols, size, step, edge_rows, edge_cols, w, ci, cj
     n_samples = max(1, (rows // step) * (cols // step))
     if 9 * 32 * n_keep > n_samples:
         plane = np.empty((rows // step, cols // step), np.float32)
-        _layer_det(phased, rows, cols, size, step, edge_rows, edge_cols, w, _NO_TILES, plane)
+        # an empty local array, not the global _NO_TILES: numba freezes a global array as a
+        # read-only constant, which would compile _layer_det a second time (for read-only)
+        _layer_det(phased, rows, cols, size, step, edge_rows, edge_cols, w,
+                   np.zeros((0, 0), np.uint8), plane)
         for c in range(n):
             if keep[c]:
                 for di in range(3):
@@ -570,7 +588,7 @@ def _find_maxima(dets, quiet, phased, sizes, step, octave, rows, cols, threshold
         ds = size - sizes[layer - 1]
         here = dets[layer - 1]
         ci, cj = _candidates(here, margin, threshold,
-                             quiet[layer - 1] if len(quiet) else _NO_TILES)
+                             quiet[layer - 1] if len(quiet) else np.zeros((0, 0), np.uint8))
         n = len(ci)
         keep = np.ones(n, np.bool_)
         # The stored neighbour layers first: they are cheap to read.
@@ -624,7 +642,7 @@ def _find_maxima(dets, quiet, phased, sizes, step, octave, rows, cols, threshold
             left = step * (j - (size // 2) // step)
             if n_found == found.shape[0]:
                 grown = np.empty((2 * found.shape[0], found.shape[1]), found.dtype)
-                grown[:n_found] = found
+                _copy_rows(found, grown, n_found)
                 found = grown
             out = found[n_found]
             out[_X] = np.float32(left + (size - 1) * 0.5) + np.float32(ox * step)

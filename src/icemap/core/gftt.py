@@ -180,7 +180,8 @@ def _candidates(eig, bits, mask, has_mask, thr):
         if cap - n < cols:  # room for a whole row, so the loop below needs no test
             cap = 2 * cap + cols
             grown = np.empty(cap, np.int64)
-            grown[:n] = keys[:n]
+            for k in range(n):  # not a slice copy (compile time: fasthessian._copy_rows)
+                grown[k] = keys[k]
             keys = grown
         b = bits[y]
         base = y * cols

@@ -82,22 +82,18 @@ def init_worker(queue=None, warm: bool = True) -> None:
         warm_up()
 
 
-def warm_up() -> None:
+def warm_up() -> bool:
     """Import what a chunk needs and load the numba kernels from their cache (about 1 s in
-    all), by analysing a small synthetic frame: a worker started early does this while the
-    parent still reads its inputs, instead of on its first chunk."""
+    all), compiling them first when this is the first run (:mod:`icemap.warmup`): a worker
+    started early does this while the parent still reads its inputs, instead of on its first
+    chunk. Returns whether it compiled."""
     import pandas  # noqa: F401
     import pyarrow.parquet  # noqa: F401
 
     import icemap.io.sources  # noqa: F401
-    from icemap.core.frame import analyze_frame
+    from icemap.warmup import warm_up as compile_or_load
 
-    rng = np.random.default_rng(0)
-    frame = np.empty((240, 320, 3), np.uint8)
-    frame[:] = (200, 110, 30)
-    frame[:120, :160] = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)  # texture
-    frame[150:190, 200:240] = (20, 210, 230)  # a yellow patch
-    analyze_frame(frame)
+    return compile_or_load()
 
 
 def tune_allocator() -> None:

@@ -11,6 +11,7 @@ import logging
 import multiprocessing
 import os
 import queue as queue_module
+import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
@@ -69,8 +70,9 @@ class LocalPool:
             self.ticks = ctx.Queue()
             self.executor = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                                 initializer=init_worker, initargs=(self.ticks,))
-            for _ in range(workers):  # each submit starts one more process
-                self.executor.submit(os.getpid)
+            self.started = time.perf_counter()
+            # each submit starts one more process; each runs once its process is set up
+            self._ready = [self.executor.submit(os.getpid) for _ in range(workers)]
         finally:
             for k, v in saved.items():
                 if v is None:
@@ -78,6 +80,12 @@ class LocalPool:
                 else:
                     os.environ[k] = v
         self.closed = False
+
+    def wait_ready(self) -> float:
+        """Wait until a worker is set up; return the seconds since the pool started. A worker
+        is set up once every kernel is compiled or loaded (:func:`icemap.warmup.warm_up`)."""
+        wait(self._ready, return_when=FIRST_COMPLETED)
+        return time.perf_counter() - self.started
 
     def close(self, *, kill: bool = False) -> None:
         """Let the workers exit (they finish nothing more), or with ``kill`` end them now."""

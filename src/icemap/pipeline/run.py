@@ -71,6 +71,7 @@ class AnalyzeOptions:
     overwrite: bool = False
     keep_chunks: bool = False        # keep OUT/.icemap/chunks once the outputs are written
     command: str = ""
+    compile_s: float | None = None          # kernels compiled before this run (first run)
     abort_after_chunks: int | None = None   # tests: behave as if Ctrl-C came after N chunks
     fail_first_chunk_once: bool = False     # tests: a worker dies mid-way through chunk 0
 
@@ -600,7 +601,8 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
         "timings": {"wall_s": round(wall, 3), "analysis_s": round(t_analysis, 3),
                     "model_fit_s": None if model is None else round(model.fit_s, 3),
                     "frames_per_s": round(len(frames) / t_analysis, 3) if t_analysis else None,
-                    "workers": opts.workers, "engine": opts.engine},
+                    "workers": opts.workers, "engine": opts.engine,
+                    "compile_s": None if opts.compile_s is None else round(opts.compile_s, 3)},
         "run_id": hashlib.sha256(json.dumps([source_desc.get("sha256"), config.as_dict()],
                                             default=str).encode()).hexdigest()[:12],
     }

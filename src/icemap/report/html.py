@@ -232,6 +232,10 @@ def _summary(tables: RunTables) -> dict[str, list[tuple[str, str]]]:
         run_rows.append(("wall time", _duration(timing.get("wall_s"))))
     if timing.get("frames_per_s"):
         run_rows.append(("speed", f"{_num(timing.get('frames_per_s'))} frames/s"))
+    if timing.get("compile_s"):
+        # the first run after installing; not part of the speed above
+        run_rows.append(("compiling the kernels (first run)",
+                         _duration(timing.get("compile_s"))))
     if timing.get("workers"):
         run_rows.append(("workers", f"{timing.get('workers')} ({timing.get('engine', 'local')})"))
     time_info = run.get("time") or {}

@@ -1,0 +1,185 @@
+"""Compiling icemap's numba kernels once, ahead of the first analysis, and knowing that it is done.
+
+The kernels (SURF's fast-Hessian, GFTT, the colour masks and histogram, the point cover) are
+compiled by numba the first time they run and cached on disk (``cache=True``): next to the
+package's sources in ``__pycache__``, or under ``NUMBA_CACHE_DIR`` when it is set. Compiling
+takes about 15 s of one core's time; loading the cache about 1 s. ``make install`` and
+``icemap warm-up`` compile them ahead; otherwise the first ``icemap analyze`` does, says so
+once, and reports the compile time apart from the analysis speed.
+
+The kernels fall into groups that compile independently. Several processes warming up at once
+(a run's workers) each take a group nobody has taken yet, under a file lock in the cache
+folder, and load the others' groups from the cache when their owners are done: two workers
+compile in about half the time one needs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from icemap import __version__
+
+# The modules whose kernels are cached; their sources are part of the "compiled" stamp.
+KERNEL_MODULES = ("icemap.core.fasthessian", "icemap.core.gftt", "icemap.core.color",
+                  "icemap.core.texture")
+_STAMP = "icemap-warm.json"
+
+
+def sample_frame() -> np.ndarray:
+    """A small synthetic BGR frame that runs every kernel: blue ice, texture, a yellow patch."""
+    rng = np.random.default_rng(0)
+    frame = np.empty((240, 320, 3), np.uint8)
+    frame[:] = (200, 110, 30)
+    frame[:120, :160] = rng.integers(0, 256, (120, 160, 3), dtype=np.uint8)  # texture
+    frame[150:190, 200:240] = (20, 210, 230)  # a yellow patch
+    return frame
+
+
+def _surf_group(frame: np.ndarray) -> None:
+    from icemap.core.fasthessian import fast_hessian
+    from icemap.core.features import to_gray
+
+    fast_hessian(to_gray(frame))
+
+
+def _gftt_group(frame: np.ndarray) -> None:
+    from icemap.core.gftt import good_features
+    from icemap.core.features import to_gray
+
+    gray = to_gray(frame)
+    mask = np.ones(gray.shape, np.uint8)
+    for m in (None, mask):
+        good_features(gray, max_corners=2000, quality_level=0.01, min_distance=1.0, mask=m)
+
+
+def _colour_group(frame: np.ndarray) -> None:
+    from icemap.config import AnalysisConfig
+    from icemap.core.color import _hue_anomalies, hue_planes
+    from icemap.core.texture import cover_mask
+
+    config = AnalysisConfig()
+    planes = hue_planes(frame, None, config.color)
+    for method in ("hue-peaks", "hue-threshold"):
+        _hue_anomalies(planes, method, config.hue)
+    cover_mask(np.array([[10.0, 10.0]], np.float32), frame.shape[:2], 5)
+
+
+def _whole_frame(frame: np.ndarray) -> None:
+    from icemap.core.frame import analyze_frame
+
+    analyze_frame(frame)
+    analyze_frame(frame, mask=np.ones(frame.shape[:2], np.uint8))
+
+
+# Kernels that compile independently, the largest first.
+GROUPS = {"surf": _surf_group, "gftt": _gftt_group, "colour": _colour_group}
+
+
+def cache_dir() -> Path:
+    """The folder where numba caches icemap's kernels (created when the first is saved)."""
+    from icemap.core import fasthessian
+
+    return Path(fasthessian._find_maxima._cache._cache_path)
+
+
+def _stamp() -> dict:
+    """What the cache was compiled for: versions, this CPU, and the kernels' sources."""
+    import importlib.util
+
+    import numba
+    from numba.core import config
+
+    digest = hashlib.sha256()
+    for name in KERNEL_MODULES:
+        spec = importlib.util.find_spec(name)
+        digest.update(Path(spec.origin).read_bytes())
+    cpu = config.CPU_NAME or _host_cpu()
+    return {"icemap": __version__, "numba": numba.__version__,
+            "python": sys.version.split()[0], "cpu": cpu, "sources": digest.hexdigest()}
+
+
+def _host_cpu() -> str:
+    import llvmlite.binding as llvm
+
+    return f"{llvm.get_host_cpu_name()} {llvm.get_host_cpu_features().flatten()}"
+
+
+def is_warm() -> bool:
+    """Whether the kernels of this icemap were compiled into the cache on this machine."""
+    try:
+        stamp = json.loads((cache_dir() / _STAMP).read_text())
+    except (OSError, ValueError):
+        return False
+    return stamp == _stamp()
+
+
+@contextlib.contextmanager
+def _group_lock(folder: Path, group: str, *, blocking: bool):
+    """An exclusive lock on the group's lock file; yields whether it was taken (always True
+    where there are no such locks: Windows, where each process compiles what it needs)."""
+    try:
+        import fcntl
+    except ImportError:
+        yield True
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    with open(folder / f"icemap-warm-{group}.lock", "a") as handle:
+        flags = fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB)
+        try:
+            fcntl.flock(handle, flags)
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(handle, fcntl.LOCK_UN)
+
+
+def warm_up() -> bool:
+    """Compile the kernels into the cache, or load them from it; return whether it compiled.
+
+    Safe to run in several processes at once (see the module text); the last step writes the
+    stamp that :func:`is_warm` checks. Either way it ends by analysing a small frame, with and
+    without a mask, so everything a chunk needs is loaded.
+    """
+    frame = sample_frame()
+    if is_warm():
+        _whole_frame(frame)
+        return False
+    folder = cache_dir()
+    pending = []
+    for name, run in GROUPS.items():
+        with _group_lock(folder, name, blocking=False) as mine:
+            if mine:
+                run(frame)
+            else:
+                pending.append((name, run))
+    for name, run in pending:  # wait for whoever compiles it, then load it from the cache
+        with _group_lock(folder, name, blocking=True):
+            run(frame)
+    _whole_frame(frame)
+    _write_stamp(folder)
+    return True
+
+
+def _write_stamp(folder: Path) -> None:
+    folder.mkdir(parents=True, exist_ok=True)
+    tmp = folder / f".{_STAMP}.{os.getpid()}.tmp"
+    tmp.write_text(json.dumps(_stamp(), indent=1))
+    os.replace(tmp, folder / _STAMP)
+
+
+def timed_warm_up() -> tuple[bool, float]:
+    """:func:`warm_up` and the seconds it took."""
+    t = time.perf_counter()
+    compiled = warm_up()
+    return compiled, time.perf_counter() - t
