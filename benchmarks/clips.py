@@ -59,11 +59,88 @@ def render_clip(path, *, size: tuple[int, int], frames: int = 150, fps: float = 
     return path
 
 
-def loop_clip(src, dst, *, repeats: int) -> Path:
+def textured_frames(size: tuple[int, int], frames: int, *, seed: int = 0):
+    """Busy blue ice texture panning across the view, with a coloured blob moving through it.
+
+    Yields BGR frames: a seamless noise texture (two octaves of blurred noise, strong enough to
+    give thousands of corners and SURF points a frame, like platelet ice) on ice blue, panned
+    5 px a frame right and 2 px down, and an orange-yellow blob of a tenth of the frame height
+    crossing the view every 10 s.
+    """
+    import cv2
+    import numpy as np
+
+    w, h = size
+    rng = np.random.default_rng(seed)
+    side = 2 * max(w, h)
+    tex = np.zeros((side, side), np.float32)
+    for cell, weight in ((4, 0.6), (16, 0.4)):
+        small = rng.standard_normal((side // cell, side // cell)).astype(np.float32)
+        tex += weight * cv2.resize(small, (side, side), interpolation=cv2.INTER_CUBIC)
+    tex = np.tile(tex, (2, 2))  # pans wrap around without a seam in view
+    base = np.array([200, 110, 30], np.float32)  # BGR ice blue
+    gain = np.array([45, 35, 20], np.float32)
+    r = h // 10
+    for n in range(frames):
+        x0, y0 = (5 * n) % side, (2 * n) % side
+        t = tex[y0:y0 + h, x0:x0 + w, None]
+        frame = np.clip(base + gain * t, 0, 255).astype(np.uint8)
+        phase = (n % 300) / 300
+        cx, cy = int(-r + phase * (w + 2 * r)), int(h / 2 + h / 4 * np.sin(2 * np.pi * phase))
+        cv2.ellipse(frame, (cx, cy), (r, int(0.7 * r)), 15.0, 0, 360, (20, 170, 240), -1)
+        yield frame
+
+
+def encode(path, frames, *, size: tuple[int, int], fps: float = 30.0, bitrate: float = 16e6,
+           gop: int = 60, codec: str = "h264") -> Path:
+    """Encode BGR ``frames`` to an mp4 at a constant bitrate with a keyframe every ``gop``
+    frames exactly (no scene-cut keyframes); ``codec`` "h264" (libx264 veryfast, B-frames as
+    it chooses) or "h265" (libx265 ultrafast)."""
+    import av
+
+    path = Path(path)
+    rate = Fraction(fps).limit_denominator(1001)
+    kbps = int(bitrate / 1000)
+    tmp = path.with_name(path.name + ".part")
+    with av.open(str(tmp), "w", format="mp4") as container:
+        if codec == "h264":
+            stream = container.add_stream("libx264", rate=rate)
+            stream.options = {"preset": "veryfast", "g": str(gop), "keyint_min": str(gop),
+                              "sc_threshold": "0", "b": f"{kbps}k", "maxrate": f"{kbps}k",
+                              "bufsize": f"{2 * kbps}k", "threads": "2"}
+        elif codec == "h265":
+            stream = container.add_stream("libx265", rate=rate)
+            stream.options = {"preset": "ultrafast", "b": f"{kbps}k",
+                              "x265-params": f"keyint={gop}:min-keyint={gop}:scenecut=0:"
+                                             f"vbv-maxrate={kbps}:vbv-bufsize={2 * kbps}:"
+                                             f"log-level=error:pools=2"}
+        else:
+            raise ValueError(f"codec {codec!r}: use h264 or h265")
+        stream.width, stream.height = size
+        stream.pix_fmt = "yuv420p"
+        stream.time_base = 1 / rate
+        for n, image in enumerate(frames):
+            frame = av.VideoFrame.from_ndarray(image, format="bgr24")
+            frame.pts = n
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    tmp.replace(path)
+    return path
+
+
+def loop_clip(src, dst, *, repeats: int, keyframe_every: int | None = None,
+              frames: int | None = None) -> Path:
     """Write ``dst``: the packets of ``src`` ``repeats`` times, timestamps shifted each time.
 
     Each repetition starts with the clip's keyframe, so the result decodes as a normal video
-    ``repeats`` times as long (no re-encoding).
+    ``repeats`` times as long (no re-encoding). With ``keyframe_every``, only the keyframes at
+    multiples of that many frames stay marked as keyframes in the container: the others are
+    still self-contained frames (closed GOPs), but the index no longer offers them as places
+    to start decoding, so a reader must decode from the marked keyframe before, as in a video
+    encoded with that keyframe spacing. ``frames`` stops after that many frames (whole GOPs of
+    the source only).
     """
     import av
 
@@ -74,15 +151,24 @@ def loop_clip(src, dst, *, repeats: int) -> Path:
         packets = [p for p in inp.demux(in_stream) if p.size]
         ends = [p.pts + (p.duration or 1) for p in packets]
         period = max(ends) - min(p.pts for p in packets)
+        rank = {pts: k for k, pts in enumerate(sorted(p.pts for p in packets))}
+        n = len(packets)
         with av.open(str(tmp), "w", format="mp4") as out:
             out_stream = out.add_stream_from_template(in_stream)
+            gop_start = None
             for r in range(repeats):
                 shift = r * period
                 for p in packets:
+                    index = r * n + rank[p.pts]
+                    if p.is_keyframe:
+                        gop_start = index
+                    if frames is not None and gop_start >= frames:
+                        break
                     q = av.Packet(bytes(p))
                     q.pts, q.dts = p.pts + shift, p.dts + shift
                     q.duration = p.duration
-                    q.is_keyframe = p.is_keyframe
+                    q.is_keyframe = p.is_keyframe and (keyframe_every is None
+                                                       or index % keyframe_every == 0)
                     q.time_base = in_stream.time_base
                     q.stream = out_stream
                     out.mux(q)

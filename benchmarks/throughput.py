@@ -1,21 +1,32 @@
-"""End-to-end throughput of ``icemap analyze`` on simulated camera video; prints one table.
+"""End-to-end throughput of ``icemap analyze`` on camera-like video; prints tables.
 
-    python benchmarks/throughput.py [--work DIR] [--long] [--repeat N] [--workers 1 2]
+    python benchmarks/throughput.py [--work DIR] [--sizes 720p 1080p] [--long] [--first-run]
+    python benchmarks/throughput.py --stages [--long] [--repeat N]    # the per-stage table
 
-Makes its own test videos with icemap's simulator (``benchmarks/clips.py``): a 150-frame clip at
-30 frames/s for 1920x1080 (H.264, 16 Mbit/s) and 1280x720 (8 Mbit/s), whose poses are spread
-along the whole simulated mission, looped to 1 minute (and, with ``--long``, to 10 minutes) by
-remuxing. Then measures, on the 1-minute videos:
+The main table has one row per clip, all measured in the same run, one after the other, so
+that their ratios hold under the machine's load whatever it is:
 
-- decode-only frames/s: PyAV through icemap's frame source (seek, decode, convert to BGR, one
-  decoding thread per process), the frames split between 1 or 2 processes;
-- each algorithm's ms per frame, one thread, averaged over 30 frames of the clip;
-- pipeline frames/s of ``icemap analyze VIDEO --workers N --no-report -q``, from its run.json
-  (the analysis, decode included) and from the wall time of the whole command; once more with
-  chunk boundaries not moved onto keyframes (to show what that saves);
-- the peak RSS of all the command's processes together (sampled every 0.2 s) and of the largest.
+- clips: icemap's simulated mission (``sim``: 150 frames spread over the whole mission, H.264,
+  a keyframe every 2 s, looped by remuxing) and a busy textured clip (``textured``: blue ice
+  texture panning, a coloured blob crossing; ``benchmarks/clips.py``) with a keyframe every
+  30, 250 (x264's default) and 600 frames, in H.264 and (keyframes every 250) H.265; each 10 s
+  (the textured H.264 clip with keyframes every 250: keyframes at 0 and 250), 1 minute and,
+  with ``--long``, 10 minutes. 16 Mbit/s at 1080p, 8 Mbit/s at 720p;
+- ``decode``: PyAV through icemap's frame source (seek, decode, convert to BGR) in 2
+  processes, frames/s;
+- ``plain``: ``benchmarks/plain.py``, a plain, simplified implementation of the per-frame work,
+  on the same frames in 2 processes (decoding included), frames/s;
+- ``icemap``: the whole command ``icemap analyze VIDEO -o OUT --workers 2 --no-report -q``
+  timed from start to exit (Python start-up, workers, indexing, merge and tables included),
+  frames/s; and run.json's own rate (reading the inputs to the last chunk);
+- the ratios to plain and to decode-only, and the chunk plan the run chose.
 
-The clips are kept in ``--work`` (default: a folder under the system's temporary directory).
+``--first-run`` adds the first run after a fresh install as the README says (a new virtual
+environment, ``pip install -c constraints.txt .``, ``icemap warm-up``), timed against the
+second run on the 10 s 720p clip, and the same without ``icemap warm-up`` (an empty kernel
+cache: the first ``analyze`` compiles). The clips are kept in ``--work`` (default: a folder
+under the system's temporary directory); making them (encoding) is the slow part of a first
+benchmark run.
 """
 
 from __future__ import annotations
@@ -29,12 +40,13 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).parent))
-from clips import bitrate_of, loop_clip, render_clip  # noqa: E402
+from clips import bitrate_of, encode, loop_clip, render_clip, textured_frames  # noqa: E402
 
 SIZES = {"720p": ((1280, 720), 8e6), "1080p": ((1920, 1080), 16e6)}
 CLIP_FRAMES = 150
@@ -62,6 +74,167 @@ def ensure_videos(work: Path, long: bool) -> dict[str, Path]:
     return videos
 
 
+# ----------------------------------------------------------------------------- the clips
+@dataclass(frozen=True)
+class Clip:
+    size: str       # "720p" or "1080p"
+    content: str    # "sim" or "textured"
+    codec: str      # "h264" or "h265"
+    gop: int        # frames from one keyframe to the next
+    length: str     # "10 s", "1 min" or "10 min"
+    path: Path
+
+    @property
+    def label(self) -> str:
+        return f"{self.size} {self.content} {self.codec} kf {self.gop} {self.length}"
+
+
+# The textured clips loop an encoded segment by remuxing (each repeat starts on its keyframe,
+# so the spacing holds). H.264 segments are encoded with the spacing itself (FFmpeg's H.264
+# parser marks every IDR frame as a keyframe whatever the container says). The H.265 segment
+# is 150 frames with a keyframe every 50, looped keeping only the keyframes at multiples of
+# 250 marked in the container (``clips.loop_clip``): every frame decodes as before, but a
+# reader can only start at the marked ones, as with a video encoded so. The 10 s clip is
+# encoded on its own: 300 frames with keyframes at 0 and 250, as x264's default makes them.
+_SEGMENTS = {("h264", 30): (300, 30), ("h264", 250): (250, 250), ("h264", 600): (600, 600),
+             ("h265", 250): (150, 50)}   # (codec, spacing): (frames, keyframe every)
+
+
+def ensure_clips(work: Path, sizes, *, long: bool, sim: bool = True) -> list[Clip]:
+    """The benchmark's clips, made (encoded, looped) when missing from ``work``."""
+    work.mkdir(parents=True, exist_ok=True)
+    clips = []
+    for size_name in sizes:
+        size, bitrate = SIZES[size_name]
+        if sim:
+            videos = ensure_videos(work, long)
+            clips.append(Clip(size_name, "sim", "h264", 60, "1 min", videos[size_name]))
+            if long:
+                clips.append(Clip(size_name, "sim", "h264", 60, "10 min",
+                                  videos[f"{size_name}-10min"]))
+        for codec, gop in (("h264", 30), ("h264", 250), ("h264", 600), ("h265", 250)):
+            n, keyint = _SEGMENTS[codec, gop]
+            segment = work / f"tex-{size_name}-{codec}-kf{keyint}-{n}f.mp4"
+            if not segment.exists():
+                print(f"encoding {segment} ...", file=sys.stderr, flush=True)
+                encode(segment, textured_frames(size, n), size=size, fps=FPS, bitrate=bitrate,
+                       gop=keyint, codec=codec)
+            lengths = [("1 min", 60)] + ([("10 min", 600)] if long and codec == "h264" else [])
+            if codec == "h264" and gop == 250:
+                ten = work / f"tex-{size_name}-{codec}-kf{gop}-10s.mp4"
+                if not ten.exists():
+                    print(f"encoding {ten} ...", file=sys.stderr, flush=True)
+                    encode(ten, textured_frames(size, 300), size=size, fps=FPS,
+                           bitrate=bitrate, gop=gop, codec=codec)
+                clips.append(Clip(size_name, "textured", codec, gop, "10 s", ten))
+            for length, seconds in lengths:
+                tag = length.replace(" ", "")
+                path = work / f"tex-{size_name}-{codec}-kf{gop}-{tag}.mp4"
+                if not path.exists():
+                    loop_clip(segment, path, repeats=round(seconds * FPS / n),
+                              keyframe_every=gop)
+                clips.append(Clip(size_name, "textured", codec, gop, length, path))
+    return clips
+
+
+# ----------------------------------------------------------------------------- plain
+def _plain_range(path: str, start: int, stop: int) -> int:
+    import cv2
+
+    import plain
+    from icemap.io.sources import open_source
+
+    cv2.setNumThreads(1)
+    n = 0
+    with open_source(path, threads=1) as src:
+        for _, _, frame in src.read_range(start, stop):
+            plain.analyse(frame)
+            n += 1
+    return n
+
+
+def _warm_plain(_):
+    import cv2
+
+    import plain
+
+    cv2.setNumThreads(1)
+    plain.warm()
+    return os.getpid()
+
+
+def plain_fps(path: Path, processes: int = 2, limit: int | None = None) -> float:
+    """Frames/s of the plain implementation (decoding included) on ``processes`` processes,
+    over the first ``limit`` frames (all by default)."""
+    return _pool_rate(path, processes, limit, _warm_plain, _plain_range)
+
+
+def _pool_rate(path, processes, limit, warm, work) -> float:
+    import multiprocessing
+
+    from icemap.io.sources import open_source
+
+    with open_source(path) as src:
+        total = src.frame_count if limit is None else min(limit, src.frame_count)
+    edges = np.linspace(0, total, processes + 1).round().astype(int)
+    saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")}
+    os.environ.update(OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
+    try:
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(processes, mp_context=ctx) as pool:
+            # one warm-up per process (each blocks until both have started)
+            list(pool.map(warm, range(processes)))
+            t = time.perf_counter()
+            done = sum(pool.map(work, [str(path)] * processes, edges[:-1], edges[1:]))
+            return done / (time.perf_counter() - t)
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+# ----------------------------------------------------------------------------- decode share
+def decode_share(path: Path, frames: int = 90, analysed: int = 15) -> float:
+    """Measured cost of decoding a frame without converting or analysing it (what a chunk
+    that starts between keyframes pays for each frame before its start), as a share of a
+    frame's whole work (decoding, conversion to BGR, the analysis); one thread, CPU time.
+    The planner models it as ``icemap.pipeline.planner.DECODE_SHARE``."""
+    import av
+    import cv2
+
+    from icemap.core.frame import analyze_frame
+    from icemap.pipeline.chunks import tune_allocator
+    from icemap.warmup import warm_up
+
+    cv2.setNumThreads(1)
+    tune_allocator()
+    warm_up()
+    decode = convert = analyse = 0.0
+    n_conv = 0
+    with av.open(str(path)) as container:
+        stream = container.streams.video[0]
+        stream.thread_count = 1
+        t = time.thread_time()
+        decoded = []
+        for k, frame in enumerate(container.decode(stream)):
+            if k >= frames:
+                break
+            if k % (frames // analysed) == 0:
+                decoded.append(frame)
+        decode = (time.thread_time() - t) / frames
+    for frame in decoded:
+        t = time.thread_time()
+        image = frame.to_ndarray(format="bgr24")
+        t1 = time.thread_time()
+        analyze_frame(image)
+        convert += t1 - t
+        analyse += time.thread_time() - t1
+        n_conv += 1
+    return decode / (decode + (convert + analyse) / n_conv)
+
+
 # ----------------------------------------------------------------------------- decode only
 def _decode_range(path: str, start: int, stop: int) -> int:
     from icemap.io.sources import open_source
@@ -79,19 +252,9 @@ def _warm(_):
     return os.getpid()
 
 
-def decode_fps(path: Path, processes: int) -> float:
-    from icemap.io.sources import open_source
-
-    with open_source(path) as src:
-        total = src.frame_count
-    edges = np.linspace(0, total, processes + 1).round().astype(int)
-    import multiprocessing
-
-    with ProcessPoolExecutor(processes, mp_context=multiprocessing.get_context("spawn")) as pool:
-        list(pool.map(_warm, range(processes)))
-        t = time.perf_counter()
-        done = sum(pool.map(_decode_range, [str(path)] * processes, edges[:-1], edges[1:]))
-        return done / (time.perf_counter() - t)
+def decode_fps(path: Path, processes: int, limit: int | None = None) -> float:
+    """Frames/s of decoding and converting to BGR through icemap's frame source."""
+    return _pool_rate(path, processes, limit, _warm, _decode_range)
 
 
 # ----------------------------------------------------------------------------- algorithms
@@ -186,8 +349,57 @@ def pipeline(path: Path, workers: int, out: Path, aligned: bool = False) -> dict
         raise SystemExit(f"icemap analyze failed ({proc.returncode}): {' '.join(cmd)}")
     run = json.loads((out / "run.json").read_text())
     frames = run["frames"]["analysed"]
-    return {"fps": run["timings"]["frames_per_s"], "fps_wall": frames / wall,
-            "rss_sum_mib": peak_sum / 2**20, "rss_max_mib": peak_max / 2**20}
+    return {"fps": run["timings"]["frames_per_s"], "fps_wall": frames / wall, "wall": wall,
+            "rss_sum_mib": peak_sum / 2**20, "rss_max_mib": peak_max / 2**20,
+            "frames": frames, "plan": chunk_plan(path, out)}
+
+
+def chunk_plan(path: Path, out: Path) -> str:
+    """The chunks a run used: how many, and how many start between keyframes."""
+    from icemap.io.sources import open_source
+
+    spans = [json.loads(m.read_text()) for m in (out / ".icemap" / "chunks").glob("*.done.json")]
+    with open_source(path) as src:
+        kf = set(src.keyframe_indices().tolist())
+    between = sum(1 for s in spans if s["start"] not in kf)
+    return f"{len(spans)} ({between})"
+
+
+# ----------------------------------------------------------------------------- first run
+def first_run(work: Path, clip: Path) -> dict[str, float]:
+    """A fresh install as the README says, in a new virtual environment; the first and second
+    ``icemap analyze`` of ``clip`` after it, and a first run without ``icemap warm-up``."""
+    import shutil
+
+    repo = Path(__file__).resolve().parents[1]
+    venv = work / "first-run-venv"
+    shutil.rmtree(venv, ignore_errors=True)
+    out = {}
+    t = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    pip = [str(venv / "bin" / "python"), "-m", "pip", "install", "--quiet"]
+    subprocess.run([*pip, "-c", str(repo / "constraints.txt"), str(repo)], check=True,
+                   stdout=subprocess.DEVNULL)
+    out["install"] = time.perf_counter() - t
+    icemap = str(venv / "bin" / "icemap")
+
+    def timed(args, env=None):
+        t = time.perf_counter()
+        subprocess.run([icemap, *map(str, args)], check=True, env=env,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return time.perf_counter() - t
+
+    analyze = ["analyze", clip, "--workers", "2", "--no-report", "-q", "--overwrite", "-o"]
+    out["warm-up"] = timed(["warm-up"])
+    out["first"] = timed([*analyze, work / "first-run-1"])
+    out["second"] = timed([*analyze, work / "first-run-2"])
+    cold = {**os.environ, "NUMBA_CACHE_DIR": str(work / "first-run-cold-cache")}
+    shutil.rmtree(cold["NUMBA_CACHE_DIR"], ignore_errors=True)
+    out["cold first"] = timed([*analyze, work / "first-run-3"], cold)
+    out["cold second"] = timed([*analyze, work / "first-run-4"], cold)
+    out["compile_s"] = json.loads((work / "first-run-3" / "run.json").read_text())[
+        "timings"]["compile_s"]
+    return out
 
 
 # ----------------------------------------------------------------------------- table
@@ -200,7 +412,7 @@ def _best(repeat: int):
     return run
 
 
-def main() -> None:
+def stages_main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--work", type=Path,
                         default=Path(tempfile.gettempdir()) / "icemap-throughput")
@@ -213,7 +425,8 @@ def main() -> None:
                              "and keep the fastest (the machine's other load only slows down)")
     parser.add_argument("--only", choices=("short", "long"),
                         help="only the 1-minute or only the 10-minute measurements")
-    args = parser.parse_args()
+    parser.add_argument("--stages", action="store_true")
+    args = parser.parse_args(argv)
     best = _best(args.repeat)
     load_before = os.getloadavg()
     videos = ensure_videos(args.work, args.long or args.only == "long")
@@ -275,6 +488,87 @@ def main() -> None:
         cells = "".join(f"{fmt.format(cols[n][key]):>14}" if key in cols[n] else f"{'':>14}"
                         for n in names)
         print(f"{label:<36}{cells}")
+
+
+# ----------------------------------------------------------------------------- main table
+def _load() -> str:
+    return " ".join(f"{v:.2f}" for v in os.getloadavg())
+
+
+def main() -> None:
+    if "--stages" in sys.argv[1:]:
+        return stages_main()
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--work", type=Path,
+                        default=Path(tempfile.gettempdir()) / "icemap-throughput")
+    parser.add_argument("--sizes", nargs="+", choices=list(SIZES), default=list(SIZES))
+    parser.add_argument("--long", action="store_true", help="also the 10-minute clips")
+    parser.add_argument("--no-sim", action="store_true", help="leave out the simulated clips")
+    parser.add_argument("--only", nargs="+", metavar="WORD",
+                        help="only clips whose label holds every WORD (e.g. kf 250)")
+    parser.add_argument("--plain-frames", type=int, default=600,
+                        help="frames of each clip the plain and decode-only rates are "
+                             "measured on (default 600, all of a 10 s clip)")
+    parser.add_argument("--first-run", action="store_true",
+                        help="also a fresh install in a temporary virtual environment (a few "
+                             "minutes)")
+    parser.add_argument("--stages", action="store_true",
+                        help="the per-stage table instead (see its own --help)")
+    args = parser.parse_args()
+    started = time.strftime("%Y-%m-%d %H:%M")
+    load_before = _load()
+    clips = ensure_clips(args.work, args.sizes, long=args.long, sim=not args.no_sim)
+    if args.only:
+        clips = [c for c in clips if all(w in c.label.split() for w in args.only)]
+    rows = []
+    for clip in clips:
+        load = os.getloadavg()[0]
+        dec = decode_fps(clip.path, 2, args.plain_frames)
+        pl = plain_fps(clip.path, 2, args.plain_frames)
+        run = pipeline(clip.path, 2, args.work / "run")
+        run["share"] = decode_share(clip.path)
+        rows.append((clip, dec, pl, run, load))
+        print(f"{clip.label}: decode {dec:.1f}, plain {pl:.1f}, icemap {run['fps_wall']:.1f} "
+              f"frames/s", file=sys.stderr, flush=True)
+    first = first_run(args.work, _ten_second(clips, args.work)) if args.first_run else None
+    load_after = _load()
+
+    import cv2
+    import numba
+
+    print(f"icemap throughput benchmark, {started}, {platform.machine()}, {os.cpu_count()} "
+          f"CPUs, load average (1, 5, 15 min) {load_before} before, {load_after} after; "
+          f"numba {numba.__version__}, OpenCV {cv2.__version__}")
+    head = (f"{'clip':<34}{'frames':>7}{'load':>6}{'decode':>8}{'plain':>7}{'icemap':>8}"
+            f"{'run.json':>9}{'x plain':>8}{'/decode':>8}{'share':>7}  chunks (between "
+            f"keyframes)")
+    print(head)
+    for clip, dec, pl, run, load in rows:
+        print(f"{clip.label:<34}{run['frames']:>7}{load:>6.1f}{dec:>8.1f}{pl:>7.1f}"
+              f"{run['fps_wall']:>8.1f}{run['fps']:>9.1f}{run['fps_wall'] / pl:>8.2f}"
+              f"{run['fps_wall'] / dec:>8.2f}{run['share']:>7.2f}  {run['plan']}")
+    by_label = {clip.label: run for clip, _, _, run, _ in rows}
+    for clip, _, _, run, _ in rows:
+        if clip.length == "10 s":
+            minute = by_label.get(clip.label.replace("10 s", "1 min"))
+            if minute:
+                print(f"{clip.label}: {run['fps_wall'] / minute['fps_wall']:.2f} of the 1-minute "
+                      f"clip's rate (whole command)")
+    if first:
+        print(f"first run after a fresh install (README), 10 s 720p clip: install "
+              f"{first['install']:.0f} s, icemap warm-up {first['warm-up']:.1f} s; first analyze "
+              f"{first['first']:.1f} s, second {first['second']:.1f} s "
+              f"({first['first'] / first['second']:.2f}x); without warm-up: first "
+              f"{first['cold first']:.1f} s (compiling {first['compile_s']:.1f} s), second "
+              f"{first['cold second']:.1f} s ({first['cold first'] / first['cold second']:.2f}x)")
+
+
+def _ten_second(clips: list[Clip], work: Path) -> Path:
+    for clip in clips:
+        if clip.length == "10 s" and clip.size == "720p":
+            return clip.path
+    return next(c.path for c in ensure_clips(work, ["720p"], long=False, sim=False)
+                if c.length == "10 s")
 
 
 if __name__ == "__main__":

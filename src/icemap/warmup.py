@@ -43,11 +43,32 @@ def sample_frame() -> np.ndarray:
     return frame
 
 
-def _surf_group(frame: np.ndarray) -> None:
-    from icemap.core.fasthessian import fast_hessian
+def _surf_search_group(frame: np.ndarray) -> None:
+    # SURF's search of one octave (_find_maxima and what it calls, the layer kernel included),
+    # called as fast_hessian calls it, without the steps of the other SURF group
+    from icemap.core import fasthessian as fh
     from icemap.core.features import to_gray
 
-    fast_hessian(to_gray(frame))
+    gray = to_gray(frame)
+    phased = fh._integral(gray)[None]
+    sizes = fh.layer_sizes(4, 3)[0]
+    dets = fh._octave_dets(phased, gray.shape, sizes[1:-1], 1)
+    geo = fh._layer_geometry(int(sizes[0])) + fh._layer_geometry(int(sizes[-1]))
+    mid_geo = fh._mid_geometry(tuple(int(v) for v in sizes[1:-1]))
+    found = np.empty((256, fh._N_COLS), np.float64)
+    fh._find_maxima(dets, fh._NO_LAYER_TILES, phased, sizes, 1, 0, gray.shape[0],
+                    gray.shape[1], np.float32(400.0), geo, mid_geo, found, 0)
+
+
+def _surf_tiles_group(frame: np.ndarray) -> None:
+    # the rest of SURF: grey ranges, quiet tiles, the phase split of the next octave
+    from icemap.core import fasthessian as fh
+    from icemap.core.features import to_gray
+
+    gray = to_gray(frame)
+    blocks = fh._block_ranges(gray)
+    fh._quiet_tiles(*blocks, gray.shape[0], gray.shape[1], 1, 15, np.float32(400.0))
+    fh._halved_phases(fh._integral(gray)[None])
 
 
 def _gftt_group(frame: np.ndarray) -> None:
@@ -79,8 +100,11 @@ def _whole_frame(frame: np.ndarray) -> None:
     analyze_frame(frame, mask=np.ones(frame.shape[:2], np.uint8))
 
 
-# Kernels that compile independently, the largest first.
-GROUPS = {"surf": _surf_group, "gftt": _gftt_group, "colour": _colour_group}
+# Kernels that compile independently, the largest first (seconds of one core to compile, on
+# the 2-core benchmark machine: SURF's search 7, GFTT 3, SURF's tiles 1.6, colour 0.8): two
+# processes warming up at once take the first and the other three.
+GROUPS = {"surf-search": _surf_search_group, "gftt": _gftt_group,
+          "surf-tiles": _surf_tiles_group, "colour": _colour_group}
 
 
 def cache_dir() -> Path:

@@ -35,6 +35,34 @@ def test_first_run_compiles_once_and_says_so(mission, tmp_path):
     ahead = icemap(["warm-up"], cache)
     assert ahead.returncode == 0 and "already compiled" in ahead.stderr, ahead.stderr
 
+    # what the warm-up compiled is everything a chunk needs: analysing the video's frames,
+    # with and without a mask, compiles nothing more
+    check = subprocess.run([sys.executable, "-c", NOTHING_MORE, str(mission["video"])],
+                           env={**os.environ, "NUMBA_CACHE_DIR": str(cache)},
+                           capture_output=True, text=True, timeout=600)
+    assert check.returncode == 0, check.stderr
+    assert check.stdout.split() == ["compiled:"], check.stdout
+
+
+NOTHING_MORE = """
+import sys
+import numpy as np
+from numba.core import event
+from icemap.warmup import warm_up
+from icemap.core.frame import analyze_frame
+from icemap.io.sources import open_source
+warm_up()
+with event.install_recorder("numba:compile") as rec:
+    with open_source(sys.argv[1]) as src:
+        for _, _, frame in src.read_range(0, 48, 6):
+            mask = np.ones(frame.shape[:2], np.uint8)
+            mask[-20:, :40] = 0
+            analyze_frame(frame)
+            analyze_frame(frame, mask=mask)
+print("compiled:", *[ev.data["dispatcher"].py_func.__qualname__ for _, ev in rec.buffer
+                     if ev.is_start])
+"""
+
 
 def test_one_worker_first_run_and_warm_up_ahead(mission, tmp_path):
     cache = tmp_path / "numba-cache"
