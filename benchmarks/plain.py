@@ -3,7 +3,7 @@
 What a straightforward implementation of the paper's pipeline would do per frame, written the
 obvious way (issue 13's "plain" row): OpenCV's GFTT capped at 2000 corners; a fast-Hessian in
 numba that computes every layer of every octave in full with the box filters of Bay et al.
-and keeps 3x3x3 maxima above the threshold (no interpolation, no skipping); the point cover of
+(each box weighted by its area, as OpenCV does, so the threshold of 400 means the same) and keeps 3x3x3 maxima above the threshold (no interpolation, no skipping); the point cover of
 the SURF points' disks only; k-means on all points (k = points / 20, 10 iterations, one
 attempt); the non-blue mask with a closing and connected-component labelling (no hue-peaks).
 It does a little less work than icemap (fewer corners, no hue-peaks, no AND of two covers),
@@ -29,7 +29,8 @@ def _hessian(ii, size, step, out):
     rows, cols = ii.shape[0] - 1, ii.shape[1] - 1
     lobe = size // 3
     half = size // 2
-    norm = 1.0 / (size * size)
+    norm = 1.0 / (lobe * (2 * lobe - 1))  # box means, as SURF weights each box by its area
+    norm_xy = 1.0 / (lobe * lobe)
     for i in range(out.shape[0]):
         y = i * step
         for j in range(out.shape[1]):
@@ -43,7 +44,7 @@ def _hessian(ii, size, step, out):
                    - 3 * _box(ii, y - lobe // 2, x - lobe + 1, lobe, 2 * lobe - 1)) * norm
             dxy = (_box(ii, y - lobe, x + 1, lobe, lobe) + _box(ii, y + 1, x - lobe, lobe, lobe)
                    - _box(ii, y - lobe, x - lobe, lobe, lobe)
-                   - _box(ii, y + 1, x + 1, lobe, lobe)) * norm
+                   - _box(ii, y + 1, x + 1, lobe, lobe)) * norm_xy
             out[i, j] = dxx * dyy - 0.81 * dxy * dxy
 
 

@@ -506,9 +506,11 @@ def main() -> None:
     parser.add_argument("--no-sim", action="store_true", help="leave out the simulated clips")
     parser.add_argument("--only", nargs="+", metavar="WORD",
                         help="only clips whose label holds every WORD (e.g. kf 250)")
-    parser.add_argument("--plain-frames", type=int, default=600,
-                        help="frames of each clip the plain and decode-only rates are "
-                             "measured on (default 600, all of a 10 s clip)")
+    parser.add_argument("--decode-frames", type=int, default=600,
+                        help="frames of each clip the decode-only rate is measured on")
+    parser.add_argument("--plain-frames", type=int, default=120,
+                        help="frames of each clip the plain implementation's rate is measured "
+                             "on (it takes about 10 times as long as icemap per frame)")
     parser.add_argument("--first-run", action="store_true",
                         help="also a fresh install in a temporary virtual environment (a few "
                              "minutes)")
@@ -523,7 +525,7 @@ def main() -> None:
     rows = []
     for clip in clips:
         load = os.getloadavg()[0]
-        dec = decode_fps(clip.path, 2, args.plain_frames)
+        dec = decode_fps(clip.path, 2, args.decode_frames)
         pl = plain_fps(clip.path, 2, args.plain_frames)
         run = pipeline(clip.path, 2, args.work / "run")
         run["share"] = decode_share(clip.path)
