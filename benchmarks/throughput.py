@@ -310,12 +310,12 @@ def algorithm_ms(path: Path, n_frames: int = 30) -> dict[str, float]:
 # Runs the CLI with chunk boundaries not moved onto keyframes (as before issue 6), to show what
 # that saves: such a chunk first decodes the frames since the keyframe before its start.
 _ALIGNED_CHUNKS = """
-import icemap.pipeline.run as run
-plan = run.plan_chunks
+import icemap.pipeline.planner as planner
+plan = planner.plan
 def planned(*args, **kwargs):
     kwargs["keyframes"] = None
     return plan(*args, **kwargs)
-run.plan_chunks = planned
+planner.plan = planned
 from icemap.cli.main import cli
 cli()
 """
@@ -356,13 +356,8 @@ def pipeline(path: Path, workers: int, out: Path, aligned: bool = False) -> dict
 
 def chunk_plan(path: Path, out: Path) -> str:
     """The chunks a run used: how many, and how many start between keyframes."""
-    from icemap.io.sources import open_source
-
-    spans = [json.loads(m.read_text()) for m in (out / ".icemap" / "chunks").glob("*.done.json")]
-    with open_source(path) as src:
-        kf = set(src.keyframe_indices().tolist())
-    between = sum(1 for s in spans if s["start"] not in kf)
-    return f"{len(spans)} ({between})"
+    info = json.loads((out / "run.json").read_text()).get("chunks") or {}
+    return f"{info.get('count', '?')} ({info.get('chunks_between_keyframes', '?')})"
 
 
 # ----------------------------------------------------------------------------- first run

@@ -29,7 +29,7 @@ from icemap import __version__
 
 # The modules whose kernels are cached; their sources are part of the "compiled" stamp.
 KERNEL_MODULES = ("icemap.core.fasthessian", "icemap.core.gftt", "icemap.core.color",
-                  "icemap.core.texture")
+                  "icemap.core.texture", "icemap.core._adaptive_kernels")
 _STAMP = "icemap-warm.json"
 
 
@@ -93,6 +93,14 @@ def _colour_group(frame: np.ndarray) -> None:
     cover_mask(np.array([[10.0, 10.0]], np.float32), frame.shape[:2], 5)
 
 
+def _adaptive_group(frame: np.ndarray) -> None:
+    from icemap.core.adaptive import adaptive_anomalies, fit_background
+
+    model = fit_background([frame])
+    adaptive_anomalies(frame, model=model)
+    adaptive_anomalies(frame, model=model, mask=np.ones(frame.shape[:2], np.uint8))
+
+
 def _whole_frame(frame: np.ndarray) -> None:
     from icemap.core.frame import analyze_frame
 
@@ -102,9 +110,10 @@ def _whole_frame(frame: np.ndarray) -> None:
 
 # Kernels that compile independently, the largest first (seconds of one core to compile, on
 # the 2-core benchmark machine: SURF's search 7, GFTT 3, SURF's tiles 1.6, colour 0.8): two
-# processes warming up at once take the first and the other three.
+# processes warming up at once take the first and the others.
 GROUPS = {"surf-search": _surf_search_group, "gftt": _gftt_group,
-          "surf-tiles": _surf_tiles_group, "colour": _colour_group}
+          "surf-tiles": _surf_tiles_group, "colour": _colour_group,
+          "adaptive": _adaptive_group}
 
 
 def cache_dir() -> Path:

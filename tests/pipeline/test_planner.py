@@ -13,7 +13,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from icemap.io.sources import open_source
-from icemap.pipeline.chunks import plan_chunks
 from icemap.pipeline.planner import ChunkPlan, plan
 
 SHARE = 0.2
@@ -124,8 +123,9 @@ def long_gop_video(tmp_path_factory):
 
 
 def chunk_spans(out):
-    markers = sorted((out / ".icemap" / "chunks").glob("*.done.json"))
-    return [tuple(json.loads(m.read_text())[k] for k in ("start", "stop")) for m in markers]
+    """The chunks a run used, as its stored plan gives them."""
+    record = json.loads((out / ".icemap" / "chunk_plan.json").read_text())
+    return [tuple(span) for span in record["chunks"]]
 
 
 def test_same_tables_for_every_plan(long_gop_video, tmp_path, monkeypatch):
@@ -140,14 +140,39 @@ def test_same_tables_for_every_plan(long_gop_video, tmp_path, monkeypatch):
                ).exit_code == 0
     spans = chunk_spans(between)
     assert any(lo not in (0, 250) for lo, _ in spans), spans
+    info = json.loads((between / "run.json").read_text())["chunks"]
+    assert info["strategy"] == "between keyframes" and info["count"] == len(spans)
     assert_same_tables(serial, between)
     # every nominal edge kept, wherever the keyframes are (in this process: one worker)
-    import icemap.pipeline.run as pipeline_run
+    import icemap.pipeline.planner as planner
 
     nominal = tmp_path / "nominal"
-    monkeypatch.setattr(pipeline_run, "plan_chunks",
-                        lambda *a, **k: plan_chunks(*a, **{**k, "keyframes": None}))
+    plan_ = planner.plan
+    monkeypatch.setattr(planner, "plan", lambda *a, **k: plan_(*a, **{**k, "keyframes": None}))
     assert run([long_gop_video, "-o", nominal, "--workers", "1", "--no-report", "-q"]
                ).exit_code == 0
     assert chunk_spans(nominal) == [(0, 120)] + [(k, k + 30) for k in range(120, 300, 30)]
     assert_same_tables(serial, nominal)
+
+
+def test_resume_continues_with_the_stored_plan(long_gop_video, tmp_path):
+    full, part = tmp_path / "full", tmp_path / "part"
+    assert run([long_gop_video, "-o", full, "--workers", "1", "--no-report", "-q"]
+               ).exit_code == 0
+    stopped = run([long_gop_video, "-o", part, "--workers", "2", "--no-report", "-q"],
+                  env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "1"})
+    assert stopped.exit_code == 130, stopped.output
+    planned = chunk_spans(part)
+    assert len(planned) > 2  # one worker would plan two chunks on the keyframes
+    markers = (part / ".icemap" / "chunks").glob("*.done.json")
+    done = {m.name: m.stat().st_mtime_ns for m in markers}
+    assert done
+    # resumed with one worker: the two-worker plan is kept, and its finished chunks are not
+    # analysed again
+    resumed = run([long_gop_video, "-o", part, "--workers", "1", "--no-report", "-q",
+                   "--resume", "--keep-chunks"])
+    assert resumed.exit_code == 0, resumed.output
+    assert chunk_spans(part) == planned
+    for name, mtime in done.items():
+        assert (part / ".icemap" / "chunks" / name).stat().st_mtime_ns == mtime
+    assert_same_tables(full, part)

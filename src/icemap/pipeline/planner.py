@@ -25,11 +25,16 @@ workers give the same plan.
 from __future__ import annotations
 
 import heapq
+import json
+import os
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+# The plan a run chose, in OUT/.icemap: ``--resume`` continues with the same chunks.
+PLAN_FILE = "chunk_plan.json"
 # Decoding a frame without analysing it, as a share of analysing one (see the module text).
 # icemap's choice from the profile of docs/performance.md: H.264 5.1/27.3 ms (720p) and
 # 10.0/59.1 ms (1080p) per frame; H.265 and other codecs decode more slowly, so more.
@@ -90,6 +95,43 @@ class ChunkPlan:
                    keyframes=int(record.get("keyframes", 0)),
                    between=int(record.get("chunks_between_keyframes", 0)),
                    modelled=dict(record.get("modelled_frames_of_work", {})))
+
+
+def stored_or_new(state_dir: str | Path, *, resume: bool, start: int, stop: int, stride: int,
+                  chunk_frames: int, keyframes=None, workers: int = 1,
+                  decode_share: float = DEFAULT_DECODE_SHARE) -> ChunkPlan:
+    """The plan stored in ``state_dir`` by the run being resumed, or a new one, stored there.
+
+    A resumed run keeps its chunks even when it is resumed with other ``--workers``, so every
+    chunk already finished still counts. A stored plan that does not cover ``[start, stop)``
+    with this stride (another run's) is replaced.
+    """
+    path = Path(state_dir) / PLAN_FILE
+    if resume:
+        try:
+            record = json.loads(path.read_text())
+            stored = ChunkPlan.from_record(record)
+        except (OSError, ValueError, KeyError, TypeError):
+            stored = None
+        if (stored is not None and (record.get("start"), record.get("stop"),
+                                    record.get("stride")) == (start, stop, stride)
+                and _covers(stored.chunks, start, stop)):
+            return stored
+    new = plan(start, stop, stride=stride, chunk_frames=chunk_frames, keyframes=keyframes,
+               workers=workers, decode_share=decode_share)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps({"start": start, "stop": stop, "stride": stride,
+                               **new.describe()}, indent=1))
+    os.replace(tmp, path)
+    return new
+
+
+def _covers(chunks: list[Chunk], start: int, stop: int) -> bool:
+    edges = [c.start for c in chunks] + [chunks[-1].stop] if chunks else []
+    return (bool(chunks) and edges[0] == start and edges[-1] == stop
+            and all(c.start < c.stop for c in chunks)
+            and all(a.stop == b.start for a, b in zip(chunks[:-1], chunks[1:])))
 
 
 def decode_share_of(codec: str | None) -> float:

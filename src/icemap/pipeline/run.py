@@ -26,10 +26,10 @@ from icemap.config import AnalysisConfig
 from icemap.core.geometry import footprint, pixel_to_world
 from icemap.errors import InputError, OutputError
 from icemap.pipeline.background import STATIC_MASK_FILE, fit_run_model, needs_model
-from icemap.pipeline.chunks import Chunk, ChunkTask, chunk_done, load_chunk, plan_chunks
+from icemap.pipeline.chunks import Chunk, ChunkTask, chunk_done, load_chunk
 from icemap.pipeline.interest import frames_of_interest
 from icemap.pipeline.linking import link_detections, summarise_anomalies
-from icemap.pipeline.planner import decode_share_of
+from icemap.pipeline.planner import PLAN_FILE, decode_share_of, stored_or_new
 from icemap.schema import count_column, output_columns
 
 logger = logging.getLogger(__name__)
@@ -302,6 +302,7 @@ class MissionPlan:
     done_frames: int = 0
     model: Any = None      # the run's background model (RunModel), once fitted
     finished: bool = False   # resuming a run that had finished: its outputs stand
+    chunk_plan: Any = None   # the ChunkPlan (planner.py) the chunks come from
 
     @property
     def work(self) -> Path:
@@ -409,13 +410,15 @@ def plan_mission(plan: MissionPlan, progress: Progress | None = None) -> Mission
                                    mask_digest=plan.fingerprint["mask"], resume=opts.resume,
                                    progress=progress)
     work = plan.work
-    # chunks on keyframes, or between them where that keeps the workers busy (planner.py)
+    # chunks on keyframes, or between them where that keeps the workers busy (planner.py);
+    # a resumed run continues with the plan it stored
     keyframes = getattr(plan.source, "keyframe_indices", None)
-    chunks = plan_chunks(plan.start, plan.stop, stride=opts.stride,
-                         chunk_frames=plan.config.pipeline.chunk_frames,
-                         keyframes=None if keyframes is None else keyframes(),
-                         workers=opts.workers,
-                         decode_share=decode_share_of(getattr(plan.source, "codec", None)))
+    plan.chunk_plan = stored_or_new(
+        plan.out / STATE_DIR, resume=opts.resume, start=plan.start, stop=plan.stop,
+        stride=opts.stride, chunk_frames=plan.config.pipeline.chunk_frames,
+        keyframes=None if keyframes is None else keyframes(), workers=opts.workers,
+        decode_share=decode_share_of(getattr(plan.source, "codec", None)))
+    chunks = plan.chunk_plan.chunks
     index = plan.source.index_state()
     plan.source.close()
     todo = [c for c in chunks if not (opts.resume and chunk_done(work, c))]
@@ -479,7 +482,7 @@ def finish_mission(plan: MissionPlan, *, t0: float, t_analysis: float) -> dict[s
                          f"({len(skipped)} skipped): check the file with ffprobe")
     return _finish(plan.out, frames, det, skipped, plan.source, plan.source_desc, plan.nav,
                    plan.config, plan.opts, plan.video_start, plan.selected, t0, t_analysis,
-                   plan.model)
+                   plan.model, plan.chunk_plan)
 
 
 def _finished(plan: MissionPlan) -> bool:
@@ -518,7 +521,7 @@ def _anomaly_counts(anomalies: pd.DataFrame, methods, primary: str) -> dict[str,
 
 
 def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, video_start,
-            selected, t0, t_analysis, model=None) -> dict[str, Any]:
+            selected, t0, t_analysis, model=None, chunk_plan=None) -> dict[str, Any]:
     width, height = source.width, source.height
     if video_start is not None:
         start_utc = video_start if video_start.tzinfo else video_start.replace(
@@ -603,6 +606,9 @@ def _finish(out, frames, det, skipped, source, source_desc, nav, config, opts, v
                     "frames_per_s": round(len(frames) / t_analysis, 3) if t_analysis else None,
                     "workers": opts.workers, "engine": opts.engine,
                     "compile_s": None if opts.compile_s is None else round(opts.compile_s, 3)},
+        "chunks": None if chunk_plan is None else {
+            k: v for k, v in chunk_plan.describe().items() if k != "chunks"}
+        | {"count": len(chunk_plan.chunks), "file": f"{STATE_DIR}/{PLAN_FILE}"},
         "run_id": hashlib.sha256(json.dumps([source_desc.get("sha256"), config.as_dict()],
                                             default=str).encode()).hexdigest()[:12],
     }
