@@ -7,7 +7,6 @@ import json
 import av
 import numpy as np
 import pytest
-from conftest import FPS, H, W, mission_frame
 from helpers import assert_same_tables, run
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -102,6 +101,23 @@ def test_every_frame_once_deterministic(n, first, gop, stride, workers, chunk):
     covered = np.concatenate([np.arange(c.start, c.stop) for c in a.chunks])
     np.testing.assert_array_equal(covered, np.arange(start, stop))
     assert [c.id for c in a.chunks] == list(range(len(a.chunks)))
+
+
+W, H, FPS = 320, 192, 10
+
+
+def mission_frame(i: int) -> np.ndarray:
+    """Blue ice with platelets moving with the camera and a yellow sponge drifting through."""
+    import cv2
+
+    rng = np.random.default_rng(1000 + i)
+    img = np.zeros((H, W, 3), np.uint8)
+    img[:] = (200, 110, 30)
+    for _ in range(30):
+        x, y = int((rng.integers(0, W) + 4 * i) % W), int(rng.integers(0, H))
+        cv2.ellipse(img, (x, y), (7, 3), float(rng.integers(0, 180)), 0, 360, (240, 170, 90), -1)
+    cv2.circle(img, (40 + 5 * i, 90), 14, (20, 210, 230), -1)
+    return img
 
 
 @pytest.fixture(scope="module")
