@@ -30,11 +30,12 @@ def scene():
     return frame
 
 
-def test_defaults_are_the_papers_methods():
-    assert default_methods() == ("points", "hue-peaks", "hue-threshold")
+def test_defaults_are_the_papers_methods_and_adaptive():
+    assert default_methods() == ("points", "hue-peaks", "hue-threshold", "adaptive")
     assert AnalysisConfig().pipeline.methods == default_methods()
-    assert all(get_method(m).paper for m in default_methods())
-    assert not get_method("fusion").paper
+    assert all(get_method(m).paper for m in default_methods()[:3])
+    assert not get_method("fusion").paper and not get_method("adaptive").paper
+    assert AnalysisConfig().pipeline.lead == "adaptive"
 
 
 def test_config_accepts_exactly_the_registered_names():

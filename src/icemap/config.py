@@ -408,7 +408,7 @@ class NavParams(_Section):
 
 # --------------------------------------------------------------------------- pipeline
 # The method the outputs lead with unless pipeline.primary says otherwise.
-PRIMARY_DEFAULT = "points"
+PRIMARY_DEFAULT = "adaptive"
 
 
 @dataclass(frozen=True)
@@ -416,9 +416,10 @@ class PipelineParams(_Section):
     """How a mission is analysed: which methods, chunking, frames of interest (SPEC 3)."""
 
     section = "pipeline"
-    methods: tuple = _choice(default_methods(), METHODS.keys(), multi=True, source="SPEC 3",
-                             doc="anomaly detection methods that run (the paper's three; add "
-                                 "'fusion' for icemap's combination)")
+    methods: tuple = _choice(default_methods(), METHODS.keys(), multi=True,
+                             source="SPEC 3; icemap's adaptive beside the paper's three",
+                             doc="anomaly detection methods that run (the paper's three and "
+                                 "icemap's adaptive; add 'fusion' for icemap's combination)")
     chunk_frames: int = _num(120, 1, 100_000, integer=True, source="SPEC",
                              doc="frames per work unit (written atomically, resumable)")
     foi_height_sigma: float = _num(5.0, 0.0, None, source="SPEC",

@@ -117,6 +117,7 @@ _ENTRIES = (
     AnomalyMethod(
         name="adaptive", source="icemap", label="adaptive (icemap)",
         colour="#D55E00", scored_on="all", target="icemap.core.adaptive:adaptive_method",
+        default=True,
         detection_columns=(Column(
             "reason", "text", "", "why the region is novel for the run's background: "
                                   "`colour`, `brightness`, `texture`, or several joined by "

@@ -34,7 +34,10 @@ def test_plain_blue_frame():
     rec = result.as_record()
     assert set(rec) == {"texture_px", "texture_pct", "texture_spread", "n_gftt", "n_surf",
                         "nonice_pct", "n_points_anomalies", "n_hue_peaks_anomalies",
-                        "n_hue_threshold_anomalies"}
+                        "n_hue_threshold_anomalies", "n_adaptive_anomalies",
+                        "colour_novelty_pct", "texture_novelty", "scene_kind"}
+    # one plain frame is its own background: nothing novel, one scene kind
+    assert (rec["colour_novelty_pct"], rec["texture_novelty"], rec["scene_kind"]) == (0, 0, 0)
 
 
 @pytest.mark.parametrize("with_mask", [False, True])

@@ -65,3 +65,37 @@ def mission(tmp_path_factory):
     for i in range(0, 12):
         cv2.imwrite(str(images / f"img{i}.png"), mission_frame(i))
     return dict(video=video, nav=nav, mask=root / "mask.png", images=images, root=root)
+
+
+def overlaid_frame(i: int, w: int = 320, h: int = 192):
+    """Textured ice sliding 6 px a frame under a burned-in label and a dark vehicle part."""
+    import cv2
+
+    rng = np.random.default_rng(7)
+    field = cv2.GaussianBlur(rng.normal(0, 1, (h, 2 * w)).astype(np.float32), (0, 0), 6)
+    field = np.roll(field / field.std(), -6 * i, axis=1)[:, :w]
+    img = np.empty((h, w, 3), np.uint8)
+    for c, (base, gain) in enumerate(((190, 30), (110, 25), (35, 12))):
+        img[..., c] = np.clip(base + gain * field, 0, 255)
+    cv2.putText(img, "DIVE 7", (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2)
+    img[h - 24:, :40] = (15, 15, 15)
+    return img
+
+
+@pytest.fixture(scope="module")
+def overlaid(tmp_path_factory):
+    """A 48-frame clip whose scene changes all the time while two overlays stay put."""
+    import av
+
+    path = tmp_path_factory.mktemp("overlaid") / "overlaid.mp4"
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("libx264", rate=10)
+        stream.width, stream.height, stream.pix_fmt = 320, 192, "yuv420p"
+        stream.options = {"crf": "12", "g": "12", "bf": "2"}
+        for i in range(48):
+            frame = av.VideoFrame.from_ndarray(overlaid_frame(i), format="bgr24")
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    return path

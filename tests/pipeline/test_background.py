@@ -164,41 +164,8 @@ def analyse(source, out, config, *args, env=None):
 @pytest.fixture(scope="module")
 def small_chunks(tmp_path_factory):
     path = tmp_path_factory.mktemp("background") / "c.toml"
-    path.write_text("[pipeline]\nchunk_frames = 10\n")
-    return path
-
-
-def overlaid_frame(i: int, w: int = 320, h: int = 192):
-    """Textured ice sliding 6 px a frame under a burned-in label and a dark vehicle part."""
-    import cv2
-
-    rng = np.random.default_rng(7)
-    field = cv2.GaussianBlur(rng.normal(0, 1, (h, 2 * w)).astype(np.float32), (0, 0), 6)
-    field = np.roll(field / field.std(), -6 * i, axis=1)[:, :w]
-    img = np.empty((h, w, 3), np.uint8)
-    for c, (base, gain) in enumerate(((190, 30), (110, 25), (35, 12))):
-        img[..., c] = np.clip(base + gain * field, 0, 255)
-    cv2.putText(img, "DIVE 7", (8, 22), cv2.FONT_HERSHEY_SIMPLEX, 0.6, (255, 255, 255), 2)
-    img[h - 24:, :40] = (15, 15, 15)
-    return img
-
-
-@pytest.fixture(scope="module")
-def overlaid(tmp_path_factory):
-    """A 48-frame clip whose scene changes all the time while two overlays stay put."""
-    import av
-
-    path = tmp_path_factory.mktemp("overlaid") / "overlaid.mp4"
-    with av.open(str(path), "w") as container:
-        stream = container.add_stream("libx264", rate=10)
-        stream.width, stream.height, stream.pix_fmt = 320, 192, "yuv420p"
-        stream.options = {"crf": "12", "g": "12", "bf": "2"}
-        for i in range(48):
-            frame = av.VideoFrame.from_ndarray(overlaid_frame(i), format="bgr24")
-            for packet in stream.encode(frame):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+    path.write_text('[pipeline]\nchunk_frames = 10\nmethods = ["points", "hue-peaks", '
+                    '"hue-threshold"]\n')
     return path
 
 
@@ -245,63 +212,8 @@ def test_auto_mask_all_gives_the_paper_methods_the_static_mask_as_if_it_were_the
     assert not tables(plain)["frames.csv"].equals(tables(out)["frames.csv"])
 
 
-def test_the_model_and_tables_do_not_depend_on_workers_or_engine(overlaid, small_chunks,
-                                                                  masked_all, tmp_path):
-    from helpers import assert_same_tables
-
-    out = tmp_path / "two"
-    info = analyse(overlaid, out, small_chunks, "--workers", 2, "--auto-mask", "all")
-    assert_same_tables(masked_all[0], out)
-    assert info["adaptive_model"]["model"] == masked_all[1]["adaptive_model"]["model"]
-    pytest.importorskip("distributed")
-    out = tmp_path / "dask"
-    analyse(overlaid, out, small_chunks, "--workers", 2, "--engine", "dask",
-            "--auto-mask", "all")
-    assert_same_tables(masked_all[0], out)
-
-
-def test_resume_reuses_the_stored_model(overlaid, small_chunks, masked_all, tmp_path):
-    from helpers import assert_same_tables, run
-
-    out = tmp_path / "part"
-    args = [overlaid, "-o", out, "--config", small_chunks, "--workers", 1, "-q",
-            "--no-report", "--auto-mask", "all"]
-    stopped = run(args, env={"ICEMAP_TEST_ABORT_AFTER_CHUNKS": "2"})
-    assert stopped.exit_code == 130, stopped.output
-    model_file = out / ".icemap" / "adaptive_model.npz"
-    before = model_file.stat().st_mtime_ns, model_file.read_bytes()
-    info = analyse(overlaid, out, small_chunks, "--workers", 1, "--auto-mask", "all",
-                   "--resume")
-    assert (model_file.stat().st_mtime_ns, model_file.read_bytes()) == before
-    assert info["adaptive_model"]["reused"] and info["adaptive_model"]["fit_s"] == 0
-    assert info["adaptive_model"]["model"] == masked_all[1]["adaptive_model"]["model"]
-    assert_same_tables(masked_all[0], out)
-    # other adaptive settings: the resume is refused, in one line
-    other = tmp_path / "other.toml"
-    other.write_text(small_chunks.read_text() + "[adaptive]\nsample_frames = 20\n")
-    again = run([overlaid, "-o", out, "--config", other, "--auto-mask", "all",
-                 "--resume", "-q", "--no-report"])
-    assert again.exit_code == 2 and "cannot resume" in again.output, again.output
-    assert "\n" not in again.output.strip()
-
-
 def test_auto_mask_flags_contradicting_each_other_are_refused(mission, tmp_path):
     from helpers import one_line_error, run
 
     one_line_error(run([mission["video"], "-o", tmp_path / "x", "--auto-mask", "all",
                         "--no-auto-mask"]), "--auto-mask", "--no-auto-mask")
-
-
-def test_an_image_folder_is_its_own_sample_and_one_image_has_no_static_mask(
-        mission, small_chunks, tmp_path):
-    out = tmp_path / "stills"
-    info = analyse(mission["images"], out, small_chunks, "--workers", 1, "--fps", 2,
-                   "--auto-mask", "all")
-    assert info["adaptive_model"]["sample_frames"] == list(range(12))
-    assert (out / "static_mask.png").exists()
-    out = tmp_path / "one"
-    info = analyse(mission["images"] / "img3.png", out, small_chunks, "--workers", 1,
-                   "--auto-mask", "all")
-    assert info["adaptive_model"]["sample_frames"] == [0]
-    assert info["adaptive_model"]["static_mask"] is None
-    assert not (out / "static_mask.png").exists()

@@ -119,7 +119,7 @@ def test_frames_of_interest_rank_detections_and_peaks():
     anomalies = pd.DataFrame({"anomaly_id": [1, 2], "method": ["points", "points"],
                               "best_frame": [40, 70], "best_score": [0.9, 0.6],
                               "static": [False, True]})
-    foi = frames_of_interest(frames, anomalies, fps=10)
+    foi = frames_of_interest(frames, anomalies, fps=10, primary="points")
     assert foi.loc[0, "frame"] == 40 and foi.loc[0, "rank"] == 1
     assert set(foi.loc[0, "reason"].split(";")) == {"colour-peak", "detection:points"}
     assert 70 not in set(foi["frame"])  # static anomalies are not frames of interest

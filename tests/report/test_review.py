@@ -134,8 +134,10 @@ def test_coco_json_loads_in_kwcoco_as_a_video(tmp_path, fast_features):
     det = pd.read_csv(out / "detections.csv")
     assert ds.n_annots == len(det) and ds.n_videos == 1
     assert ds.n_images == det["frame"].nunique()
-    assert sorted(c["name"] for c in ds.cats.values()) == ["hue-peaks", "hue-threshold",
-                                                           "points"]
+    from icemap.methods import default_methods
+
+    # a category per method that ran (the fixture's run.json names none: the defaults)
+    assert sorted(c["name"] for c in ds.cats.values()) == sorted(default_methods())
     frames = sorted(img["frame_index"] for img in ds.imgs.values())
     assert frames == sorted(det["frame"].unique())
     assert ds.validate(missing=False)["errors"] == []
