@@ -121,6 +121,15 @@ def _new_map(title: str, mapframe: MapFrame, extent, *, colourbar: bool = True):
     return fig, ax
 
 
+def _track_handles() -> list:
+    """Legend entries of the trajectory and its start and end markers (every map draws them)."""
+    return [Line2D([], [], color="#8a8a8a", label="trajectory"),
+            Line2D([], [], marker="^", linestyle="none", color="black",
+                   markerfacecolor="white", markersize=7, label="start"),
+            Line2D([], [], marker="s", linestyle="none", color="black",
+                   markerfacecolor="none", markersize=10, label="end")]
+
+
 def _legend(fig, handles=None, ncol: int = 3) -> None:
     kw = {} if handles is None else {"handles": handles}
     if handles is None:
@@ -321,11 +330,7 @@ def anomaly_map(frames: pd.DataFrame, anomalies: pd.DataFrame, path: str | Path,
         if "static" in an and an["static"].astype(bool).any():
             handles.append(Line2D([], [], marker="X", linestyle="none", color="#777777",
                                   markersize=8, label="static (same pixels all run)"))
-        handles += [Line2D([], [], color="#8a8a8a", label="trajectory"),
-                    Line2D([], [], marker="^", linestyle="none", color="black",
-                           markerfacecolor="white", markersize=7, label="start"),
-                    Line2D([], [], marker="s", linestyle="none", color="black",
-                           markerfacecolor="none", markersize=10, label="end")]
+        handles += _track_handles()
         _legend(fig, handles)
         return _finish_map(fig, ax, mapframe, path)
 
@@ -597,10 +602,6 @@ def truth_map(frames: pd.DataFrame, truth: list[dict], path: str | Path, *,
         if an is not None and len(an):
             handles.append(Line2D([], [], marker="o", linestyle="none", color="#1f5fd6",
                                   markersize=5, label="icemap anomaly"))
-        handles += [Line2D([], [], color="#8a8a8a", label="trajectory"),
-                    Line2D([], [], marker="^", linestyle="none", color="black",
-                           markerfacecolor="white", markersize=7, label="start"),
-                    Line2D([], [], marker="s", linestyle="none", color="black",
-                           markerfacecolor="none", markersize=10, label="end")]
+        handles += _track_handles()
         _legend(fig, handles)
         return _finish_map(fig, ax, mapframe, path)
