@@ -100,10 +100,11 @@ def simulate_case(case: Case, work: Path) -> dict:
     wanted = f"# simulator code {code.hexdigest()[:16]}\n" + sim_config_toml(sim)
     if stamp.is_file() and stamp.read_text() == wanted and (mission / "truth.json").is_file():
         return dict(case=case, render_s=0.0, reused=True)
-    t = time.perf_counter()
+    t, cpu = time.perf_counter(), time.process_time()
     simulate(mission, sim=sim, overwrite=True)
     stamp.write_text(wanted)
-    return dict(case=case, render_s=time.perf_counter() - t, reused=False)
+    return dict(case=case, render_s=time.perf_counter() - t,
+                render_cpu_s=time.process_time() - cpu, reused=False)
 
 
 def analyse_case(case: Case, work: Path, methods: list[str], reanalyse: bool) -> dict:
@@ -113,9 +114,11 @@ def analyse_case(case: Case, work: Path, methods: list[str], reanalyse: bool) ->
     base = work / case.name
     mission, run = base / "mission", base / "run"
     config = base / "analysis.toml"
-    text = (mission / "camera.toml").read_text() + "\n[pipeline]\nmethods = [" + ", ".join(
-        f'"{m}"' for m in methods) + "]\n"
-    t = time.perf_counter()
+    # the render it analyses is part of the settings: a new render is analysed again
+    render = hashlib.sha256((mission / "sim_config.toml").read_bytes()).hexdigest()[:16]
+    text = f"# render {render}\n" + (mission / "camera.toml").read_text() + (
+        "\n[pipeline]\nmethods = [" + ", ".join(f'"{m}"' for m in methods) + "]\n")
+    t, cpu = time.perf_counter(), _children_cpu()
     stale = not (run / "frames.csv").is_file() or not config.is_file() \
         or config.read_text() != text or reanalyse
     if stale:
@@ -128,13 +131,22 @@ def analyse_case(case: Case, work: Path, methods: list[str], reanalyse: bool) ->
             raise RuntimeError(f"{case.name}: icemap analyze failed: "
                                f"{(done.stderr or done.stdout).strip().splitlines()[-1:]}")
     analyse_s = time.perf_counter() - t if stale else 0.0
+    analyse_cpu_s = _children_cpu() - cpu if stale else 0.0
     result = evaluate_run(run, mission / "truth.json")
     truth = json.loads((mission / "truth.json").read_text())
     summary = summarise(result, truth, run, methods)
     for m, where in false_locations(run, mission / "truth.json", truth, methods).items():
         if m in summary:
             summary[m]["false_where"] = where
-    return dict(case=case, analyse_s=analyse_s, evaluation=result, summary=summary)
+    return dict(case=case, analyse_s=analyse_s, analyse_cpu_s=analyse_cpu_s, evaluation=result,
+                summary=summary)
+
+
+def _children_cpu() -> float:
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
 
 
 def false_locations(run: Path, truth_path: Path, truth_doc: dict, methods: list[str]) -> dict:
@@ -186,6 +198,7 @@ def run_case(case: Case, work: Path, methods: list[str], reanalyse: bool) -> dic
     sim = simulate_case(case, work)
     out = analyse_case(case, work, methods, reanalyse)
     out["render_s"] = sim["render_s"]
+    out["render_cpu_s"] = sim.get("render_cpu_s", 0.0)
     out["reused"] = sim["reused"]
     return out
 
@@ -261,7 +274,8 @@ def paragraph(summary: dict) -> str:
     for m, s in summary.items():
         where = s.get("false_where", {})
         cause_txt = ", ".join(f"{c} {n}" for c, n in list(where.items())[:4])
-        bits = [f"`{m}` flags {s['false_frames']} frames falsely "
+        n = s["false_frames"]
+        bits = [f"`{m}` flags {n} frame{'' if n == 1 else 's'} falsely "
                 f"({s['false_frames_pct']:.0f} %)"]
         if cause_txt:
             bits.append(f"frames with false detections on {cause_txt}")
@@ -276,10 +290,13 @@ def paragraph(summary: dict) -> str:
     return " ".join(parts)
 
 
-def document(results: list[dict], methods: list[str], wall_s: float, jobs: int) -> str:
-    lines = [
-        "# Detection quality on the simulator's presets",
-        "",
+def document(results: list[dict], methods: list[str], wall_s: float, jobs: int, *,
+             pending: list[str] = ()) -> str:
+    cpu_s = sum(r.get("render_cpu_s", 0.0) + r.get("analyse_cpu_s", 0.0) for r in results)
+    lines = ["# Detection quality on the simulator's presets", ""]
+    if pending:
+        lines += [f"**Partial: still running {', '.join(pending)}.**", ""]
+    lines += [
         "Written by `make quality` (`benchmarks/quality.py`); do not edit by hand. Each preset of",
         "`icemap simulate` (docs/simulator.md) is rendered with seed 0, analysed with every",
         f"method the pipeline accepts ({', '.join(f'`{m}`' for m in methods)}) and scored by",
@@ -301,16 +318,45 @@ def document(results: list[dict], methods: list[str], wall_s: float, jobs: int) 
         "where the lamps do not reach; else plain ice of a type, '(lit)' in the lamps' hot "
         "spot), what it misses and its worst ice type.",
         "",
-        f"Whole run: {wall_s / 60:.1f} min with {jobs} parallel jobs (the machine's other work "
-        "makes timings noisy).",
+        f"Whole run: {wall_s / 60:.1f} min with {jobs} parallel jobs; "
+        f"{cpu_s / 60:.1f} min of CPU in all, i.e. {cpu_s / 60 / max(jobs, 1):.1f} min on "
+        f"{jobs} otherwise idle cores (the machine's other work makes wall times noisy).",
         "",
     ]
     for r in results:
         ice = r["ice_types"]
-        timing = (f"Rendered in {r['render_s']:.0f} s, analysed in {r['analyse_s']:.0f} s"
+        timing = (f"Rendered in {r['render_s']:.0f} s ({r['render_cpu_s']:.0f} s of CPU), "
+                  f"analysed in {r['analyse_s']:.0f} s ({r['analyse_cpu_s']:.0f} s of CPU)"
                   + (" (render reused)" if r.get("reused") else "") + ".")
         lines.append(preset_markdown(r["case"], r["summary"], ice, timing))
     return "\n".join(lines)
+
+
+# The frame of each preset shown in docs/simulator.md (of 600: where its effect shows best).
+DOC_FRAMES = {"paper": 410, "lit": 262, "sediment": 250, "algae": 400, "murky": 52,
+              "overlay": 300, "artefacts": 120, "hard": 345}
+
+
+def write_doc_frames(out_dir: Path, size: tuple[int, int] = (1280, 720)) -> None:
+    """One frame of every preset (the camera's render, before H.264) as a 640x360 JPEG."""
+    import cv2
+
+    from icemap.sim.config import preset_config
+    from icemap.sim.mission import trajectory
+    from icemap.sim.world import build_world
+    from icemap.sim.writer import frame_views, make_camera
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for preset, index in DOC_FRAMES.items():
+        sim = preset_config(preset, mission=dict(width_px=size[0], height_px=size[1],
+                                                 seed=SEED, fps=FPS))
+        camera = make_camera(build_world(sim.mission, sim=sim), sim)
+        views = frame_views(trajectory(sim.mission), FPS)
+        for i in range(max(0, index - 20), index + 1):  # the auto-exposure settles
+            img = camera.render(views[i], i)
+        img = cv2.resize(img, (640, 360), interpolation=cv2.INTER_AREA)
+        cv2.imwrite(str(out_dir / f"sim-{preset}.jpg"), img, [cv2.IMWRITE_JPEG_QUALITY, 80])
+        print(f"quality: wrote {out_dir / f'sim-{preset}.jpg'}", flush=True)
 
 
 def main(argv=None) -> int:
@@ -334,7 +380,13 @@ def main(argv=None) -> int:
     ap.add_argument("--reanalyse", action="store_true",
                     help="analyse again even where the run's settings are unchanged")
     ap.add_argument("--clean", action="store_true", help="delete WORK first")
+    ap.add_argument("--doc-frames", type=Path, default=None, metavar="DIR",
+                    help="only write one frame of each preset as DIR/sim-PRESET.jpg (640x360; "
+                         "docs/simulator.md shows those of docs/img) and exit")
     args = ap.parse_args(argv)
+    if args.doc_frames:
+        write_doc_frames(args.doc_frames)
+        return 0
     try:
         width, height = (int(v) for v in args.size.lower().split("x"))
     except ValueError:
@@ -366,6 +418,11 @@ def main(argv=None) -> int:
 
             r["ice_types"] = [t for t in ICE_TYPES if t in r["ice_types"]]
             results[c.name] = r
+            # the page so far, after every case: a long run shows its results as they come
+            done = [results[k.name] for k in cases if k.name in results]
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_text(document(done, methods, time.perf_counter() - t0, args.jobs,
+                                    pending=[k.name for k in cases if k.name not in results]))
             hp = r["summary"].get("hue-peaks", {})
             print(f"quality: {c.name}: rendered {r['render_s']:.0f} s, analysed "
                   f"{r['analyse_s']:.0f} s; hue-peaks false frames "

@@ -30,11 +30,12 @@ def scene():
     return frame
 
 
-def test_defaults_are_the_papers_methods():
-    assert default_methods() == ("points", "hue-peaks", "hue-threshold")
+def test_defaults_are_the_papers_methods_and_adaptive():
+    assert default_methods() == ("points", "hue-peaks", "hue-threshold", "adaptive")
     assert AnalysisConfig().pipeline.methods == default_methods()
-    assert all(get_method(m).paper for m in default_methods())
-    assert not get_method("fusion").paper
+    assert all(get_method(m).paper for m in default_methods()[:3])
+    assert not get_method("fusion").paper and not get_method("adaptive").paper
+    assert AnalysisConfig().pipeline.lead == "adaptive"
 
 
 def test_config_accepts_exactly_the_registered_names():
@@ -103,6 +104,6 @@ def test_a_new_method_is_one_function_and_one_entry(monkeypatch):
     frames = output_columns("frames", list(record) + ["frame", "time_s"], ["points", "quarter"])
     assert frames[-3:] == ["corners", "n_points_anomalies", "n_quarter_anomalies"]
     names = [c.name for c in table_columns("detections")]
-    assert names.index("corner") == names.index("sources") + 1  # after the other methods'
+    assert names.index("corner") == names.index("reason") + 1  # after the other methods'
     assert method_colour("quarter") == "#123456" and method_label("quarter") == "top-left quarter"
     assert scored_classes("quarter") == ("non-blue",)

@@ -3,9 +3,9 @@
 Each algorithm has a frozen parameter dataclass; :class:`AnalysisConfig` groups them and loads
 from TOML (one table per section: ``[gftt]``, ``[surf]``, ``[texture]``, ``[points]``,
 ``[color]``, ``[hue]``, ``[fusion]``, ``[adaptive]``, ``[camera]``, ``[nav]``, ``[pipeline]``,
-``[match]``). Every field names where its default comes from: a paper section/figure/equation,
-or "icemap" (icemap's choice, with its reason) where the paper leaves it open ("tuned": measured
-for icemap's own methods).
+``[match]``, ``[report]``). Every field names where its default comes from: a paper
+section/figure/equation, or "icemap" (icemap's choice, with its reason) where the paper leaves it
+open ("tuned": measured for icemap's own methods).
 An unknown key or an out-of-range value raises :class:`~icemap.errors.ConfigError` naming the key
 and what is allowed.
 """
@@ -25,6 +25,7 @@ from icemap.fields import num as _num
 from icemap.fields import plain as _plain
 from icemap.fields import replace_sections
 from icemap.fields import text as _text
+from icemap.fields import texts as _texts
 from icemap.fields import toml_value as _toml_value
 from icemap.methods import METHODS, default_methods
 
@@ -310,7 +311,7 @@ class NavParams(_Section):
 
 # --------------------------------------------------------------------------- pipeline
 # The method the outputs lead with unless pipeline.primary says otherwise.
-PRIMARY_DEFAULT = "points"
+PRIMARY_DEFAULT = "adaptive"
 
 
 @dataclass(frozen=True)
@@ -319,9 +320,10 @@ class PipelineParams(_Section):
 
     section = "pipeline"
     methods: tuple = _choice(default_methods(), METHODS.keys(), multi=True,
-                             source="paper III (its three methods)",
-                             doc="anomaly detection methods that run (the paper's three; add "
-                                 "'fusion' for icemap's combination)")
+                             source="paper III (its three methods); icemap's adaptive "
+                                    "beside them",
+                             doc="anomaly detection methods that run (the paper's three and "
+                                 "icemap's adaptive; add 'fusion' for icemap's combination)")
     chunk_frames: int = _num(120, 1, 100_000, integer=True,
                              source="icemap: a few seconds of work, little lost to a crash",
                              doc="frames per work unit (written atomically, resumable)")
@@ -415,6 +417,22 @@ class MatchRules(_Section):
         doc="nonice_pct within this many percentage points of the truth is right")
 
 
+# --------------------------------------------------------------------------- report
+@dataclass(frozen=True)
+class ReportParams(_Section):
+    """What the report offers the analyst and how its GIS rasters are gridded (docs/report.md)."""
+
+    section = "report"
+    review_classes: tuple = _texts(
+        ("animal", "algae", "crack", "hole", "sediment", "vehicle", "other"),
+        source="icemap: what under-ice dives show",
+        doc="classes the analyst can give a candidate in the report's review")
+    raster_cell_m: float = _num(None, 0.0, None, lo_open=True, optional=True,
+                                source="icemap: about the detections' size",
+                                doc="cell size of the GeoTIFFs in OUT/maps, m (unset = a quarter "
+                                    "of the median footprint's short side)")
+
+
 # --------------------------------------------------------------------------- all of it
 _SECTIONS = {
     "gftt": GFTTParams,
@@ -429,6 +447,7 @@ _SECTIONS = {
     "nav": NavParams,
     "pipeline": PipelineParams,
     "match": MatchRules,
+    "report": ReportParams,
 }
 
 
@@ -449,6 +468,7 @@ class AnalysisConfig:
     nav: NavParams = field(default_factory=NavParams)
     pipeline: PipelineParams = field(default_factory=PipelineParams)
     match: MatchRules = field(default_factory=MatchRules)
+    report: ReportParams = field(default_factory=ReportParams)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, base: AnalysisConfig | None = None

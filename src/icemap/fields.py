@@ -1,7 +1,7 @@
 """Typed, validated configuration fields: the machinery behind :mod:`icemap.config`.
 
 Each parameter is a dataclass field made by :func:`num`, :func:`choice`, :func:`text` or
-:func:`flag`, whose metadata holds its range or choices, where its default comes from and what it
+:func:`texts` or :func:`flag`, whose metadata holds its range or choices, where its default comes from and what it
 means; a :class:`Section` checks every field on construction and knows its TOML table.
 """
 
@@ -16,7 +16,7 @@ from typing import Any
 from icemap.errors import ConfigError
 
 __all__ = ["Section", "check_field", "choice", "flag", "num", "plain", "replace_sections", "text",
-           "toml_value"]
+           "texts", "toml_value"]
 
 
 def num(default, lo=None, hi=None, *, source, doc, integer=False, lo_open=False, optional=False):
@@ -40,6 +40,11 @@ def choice(default, choices, *, source, doc, multi=False):
 def text(default, *, source, doc, optional=False):
     return field(default=default, metadata=dict(kind="text", optional=optional, source=source,
                                                 doc=doc))
+
+
+def texts(default, *, source, doc):
+    """A non-empty list of names (e.g. the report's review classes)."""
+    return field(default=default, metadata=dict(kind="texts", source=source, doc=doc))
 
 
 def flag(default, *, source, doc):
@@ -91,6 +96,13 @@ def check_field(section: str, f: dataclasses.Field, value: Any) -> Any:
                 f"{key} contains {bad!r}: choose from {', '.join(meta['choices'])}"
             )
         return tuple(dict.fromkeys(value))
+    if kind == "texts":
+        if isinstance(value, str):
+            value = (value,)
+        if not isinstance(value, (list, tuple)) or not value or not all(
+                isinstance(v, str) and v.strip() for v in value):
+            raise ConfigError(f"{key} must be a non-empty list of names, got {value!r}")
+        return tuple(dict.fromkeys(v.strip() for v in value))
     if kind == "text":
         if not isinstance(value, str):
             raise ConfigError(f"{key} must be a string, got {value!r}")

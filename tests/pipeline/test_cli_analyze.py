@@ -137,7 +137,9 @@ def test_ctrl_c_saves_the_chunks_and_says_how_to_resume(mission, tmp_path, tiny_
                                       sig=signal.SIGINT)
     assert status == 130, stderr
     saved = len(list((part / ".icemap" / "chunks").glob("*.done.json")))
-    assert f"interrupted, {saved} of 24 chunks are saved in {part}" in stderr
+    planned = len(json.loads((part / ".icemap" / "chunk_plan.json").read_text())["chunks"])
+    assert saved < planned
+    assert f"interrupted, {saved} of {planned} chunks are saved in {part}" in stderr
     assert "--resume" in stderr and "Traceback" not in stderr
     assert not (part / "frames.csv").exists()
     resumed = run([mission["video"], "-o", part, *base, "--resume"])
@@ -168,11 +170,12 @@ def test_resume_ignores_chunks_of_another_plan(mission, tmp_path, tiny_chunks):
     # as if an older icemap had cut chunk 1 elsewhere: its marker no longer counts
     marker = part / ".icemap" / "chunks" / "chunk-000001.done.json"
     summary = json.loads(marker.read_text())
-    assert (summary["start"], summary["stop"]) == (2, 4)
-    marker.write_text(json.dumps({**summary, "start": 1, "stop": 3}))
-    assert not chunk_done(part / ".icemap" / "chunks", Chunk(1, 2, 4))
+    start, stop = summary["start"], summary["stop"]
+    assert 0 < start < stop
+    marker.write_text(json.dumps({**summary, "start": start - 1, "stop": stop - 1}))
+    assert not chunk_done(part / ".icemap" / "chunks", Chunk(1, start, stop))
     assert run([mission["video"], "-o", part, *base, "--resume", "--keep-chunks"]).exit_code == 0
-    assert json.loads(marker.read_text())["start"] == 2
+    assert json.loads(marker.read_text())["start"] == start
     assert_same_tables(full, part)
 
 

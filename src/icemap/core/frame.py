@@ -70,10 +70,12 @@ def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
         Valid pixels (non-zero); every algorithm ignores the others.
     config : AnalysisConfig
         Parameters; ``config.pipeline.methods`` chooses the anomaly methods that run.
-    model : optional
-        The run's background model (``FrameContext.model``), for the methods that use one.
     keep_keypoints, keep_cover : bool
         Keep the keypoints and the point-cover mask in the result (for pictures).
+    model : icemap.core.adaptive.BackgroundModel, optional
+        The run's background model (``FrameContext.model``) for the methods that use one
+        (``adaptive``); without one it is fitted on this frame alone (a single image: its
+        dominant mode is the background).
 
     Returns
     -------

@@ -190,10 +190,14 @@ def analyze_inputs(inputs: Sequence[str | Path], out: str | Path, *,
     ``manifest``) into one sub-folder of ``out`` each (:func:`analyze_batch`).
 
     The local engine's worker processes start first, so that they load what a chunk needs
-    while the inputs are opened and checked. Returns the ``run.json`` contents.
+    while the inputs are opened and checked; on the first run after installing they compile
+    the kernels first, announced through ``progress.stage`` and timed apart from the analysis
+    (``compile_s``). Returns the ``run.json`` contents.
     """
     opts = options or AnalyzeOptions()
+    progress = progress or Progress()
     with _early_pool(opts) as pool:
+        opts = dataclasses.replace(opts, compile_s=_first_run(pool, opts, progress))
         if manifest is None and len(inputs) == 1:
             info = analyze_mission(inputs[0], out, config=config, options=opts,
                                    progress=progress, pool=pool)
@@ -216,3 +220,20 @@ def _early_pool(opts: AnalyzeOptions):
     from icemap.pipeline.local_engine import LocalPool
 
     return LocalPool(opts.workers)
+
+
+def _first_run(pool, opts: AnalyzeOptions, progress: Progress) -> float | None:
+    """On the first run after installing, compile the kernels now (the local workers compile
+    them in parallel as they start) and return the seconds it took; None when they are already
+    compiled, or the engine is not local (Dask workers compile their own)."""
+    if opts.engine != "local":
+        return None
+    from icemap.warmup import is_warm, timed_warm_up
+
+    if is_warm():
+        return None
+    progress.stage("icemap: first run after installing: compiling the analysis kernels once "
+                   "(about 15 s of one core; `icemap warm-up` does this ahead) ...")
+    seconds = timed_warm_up()[1] if pool is None else pool.wait_ready()
+    progress.stage(f"icemap: compiled in {seconds:.1f} s")
+    return seconds

@@ -34,3 +34,4 @@ class AnalyzeOptions:
     overwrite: bool = False
     keep_chunks: bool = False        # keep OUT/.icemap/chunks once the outputs are written
     command: str = ""
+    compile_s: float | None = None   # kernels compiled before this run (its first after install)

@@ -15,6 +15,8 @@ import pandas as pd
 from icemap import __version__
 from icemap.io.atomic import atomic_path, write_json
 from icemap.pipeline.chunks import Chunk, load_chunk
+from icemap.pipeline.planner import PLAN_FILE
+from icemap.pipeline.resume import STATE_DIR
 from icemap.schema import count_column, output_columns
 
 __all__ = ["RunTables", "merge_chunks", "run_info", "write_tables"]
@@ -137,7 +139,11 @@ def run_info(plan, tables: RunTables, skipped: list, *, wall_s: float, analysis_
         "timings": {"wall_s": round(wall_s, 3), "analysis_s": round(analysis_s, 3),
                     "model_fit_s": None if plan.model is None else round(plan.model.fit_s, 3),
                     "frames_per_s": round(len(frames) / analysis_s, 3) if analysis_s else None,
-                    "workers": opts.workers, "engine": opts.engine},
+                    "workers": opts.workers, "engine": opts.engine,
+                    "compile_s": None if opts.compile_s is None else round(opts.compile_s, 3)},
+        "chunks": None if plan.chunk_plan is None else {
+            k: v for k, v in plan.chunk_plan.describe().items() if k != "chunks"}
+        | {"count": len(plan.chunk_plan.chunks), "file": f"{STATE_DIR}/{PLAN_FILE}"},
         # of the analysis settings only: the evaluation's [match] rules do not change a run
         "run_id": hashlib.sha256(json.dumps([source_desc.get("sha256"),
                                              plan.fingerprint["config"]],

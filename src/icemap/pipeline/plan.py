@@ -13,8 +13,9 @@ import numpy as np
 
 from icemap.config import AnalysisConfig
 from icemap.errors import InputError
-from icemap.pipeline.chunks import Chunk, ChunkTask, chunk_done, plan_chunks
+from icemap.pipeline.chunks import Chunk, ChunkTask, chunk_done
 from icemap.pipeline.options import AnalyzeOptions
+from icemap.pipeline.planner import decode_share_of, stored_or_new
 from icemap.pipeline.resume import (STATE_DIR, check_out, finished, fingerprint, prepare_out,
                                     record_plan, resume_conflict)
 
@@ -46,6 +47,7 @@ class MissionPlan:
     done_frames: int = 0
     model: Any = None      # the run's background model (RunModel), once fitted
     finished: bool = False   # resuming a run that had finished: its outputs stand
+    chunk_plan: Any = None   # the ChunkPlan (planner.py) the chunks come from
 
     @property
     def work(self) -> Path:
@@ -187,11 +189,15 @@ def plan_mission(plan: MissionPlan, progress=None) -> MissionPlan:
                                    mask_digest=plan.fingerprint["mask"], resume=opts.resume,
                                    progress=progress)
     work = plan.work
-    # chunk boundaries on keyframes: no chunk decodes frames before its start just to reach it
+    # chunks on keyframes, or between them where that keeps the workers busy (planner.py);
+    # a resumed run continues with the plan it stored
     keyframes = getattr(plan.source, "keyframe_indices", None)
-    chunks = plan_chunks(plan.start, plan.stop, stride=opts.stride,
-                         chunk_frames=plan.config.pipeline.chunk_frames,
-                         keyframes=None if keyframes is None else keyframes())
+    plan.chunk_plan = stored_or_new(
+        plan.out / STATE_DIR, resume=opts.resume, start=plan.start, stop=plan.stop,
+        stride=opts.stride, chunk_frames=plan.config.pipeline.chunk_frames,
+        keyframes=None if keyframes is None else keyframes(), workers=opts.workers,
+        decode_share=decode_share_of(getattr(plan.source, "codec", None)))
+    chunks = plan.chunk_plan.chunks
     index = plan.source.index_state()
     plan.source.close()
     todo = [c for c in chunks if not (opts.resume and chunk_done(work, c))]

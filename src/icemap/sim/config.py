@@ -213,7 +213,7 @@ class SimConfig:
 
 
 def _documented(cls):
-    return [f for f in fields(cls) if "doc" in f.metadata]
+    return fields(cls)
 
 
 _HARD_TITLE = "ICEMAP AUV-2  DIVE 07  UNDER-ICE SURVEY"
