@@ -18,7 +18,6 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
-import os
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from icemap import __version__
+from icemap.io.atomic import write_json
 
 # The modules whose kernels are cached; their sources are part of the "compiled" stamp.
 KERNEL_MODULES = ("icemap.core.fasthessian", "icemap.core.gftt", "icemap.core.color",
@@ -206,9 +206,7 @@ def warm_up() -> bool:
 
 def _write_stamp(folder: Path) -> None:
     folder.mkdir(parents=True, exist_ok=True)
-    tmp = folder / f".{_STAMP}.{os.getpid()}.tmp"
-    tmp.write_text(json.dumps(_stamp(), indent=1))
-    os.replace(tmp, folder / _STAMP)
+    write_json(folder / _STAMP, _stamp(), indent=1)
 
 
 def timed_warm_up() -> tuple[bool, float]:

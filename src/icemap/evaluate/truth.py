@@ -16,7 +16,6 @@ from __future__ import annotations
 import csv
 import json
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -24,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from icemap.errors import InputError
+from icemap.io.atomic import write_text
 
 COLOR_CLASSES = ("non-blue", "achromatic", "texture-only")
 SIM_FORMAT = "icemap-sim-truth"
@@ -130,12 +130,8 @@ def sim_truth_document(*, mission: dict, frame_size, camera: dict, coordinates: 
 
 
 def write_sim_truth(path: str | Path, doc: dict) -> None:
-    """Write ``doc`` as compact JSON, atomically (a ``.part`` file renamed)."""
-    path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    with open(tmp, "w", encoding="utf-8") as fh:
-        json.dump(doc, fh, separators=(",", ":"))
-    os.replace(tmp, path)
+    """Write ``doc`` as compact JSON, atomically."""
+    write_text(path, json.dumps(doc, separators=(",", ":")))
 
 
 def _ranges(frames: list[int]) -> list[list[int]]:

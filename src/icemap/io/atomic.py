@@ -3,8 +3,9 @@
 Every file icemap writes for a reader to find later (chunk tables and markers, the output
 tables, run.json, the report, the simulator's files) goes through :func:`atomic_path`, so an
 interrupted run never leaves a half-written file under the final name. The temporary name is
-``.NAME.PID.tmp`` in the same folder (the rename must not cross file systems; the process id
-keeps two writers of the same file, e.g. a Dask task and its recomputation, apart).
+``.STEM.PID.tmp.SUFFIX`` in the same folder (the rename must not cross file systems; the process id
+keeps two writers of the same file, e.g. a Dask task and its recomputation, apart; the
+suffix stays last, so writers that choose a format by it, OpenCV's and GDAL's, still can).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     ['table.csv']
     """
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp{path.suffix}")
     try:
         yield tmp
         os.replace(tmp, path)

@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from icemap.errors import InputError, NavigationError
+from icemap.errors import InputError
 from icemap.io.base import FrameSource
 from icemap.io.hashing import sha256_file
 

@@ -29,6 +29,7 @@ import numpy as np
 
 from icemap.config import AnalysisConfig
 from icemap.errors import OutputError
+from icemap.io.atomic import atomic_path
 
 logger = logging.getLogger(__name__)
 
@@ -171,18 +172,15 @@ def write_mask_png(valid: np.ndarray, path: Path) -> None:
     """A mask as ``--mask`` reads it: white = analysed, black = ignored (written atomically)."""
     import cv2
 
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    if not cv2.imwrite(str(tmp), np.where(valid, 255, 0).astype(np.uint8)):
-        raise OutputError(f"cannot write {path}: check that the folder is writable")
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:
+        if not cv2.imwrite(str(tmp), np.where(valid, 255, 0).astype(np.uint8)):
+            raise OutputError(f"cannot write {path}: check that the folder is writable")
 
 
 def _write(path: Path, model, key: str) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "wb") as f:
+    with atomic_path(path) as tmp, open(tmp, "wb") as f:
         np.savez(f, **model.to_arrays(), **{_KEY: np.array(key)})
-    os.replace(tmp, path)
 
 
 def _read(path: Path, model_class):

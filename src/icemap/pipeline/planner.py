@@ -26,12 +26,13 @@ from __future__ import annotations
 
 import heapq
 import json
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from icemap.io.atomic import write_json
 
 # The plan a run chose, in OUT/.icemap: ``--resume`` continues with the same chunks.
 PLAN_FILE = "chunk_plan.json"
@@ -120,10 +121,8 @@ def stored_or_new(state_dir: str | Path, *, resume: bool, start: int, stop: int,
     new = plan(start, stop, stride=stride, chunk_frames=chunk_frames, keyframes=keyframes,
                workers=workers, decode_share=decode_share)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps({"start": start, "stop": stop, "stride": stride,
-                               **new.describe()}, indent=1))
-    os.replace(tmp, path)
+    write_json(path, {"start": start, "stop": stop, "stride": stride, **new.describe()},
+               indent=1)
     return new
 
 

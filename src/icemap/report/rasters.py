@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 
 from icemap.errors import OutputError
+from icemap.io.atomic import atomic_path
 from icemap.report.plots import footprint_polygons
 from icemap.report.tables import RunTables
 
@@ -177,12 +178,10 @@ def write_rasters(tables: RunTables, folder: Path, *, cell_m: float | None = Non
         return {}
     for name, (data, desc) in layers.items():
         path = folder / f"{name}.tif"
-        tmp = folder / f".{name}.tif.tmp"
-        with rasterio.open(tmp, "w", crs=rcrs, **profile) as dst:
+        with atomic_path(path) as tmp, rasterio.open(tmp, "w", crs=rcrs, **profile) as dst:
             dst.write(data.astype(np.float32), 1)
             dst.set_band_description(1, desc)
             dst.update_tags(cell_m=f"{cell:g}", source="icemap")
-        tmp.replace(path)
         written[name] = path
         stale.pop(name, None)
     for p in stale.values():
