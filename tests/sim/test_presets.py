@@ -218,6 +218,23 @@ def test_algae_green_share_matches_the_truth_coverage():
     assert checked >= 3
 
 
+def test_algal_background_filters_the_ice_to_teal_green():
+    """As on the WARM buoys: blue ice turns teal-green (hue ~75, not yellow-green), with the
+    saturation of the ice around it."""
+    cfg, world, cam, views = camera_for("algae")
+    i = 396  # the bloom's peak
+    hsv = cv2.cvtColor(cam.render(views[i], i), cv2.COLOR_BGR2HSV)
+    ice, ids = cam.labels(views[i])
+    algae = cam.algae(views[i])
+    inner = cv2.erode(algae.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    clean_ice = (ids == 0) & ~cv2.dilate(algae.astype(np.uint8), np.ones((5, 5), np.uint8),
+                                         ).astype(bool)
+    assert inner.mean() > 0.2 and clean_ice.mean() > 0.2
+    hue, sat = np.median(hsv[..., 0][inner]), np.median(hsv[..., 1][inner])
+    assert 69 <= hue <= 80, hue  # the WARM buoys: 68-86; yellow-green algae read 64-67
+    assert abs(sat - np.median(hsv[..., 1][clean_ice])) < 30
+
+
 def test_algae_coverage_grows_and_fades_along_the_track(tmp_path):
     from icemap.sim.world import algae_coverage_along
 
@@ -233,7 +250,8 @@ def test_algae_coverage_grows_and_fades_along_the_track(tmp_path):
 # --------------------------------------------------------------------------- murky
 def test_murky_contrast_falls_with_range_as_set():
     """With turbidity c, the scene's contrast (standard deviation) is multiplied by
-    exp(-c k r) per channel (k: blue 0.8, green 1, red 2.2), the rest turning into haze."""
+    exp(-c k r) per channel (k: water.turbidity_blue, 1, water.turbidity_red), the rest
+    turning into haze."""
     clear = Optics(read_noise=0.0, shot_noise=0.0, lateral_colour=0.0, blur_px_at_1280=0.0,
                    vignetting=0.0, hotspot=0.0, gain=0.8)
     c = 0.15
@@ -253,7 +271,8 @@ def test_murky_contrast_falls_with_range_as_set():
         a = plain.render(v, 10).astype(float)
         b = turbid.render(v, 10).astype(float)
         got = b.reshape(-1, 3).std(0) / a.reshape(-1, 3).std(0)
-        want = np.exp(-c * np.array([0.8, 1.0, 2.2]) * r)
+        k = np.array([murky.water.turbidity_blue, 1.0, murky.water.turbidity_red])
+        want = np.exp(-c * k * r)
         np.testing.assert_allclose(got, want, rtol=0.03, atol=0.015)  # +- 0.5 DN rounding
         ratios.append(got[1])
     assert ratios[0] > ratios[1] > ratios[2]
@@ -321,6 +340,23 @@ def test_sediment_is_a_fifth_ice_type_with_yellow_brown_colour():
     # the browner bands are outside the blue band: hue below 82
     h = hsv[..., 0][sed & (hsv[..., 1] >= 40)]
     assert np.mean(h < 82) > 0.1
+
+
+def test_lamp_lit_sediment_in_murky_water_reads_khaki_yellow():
+    """The haze takes the lamps' colour and particles attenuate almost evenly, so lamp-lit
+    sediment keeps its yellow (MBARI's lamp-lit sediment: hue 34-40), not olive-green."""
+    cfg, world, cam, views = camera_for("sediment")
+    murky = preset_config("sediment", overrides={
+        "lamps": {"enabled": True}, "water": {"turbidity_per_m": 0.08}}, mission=SMALL)
+    lit = make_camera(world, murky)
+    i = 250
+    clean = cv2.cvtColor(lit.clean(views[i]), cv2.COLOR_BGR2HSV)
+    bands = (clean[..., 0] < 40) & (clean[..., 1] > 60)
+    assert bands.mean() > 0.05
+    for j in range(i - 15, i + 1):  # the auto-exposure settles
+        img = lit.render(views[j], j)
+    hue = np.median(cv2.cvtColor(img, cv2.COLOR_BGR2HSV)[..., 0][bands])
+    assert 25 <= hue <= 45, hue
 
 
 def test_presets_are_deterministic_per_seed():

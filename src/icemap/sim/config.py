@@ -99,6 +99,13 @@ class AlgaeParams(_Section):
                             doc="where along the track the bloom has faded again")
     patch_m: float = _num(0.5, 0.02, 20.0, source="WARM buoys",
                           doc="size of the algal background's blotches, m")
+    optical_density: float = _num(
+        0.45, 0.0, 3.0, source="WARM buoys",
+        doc="how much light the algal layer absorbs at the blue peak of its pigments (base-10 "
+            "optical density; green 0.25 and red 0.5 of it): the ice's own colour filtered "
+            "to teal-green, its shading showing through")
+    mottle: float = _num(0.05, 0.0, 0.7, source="WARM buoys",
+                         doc="how much the optical density varies within the algae, share")
 
     def _check_relations(self) -> None:
         if self.bloom_end <= self.bloom_start:
@@ -111,10 +118,18 @@ class WaterParams(_Section):
     """Murky water: attenuation with range, backscatter haze, turbidity, particles."""
 
     section = "water"
-    turbidity_per_m: float = _num(0.0, 0.0, 5.0, source="SPEC",
-                                  doc="extra beam attenuation of green light, 1/m (blue x0.8, "
-                                      "red x2.2): contrast falls as exp(-c r) per channel "
-                                      "(0 = clear water)")
+    turbidity_per_m: float = _num(0.0, 0.0, 5.0, source="icemap's choice",
+                                  doc="extra beam attenuation of green light by particles in "
+                                      "the water, 1/m: contrast falls as exp(-c k r) per "
+                                      "channel (0 = clear water)")
+    turbidity_blue: float = _num(
+        1.15, 0.1, 5.0, source="particle optics",
+        doc="k of blue: the particles' attenuation of blue light over green's (suspended "
+            "particles attenuate almost evenly, slightly more at short wavelengths, about as "
+            "wavelength ** -1; the water's own red loss is the paper's attenuation)")
+    turbidity_red: float = _num(0.9, 0.1, 5.0, source="particle optics",
+                                doc="k of red: the particles' attenuation of red light over "
+                                    "green's")
     haze: float = _num(0.55, 0.0, 1.0, source="footage",
                        doc="brightness of the backscatter the lost contrast turns into, 0..1")
     turbidity_swing: float = _num(0.0, 0.0, 0.95, source="SPEC",
@@ -123,6 +138,11 @@ class WaterParams(_Section):
                                doc="marine-snow particles in view (drifting, lit by the lamps)")
     bubbles: int = _num(0, 0, 100, integer=True, source="SPEC",
                         doc="bubbles rising through the view at once")
+
+    @property
+    def turbidity_shape(self) -> tuple[float, float, float]:
+        """k per channel (BGR): turbidity attenuates channel ``i`` as exp(-c k[i] r)."""
+        return (self.turbidity_blue, 1.0, self.turbidity_red)
 
 
 @dataclass(frozen=True)

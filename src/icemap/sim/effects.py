@@ -8,8 +8,9 @@ other preset renders with :class:`EffectsCamera`, which runs the same steps with
 1. the world crop, with moving animals composited at their position of the moment;
 2. light: the lamps' cone (hot spot, fall-off with range, warm colour, vignetting down to dark
    corners) plus blue-green ambient light through the ice, or the paper's even light;
-3. water: the paper's attenuation and veil, plus turbidity (contrast falls as exp(-c r) per
-   channel, the lost contrast turning into haze) that varies along the track;
+3. water: the paper's attenuation and veil, plus turbidity (contrast falls as exp(-c k r) per
+   channel, the lost contrast turning into haze of the colour of the light the particles
+   scatter: the lamps' where they outshine the daylight) that varies along the track;
 4. particles in the water (marine snow, bubbles) and the vehicle part in view;
 5. auto-exposure (a gain that follows the scene's brightness with a time constant);
 6. optics: blur, soft focus, motion blur along the motion, chromatic fringes; sensor noise;
@@ -36,9 +37,10 @@ _WARM = np.array([0.55, 0.92, 1.35], np.float32)
 # on blue ice after the water it reads hue ~80, just outside the paper's blue band 82..151, which
 # is where the vignetted corners of lamp-lit footage sit. Mean 1, as the lamps' colour.
 _AMBIENT = np.array([0.42, 1.0, 0.32], np.float32) / np.float32(1.74 / 3)
-# Turbidity per channel relative to green (water with particles: red goes first, blue less).
-_TURBIDITY_SHAPE = np.array([0.8, 1.0, 2.2], np.float32)
-_HAZE = np.array([0.62, 0.60, 0.32], np.float32)    # colour of the backscatter haze (BGR 0..1)
+# Colour of the backscatter haze in daylight through the ice (BGR 0..1): the particles scatter
+# the blue-green light around them. Under the lamps they scatter the lamps' light: there the
+# haze takes the lamps' colour at the same mean level.
+_HAZE = np.array([0.62, 0.60, 0.32], np.float32)
 _TURBIDITY_PERIOD_S = 37.0
 
 
@@ -61,6 +63,13 @@ class EffectsCamera(Camera):
             self.lamp3 = np.repeat(self.lamp[..., None], 3, axis=2)
             self.lamp_veil3 = np.repeat(np.sqrt(self.lamp_total / self.lamp_total.max())
                                         [..., None], 3, axis=2)
+            # the haze's colour: lamp light where the lamps outshine the ambient light
+            lamp_share = (self.lamp / self.lamp_total)[..., None]
+            colour = (lamp_share * (self.lamp_colour * _HAZE.mean())
+                      + (1 - lamp_share) * _HAZE).astype(np.float32)
+            self.haze3 = self.lamp_veil3 * colour
+        else:
+            self.haze3 = self.veil_light3 * _HAZE
         self._algae_u8 = None if world.algae is None else world.algae.astype(np.uint8)
         self._sprite_cache: dict = {}
         # vehicle parts: the paper's strut (mission.vehicle_mask) and the overlay's part
@@ -153,13 +162,12 @@ class EffectsCamera(Camera):
         trans = np.exp(-np.asarray(o.attenuation_per_m) * r).astype(np.float32)
         veil = np.asarray(o.veil, np.float64) * 255 * (1 - math.exp(-o.veil_per_m * r))
         wp = sim.water
-        tr, haze = np.ones(3), np.zeros(3)
+        tr = np.ones(3)
         if wp.turbidity_per_m > 0:
             c = wp.turbidity_per_m * (1 + wp.turbidity_swing
                                       * math.sin(2 * math.pi * t / _TURBIDITY_PERIOD_S))
-            tr = np.exp(-c * _TURBIDITY_SHAPE.astype(np.float64) * r)
-            haze = wp.haze * 255 * _HAZE.astype(np.float64) * (1 - tr)
-        # out = img * light * trans * tr + veil_light * (veil * tr + haze), per channel
+            tr = np.exp(-c * np.array(wp.turbidity_shape) * r)
+        # out = img * light * trans * tr + veil_light * veil * tr + haze_light * haze * (1 - tr)
         if sim.lamps.enabled:
             lp = sim.lamps
             lamp_gain = o.gain * min(1.6, (o.reference_range_m / r) ** lp.falloff_exponent)
@@ -172,7 +180,9 @@ class EffectsCamera(Camera):
             light = cv2.multiply(self.light3, _sc(trans * exposure * tr))
             veil_light = self.veil_light3
         img = cv2.multiply(img, light)
-        img = cv2.add(img, cv2.multiply(veil_light, _sc(veil * tr + haze)))
+        img = cv2.add(img, cv2.multiply(veil_light, _sc(veil * tr)))
+        if wp.turbidity_per_m > 0:
+            img = cv2.add(img, cv2.multiply(self.haze3, _sc(wp.haze * 255 * (1 - tr))))
         self._particles_mask, self._particles_frame = None, frame_index
         if wp.snow_per_frame or wp.bubbles:
             img, self._particles_mask = self._particles(img, frame_index)

@@ -41,8 +41,12 @@ ICE_BLUE = np.array([0.92, 0.70, 0.42], np.float32)
 ICE_WHITE = np.array([0.97, 0.96, 0.94], np.float32)
 # Sediment-laden basal ice (BGR albedo of the sediment): yellow-brown, hue ~19.
 SEDIMENT_BROWN = np.array([0.30, 0.52, 0.66], np.float32)
-# Ice algae on the underside (the algae anomalies' albedo, anomalies.ALBEDO["green"]).
-ALGAE_GREEN = np.array([0.22, 0.78, 0.50], np.float32)
+# Ice algae on the underside absorb the light that reaches the camera through them: in-vivo
+# absorption of diatoms' pigments (chlorophyll a, fucoxanthin) at a camera's blue, green and red
+# bands relative to the blue peak (BGR). The algal background filters the ice's own colour by
+# 10 ** -(optical density * ALGAE_ABSORPTION): the ice's shading shows through and the colour
+# turns teal-green, as the WARM buoys' frames do during the bloom.
+ALGAE_ABSORPTION = np.array([1.0, 0.15, 0.55], np.float32)
 
 
 @dataclass(eq=False)
@@ -385,18 +389,17 @@ def build_world(params: MissionParams, anomalies: list[AnomalySpec] | None = Non
     algae = None
     if sim.algae.peak_coverage > 0:
         algae = _algal_background(params, sim.algae, res, a_min, b_max, (h, w))
-        # algal density: blotchy within the algae, so that the ice's shading shows through
-        density = np.clip(0.72 + 0.12 * value_noise(np.random.default_rng([params.seed, 7716]),
-                                                     (h, w), 0.12 / res), 0.5, 0.9)
+        # optical density of the algal layer: mottled within the algae
+        od = sim.algae.optical_density
+        density = od * np.clip(1 + sim.algae.mottle * value_noise(
+            np.random.default_rng([params.seed, 7716]), (h, w), 0.12 / res), 0.3, 1.7)
         for r in range(0, h, band):
             m = algae[r:r + band]
             if m.any():
-                # algae stain the ice: a mix of algal green and the ice's own colour
-                b_ = np.clip(bright[r:r + band][m], 0.25, 1.2)[:, None]
                 ice_ = bgr[r:r + band][m].astype(np.float32)
                 dens = density[r:r + band][m][:, None]
-                stain = dens * b_ * ALGAE_GREEN * 225.0 + (1 - dens) * ice_
-                bgr[r:r + band][m] = np.clip(stain, 0, 255).astype(np.uint8)
+                bgr[r:r + band][m] = np.clip(ice_ * 10.0 ** (-dens * ALGAE_ABSORPTION), 0,
+                                             255).astype(np.uint8)
 
     for spec, ((rs, cs), (prs, pcs)) in placed:  # coloured anomalies, composited on the colour
         if spec.kind in ICE_LIKE:
