@@ -102,7 +102,7 @@ class AlgaeParams(_Section):
     optical_density: float = _num(
         0.45, 0.0, 3.0, source="WARM buoys",
         doc="how much light the algal layer absorbs at the blue peak of its pigments (base-10 "
-            "optical density; green 0.25 and red 0.5 of it): the ice's own colour filtered "
+            "optical density; green 0.15 and red 0.55 of it): the ice's own colour filtered "
             "to teal-green, its shading showing through")
     mottle: float = _num(0.05, 0.0, 0.7, source="WARM buoys",
                          doc="how much the optical density varies within the algae, share")
