@@ -344,11 +344,9 @@ def load_bag_nav(path, topic: str, *, params=None, video_start=None, nav_offset_
     """
     import pandas as pd
 
-    from icemap.config import NavParams
-    from icemap.io.nav import Navigation, _as_utc
+    from icemap.io.nav import Navigation
 
     path = Path(path)
-    params = NavParams() if params is None else params
     reader = _open(path)
     try:
         connections, msgtype = _topic(reader, path, topic, NAV_TYPES, "--nav-topic")
@@ -362,12 +360,11 @@ def load_bag_nav(path, topic: str, *, params=None, video_start=None, nav_offset_
     table.insert(0, "time", stamps)
     if "heading_deg" in table and not np.isfinite(table["heading_deg"]).any():
         table = table.drop(columns="heading_deg")  # no orientation recorded
-    defaults = NavParams(crs=params.crs, ice_draft_m=params.ice_draft_m,
-                         max_gap_s=params.max_gap_s)
-    nav = Navigation._from_table(path, table, params=defaults, video_start=_as_utc(video_start),
-                                 nav_offset_s=float(nav_offset_s))
-    nav.source_info = {"topic": topic, "msgtype": msgtype, "time_source": source}
-    nav._digest = (digest or bag_digest(path))[1]
+    nav = Navigation.from_fixes(path, table, params=params, video_start=video_start,
+                                nav_offset_s=nav_offset_s,
+                                digest=(digest or bag_digest(path))[1],
+                                source_info={"topic": topic, "msgtype": msgtype,
+                                             "time_source": source})
     if video_times is not None:
         nav.check_overlap(video_times)
     return nav

@@ -128,8 +128,7 @@ def exif_times(files: Sequence[Path], utc_offset: str | None = None
 def exif_navigation(source, *, params=None, video_start=None, nav_offset_s: float = 0.0):
     """A :class:`~icemap.io.nav.Navigation` from the EXIF GPS tags of an image folder's files,
     one fix per image at its frame time; None when no image has GPS tags."""
-    from icemap.config import NavParams
-    from icemap.io.nav import Navigation, _as_utc
+    from icemap.io.nav import Navigation
 
     tags = folder_exif(source.files)
     has_fix = tags["lat"].notna() & tags["lon"].notna()
@@ -141,13 +140,7 @@ def exif_navigation(source, *, params=None, video_start=None, nav_offset_s: floa
                           "lat": tags["lat"], "lon": tags["lon"]})
     if tags["heading"].notna().any():
         table["heading_deg"] = tags["heading"]
-    params = NavParams() if params is None else params
-    defaults = NavParams(crs=params.crs, ice_draft_m=params.ice_draft_m,
-                         max_gap_s=params.max_gap_s)
-    nav = Navigation._from_table(Path(source.path), table, params=defaults,
-                                 video_start=_as_utc(video_start),
-                                 nav_offset_s=float(nav_offset_s))
-    desc = source.describe(hash=True)
-    nav._digest = desc["sha256"]
-    nav.source_info = {"from": "exif-gps", "fixes": int(has_fix.sum())}
-    return nav
+    return Navigation.from_fixes(source.path, table, params=params, video_start=video_start,
+                                 nav_offset_s=nav_offset_s,
+                                 digest=source.describe(hash=True)["sha256"],
+                                 source_info={"from": "exif-gps", "fixes": int(has_fix.sum())})
