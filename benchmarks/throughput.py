@@ -173,26 +173,18 @@ def _pool_rate(path, processes, limit, warm, work) -> float:
     import multiprocessing
 
     from icemap.io.sources import open_source
+    from icemap.pipeline.local_engine import one_thread_each
 
     with open_source(path) as src:
         total = src.frame_count if limit is None else min(limit, src.frame_count)
     edges = np.linspace(0, total, processes + 1).round().astype(int)
-    saved = {k: os.environ.get(k) for k in ("OMP_NUM_THREADS", "NUMBA_NUM_THREADS")}
-    os.environ.update(OMP_NUM_THREADS="1", NUMBA_NUM_THREADS="1")
-    try:
-        ctx = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(processes, mp_context=ctx) as pool:
-            # one warm-up per process (each blocks until both have started)
-            list(pool.map(warm, range(processes)))
-            t = time.perf_counter()
-            done = sum(pool.map(work, [str(path)] * processes, edges[:-1], edges[1:]))
-            return done / (time.perf_counter() - t)
-    finally:
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    ctx = multiprocessing.get_context("spawn")
+    with one_thread_each(), ProcessPoolExecutor(processes, mp_context=ctx) as pool:
+        # one warm-up per process (each blocks until both have started)
+        list(pool.map(warm, range(processes)))
+        t = time.perf_counter()
+        done = sum(pool.map(work, [str(path)] * processes, edges[:-1], edges[1:]))
+        return done / (time.perf_counter() - t)
 
 
 # ----------------------------------------------------------------------------- decode share

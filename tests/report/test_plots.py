@@ -6,7 +6,7 @@ import pandas as pd
 import pytest
 from conftest import make_out
 
-from icemap.report import plots
+from icemap.report import plots, series
 from icemap.report.tables import load_run
 
 
@@ -35,14 +35,14 @@ def test_maps_are_written_and_non_trivial(tables, tmp_path):
                                        frame_size=(192, 108)))
     _check_png(plots.anomaly_map(f, a, tmp_path / "a.png", methods=tables.methods))
     _check_png(plots.footprint_map(f, tmp_path / "fp.png"))
-    _check_png(plots.time_series(f, d, tables.foi, tmp_path / "ts.png",
+    _check_png(series.time_series(f, d, tables.foi, tmp_path / "ts.png",
                                  methods=tables.methods))
 
 
 def test_time_series_needs_no_navigation(tmp_path):
     t = load_run(make_out(tmp_path / "out", nav=None, write_source=False))
     assert "x" not in t.frames
-    _check_png(plots.time_series(t.frames, t.detections, t.foi, tmp_path / "ts.png",
+    _check_png(series.time_series(t.frames, t.detections, t.foi, tmp_path / "ts.png",
                                  methods=t.methods))
 
 
@@ -52,7 +52,7 @@ def test_plots_survive_empty_tables(tmp_path):
     d = pd.DataFrame({c: [] for c in ("frame", "time_s", "method", "x0", "y0", "x1", "y1")})
     foi = pd.DataFrame({"rank": [], "frame": [], "time_s": []})
     plots.detection_map(f, d, tmp_path / "d.png", method="points")
-    plots.time_series(f, d, foi, tmp_path / "ts.png", methods=["points"])
+    series.time_series(f, d, foi, tmp_path / "ts.png", methods=["points"])
     assert (tmp_path / "d.png").stat().st_size > 1000
 
 

@@ -216,7 +216,7 @@ def test_review_classes_come_from_the_config(tmp_path, fast_features):
 
 
 def test_frame_of_interest_labels_never_overlap():
-    from icemap.report.plots import _label_rows
+    from icemap.report.series import _label_rows
 
     xs = np.array([0.0, 1.0, 1.5, 10.0, 2.0])
     rows = _label_rows(xs, np.full(5, 2.0))

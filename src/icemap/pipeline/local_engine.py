@@ -8,20 +8,37 @@ import multiprocessing
 import os
 import queue as queue_module
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
 from icemap.pipeline.chunks import ChunkTask, init_worker, run_chunk, tune_allocator
 from icemap.pipeline.engines import OnDone, OnFrames
 
-__all__ = ["LocalEngine", "LocalPool", "run_local", "run_serial"]
+__all__ = ["LocalEngine", "LocalPool", "one_thread_each", "run_local", "run_serial"]
 
 logger = logging.getLogger(__name__)
 
 # Libraries that would start a thread per core in every worker process.
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                 "NUMBA_NUM_THREADS")
+
+
+@contextmanager
+def one_thread_each() -> Iterator[None]:
+    """Within: processes started get one OpenCV/numba/BLAS thread each (the environment
+    variables they inherit); the parent's environment is restored after."""
+    saved = {k: os.environ.get(k) for k in _THREAD_VARS}
+    os.environ.update({k: "1" for k in _THREAD_VARS})
+    try:
+        yield
+    finally:
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
 
 
 class LocalEngine:
@@ -72,9 +89,7 @@ class LocalPool:
 
     def __init__(self, workers: int):
         self.workers = workers
-        saved = {k: os.environ.get(k) for k in _THREAD_VARS}
-        os.environ.update({k: "1" for k in _THREAD_VARS})  # inherited by the processes
-        try:
+        with one_thread_each():  # inherited by the processes
             ctx = multiprocessing.get_context("spawn")
             # handed to each worker when it starts (a plain queue cannot travel with a task)
             self.ticks = ctx.Queue()
@@ -84,12 +99,6 @@ class LocalPool:
             self.started = time.perf_counter()
             # each submit starts one more process; each runs once its process is set up
             self._ready = [self.executor.submit(os.getpid) for _ in range(workers)]
-        finally:
-            for k, v in saved.items():
-                if v is None:
-                    os.environ.pop(k, None)
-                else:
-                    os.environ[k] = v
         self.closed = False
 
     def wait_ready(self) -> float:

@@ -20,6 +20,7 @@ from icemap.errors import InputError, OutputError
 from icemap.io.atomic import write_text
 from icemap.report import exports as _exports
 from icemap.report import plots
+from icemap.report.series import time_series
 from icemap.report.frames import Gallery, render_frames
 from icemap.report.html import Artifacts, Figure, load_evaluation, primary_first, render_report
 from icemap.report.style import method_label
@@ -146,8 +147,8 @@ def _make_plots(tables: RunTables, assets: Path, notes: list[str], progress: Pro
 
     series = None
     if len(tables.frames):
-        plots.time_series(tables.frames, tables.detections, tables.foi,
-                          assets / "maps" / "time_series.png", methods=methods)
+        time_series(tables.frames, tables.detections, tables.foi,
+                    assets / "maps" / "time_series.png", methods=methods)
         series = Figure("assets/maps/time_series.png",
                         "Texture (point cover) and non-ice colour of every analysed frame; "
                         "triangles and numbers mark the frames of interest by rank; ticks below "

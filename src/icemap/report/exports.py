@@ -69,24 +69,17 @@ def _atomic_write(path: Path, text: str) -> Path:
     return path
 
 
+# export property <- anomalies.csv column, in the order the exports list them
+_PROPERTY_COLUMNS = tuple((c, c) for c in (
+    "n_detections", "n_frames", "first_frame", "last_frame", "best_frame", "first_time_s",
+    "last_time_s", "best_time_s", "size_m")) + (("world_x_m", "world_x"), ("world_y_m", "world_y"))
+
+
 def anomaly_properties(row: Mapping[str, Any], *, utc: str | None = None) -> dict[str, Any]:
     """The properties every export gives an anomaly (GeoJSON properties, KML ExtendedData)."""
-    props = {
-        "anomaly_id": _clean(row.get("anomaly_id")),
-        "methods": _methods(row.get("methods")),
-        "n_detections": _clean(row.get("n_detections")),
-        "n_frames": _clean(row.get("n_frames")),
-        "first_frame": _clean(row.get("first_frame")),
-        "last_frame": _clean(row.get("last_frame")),
-        "best_frame": _clean(row.get("best_frame")),
-        "first_time_s": _clean(row.get("first_time_s")),
-        "last_time_s": _clean(row.get("last_time_s")),
-        "best_time_s": _clean(row.get("best_time_s")),
-        "size_m": _clean(row.get("size_m")),
-        "world_x_m": _clean(row.get("world_x")),
-        "world_y_m": _clean(row.get("world_y")),
-        "static": bool(row.get("static")) if pd.notna(row.get("static")) else False,
-    }
+    props = {"anomaly_id": _clean(row.get("anomaly_id")), "methods": _methods(row.get("methods"))}
+    props |= {name: _clean(row.get(column)) for name, column in _PROPERTY_COLUMNS}
+    props["static"] = bool(row.get("static")) if pd.notna(row.get("static")) else False
     if utc:
         props["best_utc"] = utc
     return props

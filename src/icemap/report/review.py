@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from icemap.errors import InputError
-from icemap.report.tables import RunTables
+from icemap.report.tables import RunTables, read_json
 
 REVIEW_FORMAT = "icemap-review"
 REVIEW_VERSION = 1
@@ -99,11 +99,7 @@ def load_decisions(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise InputError(f"review file {path} does not exist: export it from the report's "
                          f"review bar ('decisions (JSON)')")
-    try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"review file {path} is not valid JSON ({exc}): export it again from "
-                         f"the report") from None
+    doc = read_json(path, name=f"review file {path}", remedy="export it again from the report")
     if not isinstance(doc, Mapping) or doc.get("format") != REVIEW_FORMAT:
         raise InputError(f"review file {path} is not an icemap review export (format "
                          f"{doc.get('format') if isinstance(doc, Mapping) else None!r}, "

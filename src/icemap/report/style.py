@@ -14,6 +14,16 @@ from icemap.methods import METHODS
 _EXTRA_COLOURS = ("#0072B2", "#D55E00", "#56B4E9", "#F0E442", "#000000")
 
 # Keypoints on the annotated frames (Fig. 7 left): GFTT filled dots, SURF open circles.
+# Every figure of the report: its resolution and matplotlib settings.
+DPI = 130
+RC_PARAMS = {
+    "font.size": 10,
+    "axes.titlesize": 12,
+    "axes.labelsize": 10,
+    "figure.facecolor": "white",
+    "savefig.facecolor": "white",
+}
+
 GFTT_COLOUR = "#FFE14D"
 SURF_COLOUR = "#FF4040"
 

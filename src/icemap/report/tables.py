@@ -132,6 +132,15 @@ def _read_table(out_dir: Path, name: str, *, required: bool) -> pd.DataFrame:
     return df
 
 
+def read_json(path: Path, *, remedy: str, name: str | None = None) -> Any:
+    """The JSON document in ``path``; an :class:`InputError` naming ``name`` (default: the path)
+    and ``remedy`` when it is not valid JSON."""
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"{name or path} is not valid JSON ({exc}): {remedy}") from None
+
+
 def load_run(out_dir: str | Path) -> RunTables:
     """Read ``run.json`` and the four tables of an output folder.
 
@@ -148,10 +157,7 @@ def load_run(out_dir: str | Path) -> RunTables:
     if not run_path.is_file():
         raise InputError(f"{run_path} is missing: {out_dir} is not an icemap output folder "
                          f"(run `icemap analyze INPUT -o {out_dir}` first)")
-    try:
-        run = json.loads(run_path.read_text(encoding="utf-8"))
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{run_path} is not valid JSON ({exc}): re-run `icemap analyze`") from None
+    run = read_json(run_path, remedy="re-run `icemap analyze`")
     if not isinstance(run, dict):
         raise InputError(f"{run_path} must hold a JSON object, got {type(run).__name__}")
     frames = _read_table(out_dir, "frames.csv", required=True).sort_values("frame")
