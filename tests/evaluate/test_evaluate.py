@@ -330,3 +330,16 @@ def test_do_not_flag_regions_make_detections_false_and_name_the_cause(tmp_path):
                                    "other": dict(detections=1, frames=1)}
     assert res["colour"]["within_pct"] == 100.0
     assert load_truth(run / "truth.json").frames.loc[8, "algae_coverage"] == 0.06
+
+
+def test_box_sums_count_the_mask_inside_each_box_either_way():
+    from icemap.evaluate.scoring import _box_sums
+
+    rng = np.random.default_rng(3)
+    mask = rng.random((40, 64)) < 0.3
+    x0, y0 = rng.integers(0, 60, 50), rng.integers(0, 36, 50)
+    x1, y1 = x0 + rng.integers(0, 5, 50), y0 + rng.integers(0, 5, 50)
+    want = [int(mask[b:d, a:c].sum()) for a, b, c, d in zip(x0, y0, x1, y1)]
+    assert _box_sums(mask, x0, y0, x1, y1).tolist() == want  # small boxes: counted one by one
+    big = np.zeros(40, int), np.zeros(40, int), np.full(40, 64), np.full(40, 40)
+    assert _box_sums(mask, *big).tolist() == [int(mask.sum())] * 40  # integral image

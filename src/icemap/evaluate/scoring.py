@@ -115,9 +115,7 @@ def annotate_do_not_flag(detections: pd.DataFrame, truth: Truth, size: tuple[int
                 continue
             if name in ("overlay", "vehicle"):
                 on_overlay[idx] |= m[cy, cx]
-            ii = np.zeros((height + 1, width + 1), np.int64)
-            ii[1:, 1:] = m.cumsum(0).cumsum(1)
-            share = (ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]) / area
+            share = _box_sums(m, x0, y0, x1, y1) / area
             take = ~chosen & ((share >= 0.25) | (share > best))
             cause[idx[take]] = name
             best = np.where(take, share, best)
@@ -125,6 +123,18 @@ def annotate_do_not_flag(detections: pd.DataFrame, truth: Truth, size: tuple[int
     det["on_overlay"] = on_overlay
     det["dnf_cause"] = cause
     return det
+
+
+def _box_sums(mask: np.ndarray, x0, y0, x1, y1) -> np.ndarray:
+    """Pixels of ``mask`` inside each box ``[y0:y1, x0:x1]``: counted box by box (counting is
+    much cheaper per pixel than an integral image), unless the boxes together cover the frame
+    many times over; then read off the mask's integral image."""
+    if int(((x1 - x0) * (y1 - y0)).sum()) < 16 * mask.size:
+        return np.array([np.count_nonzero(mask[b:d, a:c]) for a, b, c, d in zip(x0, y0, x1, y1)],
+                        np.int64)
+    ii = np.zeros((mask.shape[0] + 1, mask.shape[1] + 1), np.int64)
+    ii[1:, 1:] = mask.cumsum(0, dtype=np.int32).cumsum(1)
+    return ii[y1, x1] - ii[y0, x1] - ii[y1, x0] + ii[y0, x0]
 
 
 def _visible_with_flags(truth: Truth, method: str, frame_area: int, rules: MatchRules):
