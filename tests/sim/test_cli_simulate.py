@@ -102,3 +102,12 @@ def test_non_empty_out_is_refused_in_one_line(mission):
 def test_bad_size_is_a_usage_error(tmp_path):
     result = CliRunner().invoke(cli, ["simulate", str(tmp_path / "x"), "--size", "big"])
     assert result.exit_code == 2 and "WIDTHxHEIGHT" in result.output
+
+
+def test_print_config_needs_no_out_but_a_mission_does(tmp_path):
+    shown = CliRunner().invoke(cli, ["simulate", "--preset", "hard", "--print-config"])
+    assert shown.exit_code == 0 and "[water]" in shown.output and "keyint = 250" in shown.output
+    missing = CliRunner().invoke(cli, ["simulate", "--frames", "2"])
+    assert missing.exit_code == 2 and "missing OUT" in missing.output
+    assert [ln for ln in missing.output.splitlines() if ln.startswith("Error")] == [
+        "Error: missing OUT: name the folder to write the mission into"]

@@ -1,4 +1,5 @@
-"""The simulator's geometry follows SPEC 2 and its truth is the rendered pixels."""
+"""The simulator's geometry is icemap's pixel mapping (docs/inputs.md) and its truth is the
+rendered pixels."""
 
 import cv2
 import numpy as np

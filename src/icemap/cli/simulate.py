@@ -15,7 +15,7 @@ _M = MissionParams()
 
 
 @click.command("simulate")
-@click.argument("out", type=click.Path(path_type=Path))
+@click.argument("out", type=click.Path(path_type=Path), required=False)
 @click.option("--preset", type=click.Choice(PRESET_NAMES), default="paper", show_default=True,
               help="Which effects: 'paper' is the paper's evenly lit mission; lit, sediment, "
                    "algae, murky, overlay and artefacts each add a group of real-footage "
@@ -80,6 +80,8 @@ def simulate(ctx, out, preset, config_path, frames, size, fps, seed, vehicle_mas
     if print_config:
         click.echo(sim_config_toml(sim), nl=False)
         return
+    if out is None:
+        raise click.UsageError("missing OUT: name the folder to write the mission into")
     params = sim.mission
     if quiet:
         summary = run(out, sim=sim, overwrite=overwrite)

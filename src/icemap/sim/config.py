@@ -29,13 +29,21 @@ from icemap.fields import text as _text
 from icemap.fields import toml_value as _toml_value
 from icemap.sim.mission import MissionParams
 
+# Sources of the values that are icemap's own choice, with the reason.
+_OFF = "icemap's choice: off, as in the paper's mission"
+_MID_GREY = "icemap's choice: a little below mid-grey, as cameras keep room for highlights"
+_ONE_SECOND = ("icemap's choice: about a second, so that exposure visibly pumps as the "
+               "scene changes")
+_ONE_LEG = ("icemap's choice: inside the bottom leg, so that the bloom grows and fades "
+            "along one straight leg")
+
 
 @dataclass(frozen=True)
 class LampParams(_Section):
     """The vehicle's lamps instead of even light: a cone with a hot spot, warm, falling off."""
 
     section = "lamps"
-    enabled: bool = _flag(False, source="SPEC", doc="light the ice with the vehicle's lamps")
+    enabled: bool = _flag(False, source=_OFF, doc="light the ice with the vehicle's lamps")
     centre_corner_ratio: float = _num(
         4.0, 1.0, 100.0, source="footage",
         doc="light at the hot spot's centre over the mean light in the four corners (lamps, "
@@ -56,11 +64,11 @@ class LampParams(_Section):
     auto_exposure: float = _num(0.7, 0.0, 1.0, source="footage",
                                 doc="share of a change of scene brightness the camera's "
                                     "auto-exposure takes out (0 = fixed gain)")
-    exposure_target: float = _num(0.42, 0.05, 0.95, source="SPEC",
+    exposure_target: float = _num(0.42, 0.05, 0.95, source=_MID_GREY,
                                   doc="mean frame brightness the auto-exposure aims at, 0..1")
-    exposure_time_s: float = _num(1.0, 0.0, 60.0, source="SPEC",
+    exposure_time_s: float = _num(1.0, 0.0, 60.0, source=_ONE_SECOND,
                                   doc="time constant of the auto-exposure, s")
-    lit_share: float = _num(0.5, 0.0, 1.0, source="SPEC",
+    lit_share: float = _num(0.5, 0.0, 1.0, source="icemap's choice: the cone's half maximum",
                             doc="the 'lit region' of the truth: pixels lit above this share of "
                                 "the hot spot's light")
 
@@ -70,7 +78,7 @@ class SedimentParams(_Section):
     """Sediment-laden basal ice as a fifth background ice type."""
 
     section = "sediment"
-    enabled: bool = _flag(False, source="SPEC",
+    enabled: bool = _flag(False, source=_OFF,
                           doc="lay sediment-laden basal ice along the right leg and the start "
                               "of the bottom leg, with gradual transitions")
     load: float = _num(0.75, 0.0, 1.0, source="footage",
@@ -91,9 +99,9 @@ class AlgaeParams(_Section):
     peak_coverage: float = _num(0.0, 0.0, 1.0, source="WARM buoys",
                                 doc="share of the ice the algal background covers at the bloom's "
                                     "peak (0 = no algal background)")
-    bloom_start: float = _num(0.56, 0.0, 1.0, source="SPEC",
+    bloom_start: float = _num(0.56, 0.0, 1.0, source=_ONE_LEG,
                               doc="where along the track (share of the path) the bloom starts")
-    bloom_end: float = _num(0.76, 0.0, 1.0, source="SPEC",
+    bloom_end: float = _num(0.76, 0.0, 1.0, source=_ONE_LEG,
                             doc="where along the track the bloom has faded again")
     patch_m: float = _num(0.5, 0.02, 20.0, source="WARM buoys",
                           doc="size of the algal background's blotches, m")
@@ -116,7 +124,7 @@ class WaterParams(_Section):
     """Murky water: attenuation with range, backscatter haze, turbidity, particles."""
 
     section = "water"
-    turbidity_per_m: float = _num(0.0, 0.0, 5.0, source="icemap's choice",
+    turbidity_per_m: float = _num(0.0, 0.0, 5.0, source=_OFF,
                                   doc="extra beam attenuation of green light by particles in "
                                       "the water, 1/m: contrast falls as exp(-c k r) per "
                                       "channel (0 = clear water)")
@@ -130,11 +138,11 @@ class WaterParams(_Section):
                                     "green's")
     haze: float = _num(0.55, 0.0, 1.0, source="footage",
                        doc="brightness of the backscatter the lost contrast turns into, 0..1")
-    turbidity_swing: float = _num(0.0, 0.0, 0.95, source="SPEC",
+    turbidity_swing: float = _num(0.0, 0.0, 0.95, source=_OFF,
                                   doc="turbidity varies along the track by this share either side")
     snow_per_frame: int = _num(0, 0, 5000, integer=True, source="MBARI clips",
                                doc="marine-snow particles in view (drifting, lit by the lamps)")
-    bubbles: int = _num(0, 0, 100, integer=True, source="SPEC",
+    bubbles: int = _num(0, 0, 100, integer=True, source=_OFF,
                         doc="bubbles rising through the view at once")
 
     @property
@@ -168,14 +176,14 @@ class ArtefactParams(_Section):
     """The camera's own colours and blur."""
 
     section = "artefacts"
-    fringe_px: float = _num(0.0, 0.0, 10.0, source="SPEC",
+    fringe_px: float = _num(0.0, 0.0, 10.0, source=_OFF,
                             doc="extra chromatic fringes: red/blue offset at the corners, px")
-    demosaic: bool = _flag(False, source="SPEC",
+    demosaic: bool = _flag(False, source=_OFF,
                            doc="pass the frame through a Bayer mosaic and a bilinear demosaic: "
                                "false-colour specks on jagged ice")
-    sharpen: float = _num(0.0, 0.0, 3.0, source="SPEC",
+    sharpen: float = _num(0.0, 0.0, 3.0, source=_OFF,
                           doc="the camera's unsharp-mask gain (raises the false colours)")
-    motion_blur_px: float = _num(0.0, 0.0, 50.0, source="SPEC",
+    motion_blur_px: float = _num(0.0, 0.0, 50.0, source=_OFF,
                                  doc="motion blur along the vehicle's motion, px at 1280 wide")
     defocus_px: float = _num(0.0, 0.0, 20.0, source="WARM buoys",
                              doc="soft focus: extra Gaussian blur, px at 1280 wide")
@@ -186,7 +194,7 @@ class AnomalyParams(_Section):
     """Which anomalies the world holds beyond the paper's 24."""
 
     section = "anomalies"
-    extra: bool = _flag(False, source="SPEC",
+    extra: bool = _flag(False, source=_OFF,
                         doc="add white and black anomalies, a crack the vehicle follows, "
                             "animals that move and small ones near the visibility limit")
 

@@ -18,6 +18,11 @@ from icemap.fields import Section as _Section
 from icemap.fields import flag as _flag
 from icemap.fields import num as _num
 
+# Sources of the values that are icemap's own choice, with the reason.
+_HD = "icemap's choice: 720p, a common camera size; the paper's tables use 1600x900"
+_CAMERA = "icemap's camera default (docs/configuration.md)"
+_SITE = "icemap's choice: near McMurdo Station, where under-ice surveys are flown"
+
 
 @dataclass(frozen=True)
 class MissionParams(_Section):
@@ -31,37 +36,42 @@ class MissionParams(_Section):
     section = "mission"
     frames: int = _num(600, 1, None, integer=True, source="paper Fig. 9",
                        doc="frames of the mission (the rectangle is flown once in this many)")
-    width_px: int = _num(1280, 16, 8192, integer=True, source="SPEC",
+    width_px: int = _num(1280, 16, 8192, integer=True, source=_HD,
                          doc="frame width, px (even)")
-    height_px: int = _num(720, 16, 8192, integer=True, source="SPEC",
+    height_px: int = _num(720, 16, 8192, integer=True, source=_HD,
                           doc="frame height, px (even)")
-    fps: float = _num(10.0, 0.0, 240.0, lo_open=True, source="SPEC", doc="frame rate")
-    seed: int = _num(0, 0, None, integer=True, source="SPEC",
+    fps: float = _num(10.0, 0.0, 240.0, lo_open=True,
+                      source="icemap's choice: the 600-frame rectangle in one minute",
+                      doc="frame rate")
+    seed: int = _num(0, 0, None, integer=True, source="icemap's choice: any fixed value",
                      doc="random seed: the same seed gives the same mission")
-    hfov_deg: float = _num(80.0, 0.0, 179.0, lo_open=True, source="SPEC 2",
+    hfov_deg: float = _num(80.0, 0.0, 179.0, lo_open=True, source=_CAMERA,
                            doc="horizontal field of view, degrees (icemap's camera default)")
-    vfov_deg: float = _num(50.0, 0.0, 179.0, lo_open=True, source="SPEC 2",
+    vfov_deg: float = _num(50.0, 0.0, 179.0, lo_open=True, source=_CAMERA,
                            doc="vertical field of view, degrees")
     range_m: float = _num(4.0, 0.0, None, lo_open=True, source="paper IV",
                           doc="mean range camera-to-ice, m")
-    range_swing_m: float = _num(0.4, 0.0, None, source="SPEC",
+    range_swing_m: float = _num(
+        0.4, 0.0, None,
+        source="icemap's choice: a vehicle holding depth under uneven ice",
                                 doc="the range varies by up to this much either side, m")
     rect_w_m: float = _num(48.0, 0.0, None, lo_open=True, source="paper Fig. 6",
                            doc="sway leg of the rectangle (to starboard, then back), m")
     rect_h_m: float = _num(24.0, 0.0, None, lo_open=True, source="paper Fig. 6",
                            doc="surge leg (aft, then forward back to the start), m")
-    heading_deg: float = _num(0.0, source="SPEC",
+    heading_deg: float = _num(0.0, source="icemap's choice: north-up maps, as the paper's",
                               doc="constant heading, degrees clockwise from north")
-    origin_lat: float = _num(-77.85, -90.0, 90.0, source="SPEC",
+    origin_lat: float = _num(-77.85, -90.0, 90.0, source=_SITE,
                              doc="latitude of the start (x = y = 0): near McMurdo Station")
-    origin_lon: float = _num(166.67, -180.0, 180.0, source="SPEC",
+    origin_lon: float = _num(166.67, -180.0, 180.0, source=_SITE,
                              doc="longitude of the start")
-    world_res_m: float = _num(0.01, 0.001, 1.0, source="SPEC",
+    world_res_m: float = _num(0.01, 0.001, 1.0,
+                              source="icemap's choice: the textures' finest detail",
                               doc="finest world raster cell, m (coarser for small frames)")
-    vehicle_mask: bool = _flag(False, source="SPEC",
+    vehicle_mask: bool = _flag(False, source="icemap's choice: off, as in the paper's mission",
                                doc="draw a vehicle strut into the bottom-left corner and write "
                                    "vehicle_mask.png")
-    crf: int = _num(23, 0, 51, integer=True, source="SPEC",
+    crf: int = _num(23, 0, 51, integer=True, source="libx264's default",
                     doc="libx264 quality (lower = better and larger files)")
     keyint: int = _num(0, 0, 10_000, integer=True, source="x264's default is 250",
                        doc="frames between keyframes; 0 = one every 2 s (today's videos)")
@@ -150,7 +160,7 @@ def trajectory(params: MissionParams) -> Trajectory:
 
 
 def pixel_to_mission(u, v, *, a, b, footprint_w, footprint_h, size):
-    """Mission-frame position of pixel centre (u, v), by SPEC 2's formula.
+    """Mission-frame position of pixel centre (u, v), by icemap's mapping (docs/inputs.md).
 
     ``f = (H/2 - v) * footprint_h / H`` forward and ``r = (u - W/2) * footprint_w / W`` toward
     the image's right side, which shows port (default mounting, upward camera): port is

@@ -1,11 +1,11 @@
-"""Frames of the simulated camera: a crop of the world by SPEC 2's pixel mapping, plus optics.
+"""Frames of the simulated camera: a crop of the world by icemap's pixel mapping, plus optics.
 
 The crop is exact: pixel (u, v) shows the world at vehicle + f * forward + r * port with
-``f = (H/2 - v) * footprint_h / H`` and ``r = (u - W/2) * footprint_w / W`` (SPEC 2), sampled
-bilinearly from the colour raster and by nearest cell from the label layers, so the truth masks
-are the rendered pixels. Then what a real camera adds: blue-green attenuation with range, uneven
-lighting and vignetting, an optional vehicle part in a corner, slight blur and sensor noise
-(video compression is the writer's libx264).
+``f = (H/2 - v) * footprint_h / H`` and ``r = (u - W/2) * footprint_w / W`` (docs/inputs.md),
+sampled bilinearly from the colour raster and by nearest cell from the label layers, so the
+truth masks are the rendered pixels. Then what a real camera adds: blue-green attenuation with
+range, uneven lighting and vignetting, an optional vehicle part in a corner, slight blur and
+sensor noise (video compression is the writer's libx264).
 """
 
 from __future__ import annotations

@@ -49,7 +49,7 @@ class SimulationSummary:
 
 
 def aeqd_crs(lat: float, lon: float) -> str:
-    """The azimuthal equidistant projection centred on the origin (SPEC 2's local frame)."""
+    """The azimuthal equidistant projection centred on the origin (icemap's local frame)."""
     return f"+proj=aeqd +lat_0={lat} +lon_0={lon} +datum=WGS84 +units=m +no_defs"
 
 
@@ -63,7 +63,7 @@ def xy_to_latlon(x, y, lat0: float, lon0: float):
 
 
 def camera_toml(params: MissionParams) -> str:
-    """The ``[camera]`` table that ``icemap analyze --config`` reads (SPEC 2)."""
+    """The ``[camera]`` table that ``icemap analyze --config`` reads (docs/configuration.md)."""
     return (
         "# Camera of a mission simulated by icemap simulate: pass it to icemap analyze with\n"
         "#   icemap analyze mission.mp4 --nav nav.csv --config camera.toml -o RUN\n"
