@@ -12,6 +12,9 @@ anomalies found / total, false frames per minute, unique anomalies against the t
 estimate's error, and what the false detections lie on. Renders and runs are kept in ``--work``
 and reused when their settings are unchanged (so tuning a detector re-runs only the analysis:
 ``--reanalyse``). Presets run in parallel, ``--jobs`` at a time (each analysis with one worker).
+A full run is kept in ``WORK/last_full_run.json``; ``--rewrite`` writes the page again from it
+with the hand-written readings of ``benchmarks/quality_notes.md`` (``## PRESET`` or
+``## PRESET-WxH`` sections) under the tables.
 
 Timings measured while other work runs on the machine are noisy; the table says how long each
 step took.
@@ -132,6 +135,7 @@ def analyse_case(case: Case, work: Path, methods: list[str], reanalyse: bool) ->
                                f"{(done.stderr or done.stdout).strip().splitlines()[-1:]}")
     analyse_s = time.perf_counter() - t if stale else 0.0
     analyse_cpu_s = _children_cpu() - cpu if stale else 0.0
+    t, cpu = time.perf_counter(), time.process_time()
     result = evaluate_run(run, mission / "truth.json")
     truth = json.loads((mission / "truth.json").read_text())
     summary = summarise(result, truth, run, methods)
@@ -139,7 +143,8 @@ def analyse_case(case: Case, work: Path, methods: list[str], reanalyse: bool) ->
         if m in summary:
             summary[m]["false_where"] = where
     return dict(case=case, analyse_s=analyse_s, analyse_cpu_s=analyse_cpu_s, evaluation=result,
-                summary=summary)
+                summary=summary, evaluate_s=time.perf_counter() - t,
+                evaluate_cpu_s=time.process_time() - cpu)
 
 
 def _children_cpu() -> float:
@@ -248,7 +253,26 @@ def _fmt(v, digits=1, suffix=""):
     return f"{v:.{digits}f}{suffix}"
 
 
-def preset_markdown(case: Case, summary: dict, ice_types: list[str], timing: str) -> str:
+NOTES = ROOT / "benchmarks" / "quality_notes.md"
+
+
+def read_notes(path: Path = NOTES) -> dict[str, str]:
+    """Hand-written readings of the last full run, per case: ``## NAME`` sections of ``path``
+    (NAME as ``hard`` or ``paper-1600x900``), each shown under that case's table."""
+    if not path.is_file():
+        return {}
+    notes: dict[str, list[str]] = {}
+    current = None
+    for line in path.read_text(encoding="utf-8").splitlines():
+        if line.startswith("## "):
+            current = notes.setdefault(line[3:].strip(), [])
+        elif current is not None:
+            current.append(line)
+    return {k: "\n".join(v).strip() for k, v in notes.items() if "".join(v).strip()}
+
+
+def preset_markdown(case: Case, summary: dict, ice_types: list[str], timing: str,
+                    note: str | None = None) -> str:
     lines = [f"### `{case.preset}` at {case.size[0]}x{case.size[1]}, {case.frames} frames", ""]
     lines.append(WHY.get(case.preset, ""))
     lines.append("")
@@ -264,7 +288,10 @@ def preset_markdown(case: Case, summary: dict, ice_types: list[str], timing: str
             f"{colour['mean_pp']:.2f} ({colour['within_1pp']:.0f} %)" if colour else "-",
         ]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", paragraph(summary), "", timing, ""]
+    lines += ["", paragraph(summary), ""]
+    if note:
+        lines += [f"**Why** (written from the figures of the run this page shows): {note}", ""]
+    lines += [timing, ""]
     return "\n".join(lines)
 
 
@@ -290,9 +317,23 @@ def paragraph(summary: dict) -> str:
     return " ".join(parts)
 
 
+def provenance() -> str:
+    """When and on what code the run started: UTC time, commit, and whether the tree is clean."""
+    def git(*a):
+        done = subprocess.run(["git", "-C", str(ROOT), *a], capture_output=True, text=True)
+        return done.stdout.strip() if done.returncode == 0 else ""
+
+    commit = git("rev-parse", "--short", "HEAD") or "unknown"
+    dirty = " with uncommitted changes" if git("status", "--porcelain", "--untracked-files=no") \
+        else ""
+    return f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, commit {commit}{dirty}"
+
+
 def document(results: list[dict], methods: list[str], wall_s: float, jobs: int, *,
-             pending: list[str] = ()) -> str:
-    cpu_s = sum(r.get("render_cpu_s", 0.0) + r.get("analyse_cpu_s", 0.0) for r in results)
+             pending: list[str] = (), notes: dict[str, str] | None = None,
+             started: str = "") -> str:
+    cpu_s = sum(r.get("render_cpu_s", 0.0) + r.get("analyse_cpu_s", 0.0)
+                + r.get("evaluate_cpu_s", 0.0) for r in results)
     lines = ["# Detection quality on the simulator's presets", ""]
     if pending:
         lines += [f"**Partial: still running {', '.join(pending)}.**", ""]
@@ -317,18 +358,28 @@ def document(results: list[dict], methods: list[str], wall_s: float, jobs: int, 
         "truth's do-not-flag regions overlay, vehicle, particles, algae-background; a dark corner "
         "where the lamps do not reach; else plain ice of a type, '(lit)' in the lamps' hot "
         "spot), what it misses and its worst ice type.",
+        "- **Why**, where present: a reading of those figures written by hand after the run "
+        "(`benchmarks/quality_notes.md`; `python benchmarks/quality.py --rewrite` puts it under "
+        "the tables of the kept run, so the figures it reads are the ones shown).",
         "",
-        f"Whole run: {wall_s / 60:.1f} min with {jobs} parallel jobs; "
+        (f"Started {started}. " if started else "")
+        + f"Whole run: {wall_s / 60:.1f} min with {jobs} parallel jobs; "
         f"{cpu_s / 60:.1f} min of CPU in all, i.e. {cpu_s / 60 / max(jobs, 1):.1f} min on "
         f"{jobs} otherwise idle cores (the machine's other work makes wall times noisy).",
         "",
     ]
+    notes = notes or {}
     for r in results:
         ice = r["ice_types"]
         timing = (f"Rendered in {r['render_s']:.0f} s ({r['render_cpu_s']:.0f} s of CPU), "
-                  f"analysed in {r['analyse_s']:.0f} s ({r['analyse_cpu_s']:.0f} s of CPU)"
+                  f"analysed in {r['analyse_s']:.0f} s ({r['analyse_cpu_s']:.0f} s of CPU), "
+                  f"evaluated in {r.get('evaluate_s', 0):.0f} s "
+                  f"({r.get('evaluate_cpu_s', 0):.0f} s of CPU)"
                   + (" (render reused)" if r.get("reused") else "") + ".")
-        lines.append(preset_markdown(r["case"], r["summary"], ice, timing))
+        c = r["case"]
+        note = notes.get(f"{c.preset}-{c.size[0]}x{c.size[1]}") or (
+            notes.get(c.preset) if c.size == (1280, 720) else None)
+        lines.append(preset_markdown(c, r["summary"], ice, timing, note))
     return "\n".join(lines)
 
 
@@ -359,6 +410,35 @@ def write_doc_frames(out_dir: Path, size: tuple[int, int] = (1280, 720)) -> None
         print(f"quality: wrote {out_dir / f'sim-{preset}.jpg'}", flush=True)
 
 
+LAST_RUN = "last_full_run.json"
+
+
+def keep_run(path: Path, results: list[dict], methods: list[str], wall_s: float, jobs: int,
+             started: str) -> None:
+    """Keep a full run's figures and timings, for :func:`rewrite`."""
+    keep = [{k: v for k, v in r.items() if k != "evaluation"} | {"case": vars(r["case"])}
+            for r in results]
+    path.write_text(json.dumps(dict(wall_s=wall_s, jobs=jobs, methods=methods, started=started,
+                                    results=keep), indent=1))
+
+
+def rewrite(kept: Path, out: Path) -> int:
+    """The page of the last full run again (its figures and timings), with the notes."""
+    if not kept.is_file():
+        print(f"quality: {kept} does not exist: run the full suite first (make quality)",
+              file=sys.stderr)
+        return 2
+    last = json.loads(kept.read_text())
+    results = []
+    for r in last["results"]:
+        c = r["case"]
+        results.append(r | {"case": Case(c["preset"], tuple(c["size"]), c["frames"], c["seed"])})
+    out.write_text(document(results, last["methods"], last["wall_s"], last["jobs"],
+                            notes=read_notes(), started=last.get("started", "")))
+    print(f"quality: wrote {out} from {kept}")
+    return 0
+
+
 def main(argv=None) -> int:
     from icemap.sim.config import PRESET_NAMES
 
@@ -380,6 +460,9 @@ def main(argv=None) -> int:
     ap.add_argument("--reanalyse", action="store_true",
                     help="analyse again even where the run's settings are unchanged")
     ap.add_argument("--clean", action="store_true", help="delete WORK first")
+    ap.add_argument("--rewrite", action="store_true",
+                    help="only write the page again from the last full run kept in WORK (its "
+                         "figures and timings) with benchmarks/quality_notes.md, and exit")
     ap.add_argument("--doc-frames", type=Path, default=None, metavar="DIR",
                     help="only write one frame of each preset as DIR/sim-PRESET.jpg (640x360; "
                          "docs/simulator.md shows those of docs/img) and exit")
@@ -392,6 +475,8 @@ def main(argv=None) -> int:
     except ValueError:
         print(f"quality: --size must be WIDTHxHEIGHT, got {args.size!r}", file=sys.stderr)
         return 2
+    if args.rewrite:
+        return rewrite(args.work / LAST_RUN, args.out or ROOT / "docs" / "quality.md")
     presets = args.preset or list(PRESET_NAMES)
     cases = [Case(p, (width, height), args.frames) for p in presets]
     if "paper" in presets and not args.no_paper_1600 and (width, height) != PAPER_SIZE:
@@ -402,6 +487,7 @@ def main(argv=None) -> int:
         shutil.rmtree(args.work)
     args.work.mkdir(parents=True, exist_ok=True)
     methods = all_methods()
+    started = provenance()
     t0 = time.perf_counter()
     results: dict[str, dict] = {}
     # the largest first, so that the pool ends together
@@ -422,7 +508,8 @@ def main(argv=None) -> int:
             done = [results[k.name] for k in cases if k.name in results]
             out.parent.mkdir(parents=True, exist_ok=True)
             out.write_text(document(done, methods, time.perf_counter() - t0, args.jobs,
-                                    pending=[k.name for k in cases if k.name not in results]))
+                                    pending=[k.name for k in cases if k.name not in results],
+                                    started=started))
             hp = r["summary"].get("hue-peaks", {})
             print(f"quality: {c.name}: rendered {r['render_s']:.0f} s, analysed "
                   f"{r['analyse_s']:.0f} s; hue-peaks false frames "
@@ -432,7 +519,11 @@ def main(argv=None) -> int:
     wall = time.perf_counter() - t0
     ordered = [results[c.name] for c in cases]
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(document(ordered, methods, wall, args.jobs))
+    # the hand-written readings belong to the full suite's figures only
+    out.write_text(document(ordered, methods, wall, args.jobs,
+                            notes=read_notes() if full else None, started=started))
+    if full:
+        keep_run(args.work / LAST_RUN, ordered, methods, wall, args.jobs, started)
     print(f"quality: wrote {out} in {wall / 60:.1f} min")
     return 0
 
