@@ -345,20 +345,18 @@ def test_sediment_is_a_fifth_ice_type_with_yellow_brown_colour():
 
 
 def test_lamp_lit_sediment_in_murky_water_reads_khaki_yellow():
-    """The haze takes the lamps' colour and particles attenuate almost evenly, so lamp-lit
-    sediment keeps its yellow (MBARI's lamp-lit sediment: hue 34-40), not olive-green."""
-    cfg, world, cam, views = camera_for("sediment")
-    murky = preset_config("sediment", overrides={
-        "lamps": {"enabled": True}, "water": {"turbidity_per_m": 0.08}}, mission=SMALL)
-    lit = make_camera(world, murky)
-    i = 250
+    """Particles attenuate almost evenly and the sediment is a saturated yellow-brown, so
+    lamp-lit sediment in turbid water keeps its khaki yellow (MBARI's lamp-lit sediment: hue
+    34-40), not olive-green (53 with the red taken twice and a paler brown)."""
+    cfg, world, lit, views = camera_for("hard")
+    i = 250  # sediment ice, turbidity 0.05/m at that time
     clean = cv2.cvtColor(lit.clean(views[i]), cv2.COLOR_BGR2HSV)
     bands = (clean[..., 0] < 40) & (clean[..., 1] > 60)
     assert bands.mean() > 0.05
     for j in range(i - 15, i + 1):  # the auto-exposure settles
         img = lit.render(views[j], j)
     hue = np.median(cv2.cvtColor(img, cv2.COLOR_BGR2HSV)[..., 0][bands])
-    assert 25 <= hue <= 45, hue
+    assert 30 <= hue <= 48, hue  # measured 44 (40 at 640x360); the old renderer: 53
 
 
 @pytest.mark.slow

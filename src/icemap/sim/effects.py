@@ -9,8 +9,7 @@ other preset renders with :class:`EffectsCamera`, which runs the same steps with
 2. light: the lamps' cone (hot spot, fall-off with range, warm colour, vignetting down to dark
    corners) plus blue-green ambient light through the ice, or the paper's even light;
 3. water: the paper's attenuation and veil, plus turbidity (contrast falls as exp(-c k r) per
-   channel, the lost contrast turning into haze of the colour of the light the particles
-   scatter: the lamps' where they outshine the daylight) that varies along the track;
+   channel, the lost contrast turning into a blue-green haze) that varies along the track;
 4. particles in the water (marine snow, bubbles) and the vehicle part in view;
 5. auto-exposure (a gain that follows the scene's brightness with a time constant);
 6. optics: blur, soft focus, motion blur along the motion, chromatic fringes; sensor noise;
@@ -37,9 +36,10 @@ _WARM = np.array([0.55, 0.92, 1.35], np.float32)
 # on blue ice after the water it reads hue ~80, just outside the paper's blue band 82..151, which
 # is where the vignetted corners of lamp-lit footage sit. Mean 1, as the lamps' colour.
 _AMBIENT = np.array([0.42, 1.0, 0.32], np.float32) / np.float32(1.74 / 3)
-# Colour of the backscatter haze in daylight through the ice (BGR 0..1): the particles scatter
-# the blue-green light around them. Under the lamps they scatter the lamps' light: there the
-# haze takes the lamps' colour at the same mean level.
+# Colour of the backscatter haze (BGR 0..1): the blue-green of the light in the water, lamps
+# or not. A haze of the lamps' own warm colour was tried: it turned the lamp-lit plain ice of
+# `hard` 90-97 % "non-ice" by the paper's hue rule, where the real lamp-lit AUV clip reads 23-41 %
+# (with this colour: 14-49 %).
 _HAZE = np.array([0.62, 0.60, 0.32], np.float32)
 _TURBIDITY_PERIOD_S = 37.0
 
@@ -63,11 +63,7 @@ class EffectsCamera(Camera):
             self.lamp3 = np.repeat(self.lamp[..., None], 3, axis=2)
             self.lamp_veil3 = np.repeat(np.sqrt(self.lamp_total / self.lamp_total.max())
                                         [..., None], 3, axis=2)
-            # the haze's colour: lamp light where the lamps outshine the ambient light
-            lamp_share = (self.lamp / self.lamp_total)[..., None]
-            colour = (lamp_share * (self.lamp_colour * _HAZE.mean())
-                      + (1 - lamp_share) * _HAZE).astype(np.float32)
-            self.haze3 = self.lamp_veil3 * colour
+            self.haze3 = self.lamp_veil3 * _HAZE
         else:
             self.haze3 = self.veil_light3 * _HAZE
         self._algae_u8 = None if world.algae is None else world.algae.astype(np.uint8)

@@ -39,8 +39,11 @@ _SHARP_PAIRS = {frozenset((FRAZIL, FIRST_YEAR)), frozenset((MULTI_YEAR, FIRST_YE
 # Ice albedo (BGR, 0..1): hue ~103 with saturation ~140, inside the blue band 82..151.
 ICE_BLUE = np.array([0.92, 0.70, 0.42], np.float32)
 ICE_WHITE = np.array([0.97, 0.96, 0.94], np.float32)
-# Sediment-laden basal ice (BGR albedo of the sediment): yellow-brown, hue ~19.
-SEDIMENT_BROWN = np.array([0.30, 0.52, 0.66], np.float32)
+# Sediment-laden basal ice (BGR albedo of the sediment): yellow-brown, hue ~16. Under the lamps
+# and through turbid water its bands read khaki yellow (OpenCV hue ~40 in `hard`), as the
+# lamp-lit sediment of MBARI's ROV clips (34-40); a paler brown (0.30, 0.52, 0.66) read
+# olive-green there (45-53).
+SEDIMENT_BROWN = np.array([0.15, 0.45, 0.72], np.float32)
 # Ice algae on the underside absorb the light that reaches the camera through them: in-vivo
 # absorption of diatoms' pigments (chlorophyll a, fucoxanthin) at a camera's blue, green and red
 # bands relative to the blue peak (BGR). The algal background filters the ice's own colour by
