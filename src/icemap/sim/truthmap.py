@@ -12,6 +12,7 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.transforms import Affine2D
 
+from icemap.io.atomic import atomic_path
 from icemap.sim.mission import MissionParams, Trajectory, mission_to_xy
 from icemap.sim.world import World
 
@@ -79,4 +80,5 @@ def draw_truth_map(path: str | Path, world: World, traj: Trajectory, params: Mis
             x, y = mission_to_xy(pa, pb, params.heading_deg)
             ax.text(float(x), float(y), name, color="white", fontsize=11, ha="center",
                     va="center", alpha=0.85, weight="bold")
-    fig.savefig(str(path), bbox_inches="tight", pad_inches=0.15)
+    with atomic_path(path) as tmp:
+        fig.savefig(str(tmp), bbox_inches="tight", pad_inches=0.15)

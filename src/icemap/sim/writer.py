@@ -1,13 +1,13 @@
 """Writes a simulated mission to a folder: video, navigation, camera config, truth and truth map.
 
-This is the only module of :mod:`icemap.sim` that touches files; the world and the frames come
-from the pure functions of :mod:`icemap.sim.world` and :mod:`icemap.sim.render`.
+Only this module and :mod:`icemap.sim.truthmap` write files, each whole or not at all
+(:mod:`icemap.io.atomic`); the world and the frames come from the pure functions of
+:mod:`icemap.sim.world` and :mod:`icemap.sim.render`.
 """
 
 from __future__ import annotations
 
 import logging
-import os
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -21,6 +21,7 @@ import numpy as np
 from icemap import __version__
 from icemap.errors import OutputError
 from icemap.evaluate.truth import do_not_flag_regions, sim_truth_document, write_sim_truth
+from icemap.io.atomic import atomic_path, write_text
 from icemap.sim.config import SimConfig
 from icemap.sim.mission import MissionParams, Trajectory, trajectory
 from icemap.sim.render import Camera, Optics, View
@@ -151,8 +152,8 @@ def simulate(out_dir: str | Path, params: MissionParams = MissionParams(), *,
 
     t1 = time.perf_counter()
     frames = []
-    tmp_video = out_dir / "mission.mp4.part"
-    with av.open(str(tmp_video), "w", format="mp4") as container:
+    with atomic_path(out_dir / "mission.mp4") as tmp_video, \
+            av.open(str(tmp_video), "w", format="mp4") as container:
         stream = _video_stream(container, params)
         for i, view in enumerate(frame_views(traj, params.fps)):
             image = camera.render(view, i)
@@ -172,15 +173,14 @@ def simulate(out_dir: str | Path, params: MissionParams = MissionParams(), *,
                 progress(i + 1, len(traj))
         for packet in stream.encode():
             container.mux(packet)
-    os.replace(tmp_video, out_dir / "mission.mp4")
     t_render = time.perf_counter() - t1
 
     _write_nav(out_dir / "nav.csv", traj, lat, lon)
-    (out_dir / "camera.toml").write_text(camera_toml(params), encoding="utf-8")
+    write_text(out_dir / "camera.toml", camera_toml(params))
     written = ["mission.mp4", "nav.csv", "camera.toml"]
     if camera.vehicle_mask is not None:
-        cv2.imwrite(str(out_dir / "vehicle_mask.png"),
-                    np.where(camera.vehicle_mask, 0, 255).astype(np.uint8))
+        with atomic_path(out_dir / "vehicle_mask.png") as tmp:
+            cv2.imwrite(str(tmp), np.where(camera.vehicle_mask, 0, 255).astype(np.uint8))
         written.append("vehicle_mask.png")
     doc = truth_document(params, world, traj, frames, static=static, sim=sim)
     write_sim_truth(out_dir / "truth.json", doc)
@@ -254,4 +254,4 @@ def _write_nav(path: Path, traj: Trajectory, lat, lon) -> None:
     for i in range(len(traj)):
         lines.append(f"{traj.time_s[i]:.6f},{traj.x[i]:.5f},{traj.y[i]:.5f},{lat[i]:.9f},"
                      f"{lon[i]:.9f},{traj.range_m[i]:.5f},{traj.heading_deg[i]:.5f}")
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_text(path, "\n".join(lines) + "\n")
