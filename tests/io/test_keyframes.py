@@ -2,6 +2,7 @@
 the planner between keyframes is tested in tests/pipeline/test_planner.py."""
 
 import numpy as np
+import pytest
 from conftest import decode_pattern, write_video
 
 from icemap.io.sources import open_source
@@ -70,3 +71,64 @@ def test_aligned_chunks_cover_every_frame_once():
         covered = np.concatenate([np.arange(c.start, c.stop) for c in chunks])
         np.testing.assert_array_equal(covered, np.arange(start, 997))
         assert [c.id for c in chunks] == list(range(len(chunks)))
+
+
+def _busy_video(path, codec, n=48):
+    """A moving noise texture (real B-frames: x264's and x265's defaults choose them)."""
+    import av
+
+    rng = np.random.default_rng(7)
+    tex = rng.integers(0, 256, (160, 256, 3), dtype=np.uint8)
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream(codec, rate=25)
+        stream.width, stream.height, stream.pix_fmt = 128, 96, "yuv420p"
+        if codec == "libx264":
+            stream.options = {"g": "24", "sc_threshold": "0"}
+        else:
+            stream.options = {"x265-params": "keyint=24:min-keyint=24:scenecut=0:log-level=error"}
+        for k in range(n):
+            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(
+                tex[k % 40: k % 40 + 96, 2 * k: 2 * k + 128]), format="bgr24")
+            for packet in stream.encode(frame):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+
+
+def _every_frame(path):
+    import av
+
+    with av.open(str(path)) as container:
+        frames = sorted(((f.pts, f.to_ndarray(format="bgr24"))
+                         for f in container.decode(video=0)), key=lambda pf: pf[0])
+    return [image for _, image in frames]
+
+
+@pytest.mark.parametrize("codec", ["libx264", "libx265"])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_frames_skipped_undecoded_leave_the_others_bit_identical(tmp_path, codec, threads):
+    # Between the frames a read wants, frames no other frame refers to are not decoded
+    # (skip_frame NONREF); every frame it yields equals a full decode's.
+    path = tmp_path / "busy.mp4"
+    _busy_video(path, codec)
+    full = _every_frame(path)
+    decoded = []
+    with open_source(path, threads=threads) as src:
+        plain_decode = src._decode
+
+        def counting(*args, **kwargs):
+            for item in plain_decode(*args, **kwargs):
+                decoded.append(item[0])
+                yield item
+
+        src._decode = counting
+        for start, stop, stride in ((0, 48, 3), (13, 40, 1), (5, 48, 7), (30, 31, 1)):
+            decoded.clear()
+            got = list(src.read_range(start, stop, stride))
+            # a stride selects the frames whose index is a multiple of it
+            assert [i for i, _, _ in got] == [i for i in range(start, stop) if i % stride == 0]
+            for i, _, image in got:
+                np.testing.assert_array_equal(image, full[i])
+            if stride == 3:
+                # frames were left out: fewer decoded than the 48 packets
+                assert len(decoded) < 48

@@ -24,6 +24,8 @@ from icemap.io.hashing import sha256_file
 logger = logging.getLogger(__name__)
 
 _MAX_SEEK_RETRIES = 3  # overshooting seeks stepped back before decoding from the start
+# Decoders whose skip_frame = NONREF skips exactly the frames no other frame is predicted from.
+_SKIP_NONREF_CODECS = frozenset({"h264", "hevc"})
 
 
 @dataclass(frozen=True, eq=False)
@@ -427,7 +429,7 @@ class VideoSource(FrameSource):
                 container.seek(int(idx.keyframe_pts[k]), stream=stream, backward=True)
                 stream.codec_context.flush_buffers()
             self._fresh = False
-            frames = self._decode(container, stream)
+            frames = self._decode(container, stream, self._wanted_pts(targets, pos))
             first = next(frames, None)
             if (first is not None and k > 0 and first[0] is not None
                     and first[0] > idx.pts[targets[pos]]):
@@ -491,14 +493,37 @@ class VideoSource(FrameSource):
             pos += 1
         return pos
 
-    def _decode(self, container, stream):
-        """Yield ``(pts, frame)`` from the current position; skip undecodable packets."""
+    def _wanted_pts(self, targets: list[int], pos: int) -> frozenset | None:
+        """Timestamps of the frames still to yield, when frames that no other frame refers to
+        may be left undecoded between them (None: decode every frame).
+
+        Only for H.264 and H.265 with one frame per timestamp: their decoders skip exactly
+        the non-reference frames (``skip_frame = NONREF``), so every reference frame, and so
+        every frame yielded, is decoded as before (bit for bit: tests/io/test_keyframes.py).
+        A chunk that starts between keyframes, a stride and the background model's sample
+        then decode a third fewer frames on a stream with B-frames.
+        """
+        idx = self._index
+        if not idx.timed or idx.codec not in _SKIP_NONREF_CODECS or not self._unique_pts():
+            return None
+        return frozenset(idx.pts[targets[pos:]].tolist())
+
+    def _unique_pts(self) -> bool:
+        return len(self._frame_index_of()) == len(self._index.pts)
+
+    def _decode(self, container, stream, wanted: frozenset | None = None):
+        """Yield ``(pts, frame)`` from the current position; skip undecodable packets. With
+        ``wanted`` (timestamps), non-reference frames of other timestamps are not decoded."""
         import av
 
         name = self.path.name
         cc = stream.codec_context
+        skipping = False
         try:
             for packet in container.demux(stream):
+                if wanted is not None and (packet.pts not in wanted) != skipping:
+                    skipping = not skipping
+                    cc.skip_frame = "NONREF" if skipping else "DEFAULT"
                 try:
                     decoded = cc.decode(packet)
                 except av.error.FFmpegError as exc:
@@ -513,6 +538,9 @@ class VideoSource(FrameSource):
                     yield frame.pts, frame
             except av.error.FFmpegError:
                 pass
+        finally:
+            if skipping:
+                cc.skip_frame = "DEFAULT"
 
 
 

@@ -12,8 +12,10 @@ import ctypes
 import functools
 import json
 import logging
+import os
 import signal
 import sys
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -144,6 +146,7 @@ def run_chunk(task: ChunkTask, on_frames: Callable[[int], Any] | None = None
     from icemap.pipeline.background import frame_mask, load_model
 
     chunk = task.chunk
+    started, cpu = time.time(), time.process_time()
     frames, detections = [], []
     done_since_tick = 0
     with open_source(task.source, index=task.index, threads=1, **task.source_options) as src:
@@ -178,8 +181,11 @@ def run_chunk(task: ChunkTask, on_frames: Callable[[int], Any] | None = None
     for df, path in ((frame_df, paths["frames"]), (det_df, paths["detections"])):
         with atomic_path(path) as tmp:
             df.to_parquet(tmp, index=False)
+    # when, where and how long: what the benchmarks read (workers' busy time, imbalance)
     summary = dict(chunk=chunk.id, start=chunk.start, stop=chunk.stop, frames=len(frames),
-                   detections=len(detections), skipped=skipped)
+                   detections=len(detections), skipped=skipped, pid=os.getpid(),
+                   started=round(started, 3), wall_s=round(time.time() - started, 3),
+                   cpu_s=round(time.process_time() - cpu, 3))
     write_json(paths["done"], summary, indent=1)
     return summary
 

@@ -4,6 +4,7 @@ later step (engines, merge, mapping, outputs) reads instead of long argument lis
 from __future__ import annotations
 
 import logging
+import os
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -106,7 +107,9 @@ def open_mission(source_path: str | Path, out: str | Path, *, config: AnalysisCo
         source_options["image_topic"] = opts.image_topic
     if opts.exif_utc_offset is not None:
         source_options["exif_utc_offset"] = opts.exif_utc_offset
-    source = open_source(source_path, threads=1, **source_options)
+    # the parent decodes only the background model's sample, while the workers wait for the
+    # chunks: with every core (decoded frames are the same with any number of threads)
+    source = open_source(source_path, threads=min(os.cpu_count() or 1, 4), **source_options)
     if source.kind in ("video", "bag"):  # their index holds all a worker needs
         source_options = {}
     mask_digest = None
