@@ -7,26 +7,33 @@ The main table has one row per clip, all measured in the same run, one after the
 that their ratios hold under the machine's load whatever it is:
 
 - clips: icemap's simulated mission (``sim``: 150 frames spread over the whole mission, H.264,
-  a keyframe every 2 s, looped by remuxing) and a busy textured clip (``textured``: blue ice
-  texture panning, a coloured blob crossing; ``benchmarks/clips.py``) with a keyframe every
-  30, 250 (x264's default) and 600 frames, in H.264 and (keyframes every 250) H.265; each 10 s
-  (the textured H.264 clip with keyframes every 250: keyframes at 0 and 250), 1 minute and,
-  with ``--long``, 10 minutes. 16 Mbit/s at 1080p, 8 Mbit/s at 720p;
+  a keyframe every 2 s, looped by remuxing to 1 minute) and a busy textured clip
+  (``textured``: blue ice texture panning, a coloured blob crossing; ``benchmarks/clips.py``)
+  with a keyframe every 30, 250 (x264's default) and 600 frames, in H.264 and (keyframes every
+  250) H.265, each 1 minute; the textured H.264 clip with keyframes every 250 also 10 s
+  (keyframes at 0 and 250) and, with ``--long``, 10 minutes at 720p only (``LONG_CLIPS``: the
+  whole table then takes about 30 minutes on 2 idle cores). 16 Mbit/s at 1080p, 8 Mbit/s at
+  720p;
 - ``decode``: PyAV through icemap's frame source (seek, decode, convert to BGR) in 2
-  processes, frames/s;
+  processes, frames/s (first ``--decode-frames`` frames);
 - ``plain``: ``benchmarks/plain.py``, a plain, simplified implementation of the per-frame work,
-  on the same frames in 2 processes (decoding included), frames/s;
+  on the same frames in 2 processes (decoding included), frames/s (first ``--plain-frames``);
 - ``icemap``: the whole command ``icemap analyze VIDEO -o OUT --workers 2 --no-report -q``
-  timed from start to exit (Python start-up, workers, indexing, merge and tables included),
-  frames/s; and run.json's own rate (reading the inputs to the last chunk);
-- the ratios to plain and to decode-only, and the chunk plan the run chose.
+  (and ``--keep-chunks``, whose markers say when each chunk ran) timed from start to exit
+  (Python start-up, workers, indexing, the background model's fit pass, merge and tables
+  included), frames/s; and run.json's own rate (reading the inputs to the last chunk);
+- the ratios to plain and to decode-only; ``cpu ms``: the CPU time of all the command's
+  processes per frame (what load on the machine does not change much); ``fit s``: the fit
+  pass (run.json); ``idle``: the workers' idle share between the first chunk's start and the
+  last one's end (the chunk plan's imbalance); ``share``: a decoded-only frame's cost over a
+  frame's whole work (see ``decode_share``); the chunk plan the run chose.
 
 ``--first-run`` adds the first run after a fresh install as the README says (a new virtual
 environment, ``pip install -c constraints.txt .``, ``icemap warm-up``), timed against the
 second run on the 10 s 720p clip, and the same without ``icemap warm-up`` (an empty kernel
 cache: the first ``analyze`` compiles). The clips are kept in ``--work`` (default: a folder
 under the system's temporary directory); making them (encoding) is the slow part of a first
-benchmark run.
+benchmark run, so make them ahead (``--make-clips``) before a measurement.
 """
 
 from __future__ import annotations
@@ -100,18 +107,21 @@ _SEGMENTS = {("h264", 30): (300, 30), ("h264", 250): (250, 250), ("h264", 600): 
              ("h265", 250): (150, 50)}   # (codec, spacing): (frames, keyframe every)
 
 
+# The 10-minute clips (``--long``): 720p, x264's default keyframe spacing only, so that the
+# whole table runs in about 30 minutes on 2 cores (one 10-minute 720p clip alone takes ~9).
+LONG_CLIPS = {("720p", "h264", 250)}
+
+
 def ensure_clips(work: Path, sizes, *, long: bool, sim: bool = True) -> list[Clip]:
-    """The benchmark's clips, made (encoded, looped) when missing from ``work``."""
+    """The benchmark's clips, made (encoded, looped) when missing from ``work``; the
+    10-minute ones last."""
     work.mkdir(parents=True, exist_ok=True)
     clips = []
     for size_name in sizes:
         size, bitrate = SIZES[size_name]
         if sim:
-            videos = ensure_videos(work, long)
+            videos = ensure_videos(work, False)
             clips.append(Clip(size_name, "sim", "h264", 60, "1 min", videos[size_name]))
-            if long:
-                clips.append(Clip(size_name, "sim", "h264", 60, "10 min",
-                                  videos[f"{size_name}-10min"]))
         for codec, gop in (("h264", 30), ("h264", 250), ("h264", 600), ("h265", 250)):
             n, keyint = _SEGMENTS[codec, gop]
             segment = work / f"tex-{size_name}-{codec}-kf{keyint}-{n}f.mp4"
@@ -119,7 +129,8 @@ def ensure_clips(work: Path, sizes, *, long: bool, sim: bool = True) -> list[Cli
                 print(f"encoding {segment} ...", file=sys.stderr, flush=True)
                 encode(segment, textured_frames(size, n), size=size, fps=FPS, bitrate=bitrate,
                        gop=keyint, codec=codec)
-            lengths = [("1 min", 60)] + ([("10 min", 600)] if long and codec == "h264" else [])
+            lengths = [("1 min", 60)] + ([("10 min", 600)] if long and (size_name, codec, gop)
+                                         in LONG_CLIPS else [])
             if codec == "h264" and gop == 250:
                 ten = work / f"tex-{size_name}-{codec}-kf{gop}-10s.mp4"
                 if not ten.exists():
@@ -134,7 +145,7 @@ def ensure_clips(work: Path, sizes, *, long: bool, sim: bool = True) -> list[Cli
                     loop_clip(segment, path, repeats=round(seconds * FPS / n),
                               keyframe_every=gop)
                 clips.append(Clip(size_name, "textured", codec, gop, length, path))
-    return clips
+    return sorted(clips, key=lambda c: c.length == "10 min")
 
 
 # ----------------------------------------------------------------------------- plain
@@ -196,7 +207,10 @@ def decode_share(path: Path, frames: int = 90, analysed: int = 15) -> float:
     import av
     import cv2
 
+    from icemap.config import AnalysisConfig
+    from icemap.core.adaptive import fit_background
     from icemap.core.frame import analyze_frame
+    from icemap.pipeline.background import needs_model
     from icemap.pipeline.chunks import tune_allocator
     from icemap.warmup import warm_up
 
@@ -216,11 +230,18 @@ def decode_share(path: Path, frames: int = 90, analysed: int = 15) -> float:
             if k % (frames // analysed) == 0:
                 decoded.append(frame)
         decode = (time.thread_time() - t) / frames
+    # the adaptive method compares each frame with the run's background model: fitted here
+    # on the frames analysed (without one it would fit a model on every frame alone)
+    config = AnalysisConfig()
+    model = None
+    if needs_model(config):
+        model = fit_background([f.to_ndarray(format="bgr24") for f in decoded],
+                               params=config.adaptive)
     for frame in decoded:
         t = time.thread_time()
         image = frame.to_ndarray(format="bgr24")
         t1 = time.thread_time()
-        analyze_frame(image)
+        analyze_frame(image, config=config, model=model)
         convert += t1 - t
         analyse += time.thread_time() - t1
         n_conv += 1
@@ -316,9 +337,13 @@ cli()
 def pipeline(path: Path, workers: int, out: Path, aligned: bool = False) -> dict[str, float]:
     import psutil
 
+    import resource
+
     code = _ALIGNED_CHUNKS if aligned else "from icemap.cli.main import cli; cli()"
     cmd = [sys.executable, "-c", code, "analyze", str(path),
-           "-o", str(out), "--workers", str(workers), "--no-report", "-q", "--overwrite"]
+           "-o", str(out), "--workers", str(workers), "--no-report", "-q", "--overwrite",
+           "--keep-chunks"]  # the chunk markers say when each chunk ran (idle workers)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     proc = subprocess.Popen(cmd)
     root = psutil.Process(proc.pid)
@@ -337,13 +362,29 @@ def pipeline(path: Path, workers: int, out: Path, aligned: bool = False) -> dict
             pass
         time.sleep(0.2)
     wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode:
         raise SystemExit(f"icemap analyze failed ({proc.returncode}): {' '.join(cmd)}")
     run = json.loads((out / "run.json").read_text())
     frames = run["frames"]["analysed"]
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     return {"fps": run["timings"]["frames_per_s"], "fps_wall": frames / wall, "wall": wall,
             "rss_sum_mib": peak_sum / 2**20, "rss_max_mib": peak_max / 2**20,
-            "frames": frames, "plan": chunk_plan(path, out)}
+            "frames": frames, "plan": chunk_plan(path, out),
+            "cpu_ms": 1000 * cpu / frames, "fit_s": run["timings"].get("model_fit_s") or 0.0,
+            "idle": idle_share(out, workers)}
+
+
+def idle_share(out: Path, workers: int) -> float:
+    """Share of the workers' time idle between the first chunk's start and the last one's end
+    (the chunk plan's imbalance), from the chunk markers."""
+    marks = [json.loads(p.read_text())
+             for p in (out / ".icemap" / "chunks").glob("*.done.json")]
+    if not marks or "started" not in marks[0]:
+        return float("nan")
+    span = (max(m["started"] + m["wall_s"] for m in marks)
+            - min(m["started"] for m in marks))
+    return 1.0 - sum(m["wall_s"] for m in marks) / (workers * span) if span > 0 else 0.0
 
 
 def chunk_plan(path: Path, out: Path) -> str:
@@ -493,9 +534,9 @@ def main() -> None:
     parser.add_argument("--no-sim", action="store_true", help="leave out the simulated clips")
     parser.add_argument("--only", nargs="+", metavar="WORD",
                         help="only clips whose label holds every WORD (e.g. kf 250)")
-    parser.add_argument("--decode-frames", type=int, default=600,
+    parser.add_argument("--decode-frames", type=int, default=300,
                         help="frames of each clip the decode-only rate is measured on")
-    parser.add_argument("--plain-frames", type=int, default=120,
+    parser.add_argument("--plain-frames", type=int, default=60,
                         help="frames of each clip the plain implementation's rate is measured "
                              "on (it takes about 10 times as long as icemap per frame)")
     parser.add_argument("--first-run", action="store_true",
@@ -503,7 +544,13 @@ def main() -> None:
                              "minutes)")
     parser.add_argument("--stages", action="store_true",
                         help="the per-stage table instead (see its own --help)")
+    parser.add_argument("--make-clips", action="store_true",
+                        help="only make the clips missing from --work, and list them")
     args = parser.parse_args()
+    if args.make_clips:
+        for clip in ensure_clips(args.work, args.sizes, long=args.long, sim=not args.no_sim):
+            print(f"{clip.label:<34} {clip.path}")
+        return
     started = time.strftime("%Y-%m-%d %H:%M")
     load_before = _load()
     clips = ensure_clips(args.work, args.sizes, long=args.long, sim=not args.no_sim)
@@ -517,8 +564,8 @@ def main() -> None:
         run = pipeline(clip.path, 2, args.work / "run")
         run["share"] = decode_share(clip.path)
         rows.append((clip, dec, pl, run, load))
-        print(f"{clip.label}: decode {dec:.1f}, plain {pl:.1f}, icemap {run['fps_wall']:.1f} "
-              f"frames/s", file=sys.stderr, flush=True)
+        print(("" if len(rows) > 1 else HEAD + "\n") + _row(clip, dec, pl, run, load),
+              file=sys.stderr, flush=True)
     first = first_run(args.work, _ten_second(clips, args.work)) if args.first_run else None
     load_after = _load()
 
@@ -528,14 +575,9 @@ def main() -> None:
     print(f"icemap throughput benchmark, {started}, {platform.machine()}, {os.cpu_count()} "
           f"CPUs, load average (1, 5, 15 min) {load_before} before, {load_after} after; "
           f"numba {numba.__version__}, OpenCV {cv2.__version__}")
-    head = (f"{'clip':<34}{'frames':>7}{'load':>6}{'decode':>8}{'plain':>7}{'icemap':>8}"
-            f"{'run.json':>9}{'x plain':>8}{'/decode':>8}{'share':>7}  chunks (between "
-            f"keyframes)")
-    print(head)
+    print(HEAD)
     for clip, dec, pl, run, load in rows:
-        print(f"{clip.label:<34}{run['frames']:>7}{load:>6.1f}{dec:>8.1f}{pl:>7.1f}"
-              f"{run['fps_wall']:>8.1f}{run['fps']:>9.1f}{run['fps_wall'] / pl:>8.2f}"
-              f"{run['fps_wall'] / dec:>8.2f}{run['share']:>7.2f}  {run['plan']}")
+        print(_row(clip, dec, pl, run, load))
     by_label = {clip.label: run for clip, _, _, run, _ in rows}
     for clip, _, _, run, _ in rows:
         if clip.length == "10 s":
@@ -550,6 +592,18 @@ def main() -> None:
               f"({first['first'] / first['second']:.2f}x); without warm-up: first "
               f"{first['cold first']:.1f} s (compiling {first['compile_s']:.1f} s), second "
               f"{first['cold second']:.1f} s ({first['cold first'] / first['cold second']:.2f}x)")
+
+
+HEAD = (f"{'clip':<34}{'frames':>7}{'load':>6}{'decode':>8}{'plain':>7}{'icemap':>8}"
+        f"{'run.json':>9}{'x plain':>8}{'/decode':>8}{'cpu ms':>7}{'fit s':>6}{'idle':>6}"
+        f"{'share':>6}  chunks (between keyframes)")
+
+
+def _row(clip: Clip, dec: float, pl: float, run: dict, load: float) -> str:
+    return (f"{clip.label:<34}{run['frames']:>7}{load:>6.1f}{dec:>8.1f}{pl:>7.1f}"
+            f"{run['fps_wall']:>8.1f}{run['fps']:>9.1f}{run['fps_wall'] / pl:>8.2f}"
+            f"{run['fps_wall'] / dec:>8.2f}{run['cpu_ms']:>7.1f}{run['fit_s']:>6.1f}"
+            f"{run['idle']:>6.1%}{run['share']:>6.2f}  {run['plan']}")
 
 
 def _ten_second(clips: list[Clip], work: Path) -> Path:
