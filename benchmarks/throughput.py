@@ -556,6 +556,12 @@ def main() -> None:
     clips = ensure_clips(args.work, args.sizes, long=args.long, sim=not args.no_sim)
     if args.only:
         clips = [c for c in clips if all(w in c.label.split() for w in args.only)]
+    # first (a few minutes): the new virtual environment and its runs go to a new folder
+    # under the system's temporary directory, not --work
+    first = (first_run(Path(tempfile.mkdtemp(prefix="icemap-first-run-")),
+                       _ten_second(clips, args.work)) if args.first_run else None)
+    if first:
+        print(_first_line(first), file=sys.stderr, flush=True)
     rows = []
     for clip in clips:
         load = os.getloadavg()[0]
@@ -566,7 +572,6 @@ def main() -> None:
         rows.append((clip, dec, pl, run, load))
         print(("" if len(rows) > 1 else HEAD + "\n") + _row(clip, dec, pl, run, load),
               file=sys.stderr, flush=True)
-    first = first_run(args.work, _ten_second(clips, args.work)) if args.first_run else None
     load_after = _load()
 
     import cv2
@@ -586,12 +591,16 @@ def main() -> None:
                 print(f"{clip.label}: {run['fps_wall'] / minute['fps_wall']:.2f} of the 1-minute "
                       f"clip's rate (whole command)")
     if first:
-        print(f"first run after a fresh install (README), 10 s 720p clip: install "
-              f"{first['install']:.0f} s, icemap warm-up {first['warm-up']:.1f} s; first analyze "
-              f"{first['first']:.1f} s, second {first['second']:.1f} s "
-              f"({first['first'] / first['second']:.2f}x); without warm-up: first "
-              f"{first['cold first']:.1f} s (compiling {first['compile_s']:.1f} s), second "
-              f"{first['cold second']:.1f} s ({first['cold first'] / first['cold second']:.2f}x)")
+        print(_first_line(first))
+
+
+def _first_line(first: dict) -> str:
+    return (f"first run after a fresh install (README), 10 s 720p clip: install "
+            f"{first['install']:.0f} s, icemap warm-up {first['warm-up']:.1f} s; first analyze "
+            f"{first['first']:.1f} s, second {first['second']:.1f} s "
+            f"({first['first'] / first['second']:.2f}x); without warm-up: first "
+            f"{first['cold first']:.1f} s (compiling {first['compile_s']:.1f} s), second "
+            f"{first['cold second']:.1f} s ({first['cold first'] / first['cold second']:.2f}x)")
 
 
 HEAD = (f"{'clip':<34}{'frames':>7}{'load':>6}{'decode':>8}{'plain':>7}{'icemap':>8}"

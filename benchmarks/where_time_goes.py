@@ -144,7 +144,7 @@ def chunk_profile(path: Path) -> dict[str, float]:
             model = fitted.path
             stats = _cumulative(profile)
             row["fit pass, s"] = time.process_time() - t
-            row["- reading the sample, s"] = _pick(stats, "(read_frames)")
+            row["- reading the sample, s"] = _pick(stats, "(_read)")
             row["- of it decoding, s"] = _pick(stats, "'decode' of 'av")
             row["- fitting (fit_background), s"] = _pick(stats, "(fit_background)")
             row["- sample frames"] = len(fitted.sample)
