@@ -60,7 +60,7 @@ STAGES = [
     ("- regions (_components)", "(_components)"),
     ("analyze_frame, in all", "(analyze_frame)"),
     ("detection box colours (box_colours)", "(box_colours)"),
-    ("chunk tables (DataFrame, Parquet)", "(_atomic_parquet)"),
+    ("chunk tables (Parquet)", "(to_parquet)"),
 ]
 CHUNK = (300, 600)
 
@@ -133,6 +133,7 @@ def chunk_profile(path: Path) -> dict[str, float]:
     model = None
     with open_source(path, threads=1) as src:
         index = src.index_state()
+        first, stop = min(CHUNK[0], src.frame_count // 2), min(CHUNK[1], src.frame_count)
         if needs_model(config):
             profile = cProfile.Profile(time.process_time)
             t = time.process_time()
@@ -159,10 +160,10 @@ def chunk_profile(path: Path) -> dict[str, float]:
     profile = cProfile.Profile(time.process_time)
     t = time.process_time()
     profile.enable()
-    run_chunk(task(*CHUNK, 1))
+    run_chunk(task(first, stop, 1))
     profile.disable()
     total = time.process_time() - t
-    n = CHUNK[1] - CHUNK[0]
+    n = stop - first
     stats = _cumulative(profile)
     for label, pattern in STAGES:
         row[label] = 1000 * _pick(stats, pattern) / n

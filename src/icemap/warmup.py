@@ -102,10 +102,23 @@ def _adaptive_group(frame: np.ndarray) -> None:
 
 
 def _whole_frame(frame: np.ndarray) -> None:
+    # Everything a chunk runs, with and without a mask. A chunk's adaptive method gets the
+    # run's model; fitting one here on the whole frame (its flat field's least squares) would
+    # cost a worker 0.35 s at every start, so the adaptive part runs on a corner of the frame
+    # with a model of that corner (the same kernels, typed by dtype and layout, not by size).
+    from icemap.config import AnalysisConfig
+    from icemap.core.adaptive import adaptive_anomalies, fit_background
     from icemap.core.frame import analyze_frame
+    from icemap.methods import default_methods
 
-    analyze_frame(frame)
-    analyze_frame(frame, mask=np.ones(frame.shape[:2], np.uint8))
+    config = AnalysisConfig().with_values(
+        pipeline__methods=tuple(m for m in default_methods() if m != "adaptive"))
+    for mask in (None, np.ones(frame.shape[:2], np.uint8)):
+        analyze_frame(frame, mask=mask, config=config)
+    corner = np.ascontiguousarray(frame[:48, :64])
+    model = fit_background([corner])
+    for mask in (None, np.ones(corner.shape[:2], np.uint8)):
+        adaptive_anomalies(corner, model=model, mask=mask)
 
 
 # Kernels that compile independently, the largest first (seconds of one core to compile, on
