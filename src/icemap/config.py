@@ -203,6 +203,12 @@ class AdaptiveParams(_Section):
     min_area_fraction: float = _num(
         0.0003, 0.0, 1.0, source="paper III.D (MIN_PIX), as hue.min_area_fraction",
         doc="novel regions of at most this share of the valid image are noise")
+    fringe_cells: int = _num(
+        3, 1, 64, integer=True,
+        source="icemap: an edge blurs over a cell or two of the grid (lens, compression)",
+        doc="at least half of a novel region must lie within this many cells of its cells "
+            "above the threshold: an object's edge is sharp, a residue of the illumination "
+            "rises slowly")
     colour_floor: float = _num(
         2.0, 0.1, 50.0, source="icemap: compression and sensor noise of a cell, CIELAB units",
         doc="smallest standard deviation of a background colour mode on each CIELAB axis")
@@ -212,6 +218,11 @@ class AdaptiveParams(_Section):
     min_lightness: float = _num(
         12.0, 0.0, 100.0, source="icemap: below this CIELAB L* a colour is sensor noise",
         doc="darker cells have no colour: they count for brightness and texture only")
+    exposure_gain_max: float = _num(
+        2.0, 1.0, 16.0, source="icemap: as the flat field's cap (beyond it colours are noise)",
+        doc="each frame is scaled to the run's exposure level (median grey after the flat "
+            "field) by at most this gain either way: auto-exposure and the range to the ice "
+            "change a frame's brightness, not its content (1 = off)")
     max_kinds: int = _num(6, 1, 32, integer=True, source="icemap",
                           doc="most scene kinds the background is split into")
     kind_radius: float = _num(

@@ -148,6 +148,51 @@ def test_white_and_black_features_on_smooth_ice(colour, reason):
     assert adaptive_anomalies(frames[7], model=model).detections == ()
 
 
+def _smooth_ice_model():
+    world = _ice_world(seed=3, amplitude=4.0, scale=8.0)          # smooth first-year ice
+    frames = _clip(world=world)
+    return frames, fit_background(frames)
+
+
+def test_bubbles_and_specks_are_not_objects_but_a_white_patch_is():
+    frames, model = _smooth_ice_model()
+    frame = frames[7].copy()
+    rng = np.random.default_rng(5)
+    for x, y in zip(rng.integers(10, 310, 60), rng.integers(10, 170, 60)):
+        cv2.circle(frame, (int(x), int(y)), 1, (235, 235, 230), -1)   # marine snow, grains
+    for x, y in ((60, 50), (150, 120), (250, 40)):
+        cv2.circle(frame, (x, y), 9, (240, 240, 235), 1)              # bubbles: lit rims
+    assert adaptive_anomalies(frame, model=model).detections == ()
+    cv2.circle(frame, (200, 100), 10, (245, 245, 245), -1)            # a white patch
+    found = adaptive_anomalies(frame, model=model).detections
+    assert len(found) == 1
+    assert found[0].x0 <= 200 <= found[0].x1 and found[0].y0 <= 100 <= found[0].y1
+
+
+def test_a_change_of_exposure_is_not_a_change_of_scene():
+    frames, model = _smooth_ice_model()
+    brighter = np.clip(frames[7].astype(np.float32) * 1.3, 0, 255).astype(np.uint8)
+    result = adaptive_anomalies(brighter, model=model)
+    assert result.detections == ()
+    assert result.scene_kind == adaptive_anomalies(frames[7], model=model).scene_kind
+    # without exposure normalisation the whole frame is brighter than the background
+    fixed = AdaptiveParams(exposure_gain_max=1.0)
+    model = fit_background(frames, params=fixed)
+    assert adaptive_anomalies(frames[7], model=model, params=fixed).detections == ()
+    assert len(adaptive_anomalies(brighter, model=model, params=fixed).detections) == 1
+
+
+def test_a_slow_residue_of_illumination_is_not_an_object():
+    frames, model = _smooth_ice_model()
+    yy, xx = np.mgrid[0:H, 0:W]
+    ramp = 1.0 + 0.25 * np.clip(1 - np.hypot(xx - W, yy) / 200.0, 0, 1)  # a lamp's corner
+    lit = np.clip(frames[7] * ramp[..., None], 0, 255).astype(np.uint8)
+    assert adaptive_anomalies(lit, model=model).detections == ()
+    # it does rise above the threshold: only its share of cells above it tells it apart
+    every = AdaptiveParams(fringe_cells=64)
+    assert len(adaptive_anomalies(lit, model=model, params=every).detections) == 1
+
+
 def test_a_single_image_is_its_own_background():
     frame = _clip(n=1)[0]
     cv2.circle(frame, (120, 60), 10, (20, 200, 230), -1)          # a yellow sponge

@@ -1,5 +1,6 @@
 """Numba kernel of the ``adaptive`` method: each grid cell's novelty against the background
-modes, by table look-up (the tables are built once per model in :mod:`icemap.core.adaptive`)."""
+modes, by table look-up (the tables are built once per model in
+:mod:`icemap.core.adaptive_model`)."""
 
 from __future__ import annotations
 

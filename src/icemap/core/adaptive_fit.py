@@ -1,0 +1,328 @@
+"""Fitting the ``adaptive`` method's background model on a sample of a run's frames: flat field,
+exposure level, static mask, scene kinds and each kind's background modes (docs/algorithms.md)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from icemap.config import AdaptiveParams
+from icemap.core.adaptive_model import (_GREY, _KIND_TEXTURE_WEIGHT, BackgroundModel, _Cells,
+                                        _cells, _descriptor, _exposure_level, _grid_size,
+                                        _valid_cells)
+from icemap.core.validate import check_frame, check_mask
+from icemap.errors import InputError
+
+# A flat field corrects illumination by at most this factor: beyond it (black water outside
+# the lamp's cone) correcting would only amplify noise and marine snow.
+_MAX_GAIN = 2.0
+
+
+def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None = None,
+                   params: AdaptiveParams = AdaptiveParams()) -> BackgroundModel:
+    """Fit a run's background model on a sample of its frames.
+
+    Parameters
+    ----------
+    frames : sequence of (H, W, 3) uint8 BGR arrays
+        A sample spread over the input, in time order, all of one size.
+    mask : (H, W) array, optional
+        The user's valid pixels (non-zero = analysed).
+    params : AdaptiveParams
+
+    Returns
+    -------
+    BackgroundModel
+        One frame gives no static mask and a single scene kind whose modes are the frame's own
+        dominant colours. The same sample always gives the same model.
+
+    Examples
+    --------
+    >>> frame = np.zeros((90, 160, 3), np.uint8); frame[:] = (200, 80, 20)
+    >>> model = fit_background([frame])
+    >>> model.n_kinds, model.static_mask is None
+    (1, True)
+    """
+    frames = list(frames)
+    if not frames:
+        raise InputError("fit_background needs at least one frame, got none")
+    for i, f in enumerate(frames):
+        check_frame(f, f"frames[{i}]")
+        if f.shape != frames[0].shape:
+            raise InputError(f"frames[{i}] has shape {f.shape} but frames[0] has "
+                             f"{frames[0].shape}: the sample must be of one frame size")
+    shape = frames[0].shape[:2]
+    user = check_mask(mask, shape)
+    grid = _grid_size(shape, params.grid_width)
+    smalls = np.stack([cv2.resize(f, (grid[1], grid[0]), interpolation=cv2.INTER_AREA)
+                       for f in frames]).astype(np.float32) / 255.0
+    user_grid = (np.ones(grid, bool) if user is None else
+                 cv2.resize(user.astype(np.float32), (grid[1], grid[0]),
+                            interpolation=cv2.INTER_AREA) > 0.999)
+    median = np.median(smalls, axis=0) if len(frames) > 1 else smalls[0]
+    flat = _flat_field(median, user_grid, params.flat_degree)
+    static_mask = None
+    if len(frames) > 1:
+        static = _static_pixels(frames, user, flat, params)
+        static_mask = ~static
+        if static.any():
+            # Refit the illumination without the static pixels.
+            static_grid = cv2.resize(static.astype(np.float32), (grid[1], grid[0]),
+                                     interpolation=cv2.INTER_AREA) > 0.0
+            flat = _flat_field(median, user_grid & ~static_grid, params.flat_degree)
+    model_valid = user if static_mask is None else (
+        static_mask.astype(np.uint8) if user is None else static_mask.astype(np.uint8) & user)
+    exposure = None
+    if params.exposure_gain_max > 1.0:
+        # The run's exposure level: the median of the sampled frames' levels.
+        cell_valid = _valid_cells(model_valid, grid)
+        levels = [_exposure_level(s if flat is None else s / flat, cell_valid) for s in smalls]
+        exposure = (float(np.median(levels)), params.exposure_gain_max)
+    cells = [_cells(f, grid, flat, model_valid, exposure=exposure) for f in frames]
+    desc = np.stack([_descriptor(c) for c in cells])
+    centres, labels = _scene_kinds(desc, params.kind_radius, params.max_kinds)
+    modes = []
+    for k in range(len(centres)):
+        members = [c for c, lab in zip(cells, labels) if lab == k]
+        for mode in _background_modes(members, params):
+            modes.append((k, *mode))
+    counts = np.bincount(labels, minlength=len(centres)).astype(np.int64)
+    return BackgroundModel(
+        shape=shape, static_mask=static_mask, flat_field=flat, n_sample=len(frames), grid=grid,
+        kind_centres=centres, kind_frames=counts,
+        reference_kind=_reference_kind(centres, counts, params.min_lightness),
+        mode_kind=np.array([m[0] for m in modes], np.int64),
+        mode_mean=np.array([m[1] for m in modes], np.float64).reshape(-1, 3),
+        mode_cov=np.array([m[2] for m in modes], np.float64).reshape(-1, 3, 3),
+        mode_texture=np.array([m[3] for m in modes], np.float64).reshape(-1, 3),
+        mode_share=np.array([m[4] for m in modes], np.float64),
+        min_lightness=params.min_lightness, exposure=exposure)
+
+
+def _reference_kind(centres: np.ndarray, counts: np.ndarray, min_lightness: float) -> int:
+    """The run's clean-ice background: of the kinds holding at least a tenth of the sample and
+    light enough to have a colour, the least yellow (lowest b*). What colours ice - algae,
+    sediment - absorbs blue first, so it raises b*; the water and clean ice are blue."""
+    common = [k for k in range(len(centres))
+              if counts[k] >= 0.1 * counts.sum() and centres[k, 0] >= min_lightness]
+    if not common:
+        return int(np.argmax(counts))
+    return min(common, key=lambda k: (centres[k, 2], k))
+
+
+def _poly_terms(x: np.ndarray, y: np.ndarray, degree: int) -> np.ndarray:
+    return np.stack([x ** i * y ** j for i in range(degree + 1) for j in range(degree + 1 - i)],
+                    axis=-1)
+
+
+def _flat_field(median: np.ndarray, valid: np.ndarray, degree: int) -> np.ndarray | None:
+    """Illumination gain (gh, gw, 3), mean 1 over valid cells: a robust polynomial fit to the
+    log of the sample's per-cell median. Scene content averages out over a moving sample; what
+    stays is the lamp and the lens."""
+    if degree == 0 or not valid.any():
+        return None
+    gh, gw = median.shape[:2]
+    y, x = np.mgrid[0:gh, 0:gw]
+    x = (x + 0.5) / gw * 2 - 1
+    y = (y + 0.5) / gh * 2 - 1
+    terms = _poly_terms(x, y, degree)
+    # Every other cell each way is plenty for a smooth surface of a few terms.
+    sub = np.zeros((gh, gw), bool)
+    sub[::2, ::2] = True
+    valid = valid & sub if (valid & sub).sum() >= 100 else valid
+    flat = np.empty(median.shape, np.float32)
+    for ch in range(3):
+        value = np.log(np.maximum(median[..., ch], 1.0 / 255.0))
+        use = valid & (median[..., ch] > 4.0 / 255.0)
+        if use.sum() < terms.shape[-1] * 4:
+            return None
+        for _ in range(4):
+            coef, *_ = np.linalg.lstsq(terms[use], value[use], rcond=None)
+            fit = terms @ coef
+            resid = value - fit
+            spread = 1.4826 * np.median(np.abs(resid[use])) + 0.02
+            use = valid & (np.abs(resid) < 3.0 * spread) & (median[..., ch] > 4.0 / 255.0)
+        gain = np.exp(fit)
+        gain /= gain[valid].mean()
+        flat[..., ch] = np.maximum(gain, 1.0 / _MAX_GAIN)
+    return flat
+
+
+def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
+                   flat: np.ndarray | None, params: AdaptiveParams) -> np.ndarray:
+    """(H, W) bool: pixels that keep one colour, unlike the scene, while the scene changes.
+
+    Between two sampled frames in which the scene changed (mean absolute change above
+    ``static_scene_change``) a pixel is *steady* when it changed by at most
+    ``static_tolerance`` and differs from both frames' median colour by more than
+    ``static_contrast`` (after the flat field): smooth ice is steady too, but looks like the
+    scene. A pixel steady in at least ``static_min_share`` of those pairs is static. A moving
+    animal is never steady for long at one place; a caption shown for part of the run is.
+    """
+    h, w = frames[0].shape[:2]
+    sh, sw = _grid_size((h, w), params.static_width)
+    stack = np.stack([cv2.resize(f, (sw, sh), interpolation=cv2.INTER_AREA) for f in frames])
+    stack = stack.astype(np.float32)
+    valid = (np.ones((sh, sw), bool) if user is None else
+             cv2.resize(user, (sw, sh), interpolation=cv2.INTER_NEAREST) != 0)
+    corrected = stack
+    if flat is not None:
+        corrected = stack / cv2.resize(flat, (sw, sh), interpolation=cv2.INTER_LINEAR)
+    modes = np.stack([np.median(c[valid], axis=0) for c in corrected])
+    distinct = np.abs(corrected - modes[:, None, None, :]).max(axis=-1) > params.static_contrast
+    change = np.abs(np.diff(stack, axis=0)).max(axis=-1)
+    # How much the scene changed between two sampled frames, smoothed first: sensor and
+    # compression noise and a pixel of jitter are no change of the scene.
+    smooth = [cv2.GaussianBlur(g, (0, 0), 2.0) for g in stack @ _GREY]
+    scene = np.array([np.quantile(np.abs(b - a)[valid], 0.9)
+                      for a, b in zip(smooth, smooth[1:])])
+    informative = scene > params.static_scene_change
+    steady = (change <= params.static_tolerance) & distinct[1:] & distinct[:-1]
+    static = _steady_share(steady, informative, params) & valid
+    if static.any():
+        # Did the scene change at all during the sample (the view moved by 2 % of its width,
+        # or the scene itself changed)? While the camera only jitters over a still scene, its
+        # objects keep still too and nothing tells them from an overlay (a 1-s ROV clip).
+        gray = stack @ _GREY
+        hidden = cv2.dilate((static | ~valid).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+        rng = np.random.default_rng(0)
+        if not any(_view_changed(gray[0], gray[i], hidden, rng, 0.02 * sw,
+                                 params.static_scene_change) for i in range(1, len(gray))):
+            static[:] = False
+    if not static.any():
+        return np.zeros((h, w), bool)
+    static = cv2.dilate(static.astype(np.uint8), np.ones((5, 5), np.uint8))
+    return cv2.resize(static, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+
+
+def _steady_share(steady: np.ndarray, informative: np.ndarray, params: AdaptiveParams
+                  ) -> np.ndarray:
+    if informative.sum() < 2:
+        return np.zeros(steady.shape[1:], bool)
+    return steady[informative].mean(axis=0) >= params.static_min_share
+
+
+def _view_changed(a: np.ndarray, b: np.ndarray, hidden: np.ndarray,
+                  rng: np.random.Generator, shift_px: float, min_change: float) -> bool:
+    """Did the scene change between two grey frames, leaving out their ``hidden`` (static or
+    invalid) pixels: did the view shift by ``shift_px`` or more, change beyond recognition, or
+    still differ by more than ``min_change`` DN on average once aligned (a fixed camera over
+    ice that changes)? Jitter of a pixel or two, sensor noise and marine snow are no change.
+    Hidden pixels are filled with noise drawn anew for each frame: they favour no shift."""
+    frames = []
+    for g in (a, b):
+        g = g.copy()
+        shown = g[~hidden]
+        g[hidden] = rng.normal(shown.mean(), shown.std() + 1.0, int(hidden.sum()))
+        frames.append(g.astype(np.float32))
+    window = cv2.createHanningWindow(a.shape[::-1], cv2.CV_32F)
+    (dx, dy), response = cv2.phaseCorrelate(frames[0], frames[1], window)
+    if response < 0.2 or np.hypot(dx, dy) >= shift_px:
+        return True
+    shift = np.float32([[1, 0, -dx], [0, 1, -dy]])
+    aligned = cv2.warpAffine(b.astype(np.float32), shift, a.shape[::-1],
+                             flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    # Compared smoothed: fine texture differs after any sub-pixel shift and compression.
+    diff = cv2.GaussianBlur(a.astype(np.float32) - aligned, (0, 0), 2.0)
+    m = int(np.ceil(max(abs(dx), abs(dy)))) + 6
+    keep = ~hidden[m:-m, m:-m]
+    return float(np.abs(diff[m:-m, m:-m])[keep].mean()) > min_change
+
+
+def _scene_kinds(desc: np.ndarray, radius: float, max_kinds: int
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """k-means on the frames' descriptors, adding the farthest frame as a new kind until every
+    frame lies within ``radius`` of its kind's centre (or ``max_kinds`` is reached)."""
+    centres = np.median(desc, axis=0)[None]
+    while True:
+        for _ in range(20):
+            dist = np.linalg.norm(desc[:, None] - centres[None], axis=-1)
+            labels = dist.argmin(axis=1)
+            new = np.stack([np.median(desc[labels == k], axis=0) if (labels == k).any()
+                            else centres[k] for k in range(len(centres))])
+            if np.allclose(new, centres):
+                break
+            centres = new
+        dist = np.linalg.norm(desc - centres[labels], axis=-1)
+        if dist.max() <= radius or len(centres) >= max_kinds:
+            break
+        centres = np.vstack([centres, desc[dist.argmax()]])
+    # Drop kinds left without frames; number kinds by first appearance in the sample.
+    order = list(dict.fromkeys(labels.tolist()))
+    remap = {old: new for new, old in enumerate(order)}
+    return centres[order], np.array([remap[v] for v in labels.tolist()], np.int64)
+
+
+def _background_modes(cells: list[_Cells], params: AdaptiveParams):
+    """The background modes of one scene kind: (mean, cov, texture (centre, sigma), share).
+
+    As few modes as explain the kind's sampled cells: one robust Gaussian first, more (k-means
+    in colour and texture) only while over 5 % of the cells lie beyond 3 standard deviations of
+    every mode. Splitting a unimodal cloud would leave its tails to narrow modes, and make the
+    ordinary extremes of the background novel.
+    """
+    lab = np.concatenate([c.lab[c.valid] for c in cells]).astype(np.float64)
+    tex = np.concatenate([c.tex[c.valid] for c in cells]).astype(np.float64)
+    if len(lab) > 60000:  # an even subsample: deterministic, and enough for a few modes
+        keep = np.linspace(0, len(lab) - 1, 60000).astype(np.int64)
+        lab, tex = lab[keep], tex[keep]
+    feats = np.column_stack([lab, _KIND_TEXTURE_WEIGHT * tex]).astype(np.float32)
+    best = None
+    for k in range(1, max(1, min(params.max_modes, len(feats) // 50)) + 1):
+        if k > 1:
+            cv2.setRNGSeed(0)
+            criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.01)
+            _, labels, _ = cv2.kmeans(feats, k, None, criteria, 1, cv2.KMEANS_PP_CENTERS)
+            labels = labels.ravel()
+        else:
+            labels = np.zeros(len(feats), np.int64)
+        modes, dist = _fit_modes(lab, tex, labels, k, params)
+        best = modes
+        if np.mean(dist > 3.0) < 0.05:
+            break
+    return best
+
+
+# Consistency factor of a covariance estimated from the cells within 3 standard deviations in
+# 3-D (chi-square: P(chi2_3 <= 9) / P(chi2_5 <= 9)): the trimmed cloud is narrower than the mode.
+_TRIM_D2, _TRIM_FACTOR = 9.0, 0.9707 / 0.8909
+_Z99 = 2.3263  # standard normal quantile of 0.99
+_CHI2_3_95 = 7.8147  # chi-square (3 degrees of freedom) quantile of 0.95
+
+
+def _fit_modes(lab, tex, labels, k, params: AdaptiveParams):
+    floor = params.colour_floor ** 2 * np.eye(3)
+    shares = np.bincount(labels, minlength=k) / len(labels)
+    modes = []
+    dist = np.full(len(lab), np.inf)
+    for m in np.argsort(-shares, kind="stable"):
+        if shares[m] < params.min_mode_share and modes:
+            continue
+        x, t = lab[labels == m], tex[labels == m]
+        keep = np.ones(len(x), bool)
+        for _ in range(3):  # trimmed estimate: the anomalies in the sample do not widen it
+            mean = np.median(x[keep], axis=0)
+            cov = np.cov(x[keep].T) * _TRIM_FACTOR if keep.sum() > 3 else np.zeros((3, 3))
+            cov = cov + floor
+            diff = x - mean
+            d2 = np.einsum("ni,ij,nj->n", diff, np.linalg.inv(cov), diff)
+            keep = d2 < _TRIM_D2
+        # Heavy tails: widen the mode until 95 % of its cells lie within the Gaussian's 95 %
+        # (a Gaussian is left as it is; anomalies of the sample are fewer than 5 %).
+        q95 = float(np.quantile(d2, 0.95))
+        if q95 > _CHI2_3_95:
+            cov = cov * (q95 / _CHI2_3_95)
+            keep = d2 * (_CHI2_3_95 / q95) < _TRIM_D2
+        # Texture: the median and a spread on each side from the 1st and 99th percentiles
+        # (log gradient energy is skewed, and its tails are the background's own).
+        lo, t_c, hi = (float(v) for v in np.quantile(t[keep], [0.01, 0.5, 0.99]))
+        below = float(np.hypot((t_c - lo) / _Z99, params.texture_floor))
+        above = float(np.hypot((hi - t_c) / _Z99, params.texture_floor))
+        modes.append((mean, cov, (t_c, below, above), float(shares[m])))
+        diff = lab - mean
+        d_col = np.sqrt(np.einsum("ni,ij,nj->n", diff, np.linalg.inv(cov), diff))
+        d_tex = np.where(tex > t_c, (tex - t_c) / above, (t_c - tex) / below)
+        dist = np.minimum(dist, np.maximum(d_col, d_tex))
+    return modes, dist

@@ -1,0 +1,271 @@
+"""The background model of icemap's ``adaptive`` method, and the per-cell features that the fit
+(:mod:`icemap.core.adaptive_fit`) and each frame's scoring (:mod:`icemap.core.adaptive`) share:
+a frame averaged down to a grid of cells, each with a colour (CIELAB) and a texture (log
+gradient energy), after the run's flat field and exposure."""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from icemap.errors import InputError
+
+METHOD = "adaptive"
+# Texture (log RMS gradient, ~0..5) is weighed x 10 against CIELAB units when scene kinds are
+# told apart: a change of 0.5 (gradients 1.6 x stronger) counts as much as 5 colour units.
+_KIND_TEXTURE_WEIGHT = 10.0
+# Look-up tables of colour distance: CIELAB quantised to 2 units, a* and b* clipped to +-64
+# (anything beyond is far from every under-water background anyway).
+_L_BINS, _AB_BINS, _STEP, _AB_MIN = 51, 64, 2.0, -64.0
+_GREY = np.array([0.114, 0.587, 0.299], np.float32)  # OpenCV's BGR -> grey weights
+
+
+@dataclass(frozen=True, eq=False)
+class BackgroundModel:
+    """What one run's background looks like; fitted by :func:`fit_background`.
+
+    Attributes
+    ----------
+    shape : (H, W)
+        Frame size the model was fitted on.
+    static_mask : (H, W) bool array or None
+        True = analysed; False = static (overlays, vehicle parts). None for a single image.
+    flat_field : (gh, gw, 3) float32 array or None
+        Illumination gain per grid cell and BGR channel (mean 1); frames are divided by it.
+    n_sample : int
+        Frames the model was fitted on.
+    grid : (gh, gw)
+        Size of the novelty grid.
+    kind_centres : (K, 4) float64
+        Each scene kind's median L*, a*, b* and texture (x 10) of its frames.
+    kind_frames : (K,) int64
+        Sampled frames in each kind.
+    reference_kind : int
+        The run's reference (clean-ice) background: of the kinds holding at least a tenth of
+        the sample, the least yellow; what ``colour_novelty_pct`` is measured against.
+    mode_kind : (M,) int64
+        Scene kind of each background mode.
+    mode_mean : (M, 3) float64, mode_cov : (M, 3, 3) float64
+        Each mode's CIELAB mean and covariance (with the colour floor added).
+    mode_texture : (M, 3) float64
+        Each mode's texture centre and its spreads below and above (with the floor).
+    mode_share : (M,) float64
+        Share of its kind's sampled cells each mode holds.
+    """
+
+    shape: tuple[int, int]
+    static_mask: np.ndarray | None
+    flat_field: np.ndarray | None
+    n_sample: int
+    grid: tuple[int, int]
+    kind_centres: np.ndarray
+    kind_frames: np.ndarray
+    reference_kind: int
+    mode_kind: np.ndarray
+    mode_mean: np.ndarray
+    mode_cov: np.ndarray
+    mode_texture: np.ndarray
+    mode_share: np.ndarray
+    min_lightness: float
+    exposure: tuple[float, float] | None = None
+
+    @property
+    def n_kinds(self) -> int:
+        return len(self.kind_centres)
+
+    def to_arrays(self) -> dict[str, np.ndarray]:
+        """Everything as plain arrays (for ``np.savez``; no pickle)."""
+        out = dict(
+            shape=np.array(self.shape, np.int64), n_sample=np.array(self.n_sample, np.int64),
+            grid=np.array(self.grid, np.int64), kind_centres=self.kind_centres,
+            kind_frames=self.kind_frames, reference_kind=np.array(self.reference_kind, np.int64),
+            mode_kind=self.mode_kind, mode_mean=self.mode_mean, mode_cov=self.mode_cov,
+            mode_texture=self.mode_texture, mode_share=self.mode_share,
+            min_lightness=np.array(self.min_lightness, np.float64))
+        if self.exposure is not None:
+            out["exposure"] = np.array(self.exposure, np.float64)
+        if self.static_mask is not None:
+            out["static_mask"] = self.static_mask
+        if self.flat_field is not None:
+            out["flat_field"] = self.flat_field
+        return out
+
+    @classmethod
+    def from_arrays(cls, arrays) -> BackgroundModel:
+        """The model :meth:`to_arrays` wrote (a dict or an ``np.load`` archive)."""
+        get = {k: np.asarray(arrays[k]) for k in arrays.keys()}
+        try:
+            return cls(
+                shape=tuple(int(v) for v in get["shape"]),
+                static_mask=get["static_mask"].astype(bool) if "static_mask" in get else None,
+                flat_field=get["flat_field"].astype(np.float32) if "flat_field" in get else None,
+                n_sample=int(get["n_sample"]), grid=tuple(int(v) for v in get["grid"]),
+                kind_centres=get["kind_centres"].astype(np.float64),
+                kind_frames=get["kind_frames"].astype(np.int64),
+                reference_kind=int(get["reference_kind"]),
+                mode_kind=get["mode_kind"].astype(np.int64),
+                mode_mean=get["mode_mean"].astype(np.float64),
+                mode_cov=get["mode_cov"].astype(np.float64),
+                mode_texture=get["mode_texture"].astype(np.float64),
+                mode_share=get["mode_share"].astype(np.float64),
+                min_lightness=float(get["min_lightness"]),
+                exposure=(tuple(float(v) for v in get["exposure"]) if "exposure" in get
+                          else None))
+        except KeyError as exc:
+            raise InputError(f"adaptive background model lacks {exc.args[0]!r}: it was not "
+                             "written by BackgroundModel.to_arrays; fit it again") from None
+
+    def describe(self) -> dict:
+        """A JSON-able summary (run.json, the report)."""
+        masked = (0.0 if self.static_mask is None
+                  else round(100.0 * float(1.0 - self.static_mask.mean()), 3))
+        gain = (None if self.flat_field is None else
+                [round(float(self.flat_field.min()), 3), round(float(self.flat_field.max()), 3)])
+        kinds = []
+        for k, centre in enumerate(self.kind_centres):
+            kinds.append(dict(
+                kind=k, sample_frames=int(self.kind_frames[k]),
+                lab=[round(float(v), 1) for v in centre[:3]],
+                texture=round(float(centre[3] / _KIND_TEXTURE_WEIGHT), 3),
+                modes=int(np.count_nonzero(self.mode_kind == k))))
+        return dict(method=METHOD, frame_size=[self.shape[1], self.shape[0]],
+                    n_sample=self.n_sample, grid=[self.grid[1], self.grid[0]],
+                    static_mask_pct=masked, flat_field_gain=gain,
+                    reference_kind=self.reference_kind, kinds=kinds)
+
+    @functools.cached_property
+    def _texture_centre(self) -> np.ndarray:
+        return np.ascontiguousarray(self.mode_texture[:, 0])
+
+    @functools.cached_property
+    def _texture_below(self) -> np.ndarray:
+        return np.ascontiguousarray(self.mode_texture[:, 1])
+
+    @functools.cached_property
+    def _texture_above(self) -> np.ndarray:
+        return np.ascontiguousarray(self.mode_texture[:, 2])
+
+    @functools.cached_property
+    def _tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """Colour distance of every quantised CIELAB colour to every mode: (M, L, a, b) for the
+        full colour, (M, a, b) for chroma alone. Built once per model, not stored."""
+        lc = (np.arange(_L_BINS) + 0.5) * _STEP
+        abc = _AB_MIN + (np.arange(_AB_BINS) + 0.5) * _STEP
+        grid = np.stack(np.meshgrid(lc, abc, abc, indexing="ij"), axis=-1)
+        n = len(self.mode_mean)
+        lab = np.empty((n, _L_BINS, _AB_BINS, _AB_BINS), np.float32)
+        ab = np.empty((n, _AB_BINS, _AB_BINS), np.float32)
+        dark = lc < self.min_lightness
+        ab_grid = grid[0, :, :, 1:]
+        for m in range(n):
+            icov = np.linalg.inv(self.mode_cov[m])
+            diff = grid - self.mode_mean[m]
+            lab[m] = np.sqrt(np.einsum("...i,ij,...j->...", diff, icov, diff))
+            # Too dark to have a colour: only lightness tells it from the background.
+            lab[m, dark] = (np.abs(lc[dark] - self.mode_mean[m, 0])
+                            / np.sqrt(self.mode_cov[m, 0, 0]))[:, None, None]
+            icov_ab = np.linalg.inv(self.mode_cov[m, 1:, 1:])
+            dab = ab_grid - self.mode_mean[m, 1:]
+            ab[m] = np.sqrt(np.einsum("...i,ij,...j->...", dab, icov_ab, dab))
+        return lab, ab
+
+
+# --------------------------------------------------------------------------- features
+def _grid_size(shape: tuple[int, int], width: int) -> tuple[int, int]:
+    h, w = shape
+    gw = min(w, width)
+    return max(1, round(h * gw / w)), gw
+
+
+@dataclass(frozen=True, eq=False)
+class _Cells:
+    lab: np.ndarray     # (gh, gw, 3) float32 CIELAB after the flat field
+    tex: np.ndarray     # (gh, gw) float32 log RMS gradient after the flat field
+    valid: np.ndarray   # (gh, gw) bool: every pixel of the cell analysed
+
+
+def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
+           valid_px: np.ndarray | None, gray: np.ndarray | None = None,
+           exposure: tuple[float, float] | None = None) -> _Cells:
+    """A frame's cells; ``exposure`` = (the run's exposure level, the largest gain): each
+    frame is scaled to that level after the flat field (auto-exposure, range to the ice)."""
+    gh, gw = grid
+    small = cv2.resize(frame, (gw, gh), interpolation=cv2.INTER_AREA).astype(np.float32)
+    small *= 1.0 / 255.0
+    if gray is None:
+        gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
+    # Texture: gradients at twice the grid's resolution (fine enough for platelets and
+    # frazil crystals, 4x fewer pixels than the frame), their energy averaged into cells.
+    th, tw = min(gray.shape[0], 2 * gh), min(gray.shape[1], 2 * gw)
+    fine = cv2.resize(gray, (tw, th), interpolation=cv2.INTER_AREA).astype(np.float32)
+    gx = cv2.Sobel(fine, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(fine, cv2.CV_32F, 0, 1, ksize=3)
+    energy = gx * gx + gy * gy
+    if th > 2 and tw > 2:
+        # The derivative across the frame's edge is not measured there: take the next row's.
+        energy[0], energy[-1] = energy[1], energy[-2]
+        energy[:, 0], energy[:, -1] = energy[:, 1], energy[:, -2]
+    energy = cv2.resize(energy, (gw, gh), interpolation=cv2.INTER_AREA)
+    # Texture is a property of a neighbourhood: the energy of one cell alone is as noisy as a
+    # chi-square of a few pixels.
+    energy = cv2.blur(energy, (3, 3), borderType=cv2.BORDER_REFLECT)
+    tex = 0.5 * np.log1p(energy)
+    valid = _valid_cells(valid_px, grid)
+    if flat is not None:
+        small /= flat
+        # Gradients scale with the illumination: remove its log gain.
+        tex -= np.log(flat @ _GREY)
+    if exposure is not None:
+        level = _exposure_level(small, valid)
+        if level > 0.0:
+            target, most = exposure
+            gain = float(np.clip(target / level, 1.0 / most, most))
+            small *= gain
+            tex += np.log(gain)
+    np.clip(small, 0.0, 1.0, out=small)
+    lab = cv2.cvtColor(small, cv2.COLOR_BGR2Lab)
+    return _Cells(lab=lab, tex=tex.astype(np.float32), valid=valid)
+
+
+def _valid_cells(valid_px: np.ndarray | None, grid: tuple[int, int]) -> np.ndarray:
+    """(gh, gw) bool: cells all of whose pixels are analysed."""
+    if valid_px is None:
+        return np.ones(grid, bool)
+    cover = cv2.resize(valid_px.astype(np.float32), grid[::-1], interpolation=cv2.INTER_AREA)
+    return cover > 0.999
+
+
+def _exposure_level(small: np.ndarray, valid: np.ndarray) -> float:
+    """A frame's exposure: the median grey (0..1) of its valid cells after the flat field
+    (every third cell each way: as good a median). A bright anomaly smaller than half the
+    frame does not move it."""
+    v = valid[::3, ::3]
+    if not v.any():
+        return 0.0
+    return float(np.median(small[::3, ::3][v] @ _GREY))
+
+
+def _combined_valid(model: BackgroundModel, mask: np.ndarray | None) -> np.ndarray | None:
+    """Analysed pixels (uint8 0/1): the user's mask and the model's static mask."""
+    if model.static_mask is None or model.static_mask.all():
+        return mask
+    static = model.static_mask.astype(np.uint8)
+    return static if mask is None else static & mask
+
+
+def _descriptor(cells: _Cells) -> np.ndarray:
+    """A frame's median colour and texture (every third cell each way: the median of a
+    ninth of the cells is as good, at a ninth of the cost)."""
+    v = cells.valid[::3, ::3]
+    if not v.any():
+        v = cells.valid
+        if not v.any():
+            return np.zeros(4)
+        lab, tex = np.median(cells.lab[v], axis=0), np.median(cells.tex[v])
+    else:
+        lab = np.median(cells.lab[::3, ::3][v], axis=0)
+        tex = np.median(cells.tex[::3, ::3][v])
+    return np.array([*lab, _KIND_TEXTURE_WEIGHT * tex], np.float64)

@@ -1,0 +1,161 @@
+"""Detections of the ``adaptive`` method from a frame's grid of novelty: regions that are objects,
+not specks, bright outlines or residues of the lighting, with their score and reason."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from icemap.config import AdaptiveParams
+from icemap.core.adaptive_model import METHOD, BackgroundModel
+from icemap.core.results import Detection
+
+_REASONS = ("colour", "brightness", "texture")
+
+
+def _components(out: np.ndarray, cells_lab: np.ndarray, valid: np.ndarray,
+                model: BackgroundModel, threshold: float, params: AdaptiveParams
+                ) -> tuple[Detection, ...]:
+    gh, gw = model.grid
+    h, w = model.shape
+    novelty = out[0].reshape(gh, gw)
+    strong = novelty > threshold
+    if not strong.any():
+        return ()
+    weak = (novelty > params.hysteresis * threshold).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        weak, 8, cv2.CV_32S, cv2.CCL_GRANA)
+    cell_area = h * w / (gh * gw)
+    min_cells = params.min_area_fraction * valid.sum()
+    sx, sy = w / gw, h / gh
+    lab_d, ab_d, tex_d = (out[r].reshape(gh, gw) for r in (2, 3, 4))
+    best = out[1].reshape(gh, gw).astype(np.int64)
+    cored = _cored(lab_d, tex_d, strong, labels, n, min_cells, threshold)
+    found = []
+    for i in range(1, n):
+        x, y, bw, bh, area = (int(v) for v in stats[i])
+        if area <= min_cells or not cored[i]:
+            continue
+        box = (slice(y, y + bh), slice(x, x + bw))
+        own = labels[box] == i
+        if _outline(cells_lab, labels, i, box):
+            continue
+        if _gradual(novelty, labels, i, box, threshold, params.fringe_cells):
+            continue
+        values = novelty[box][own]
+        peak = float(values.max())
+        mode = best[box][own]
+        greyer = _towards_grey(cells_lab[box][own], mode, model)
+        reason = _reason(lab_d[box][own], ab_d[box][own], tex_d[box][own], greyer, threshold)
+        ys, xs = np.nonzero(own)
+        x0, y0 = int(np.floor(x * sx)), int(np.floor(y * sy))
+        x1, y1 = min(w, int(np.ceil((x + bw) * sx))), min(h, int(np.ceil((y + bh) * sy)))
+        found.append(Detection(
+            method=METHOD, x0=x0, y0=y0, x1=x1, y1=y1,
+            cx=float(round((xs.mean() + x + 0.5) * sx, 3)),
+            cy=float(round((ys.mean() + y + 0.5) * sy, 3)),
+            area_px=int(round(area * cell_area)),
+            score=float(round(1.0 - threshold / peak, 6)), extra=dict(reason=reason)))
+    found.sort(key=lambda det: (det.y0, det.x0))
+    return tuple(found)
+
+
+def _cored(lab_d: np.ndarray, tex_d: np.ndarray, strong: np.ndarray, labels: np.ndarray,
+           n: int, min_cells: float, threshold: float) -> np.ndarray:
+    """(n,) bool: which regions hold one connected core of novel cells larger than noise.
+
+    The core is what the region itself shows, not its hysteresis fringe, nor a scatter of
+    specks joined by it (marine snow, sediment grains, bubbles frozen into the ice: each a cell
+    or two). Texture is measured with a 3 x 3 gradient and averaged over a cell and its 8
+    neighbours, so a speck shows in texture up to 2 cells beyond itself each way: texture-novel
+    cells count once that footprint is taken off (eroded by 5 x 5); colour is measured per
+    cell and counts as it is.
+    """
+    colour = strong & (lab_d > threshold)
+    texture = cv2.erode((strong & (tex_d > threshold)).astype(np.uint8), np.ones((5, 5), np.uint8),
+                        borderType=cv2.BORDER_REPLICATE)
+    core = (colour | (texture > 0)).astype(np.uint8)
+    cored = np.zeros(n, bool)
+    m, core_labels, core_stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
+        core, 8, cv2.CV_32S, cv2.CCL_GRANA)
+    for j in range(1, m):
+        if core_stats[j, cv2.CC_STAT_AREA] > min_cells:
+            x, y, bw, bh = core_stats[j, :4]
+            sub = labels[y:y + bh, x:x + bw][core_labels[y:y + bh, x:x + bw] == j]
+            cored[sub[0]] = True
+    return cored
+
+
+def _gradual(novelty: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, slice],
+             threshold: float, fringe: int) -> bool:
+    """Does region ``i`` rise gradually - most of it farther than ``fringe`` cells from its cells
+    above the threshold? An object's novelty rises at its edge within a cell or two, however
+    thin it is (a sea whip, a crack); what is left of the illumination after the flat field
+    rises slowly, so most of its region is hysteresis fringe far from its peak."""
+    gh, gw = labels.shape
+    y0, x0 = max(0, box[0].start - fringe), max(0, box[1].start - fringe)
+    y1, x1 = min(gh, box[0].stop + fringe), min(gw, box[1].stop + fringe)
+    own = labels[y0:y1, x0:x1] == i
+    core = (own & (novelty[y0:y1, x0:x1] > threshold)).astype(np.uint8)
+    near = cv2.dilate(core, np.ones((2 * fringe + 1, 2 * fringe + 1), np.uint8)) > 0
+    return 2 * int(np.count_nonzero(near & own)) < int(np.count_nonzero(own))
+
+
+def _outline(lab: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, slice]) -> bool:
+    """Is region ``i`` a bright outline round background - the rim of a bubble, lit edge-on -
+    rather than an object: its rim is lighter than what surrounds it, its centre is not?
+
+    Centre: the cells of the region (holes filled) farthest from its edge (the deepest
+    quarter); rim: its other cells; surround: a band of 2 cells outside it. Lightness alone is
+    compared: a thin bright rim leaves colour fringes inside it (lateral colour, demosaicing).
+    An object - a hole, a sponge, a white patch - differs from its surround at its centre at
+    least as much as at its rim; a crack or a thin region has no centre of its own.
+    """
+    y, x = box[0].start, box[1].start
+    gh, gw = labels.shape
+    y0, x0 = max(0, y - 3), max(0, x - 3)
+    y1, x1 = min(gh, box[0].stop + 3), min(gw, box[1].stop + 3)
+    own = labels[y0:y1, x0:x1] == i
+    filled = ndimage.binary_fill_holes(own)
+    depth = cv2.distanceTransform(np.pad(filled, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
+    if depth.max() < 3.0:  # too thin to have a centre of its own
+        return False
+    centre = depth >= 0.75 * depth.max()
+    rim = own & ~centre
+    grown = cv2.dilate(filled.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    around = grown & (labels[y0:y1, x0:x1] == 0)
+    if not around.any() or not rim.any():
+        return False
+    light = lab[y0:y1, x0:x1, 0]
+    ref = float(light[around].mean())
+    lighter = float(light[rim].mean()) - ref
+    return lighter > 0.0 and abs(float(light[centre].mean()) - ref) < 0.3 * lighter
+
+
+def _towards_grey(lab: np.ndarray, mode: np.ndarray, model: BackgroundModel) -> bool:
+    """Is a region less colourful than its background, with no other colour of its own (white,
+    black, grey: the background's hue washed out), rather than of another colour?"""
+    ab = model.mode_mean[mode, 1:].mean(axis=0)
+    own = lab[:, 1:].mean(axis=0)
+    size, chroma = np.linalg.norm(ab), np.linalg.norm(own)
+    if chroma < 8.0:  # CIELAB chroma of a grey, whatever the background
+        return True
+    if chroma >= 0.7 * size:
+        return False
+    return bool(own @ ab > np.cos(np.pi / 4) * chroma * size)
+
+
+def _reason(lab_d, ab_d, tex_d, greyer: bool, threshold: float) -> str:
+    """Why a region is novel: colour (another chroma), brightness (lightness, or only less of
+    the background's colour), texture; every cue that a quarter of its cells show, joined with
+    '+'."""
+    chroma = ab_d > threshold
+    cue = np.stack([chroma & ~greyer, ((lab_d > threshold) & ~chroma) | (chroma & greyer),
+                    tex_d > threshold])
+    share = cue.mean(axis=1)
+    picked = [r for r, s in zip(_REASONS, share) if s >= 0.25]
+    if not picked:
+        strength = np.array([0.0 if greyer else ab_d.max(), lab_d.max(), tex_d.max()])
+        picked = [_REASONS[int(strength.argmax())]]
+    return "+".join(picked)
