@@ -215,6 +215,10 @@ class AdaptiveParams(_Section):
     texture_floor: float = _num(
         0.25, 0.01, 10.0, source="tuned",
         doc="smallest standard deviation of a background mode's log gradient energy")
+    shading_floor: float = _num(
+        0.05, 0.001, 10.0, source="icemap: the slope of L* that 8-bit quantisation leaves",
+        doc="smallest spread of a background mode's shading (slope of L*, per cell): a "
+            "bump or dip in the ice is lighter on one flank, darker on the other")
     min_lightness: float = _num(
         12.0, 0.0, 100.0, source="icemap: below this CIELAB L* a colour is sensor noise",
         doc="darker cells have no colour: they count for brightness and texture only")

@@ -182,6 +182,23 @@ def test_a_change_of_exposure_is_not_a_change_of_scene():
     assert len(adaptive_anomalies(brighter, model=model, params=fixed).detections) == 1
 
 
+def test_a_bump_in_smooth_ice_is_found_by_its_shading():
+    frames, model = _smooth_ice_model()
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    dx, dy, sigma = xx - 200, yy - 90, 15.0
+    bump = np.exp(-(dx ** 2 + dy ** 2) / (2 * sigma ** 2))
+    slope = -(dx + dy) / sigma * bump          # lit from the upper left: one flank lighter
+    frame = np.clip(frames[7] * (1 + 0.2 * slope)[..., None], 0, 255).astype(np.uint8)
+    found = adaptive_anomalies(frame, model=model).detections
+    assert found and all(d.extra["reason"] == "texture" for d in found)
+    assert all(d.x0 <= 200 + 2 * sigma and d.x1 >= 200 - 2 * sigma for d in found)
+    assert all(d.y0 <= 90 + 2 * sigma and d.y1 >= 90 - 2 * sigma for d in found)
+    # without the shading cue the bump has neither colour nor fine texture of its own
+    flat = AdaptiveParams(shading_floor=10.0)
+    model = fit_background(frames, params=flat)
+    assert adaptive_anomalies(frame, model=model, params=flat).detections == ()
+
+
 def test_a_slow_residue_of_illumination_is_not_an_object():
     frames, model = _smooth_ice_model()
     yy, xx = np.mgrid[0:H, 0:W]

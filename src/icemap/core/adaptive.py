@@ -88,12 +88,15 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     lab = cells.lab.reshape(-1, 3)
     valid = cells.valid.ravel()
     lab_lut, ab_lut = model._tables
-    out = np.empty((7, len(lab)), np.float32)
+    out = np.zeros((8, len(lab)), np.float32)  # row 7: shading, filled below
     allowed = _kinds_around(cells, model, kind).ravel()
     cell_novelty(lab, cells.tex.ravel(), valid, allowed, lab_lut, ab_lut,
                  model._texture_centre, model._texture_below, model._texture_above,
                  model.mode_kind, model.reference_kind, model.min_lightness, _STEP, _AB_MIN,
                  out)
+    if model.mode_shading is not None:
+        _add_shading(out, np.hypot(cells.shade[..., 0], cells.shade[..., 1]).ravel(), valid,
+                     model.mode_shading)
     threshold = params.novelty_threshold / params.sensitivity
     n_valid = int(valid.sum())
     if n_valid == 0:
@@ -104,9 +107,22 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     unexplained = np.clip((np.nan_to_num(dref, nan=0.0) - 0.5 * threshold) / (0.5 * threshold),
                           0.0, 1.0)
     colour_pct = float(round(100.0 * unexplained.sum() / n_valid, 6))
-    texture_pct = float(round(100.0 * np.count_nonzero(out[4][valid] > threshold) / n_valid, 6))
-    detections = _components(out, cells.lab, cells.valid, model, threshold, params)
+    textured = np.maximum(out[4], out[7])[valid] > threshold
+    texture_pct = float(round(100.0 * np.count_nonzero(textured) / n_valid, 6))
+    detections = _components(out, cells, model, threshold, params)
     return AdaptiveResult(detections, colour_pct, texture_pct, kind)
+
+
+def _add_shading(out: np.ndarray, shade: np.ndarray, valid: np.ndarray,
+                 mode_shading: np.ndarray) -> None:
+    """Shading as a cue of texture: row 7 of ``out`` = each cell's slope of lightness beyond
+    its best mode's, in that mode's spreads; row 0 (novelty) takes the larger. A bump or a dip
+    in smooth ice has neither colour nor fine texture of its own, only a lit and a shaded
+    flank."""
+    best = np.maximum(out[1].astype(np.int64), 0)
+    centre, above = mode_shading[best, 0], mode_shading[best, 1]
+    out[7] = np.where(valid, np.maximum(shade - centre, 0.0) / above, 0.0)
+    np.maximum(out[0], out[7], out=out[0])
 
 
 # Blocks of the local scene-kind map: an eighth of the grid's width, so that an anomaly of

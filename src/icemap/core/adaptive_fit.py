@@ -98,7 +98,8 @@ def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None =
         mode_cov=np.array([m[2] for m in modes], np.float64).reshape(-1, 3, 3),
         mode_texture=np.array([m[3] for m in modes], np.float64).reshape(-1, 3),
         mode_share=np.array([m[4] for m in modes], np.float64),
-        min_lightness=params.min_lightness, exposure=exposure)
+        min_lightness=params.min_lightness, exposure=exposure,
+        mode_shading=np.array([m[5] for m in modes], np.float64).reshape(-1, 2))
 
 
 def _reference_kind(centres: np.ndarray, counts: np.ndarray, min_lightness: float) -> int:
@@ -256,7 +257,8 @@ def _scene_kinds(desc: np.ndarray, radius: float, max_kinds: int
 
 
 def _background_modes(cells: list[_Cells], params: AdaptiveParams):
-    """The background modes of one scene kind: (mean, cov, texture (centre, sigma), share).
+    """The background modes of one scene kind: (mean, cov, texture (centre, below, above),
+    share, shading (centre, above)).
 
     As few modes as explain the kind's sampled cells: one robust Gaussian first, more (k-means
     in colour and texture) only while over 5 % of the cells lie beyond 3 standard deviations of
@@ -265,9 +267,11 @@ def _background_modes(cells: list[_Cells], params: AdaptiveParams):
     """
     lab = np.concatenate([c.lab[c.valid] for c in cells]).astype(np.float64)
     tex = np.concatenate([c.tex[c.valid] for c in cells]).astype(np.float64)
+    shade = np.concatenate([np.hypot(c.shade[..., 0], c.shade[..., 1])[c.valid]
+                            for c in cells]).astype(np.float64)
     if len(lab) > 60000:  # an even subsample: deterministic, and enough for a few modes
         keep = np.linspace(0, len(lab) - 1, 60000).astype(np.int64)
-        lab, tex = lab[keep], tex[keep]
+        lab, tex, shade = lab[keep], tex[keep], shade[keep]
     feats = np.column_stack([lab, _KIND_TEXTURE_WEIGHT * tex]).astype(np.float32)
     best = None
     for k in range(1, max(1, min(params.max_modes, len(feats) // 50)) + 1):
@@ -278,7 +282,7 @@ def _background_modes(cells: list[_Cells], params: AdaptiveParams):
             labels = labels.ravel()
         else:
             labels = np.zeros(len(feats), np.int64)
-        modes, dist = _fit_modes(lab, tex, labels, k, params)
+        modes, dist = _fit_modes(lab, tex, shade, labels, k, params)
         best = modes
         if np.mean(dist > 3.0) < 0.05:
             break
@@ -292,7 +296,7 @@ _Z99 = 2.3263  # standard normal quantile of 0.99
 _CHI2_3_95 = 7.8147  # chi-square (3 degrees of freedom) quantile of 0.95
 
 
-def _fit_modes(lab, tex, labels, k, params: AdaptiveParams):
+def _fit_modes(lab, tex, shade, labels, k, params: AdaptiveParams):
     floor = params.colour_floor ** 2 * np.eye(3)
     shares = np.bincount(labels, minlength=k) / len(labels)
     modes = []
@@ -300,7 +304,7 @@ def _fit_modes(lab, tex, labels, k, params: AdaptiveParams):
     for m in np.argsort(-shares, kind="stable"):
         if shares[m] < params.min_mode_share and modes:
             continue
-        x, t = lab[labels == m], tex[labels == m]
+        x, t, sh = lab[labels == m], tex[labels == m], shade[labels == m]
         keep = np.ones(len(x), bool)
         for _ in range(3):  # trimmed estimate: the anomalies in the sample do not widen it
             mean = np.median(x[keep], axis=0)
@@ -320,7 +324,10 @@ def _fit_modes(lab, tex, labels, k, params: AdaptiveParams):
         lo, t_c, hi = (float(v) for v in np.quantile(t[keep], [0.01, 0.5, 0.99]))
         below = float(np.hypot((t_c - lo) / _Z99, params.texture_floor))
         above = float(np.hypot((hi - t_c) / _Z99, params.texture_floor))
-        modes.append((mean, cov, (t_c, below, above), float(shares[m])))
+        # Shading: only a steeper slope than the background's is novel (its 99th percentile).
+        s_c, s_hi = (float(v) for v in np.quantile(sh[keep], [0.5, 0.99]))
+        s_above = float(np.hypot((s_hi - s_c) / _Z99, params.shading_floor))
+        modes.append((mean, cov, (t_c, below, above), float(shares[m]), (s_c, s_above)))
         diff = lab - mean
         d_col = np.sqrt(np.einsum("ni,ij,nj->n", diff, np.linalg.inv(cov), diff))
         d_tex = np.where(tex > t_c, (tex - t_c) / above, (t_c - tex) / below)

@@ -54,6 +54,12 @@ class BackgroundModel:
         Each mode's texture centre and its spreads below and above (with the floor).
     mode_share : (M,) float64
         Share of its kind's sampled cells each mode holds.
+    min_lightness : float
+        CIELAB L* below which a cell has no colour.
+    exposure : (level, largest gain) or None
+        The run's exposure level (median grey after the flat field) each frame is scaled to.
+    mode_shading : (M, 2) float64 or None
+        Each mode's shading (slope of L*) centre and spread above it (with the floor).
     """
 
     shape: tuple[int, int]
@@ -71,6 +77,7 @@ class BackgroundModel:
     mode_share: np.ndarray
     min_lightness: float
     exposure: tuple[float, float] | None = None
+    mode_shading: np.ndarray | None = None
 
     @property
     def n_kinds(self) -> int:
@@ -87,6 +94,8 @@ class BackgroundModel:
             min_lightness=np.array(self.min_lightness, np.float64))
         if self.exposure is not None:
             out["exposure"] = np.array(self.exposure, np.float64)
+        if self.mode_shading is not None:
+            out["mode_shading"] = self.mode_shading
         if self.static_mask is not None:
             out["static_mask"] = self.static_mask
         if self.flat_field is not None:
@@ -113,7 +122,9 @@ class BackgroundModel:
                 mode_share=get["mode_share"].astype(np.float64),
                 min_lightness=float(get["min_lightness"]),
                 exposure=(tuple(float(v) for v in get["exposure"]) if "exposure" in get
-                          else None))
+                          else None),
+                mode_shading=(get["mode_shading"].astype(np.float64)
+                              if "mode_shading" in get else None))
         except KeyError as exc:
             raise InputError(f"adaptive background model lacks {exc.args[0]!r}: it was not "
                              "written by BackgroundModel.to_arrays; fit it again") from None
@@ -185,6 +196,7 @@ class _Cells:
     lab: np.ndarray     # (gh, gw, 3) float32 CIELAB after the flat field
     tex: np.ndarray     # (gh, gw) float32 log RMS gradient after the flat field
     valid: np.ndarray   # (gh, gw) bool: every pixel of the cell analysed
+    shade: np.ndarray   # (gh, gw, 2) float32 coarse slope of L* (shading) along x, y, per cell
 
 
 def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
@@ -227,7 +239,25 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
             tex += np.log(gain)
     np.clip(small, 0.0, 1.0, out=small)
     lab = cv2.cvtColor(small, cv2.COLOR_BGR2Lab)
-    return _Cells(lab=lab, tex=tex.astype(np.float32), valid=valid)
+    return _Cells(lab=lab, tex=tex.astype(np.float32), valid=valid,
+                  shade=_shading(lab[..., 0], valid))
+
+
+# Shading is the slope of lightness over a few cells: a bump or a dip in the ice, lit from one
+# side, is lighter on one flank and darker on the other, with no texture or colour of its own.
+_SHADE_SIGMA = 2.0  # cells: above the grid's noise, below the size of the smallest anomaly
+
+
+def _shading(light: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """(gh, gw, 2) float32: the slope of L* along x and y (per cell) after smoothing over
+    ``_SHADE_SIGMA`` cells; masked cells take the frame's median lightness, so a mask's edge is
+    no slope."""
+    if valid.any() and not valid.all():
+        light = np.where(valid, light, np.float32(np.median(light[valid])))
+    smooth = cv2.GaussianBlur(light, (0, 0), _SHADE_SIGMA, borderType=cv2.BORDER_REFLECT)
+    gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REFLECT)
+    gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REFLECT)
+    return np.stack([gx, gy], axis=-1) * np.float32(1.0 / 8.0)
 
 
 def _valid_cells(valid_px: np.ndarray | None, grid: tuple[int, int]) -> np.ndarray:

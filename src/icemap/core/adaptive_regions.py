@@ -8,15 +8,15 @@ import numpy as np
 from scipy import ndimage
 
 from icemap.config import AdaptiveParams
-from icemap.core.adaptive_model import METHOD, BackgroundModel
+from icemap.core.adaptive_model import METHOD, BackgroundModel, _Cells
 from icemap.core.results import Detection
 
 _REASONS = ("colour", "brightness", "texture")
 
 
-def _components(out: np.ndarray, cells_lab: np.ndarray, valid: np.ndarray,
-                model: BackgroundModel, threshold: float, params: AdaptiveParams
-                ) -> tuple[Detection, ...]:
+def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshold: float,
+                params: AdaptiveParams) -> tuple[Detection, ...]:
+    cells_lab, valid = cells.lab, cells.valid
     gh, gw = model.grid
     h, w = model.shape
     novelty = out[0].reshape(gh, gw)
@@ -31,17 +31,39 @@ def _components(out: np.ndarray, cells_lab: np.ndarray, valid: np.ndarray,
     sx, sy = w / gw, h / gh
     lab_d, ab_d, tex_d = (out[r].reshape(gh, gw) for r in (2, 3, 4))
     best = out[1].reshape(gh, gw).astype(np.int64)
-    cored = _cored(lab_d, tex_d, strong, labels, n, min_cells, threshold)
+    shade_d = out[7].reshape(gh, gw)
+    # The core is what a region itself shows, not its hysteresis fringe, nor a scatter of
+    # specks joined by it (marine snow, sediment grains, bubbles frozen into the ice: each a
+    # cell or two). Colour is measured per cell and counts as it is. Texture is measured with a
+    # 3 x 3 gradient averaged over a cell's neighbourhood, so a speck is texture-novel up to 2
+    # cells beyond itself: texture-novel cells count once that footprint is taken off (eroded
+    # by 5 x 5). Shading is the slope of smoothed lightness, steep round any bright speck too:
+    # shading-novel cells count only where their slopes point one way (a bump or a dip lit
+    # from one side), not out from a middle.
+    colour = strong & (lab_d > threshold)
+    fine = cv2.erode((strong & (tex_d > threshold)).astype(np.uint8), np.ones((5, 5), np.uint8),
+                     borderType=cv2.BORDER_REPLICATE) > 0
+    shading = strong & (shade_d > threshold)
+    cored = _cored([colour, fine], labels, n, min_cells)
+    by_shading = _cored([colour, fine, shading], labels, n, min_cells) & ~cored
+    tex_d = np.maximum(tex_d, shade_d)  # from here on shading counts as texture
     found = []
     for i in range(1, n):
         x, y, bw, bh, area = (int(v) for v in stats[i])
-        if area <= min_cells or not cored[i]:
+        if area <= min_cells or not (cored[i] or by_shading[i]):
             continue
         box = (slice(y, y + bh), slice(x, x + bw))
         own = labels[box] == i
+        if by_shading[i] and not (_one_slope(cells.shade[box][own & shading[box]])
+                                  and _two_flanks(cells_lab, labels, i, box)):
+            continue
         if _outline(cells_lab, labels, i, box):
             continue
-        if _gradual(novelty, labels, i, box, threshold, params.fringe_cells):
+        # A slow rise of brightness is a residue of the lighting; texture (fine or shading) is
+        # itself a measure of steepness, so a region novel mostly in texture is not one.
+        core = own & (novelty[box] > threshold)
+        by_texture = 2 * np.count_nonzero(core & (tex_d[box] > threshold)) >= np.count_nonzero(core)
+        if not by_texture and _gradual(novelty, labels, i, box, threshold, params.fringe_cells):
             continue
         values = novelty[box][own]
         peak = float(values.max())
@@ -61,21 +83,11 @@ def _components(out: np.ndarray, cells_lab: np.ndarray, valid: np.ndarray,
     return tuple(found)
 
 
-def _cored(lab_d: np.ndarray, tex_d: np.ndarray, strong: np.ndarray, labels: np.ndarray,
-           n: int, min_cells: float, threshold: float) -> np.ndarray:
-    """(n,) bool: which regions hold one connected core of novel cells larger than noise.
-
-    The core is what the region itself shows, not its hysteresis fringe, nor a scatter of
-    specks joined by it (marine snow, sediment grains, bubbles frozen into the ice: each a cell
-    or two). Texture is measured with a 3 x 3 gradient and averaged over a cell and its 8
-    neighbours, so a speck shows in texture up to 2 cells beyond itself each way: texture-novel
-    cells count once that footprint is taken off (eroded by 5 x 5); colour is measured per
-    cell and counts as it is.
-    """
-    colour = strong & (lab_d > threshold)
-    texture = cv2.erode((strong & (tex_d > threshold)).astype(np.uint8), np.ones((5, 5), np.uint8),
-                        borderType=cv2.BORDER_REPLICATE)
-    core = (colour | (texture > 0)).astype(np.uint8)
+def _cored(parts: list[np.ndarray], labels: np.ndarray, n: int, min_cells: float
+           ) -> np.ndarray:
+    """(n,) bool: which regions hold one connected core larger than noise, made of the cells
+    of ``parts`` (bool grids, united)."""
+    core = np.logical_or.reduce(parts).astype(np.uint8)
     cored = np.zeros(n, bool)
     m, core_labels, core_stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
         core, 8, cv2.CV_32S, cv2.CCL_GRANA)
@@ -100,6 +112,33 @@ def _gradual(novelty: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, 
     core = (own & (novelty[y0:y1, x0:x1] > threshold)).astype(np.uint8)
     near = cv2.dilate(core, np.ones((2 * fringe + 1, 2 * fringe + 1), np.uint8)) > 0
     return 2 * int(np.count_nonzero(near & own)) < int(np.count_nonzero(own))
+
+
+def _one_slope(slopes: np.ndarray) -> bool:
+    """Do the slopes of lightness (N, 2) of a region novel by its shading alone point one way -
+    a bump or a dip lit from one side, lighter on one flank and darker on the other - rather
+    than out from (or in to) its middle, as round a small bright or dark thing?"""
+    size = np.hypot(slopes[:, 0], slopes[:, 1]).sum()
+    return bool(size > 0 and np.hypot(*slopes.sum(axis=0)) >= 0.5 * size)
+
+
+def _two_flanks(lab: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, slice]) -> bool:
+    """Is region ``i`` lighter than its surround on one flank and darker on the other, each by
+    at least a third of the other (a bump or a dip), rather than only lighter or only darker
+    (the halo of a small bright or dark thing)?"""
+    gh, gw = labels.shape
+    y0, x0 = max(0, box[0].start - 3), max(0, box[1].start - 3)
+    y1, x1 = min(gh, box[0].stop + 3), min(gw, box[1].stop + 3)
+    own = labels[y0:y1, x0:x1] == i
+    grown = cv2.dilate(ndimage.binary_fill_holes(own).astype(np.uint8), np.ones((5, 5), np.uint8))
+    around = (grown > 0) & (labels[y0:y1, x0:x1] == 0)
+    if not around.any():
+        return False
+    light = lab[y0:y1, x0:x1, 0]
+    ref = float(light[around].mean())
+    lighter = float(np.quantile(light[own], 0.9)) - ref
+    darker = ref - float(np.quantile(light[own], 0.1))
+    return min(lighter, darker) >= max(lighter, darker) / 3.0 > 0.0
 
 
 def _outline(lab: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, slice]) -> bool:
