@@ -224,3 +224,18 @@ def test_missing_or_malformed_out_is_an_input_error(tmp_path):
     (out / "run.json").write_text("{not json")
     with pytest.raises(InputError, match="run.json is not valid JSON"):
         build_report(out)
+
+
+def test_summary_counts_the_primary_methods_anomalies(tmp_path, fast_features):
+    # anomalies are linked per method: the summary's count is the primary's, with the total
+    out = make_out(tmp_path / "out", nav="geographic")
+    an = pd.read_csv(out / "anomalies.csv")
+    an["method"] = an["methods"].str.split(";").str[0]
+    an.to_csv(out / "anomalies.csv", index=False)
+    run = json.loads((out / "run.json").read_text())
+    run.setdefault("config", {}).setdefault("pipeline", {})["primary"] = "hue-peaks"
+    (out / "run.json").write_text(json.dumps(run))
+    _, _, text = _parse(build_report(out))
+    mine = int((an["method"] == "hue-peaks").sum())
+    assert 0 < mine < len(an)
+    assert f"{mine} unique anomalies (hue-peaks; {len(an)} over every method)" in text

@@ -374,6 +374,22 @@ def _match_rows(evaluation: Mapping[str, Any] | None, gallery: Gallery, methods:
     return dict(methods=used, rows=[rows[k] for k in sorted(rows)])
 
 
+def _primary_count(tables: RunTables, primary: str | None) -> int | None:
+    """Unique anomalies of the primary method (anomalies are linked per method), or None when
+    the table does not say whose they are."""
+    an = tables.anomalies
+    if primary is None or "method" not in an:
+        return None
+    return int((an["method"] == primary).sum())
+
+
+def _static_share(tables: RunTables) -> float | None:
+    """Share of the frame the run's static mask left out, %, as run.json records it."""
+    model = (tables.run.get("adaptive_model") or {}).get("model") or {}
+    share = model.get("static_mask_pct")
+    return None if share is None else float(share)
+
+
 def primary_first(methods: Sequence[str], primary: str | None) -> list[str]:
     """``methods`` with the run's primary method (``pipeline.primary``) first."""
     methods = list(methods)
@@ -447,6 +463,8 @@ def render_report(tables: RunTables, art: Artifacts) -> str:
         counts=_counts(tables, methods),
         n_frames=len(tables.frames),
         n_anomalies=len(tables.anomalies),
+        n_primary_anomalies=_primary_count(tables, primary),
+        static_masked=_static_share(tables),
         n_foi=len(tables.foi),
         methods=methods, primary=primary if primary in methods else None,
         has_positions=tables.has_positions,
