@@ -147,6 +147,38 @@ def test_ctrl_c_saves_the_chunks_and_says_how_to_resume(mission, tmp_path, tiny_
     assert_same_tables(full, part)
 
 
+@pytest.mark.slow
+def test_workers_end_when_the_run_is_killed(mission, tmp_path, tiny_chunks):
+    # the run itself killed outright (SIGKILL: it cannot close its pool); its two workers must
+    # not go on analysing chunks nobody collects
+    import os
+    import subprocess
+    import sys
+    import time
+
+    from helpers import _wait_group_gone
+
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-c", "from icemap.cli.main import cli; cli()", "analyze",
+           str(mission["video"]), "-o", str(out), "--config", tiny_chunks, "--workers", "2",
+           "-q", "--no-report"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 300
+        while not list(out.glob(".icemap/chunks/chunk-*.done.json")):
+            assert proc.poll() is None and time.monotonic() < deadline, "run ended too early"
+            time.sleep(0.002)
+        os.kill(proc.pid, signal.SIGKILL)  # the run only, not its process group
+        proc.wait()
+        _wait_group_gone(proc.pid, timeout=10.0)
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+
+
 def test_chunks_start_on_keyframes(mission, tmp_path, small_chunks):
     out = tmp_path / "out"
     assert run([mission["video"], "-o", out, "--config", small_chunks, "--workers", 1, "-q",

@@ -7,6 +7,7 @@ import logging
 import multiprocessing
 import os
 import queue as queue_module
+import threading
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -71,7 +72,23 @@ _pool_ticks = None
 def _init_pool_worker(ticks) -> None:
     global _pool_ticks
     _pool_ticks = ticks
+    _end_with_parent()
     init_worker()
+
+
+def _end_with_parent(poll_s: float = 0.5) -> None:
+    """End this worker soon after the process that started it is gone. A parent that stops
+    normally (or on Ctrl-C) closes its pool; one killed outright (SIGTERM/SIGKILL, a crash)
+    cannot, and its workers would go on analysing chunks nobody collects. A daemon thread
+    notices the parent's end by this process being handed to another parent."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(poll_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="icemap-parent-watch", daemon=True).start()
 
 
 def _pool_chunk(task: ChunkTask) -> dict[str, Any]:
