@@ -23,8 +23,10 @@ that their ratios hold under the machine's load whatever it is:
   (Python start-up, workers, indexing, the background model's fit pass, merge and tables
   included), frames/s; and run.json's own rate (reading the inputs to the last chunk);
 - the ratios to plain and to decode-only; ``cpu ms``: the CPU time of all the command's
-  processes per frame (what load on the machine does not change much); ``fit s``: the fit
-  pass (run.json); ``idle``: the workers' idle share between the first chunk's start and the
+  processes per frame (what load on the machine does not change much); ``start``: seconds
+  from the command's start to its first chunk, the fit pass left out; ``fit s``: the fit
+  pass (run.json); ``end``: seconds from the last chunk's end to the command's exit (merge,
+  tables); ``idle``: the workers' idle share between the first chunk's start and the
   last one's end (the chunk plan's imbalance); ``share``: a decoded-only frame's cost over a
   frame's whole work (see ``decode_share``); the chunk plan the run chose.
 
@@ -344,7 +346,7 @@ def pipeline(path: Path, workers: int, out: Path, aligned: bool = False) -> dict
            "-o", str(out), "--workers", str(workers), "--no-report", "-q", "--overwrite",
            "--keep-chunks"]  # the chunk markers say when each chunk ran (idle workers)
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    t = time.perf_counter()
+    t, started = time.perf_counter(), time.time()
     proc = subprocess.Popen(cmd)
     root = psutil.Process(proc.pid)
     peak_sum = peak_max = 0
@@ -361,18 +363,30 @@ def pipeline(path: Path, workers: int, out: Path, aligned: bool = False) -> dict
         except psutil.NoSuchProcess:
             pass
         time.sleep(0.2)
-    wall = time.perf_counter() - t
+    wall, ended = time.perf_counter() - t, time.time()
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     if proc.returncode:
         raise SystemExit(f"icemap analyze failed ({proc.returncode}): {' '.join(cmd)}")
     run = json.loads((out / "run.json").read_text())
     frames = run["frames"]["analysed"]
     cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    fit = run["timings"].get("model_fit_s") or 0.0
+    first, last = chunk_span(out)
     return {"fps": run["timings"]["frames_per_s"], "fps_wall": frames / wall, "wall": wall,
             "rss_sum_mib": peak_sum / 2**20, "rss_max_mib": peak_max / 2**20,
             "frames": frames, "plan": chunk_plan(path, out),
-            "cpu_ms": 1000 * cpu / frames, "fit_s": run["timings"].get("model_fit_s") or 0.0,
-            "idle": idle_share(out, workers)}
+            "cpu_ms": 1000 * cpu / frames, "fit_s": fit, "idle": idle_share(out, workers),
+            "start_s": first - started - fit, "end_s": ended - last}
+
+
+def chunk_span(out: Path) -> tuple[float, float]:
+    """When the first chunk started and the last one ended (time.time()), from the markers."""
+    marks = [json.loads(p.read_text())
+             for p in (out / ".icemap" / "chunks").glob("*.done.json")]
+    if not marks or "started" not in marks[0]:
+        return float("nan"), float("nan")
+    return (min(m["started"] for m in marks),
+            max(m["started"] + m["wall_s"] for m in marks))
 
 
 def idle_share(out: Path, workers: int) -> float:
@@ -604,15 +618,16 @@ def _first_line(first: dict) -> str:
 
 
 HEAD = (f"{'clip':<34}{'frames':>7}{'load':>6}{'decode':>8}{'plain':>7}{'icemap':>8}"
-        f"{'run.json':>9}{'x plain':>8}{'/decode':>8}{'cpu ms':>7}{'fit s':>6}{'idle':>6}"
-        f"{'share':>6}  chunks (between keyframes)")
+        f"{'run.json':>9}{'x plain':>8}{'/decode':>8}{'cpu ms':>7}{'start':>6}{'fit s':>6}"
+        f"{'end':>5}{'idle':>6}{'share':>6}  chunks (between keyframes)")
 
 
 def _row(clip: Clip, dec: float, pl: float, run: dict, load: float) -> str:
     return (f"{clip.label:<34}{run['frames']:>7}{load:>6.1f}{dec:>8.1f}{pl:>7.1f}"
             f"{run['fps_wall']:>8.1f}{run['fps']:>9.1f}{run['fps_wall'] / pl:>8.2f}"
-            f"{run['fps_wall'] / dec:>8.2f}{run['cpu_ms']:>7.1f}{run['fit_s']:>6.1f}"
-            f"{run['idle']:>6.1%}{run['share']:>6.2f}  {run['plan']}")
+            f"{run['fps_wall'] / dec:>8.2f}{run['cpu_ms']:>7.1f}{run['start_s']:>6.1f}"
+            f"{run['fit_s']:>6.1f}{run['end_s']:>5.1f}{run['idle']:>6.1%}{run['share']:>6.2f}"
+            f"  {run['plan']}")
 
 
 def _ten_second(clips: list[Clip], work: Path) -> Path:
