@@ -132,3 +132,11 @@ def test_frames_skipped_undecoded_leave_the_others_bit_identical(tmp_path, codec
             if stride == 3:
                 # frames were left out: fewer decoded than the 48 packets
                 assert len(decoded) < 48
+        # a sparse read (the background model's sample) seeks to the keyframe at 24 instead
+        # of decoding frames 2..23 for nothing
+        decoded.clear()
+        got = list(src.read_frames([1, 30, 47]))
+        assert [i for i, _, _ in got] == [1, 30, 47]
+        for i, _, image in got:
+            np.testing.assert_array_equal(image, full[i])
+        assert not set(decoded) & set(src.index_state().pts[4:24].tolist())

@@ -24,6 +24,9 @@ from icemap.io.hashing import sha256_file
 logger = logging.getLogger(__name__)
 
 _MAX_SEEK_RETRIES = 3  # overshooting seeks stepped back before decoding from the start
+# Frames of the current group of pictures worth decoding rather than seeking to the next
+# keyframe (a seek costs a keyframe's decoding and refilling the decoder, a few frames' worth).
+_SEEK_GAP = 16
 # Decoders whose skip_frame = NONREF skips exactly the frames no other frame is predicted from.
 _SKIP_NONREF_CODECS = frozenset({"h264", "hevc"})
 
@@ -403,6 +406,19 @@ class VideoSource(FrameSource):
         kf = self._index.keyframe_pts
         return max(0, int(np.searchsorted(kf, self._index.pts[index], side="right")) - 1)
 
+    def _seek_beats_decoding(self, i: int, last_kf: int, target: int) -> bool:
+        """Whether to seek to the keyframe before ``target`` rather than decode on from frame
+        ``i`` (of the group of pictures ``last_kf``): when a whole group lies between, or when
+        more than ``_SEEK_GAP`` frames of this group would be decoded for nothing (a sparse
+        read: the background model's sample, a long stride)."""
+        k = self._keyframe_of(target)
+        if k > last_kf + 1:
+            return True
+        if k <= last_kf:
+            return False
+        first = int(np.searchsorted(self._index.pts, self._index.keyframe_pts[k]))
+        return first - i > _SEEK_GAP
+
     def _read(self, indices: Sequence[int]) -> Iterator[tuple[int, float, np.ndarray]]:
         n_ok = len(self._index.pts)
         targets = [i for i in indices if i < n_ok]
@@ -480,8 +496,7 @@ class VideoSource(FrameSource):
             if pos == len(targets):
                 frames.close()
                 return pos
-            if idx.timed and self._keyframe_of(targets[pos]) > last_kf + 1:
-                # a whole GOP lies before the next wanted frame: seeking beats decoding it
+            if idx.timed and self._seek_beats_decoding(i, last_kf, targets[pos]):
                 frames.close()
                 return pos
             item = next(frames, None)
@@ -501,7 +516,8 @@ class VideoSource(FrameSource):
         the non-reference frames (``skip_frame = NONREF``), so every reference frame, and so
         every frame yielded, is decoded as before (bit for bit: tests/io/test_keyframes.py).
         A chunk that starts between keyframes, a stride and the background model's sample
-        then decode a third fewer frames on a stream with B-frames.
+        then decode less: x264's B-frames leave about 40 % of the frames non-reference, and
+        skipping them saves about a quarter of the decoding between wanted frames.
         """
         idx = self._index
         if not idx.timed or idx.codec not in _SKIP_NONREF_CODECS or not self._unique_pts():
