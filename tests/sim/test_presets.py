@@ -220,7 +220,7 @@ def test_algae_green_share_matches_the_truth_coverage():
 
 
 def test_algal_background_filters_the_ice_to_teal_green():
-    """As on the WARM buoys: blue ice turns teal-green (hue ~75, not yellow-green), with the
+    """As on the WARM buoys: blue ice turns teal-green (hue ~72, not yellow-green), with the
     saturation of the ice around it."""
     cfg, world, cam, views = camera_for("algae")
     i = 396  # the bloom's peak
