@@ -55,8 +55,12 @@ def run_until_chunks(args, out, *, sig, chunks=1, marker="chunk-*.done.json", ti
     """
     cmd = [sys.executable, "-c", "from icemap.cli.main import cli; cli()", "analyze",
            *map(str, args)]
+    # SIGINT back to its default in the run: a shell that started these tests in the
+    # background (a CI script's `cmd &`) passes SIGINT down ignored, and Python then never
+    # raises KeyboardInterrupt
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
-                            stderr=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     out = Path(out)
     deadline = time.monotonic() + timeout
     sent = False
