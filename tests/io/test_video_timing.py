@@ -243,6 +243,7 @@ def csv_column(path, name):
 INT_COLUMNS = ("frame", "texture_px", "n_gftt", "n_surf", "n_points_anomalies")
 
 
+@pytest.mark.slow
 def test_analyze_trimmed_mp4_writes_the_stream_rate_everywhere(trimmed, tmp_path):
     import json
 
@@ -260,6 +261,7 @@ def test_analyze_trimmed_mp4_writes_the_stream_rate_everywhere(trimmed, tmp_path
     assert csv_column(out / "frames.csv", "frame")[-1] == "272"
 
 
+@pytest.mark.slow
 def test_analyze_truncated_video_keeps_integer_columns(tmp_path):
     import json
 

@@ -97,6 +97,7 @@ def test_the_paper_methods_keep_their_columns_beside_adaptive(overlaid, referenc
     pd.testing.assert_frame_equal(det, ref_det[det.columns], check_dtype=False)
 
 
+@pytest.mark.slow
 def test_tables_do_not_depend_on_workers_or_engine(overlaid, config, reference, tmp_path):
     out = tmp_path / "two"
     analyse(overlaid, out, config, "--workers", 2)
@@ -107,6 +108,7 @@ def test_tables_do_not_depend_on_workers_or_engine(overlaid, config, reference, 
     assert_same_tables(reference[0], out)
 
 
+@pytest.mark.slow
 def test_resume_reuses_the_stored_model(overlaid, config, reference, tmp_path):
     out = tmp_path / "part"
     # Ctrl-C from outside once two chunks are saved (the model was fitted before the chunks)
@@ -128,6 +130,7 @@ def test_resume_reuses_the_stored_model(overlaid, config, reference, tmp_path):
     assert again.exit_code == 2 and "cannot resume" in again.output and "config" in again.output
 
 
+@pytest.mark.slow
 def test_auto_mask_modes_change_exactly_the_masks_they_should(overlaid, config, reference,
                                                               tmp_path):
     ref = reference[0]

@@ -110,6 +110,7 @@ def test_resume_after_a_crash_equals_uninterrupted(mission, tmp_path, tiny_chunk
     assert not (part / ".icemap" / "chunks").exists()  # a finished one does not
 
 
+@pytest.mark.slow
 def test_a_finished_run_removes_its_chunks_and_resume_keeps_its_outputs(mission, tmp_path,
                                                                         small_chunks):
     out = tmp_path / "out"
@@ -330,6 +331,7 @@ def test_messy_nav_rows_are_cleaned_with_a_warning(mission, tmp_path):
     assert frames["x"].iloc[20] == pytest.approx(2.0)
 
 
+@pytest.mark.slow
 def test_nav_without_heading_still_maps_and_exports(mission, tmp_path):
     t = [0.5 * k for k in range(12)]  # a fix every 0.5 s over the 4.8 s video, no heading
     pd.DataFrame({"time": t, "lat": [-77.85 + 1e-6 * v for v in t],

@@ -6,6 +6,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 CLI = [sys.executable, "-c", "from icemap.cli.main import cli; cli()"]
 MESSAGE = "first run after installing"
 
@@ -16,6 +18,7 @@ def icemap(args, cache):
                           timeout=900)
 
 
+@pytest.mark.slow
 def test_first_run_compiles_once_and_says_so(mission, tmp_path):
     cache = tmp_path / "numba-cache"  # as after a fresh install: nothing compiled yet
     out = tmp_path / "out"
@@ -64,6 +67,7 @@ print("compiled:", *[ev.data["dispatcher"].py_func.__qualname__ for _, ev in rec
 """
 
 
+@pytest.mark.slow
 def test_one_worker_first_run_and_warm_up_ahead(mission, tmp_path):
     cache = tmp_path / "numba-cache"
     ahead = icemap(["warm-up"], cache)

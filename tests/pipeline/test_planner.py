@@ -145,6 +145,7 @@ def chunk_spans(out):
     return [tuple(span) for span in record["chunks"]]
 
 
+@pytest.mark.slow
 def test_same_tables_for_every_plan(long_gop_video, tmp_path, monkeypatch):
     with open_source(long_gop_video) as src:
         assert list(src.keyframe_indices()) == [0, 250]
@@ -172,6 +173,7 @@ def test_same_tables_for_every_plan(long_gop_video, tmp_path, monkeypatch):
     assert_same_tables(serial, nominal)
 
 
+@pytest.mark.slow
 def test_resume_continues_with_the_stored_plan(long_gop_video, tmp_path):
     full, part = tmp_path / "full", tmp_path / "part"
     assert run([long_gop_video, "-o", full, "--workers", "1", "--no-report", "-q"]
