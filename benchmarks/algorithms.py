@@ -1,18 +1,24 @@
-"""Cost of each per-frame algorithm at 720p and 1080p: prints one table (ms per frame).
+"""Cost of each per-frame algorithm at 720p and 1080p: prints one table (ms per frame), in CPU
+time and in wall time.
 
 The `adaptive` row is icemap's own method on the same frame (its per-run fit not included);
-`adaptive %` is its cost as a share of the four paper algorithms ("all four").
+`adaptive %` is its cost as a share of the four paper algorithms ("all four": `analyze_frame`
+with the paper's three anomaly methods, as the paper has them, without `adaptive`).
 
     python benchmarks/algorithms.py [--repeat 20]
 
 Frames are textured under-ice-like scenes made here (blue ice with bright and dark platelets,
 a few coloured blobs), so the keypoint counts are realistic for platelet ice. Single thread, as
-in a pipeline worker.
+in a pipeline worker. Each figure is the median of ``--repeat`` calls; CPU time
+(``time.process_time``: this process's CPU, whatever else runs on the machine) is the one to
+compare on a shared machine, wall time (``time.perf_counter``) grows with the machine's load.
+The load average is printed with the table.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -27,6 +33,8 @@ from icemap.core.frame import analyze_frame
 from icemap.core.points import point_anomalies
 from icemap.core.texture import cover_of_keypoints
 from icemap.pipeline.chunks import tune_allocator
+
+PAPER_METHODS = ("points", "hue-peaks", "hue-threshold")
 
 
 def scene(width: int, height: int, seed: int = 0) -> np.ndarray:
@@ -50,18 +58,22 @@ def scene(width: int, height: int, seed: int = 0) -> np.ndarray:
     return np.clip(img, 0, 255).astype(np.uint8)
 
 
-def timed(fn, repeat: int) -> float:
-    fn()  # warm-up (numba compile, caches)
-    samples = []
+def timed(fn, repeat: int) -> tuple[float, float]:
+    """(CPU, wall) ms of one call: medians of ``repeat`` calls after one to warm up (numba
+    compile, caches)."""
+    fn()
+    cpu, wall = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        c, t = time.process_time(), time.perf_counter()
         fn()
-        samples.append(time.perf_counter() - t)
-    return 1000 * statistics.median(samples)
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return 1000 * statistics.median(cpu), 1000 * statistics.median(wall)
 
 
-def measure(width: int, height: int, repeat: int) -> dict[str, float]:
+def measure(width: int, height: int, repeat: int) -> dict[str, tuple[float, float]]:
     config = AnalysisConfig()
+    paper = config.with_values(pipeline__methods=PAPER_METHODS)
     frame = scene(width, height)
     gray = to_gray(frame)
     gftt = gftt_keypoints(gray, None, config.gftt)
@@ -81,15 +93,15 @@ def measure(width: int, height: int, repeat: int) -> dict[str, float]:
         "hue-peaks": timed(lambda: _hue_anomalies(planes, "hue-peaks", config.hue), repeat),
         "hue-thresh": timed(lambda: _hue_anomalies(planes, "hue-threshold", config.hue),
                             repeat),
-        "all four": timed(lambda: analyze_frame(frame, config=config), repeat),
+        "all four": timed(lambda: analyze_frame(frame, config=paper), repeat),
     }
     # adaptive, given the grey plane the four already computed, against a model fitted on a
     # few frames of the same kind of scene (the fit is once per run, not per frame)
     model = fit_background([scene(width, height, seed) for seed in range(1, 5)],
                            params=config.adaptive)
     row["adaptive"] = timed(lambda: _adaptive(frame, model, None, config.adaptive, gray), repeat)
-    row["adaptive %"] = 100 * row["adaptive"] / row["all four"]
-    row["n_gftt"], row["n_surf"] = len(gftt), len(surf)
+    row["adaptive %"] = tuple(100 * a / p for a, p in zip(row["adaptive"], row["all four"]))
+    row["n_gftt"], row["n_surf"] = (len(gftt),) * 2, (len(surf),) * 2
     return row
 
 
@@ -99,14 +111,19 @@ def main() -> None:
     args = parser.parse_args()
     cv2.setNumThreads(1)
     tune_allocator()
+    load = os.getloadavg()
     rows = {f"{w}x{h}": measure(w, h, args.repeat) for w, h in ((1280, 720), (1920, 1080))}
     keys = list(next(iter(rows.values())))
-    print(f"{'ms per frame':<14}" + "".join(f"{name:>12}" for name in rows))
+    print("load average (1, 5, 15 min) " + " ".join(f"{v:.2f}" for v in load) + " before, "
+          + " ".join(f"{v:.2f}" for v in os.getloadavg()) + f" after; median of {args.repeat}")
+    print(f"{'ms per frame':<14}" + "".join(f"{name + ' ' + clock:>16}" for name in rows
+                                            for clock in ("CPU", "wall")))
     for key in keys:
-        cells = "".join(f"{r[key]:>12.0f}" if key.startswith("n_") else f"{r[key]:>12.2f}"
-                        for r in rows.values())
+        cells = "".join(f"{v:>16.0f}" if key.startswith("n_") else f"{v:>16.2f}"
+                        for r in rows.values() for v in r[key])
         print(f"{key:<14}{cells}")
-    print(f"{'frames/s':<14}" + "".join(f"{1000 / r['all four']:>12.1f}" for r in rows.values()))
+    print(f"{'frames/s':<14}" + "".join(f"{1000 / v:>16.1f}" for r in rows.values()
+                                        for v in r["all four"]))
 
 
 if __name__ == "__main__":

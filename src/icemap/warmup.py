@@ -99,6 +99,17 @@ def _adaptive_group(frame: np.ndarray) -> None:
     model = fit_background([frame])
     adaptive_anomalies(frame, model=model)
     adaptive_anomalies(frame, model=model, mask=np.ones(frame.shape[:2], np.uint8))
+    _region_kernels()
+
+
+def _region_kernels() -> None:
+    # The adaptive method's region kernels run only on frames with novel regions: called
+    # directly so that they are compiled (or loaded) whatever the frame shows.
+    from icemap.core._adaptive_kernels import label_stats, regions_with_core
+
+    labels = np.zeros((2, 2), np.int32)
+    label_stats(labels, 1)
+    regions_with_core(labels, 1, labels, 1, np.float64(0.0))
 
 
 def _whole_frame(frame: np.ndarray) -> None:
@@ -119,6 +130,7 @@ def _whole_frame(frame: np.ndarray) -> None:
     model = fit_background([corner])
     for mask in (None, np.ones(corner.shape[:2], np.uint8)):
         adaptive_anomalies(corner, model=model, mask=mask)
+    _region_kernels()
 
 
 # Kernels that compile independently, the largest first (seconds of one core to compile, on

@@ -69,3 +69,51 @@ def cell_novelty(lab, tex, valid, allowed, lab_lut, ab_lut, tex_centre, tex_belo
                                       tex_above[own_m])
         out[5, i] = np.nan if dark else dref
         out[6, i] = every
+
+
+@numba.njit(cache=True, nogil=True)
+def label_stats(labels, n):
+    """(n, 5) int32: each label's bounding box and cell count as OpenCV's
+    ``connectedComponentsWithStats`` gives them (left, top, width, height, area), for
+    ``labels`` (h, w) int32 in 0..n-1; a label with no cells gets zeros. One pass over the grid
+    (OpenCV's own statistics cost several times its labelling)."""
+    h, w = labels.shape
+    left = np.full(n, w, np.int32)
+    top = np.full(n, h, np.int32)
+    right = np.full(n, -1, np.int32)
+    bottom = np.full(n, -1, np.int32)
+    stats = np.zeros((n, 5), np.int32)
+    for y in range(h):
+        for x in range(w):
+            k = labels[y, x]
+            stats[k, 4] += 1
+            if x < left[k]:
+                left[k] = x
+            if x > right[k]:
+                right[k] = x
+            if y < top[k]:
+                top[k] = y
+            bottom[k] = y
+    for k in range(n):
+        if stats[k, 4] > 0:
+            stats[k, 0], stats[k, 1] = left[k], top[k]
+            stats[k, 2], stats[k, 3] = right[k] - left[k] + 1, bottom[k] - top[k] + 1
+    return stats
+
+
+@numba.njit(cache=True, nogil=True)
+def regions_with_core(core_labels, n_cores, labels, n, min_cells):
+    """(n,) bool: which regions of ``labels`` (0..n-1) hold a core of ``core_labels``
+    (0..n_cores-1, 0 = none) of more than ``min_cells`` cells."""
+    h, w = labels.shape
+    area = np.zeros(n_cores, np.int64)
+    for y in range(h):
+        for x in range(w):
+            area[core_labels[y, x]] += 1
+    cored = np.zeros(n, np.bool_)
+    for y in range(h):
+        for x in range(w):
+            j = core_labels[y, x]
+            if j > 0 and area[j] > min_cells:
+                cored[labels[y, x]] = True
+    return cored

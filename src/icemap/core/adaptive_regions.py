@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import cv2
 import numpy as np
-from scipy import ndimage
 
 from icemap.config import AdaptiveParams
+from icemap.core._adaptive_kernels import label_stats, regions_with_core
 from icemap.core.adaptive_model import METHOD, BackgroundModel, _Cells
 from icemap.core.results import Detection
 
@@ -24,8 +24,8 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
     if not strong.any():
         return ()
     weak = (novelty > params.hysteresis * threshold).astype(np.uint8)
-    n, labels, stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
-        weak, 8, cv2.CV_32S, cv2.CCL_GRANA)
+    n, labels = cv2.connectedComponentsWithAlgorithm(weak, 8, cv2.CV_32S, cv2.CCL_GRANA)
+    stats = label_stats(labels, n)
     cell_area = h * w / (gh * gw)
     min_cells = params.min_area_fraction * valid.sum()
     sx, sy = w / gw, h / gh
@@ -70,13 +70,12 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
         mode = best[box][own]
         greyer = _towards_grey(cells_lab[box][own], mode, model)
         reason = _reason(lab_d[box][own], ab_d[box][own], tex_d[box][own], greyer, threshold)
-        ys, xs = np.nonzero(own)
         x0, y0 = int(np.floor(x * sx)), int(np.floor(y * sy))
         x1, y1 = min(w, int(np.ceil((x + bw) * sx))), min(h, int(np.ceil((y + bh) * sy)))
         found.append(Detection(
             method=METHOD, x0=x0, y0=y0, x1=x1, y1=y1,
-            cx=float(round((xs.mean() + x + 0.5) * sx, 3)),
-            cy=float(round((ys.mean() + y + 0.5) * sy, 3)),
+            cx=float(round((_mean_index(own, 0, area) + x + 0.5) * sx, 3)),
+            cy=float(round((_mean_index(own, 1, area) + y + 0.5) * sy, 3)),
             area_px=int(round(area * cell_area)),
             score=float(round(1.0 - threshold / peak, 6)), extra=dict(reason=reason)))
     found.sort(key=lambda det: (det.y0, det.x0))
@@ -88,15 +87,8 @@ def _cored(parts: list[np.ndarray], labels: np.ndarray, n: int, min_cells: float
     """(n,) bool: which regions hold one connected core larger than noise, made of the cells
     of ``parts`` (bool grids, united)."""
     core = np.logical_or.reduce(parts).astype(np.uint8)
-    cored = np.zeros(n, bool)
-    m, core_labels, core_stats, _ = cv2.connectedComponentsWithStatsWithAlgorithm(
-        core, 8, cv2.CV_32S, cv2.CCL_GRANA)
-    for j in range(1, m):
-        if core_stats[j, cv2.CC_STAT_AREA] > min_cells:
-            x, y, bw, bh = core_stats[j, :4]
-            sub = labels[y:y + bh, x:x + bw][core_labels[y:y + bh, x:x + bw] == j]
-            cored[sub[0]] = True
-    return cored
+    m, core_labels = cv2.connectedComponentsWithAlgorithm(core, 8, cv2.CV_32S, cv2.CCL_GRANA)
+    return regions_with_core(core_labels, m, labels, n, min_cells)
 
 
 def _gradual(novelty: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, slice],
@@ -130,7 +122,7 @@ def _two_flanks(lab: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, s
     y0, x0 = max(0, box[0].start - 3), max(0, box[1].start - 3)
     y1, x1 = min(gh, box[0].stop + 3), min(gw, box[1].stop + 3)
     own = labels[y0:y1, x0:x1] == i
-    grown = cv2.dilate(ndimage.binary_fill_holes(own).astype(np.uint8), np.ones((5, 5), np.uint8))
+    grown = cv2.dilate(_filled(own), np.ones((5, 5), np.uint8))[1:-1, 1:-1]
     around = (grown > 0) & (labels[y0:y1, x0:x1] == 0)
     if not around.any():
         return False
@@ -156,13 +148,14 @@ def _outline(lab: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, slic
     y0, x0 = max(0, y - 3), max(0, x - 3)
     y1, x1 = min(gh, box[0].stop + 3), min(gw, box[1].stop + 3)
     own = labels[y0:y1, x0:x1] == i
-    filled = ndimage.binary_fill_holes(own)
-    depth = cv2.distanceTransform(np.pad(filled, 1).astype(np.uint8), cv2.DIST_L2, 3)[1:-1, 1:-1]
-    if depth.max() < 3.0:  # too thin to have a centre of its own
+    filled = _filled(own)
+    depth = cv2.distanceTransform(filled, cv2.DIST_L2, 3)[1:-1, 1:-1]
+    deepest = float(depth.max())
+    if deepest < 3.0:  # too thin to have a centre of its own
         return False
-    centre = depth >= 0.75 * depth.max()
+    centre = depth >= 0.75 * deepest
     rim = own & ~centre
-    grown = cv2.dilate(filled.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    grown = cv2.dilate(filled, np.ones((5, 5), np.uint8))[1:-1, 1:-1] > 0
     around = grown & (labels[y0:y1, x0:x1] == 0)
     if not around.any() or not rim.any():
         return False
@@ -170,6 +163,24 @@ def _outline(lab: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, slic
     ref = float(light[around].mean())
     lighter = float(light[rim].mean()) - ref
     return lighter > 0.0 and abs(float(light[centre].mean()) - ref) < 0.3 * lighter
+
+
+def _filled(own: np.ndarray) -> np.ndarray:
+    """(h + 2, w + 2) uint8: the region ``own`` (h, w bool) with its holes filled (1), in a
+    border of one 0. A hole is background that the window's edge cannot reach in steps across
+    cell sides (as ``scipy.ndimage.binary_fill_holes``)."""
+    h, w = own.shape
+    flood = np.zeros((h + 2, w + 2), np.uint8)
+    flood[1:-1, 1:-1] = own
+    cv2.floodFill(flood, None, (0, 0), 2, flags=4)
+    return (flood != 2).view(np.uint8)
+
+
+def _mean_index(own: np.ndarray, axis: int, count: int) -> float:
+    """Mean column (``axis`` 0) or row (1) index of the ``count`` cells of ``own``: exact
+    integer sums, as ``np.nonzero(own)[1 - axis].mean()``."""
+    per = np.count_nonzero(own, axis=axis)
+    return int(per @ np.arange(len(per))) / count
 
 
 def _towards_grey(lab: np.ndarray, mode: np.ndarray, model: BackgroundModel) -> bool:
