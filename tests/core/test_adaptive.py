@@ -10,6 +10,7 @@ import pytest
 from icemap.config import AdaptiveParams
 from icemap.core.adaptive import (BackgroundModel, adaptive_anomalies, colour_novelty_pct,
                                   fit_background, scene_kind)
+from icemap.core.adaptive_regions import _join_flanks, _Region
 from icemap.errors import InputError
 
 H, W = 180, 320
@@ -197,6 +198,23 @@ def test_a_bump_in_smooth_ice_is_found_by_its_shading():
     flat = AdaptiveParams(shading_floor=10.0)
     model = fit_background(frames, params=flat)
     assert adaptive_anomalies(frame, model=model, params=flat).detections == ()
+
+
+def test_the_flanks_of_one_relief_are_one_detection():
+    # a dome lit from the left: a lit flank (x 10-20) and a shaded flank (x 26-36), 10 cells
+    # wide with a 6-cell crest between them, both found by their shading alone
+    lit = _Region((10, 40, 20, 70), 15.0, 55.0, 200, 3.0, "texture", True)
+    shaded = _Region((26, 42, 36, 72), 31.0, 57.0, 100, 4.0, "brightness+texture", True)
+    (dome,) = _join_flanks([lit, shaded])
+    assert dome.box == (10, 40, 36, 72) and dome.area == 300 and dome.peak == 4.0
+    assert dome.cx == pytest.approx((15 * 200 + 31 * 100) / 300)
+    assert dome.reason == "brightness+texture"
+    # a gap as wide as the narrower flank: two reliefs
+    apart = shaded._replace(box=(30, 42, 40, 72))
+    assert len(_join_flanks([lit, apart])) == 2
+    # an object with a core of its own (a sponge) is never joined to a flank beside it
+    sponge = shaded._replace(flank=False)
+    assert sorted(r.flank for r in _join_flanks([lit, sponge])) == [False, True]
 
 
 def test_a_slow_residue_of_illumination_is_not_an_object():

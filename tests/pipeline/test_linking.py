@@ -157,6 +157,23 @@ def test_two_detections_in_one_frame_at_different_places_are_never_one_anomaly()
     assert ids[0] == ids[1]
 
 
+def test_an_objects_parts_overlapping_its_body_in_one_frame_are_one_anomaly():
+    # per frame: a body (half 30) and two rims above and below it (half 12) that each overlap
+    # the body but not each other - one sponge with its textured rim, three frames long
+    rows = []
+    for f in range(3):
+        x = 200 + 4 * f
+        rows += [(f, "adaptive", x, 160, 12, 0.7), (f, "adaptive", x, 200, 30, 0.9),
+                 (f, "adaptive", x, 240, 12, 0.7)]
+    d = dets(rows)
+    ids, _ = link_detections(d, n_frames=10)
+    assert set(ids) == {1}
+    # without the body the two rims of a frame are at different places: never one anomaly
+    rims = d[d.area_px < 30 * 30].reset_index(drop=True)
+    ids, _ = link_detections(rims, n_frames=10)
+    assert len(set(ids)) == 2 and all(ids[k] != ids[k + 1] for k in range(0, 6, 2))
+
+
 def test_a_chain_through_other_frames_does_not_join_one_frames_separate_boxes():
     # A (frame 0) links to B1 (frame 1) and to B2 (frame 2); B2 sits where C (frame 1) is.
     d = dets([(0, "points", 100, 100, 20, 0.9), (1, "points", 100, 110, 20, 0.9),

@@ -3,6 +3,8 @@ not specks, bright outlines or residues of the lighting, with their score and re
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import cv2
 import numpy as np
 
@@ -70,16 +72,76 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
         mode = best[box][own]
         greyer = _towards_grey(cells_lab[box][own], mode, model)
         reason = _reason(lab_d[box][own], ab_d[box][own], tex_d[box][own], greyer, threshold)
-        x0, y0 = int(np.floor(x * sx)), int(np.floor(y * sy))
-        x1, y1 = min(w, int(np.ceil((x + bw) * sx))), min(h, int(np.ceil((y + bh) * sy)))
-        found.append(Detection(
-            method=METHOD, x0=x0, y0=y0, x1=x1, y1=y1,
-            cx=float(round((_mean_index(own, 0, area) + x + 0.5) * sx, 3)),
-            cy=float(round((_mean_index(own, 1, area) + y + 0.5) * sy, 3)),
-            area_px=int(round(area * cell_area)),
-            score=float(round(1.0 - threshold / peak, 6)), extra=dict(reason=reason)))
-    found.sort(key=lambda det: (det.y0, det.x0))
-    return tuple(found)
+        found.append(_Region((x, y, x + bw, y + bh), _mean_index(own, 0, area) + x + 0.5,
+                             _mean_index(own, 1, area) + y + 0.5, area, peak, reason,
+                             bool(by_shading[i])))
+    detections = []
+    for r in _join_flanks(found):
+        x0, y0, x1, y1 = r.box
+        detections.append(Detection(
+            method=METHOD, x0=int(np.floor(x0 * sx)), y0=int(np.floor(y0 * sy)),
+            x1=min(w, int(np.ceil(x1 * sx))), y1=min(h, int(np.ceil(y1 * sy))),
+            cx=float(round(r.cx * sx, 3)), cy=float(round(r.cy * sy, 3)),
+            area_px=int(round(r.area * cell_area)),
+            score=float(round(1.0 - threshold / r.peak, 6)), extra=dict(reason=r.reason)))
+    detections.sort(key=lambda det: (det.y0, det.x0))
+    return tuple(detections)
+
+
+class _Region(NamedTuple):
+    """A kept region of the grid: box (x0, y0, x1, y1) in cells, half-open; centroid in
+    cells; area in cells; peak novelty; reason; whether its shading alone made it."""
+
+    box: tuple[int, int, int, int]
+    cx: float
+    cy: float
+    area: int
+    peak: float
+    reason: str
+    flank: bool
+
+
+def _join_flanks(regions: list[_Region]) -> list[_Region]:
+    """One region per relief: regions made by their shading alone that lie within each other's
+    width are joined.
+
+    A bump or a dip lit from one side is steep on its flanks and flat on its crest and at its
+    foot, so its shading cue comes out as two or more regions round it, each a flank with
+    slopes one way. Two such regions with a gap narrower than the smaller one's short side are
+    the flanks of one relief (a flank's width is the relief's scale); they are reported as one
+    detection: the union of the boxes, the area-weighted centroid, the sum of the areas, the
+    highest peak and every reason either gives.
+    """
+    flanks = [k for k, r in enumerate(regions) if r.flank]
+    if len(flanks) < 2:
+        return regions
+    parent = {k: k for k in flanks}
+
+    def root(k: int) -> int:
+        while parent[k] != k:
+            k = parent[k]
+        return k
+
+    for a, ka in enumerate(flanks):
+        for kb in flanks[a + 1:]:
+            ra, rb = regions[ka].box, regions[kb].box
+            gap = max(ra[0] - rb[2], rb[0] - ra[2], ra[1] - rb[3], rb[1] - ra[3], 0)
+            width = min(ra[2] - ra[0], ra[3] - ra[1], rb[2] - rb[0], rb[3] - rb[1])
+            if gap < width:
+                parent[root(kb)] = root(ka)
+    groups: dict[int, list[_Region]] = {}
+    for k in flanks:
+        groups.setdefault(root(k), []).append(regions[k])
+    joined = [r for r in regions if not r.flank]
+    for parts in groups.values():
+        area = sum(r.area for r in parts)
+        cues = {c for r in parts for c in r.reason.split("+")}
+        joined.append(_Region(
+            (min(r.box[0] for r in parts), min(r.box[1] for r in parts),
+             max(r.box[2] for r in parts), max(r.box[3] for r in parts)),
+            sum(r.cx * r.area for r in parts) / area, sum(r.cy * r.area for r in parts) / area,
+            area, max(r.peak for r in parts), "+".join(c for c in _REASONS if c in cues), True))
+    return joined
 
 
 def _cored(parts: list[np.ndarray], labels: np.ndarray, n: int, min_cells: float

@@ -10,9 +10,12 @@ method, two detections belong to one anomaly when
 * the vehicle comes back to the same place later (a *revisit*: nearby world positions) and the
   two look alike: similar size, and similar colour where the table says it.
 
-Two detections of one frame are never one anomaly unless their boxes overlap (the same place):
-linking joins whole groups, and a join that would put two separate boxes of one frame together
-is refused. Candidate links are tried closest first, so a join always takes the best match.
+Two detections of one frame are never one anomaly unless they are at the same place: their
+boxes overlap, directly or through other boxes of that frame in the anomaly (an object's parts,
+e.g. a coloured body and its textured rim found as separate boxes, each overlapping the body).
+Linking joins whole groups, and a join that would leave an anomaly with boxes in one frame that
+no chain of overlaps connects is refused. Candidate links are tried closest first, so a join
+always takes the best match.
 
 An elongated anomaly the vehicle follows (a crack along the track) is cut by the frame edges
 into boxes of varying length; frames next to each other link by position as usual, and a
@@ -70,7 +73,8 @@ def _static_candidates(det: pd.DataFrame, n_frames: int, params: PipelineParams)
 
 
 class _Groups:
-    """Union-find over detections that refuses to join two separate boxes of one frame."""
+    """Union-find over detections that keeps a group's boxes in any one frame at one place:
+    connected by overlaps."""
 
     def __init__(self, frame: np.ndarray, boxes: np.ndarray):
         n = len(frame)
@@ -96,8 +100,10 @@ class _Groups:
         ma, mb = self.members[a], self.members[b]
         if len(ma) < len(mb):
             a, b, ma, mb = b, a, mb, ma
+        # Each group's boxes in a frame are connected by overlaps already, so the union is
+        # connected when one box of one group overlaps one of the other.
         for f, rows in mb.items():
-            if f in ma and not all(self._overlap(p, q) for p in rows for q in ma[f]):
+            if f in ma and not any(self._overlap(p, q) for p in rows for q in ma[f]):
                 return False
         for f, rows in mb.items():
             ma.setdefault(f, []).extend(rows)
