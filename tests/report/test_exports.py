@@ -147,6 +147,16 @@ def test_viame_tracks_split_same_frame_boxes_and_keep_unlinked_apart():
     assert set(t) == {0, 1, 2, 3}
 
 
+def test_viame_tracks_lead_with_the_primary_method():
+    # points is seen first (frame 0), but adaptive is the primary: its tracks are numbered first
+    d = pd.DataFrame({"frame": [0, 1, 3, 5, 6], "anomaly_id": [3, 3, 1, 2, 4],
+                      "method": ["points", "points", "adaptive", "adaptive", "hue-peaks"],
+                      "score": 0.5})
+    t = viame_tracks(d, ["adaptive", "points"])
+    assert list(t) == [2, 2, 0, 1, 3]  # adaptive by first frame, then points, then the rest
+    assert list(viame_tracks(d)) == [3, 3, 0, 1, 2]  # no order given: methods by name
+
+
 def test_viame_without_detections_is_just_the_header(tmp_path):
     out = make_out(tmp_path / "out", nav=None, write_source=False)
     det = pd.read_csv(out / "detections.csv").iloc[0:0]

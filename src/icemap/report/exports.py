@@ -18,7 +18,7 @@ import io
 import json
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -200,11 +200,13 @@ def _balloon(props: dict[str, Any], thumb: str | None) -> str:
     return f"{img}<table>{table}</table>"
 
 
-def viame_tracks(detections: pd.DataFrame) -> pd.Series:
+def viame_tracks(detections: pd.DataFrame, methods: Sequence[str] = ()) -> pd.Series:
     """Track id of each detection: one track per (anomaly, method), split so that no track has
     two boxes in one frame; detections of no anomaly each get a track of their own.
 
-    Ids are 0, 1, ... in order of each track's first detection (frame, then method).
+    Ids are 0, 1, ... method by method in the order of ``methods`` (the primary first; methods
+    not named there after them, by name), and within a method in order of each track's first
+    frame, so that an export leads with the primary's tracks as the tables do.
     """
     n = len(detections)
     if n == 0:
@@ -222,7 +224,9 @@ def viame_tracks(detections: pd.DataFrame) -> pd.Series:
     d["_sub"] = d.groupby(["_aid", "method", "frame"], sort=False).cumcount()
     keys = d[["_aid", "method", "_sub"]].apply(tuple, axis=1)
     first = d.assign(_key=keys).groupby("_key", sort=False)[["frame", "method"]].first()
-    order = first.sort_values(["frame", "method"], kind="stable").index
+    rank = {m: k for k, m in enumerate(methods)}
+    first["_rank"] = [rank.get(m, len(rank)) for m in first["method"]]
+    order = first.sort_values(["_rank", "method", "frame"], kind="stable").index
     ids = {k: i for i, k in enumerate(order)}
     return keys.map(ids).reindex(detections.index).astype(int)
 
@@ -246,7 +250,7 @@ def viame_csv(tables: RunTables, *, fps: float | None = None) -> str:
     w.writerow(meta)
     if not len(d):
         return buf.getvalue()
-    tracks = viame_tracks(d)
+    tracks = viame_tracks(d, tables.methods)
     names = _frame_names(tables)
     default = Path(str(tables.source.get("path") or "")).name
     d = d.assign(_track=tracks).sort_values(["frame", "_track"], kind="stable")
@@ -307,7 +311,7 @@ def coco_document(tables: RunTables) -> dict[str, Any]:
         if f in times and math.isfinite(times[f]):
             img["timestamp"] = round(times[f], 6)
         doc["images"].append(img)
-    tracks = viame_tracks(d)
+    tracks = viame_tracks(d, tables.methods)
     aid = pd.to_numeric(d["anomaly_id"], errors="coerce") if "anomaly_id" in d else \
         pd.Series(np.nan, index=d.index)
     seen: dict[int, dict[str, Any]] = {}
