@@ -46,17 +46,25 @@ def render_clip(path, *, size: tuple[int, int], frames: int = 150, fps: float = 
         stream.options = {"preset": "veryfast", "g": str(round(2 * fps)),
                           "b": f"{kbps}k", "maxrate": f"{kbps}k", "bufsize": f"{2 * kbps}k",
                           "threads": "1"}
-        for n, i in enumerate(picks):
-            view = View(float(traj.a[i]), float(traj.b[i]), float(traj.range_m[i]),
-                        float(traj.footprint_w_m[i]), float(traj.footprint_h_m[i]))
-            frame = av.VideoFrame.from_ndarray(camera.render(view, i), format="bgr24")
-            frame.pts = n
-            for packet in stream.encode(frame):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+        _mux(container, stream, (
+            camera.render(View(float(traj.a[i]), float(traj.b[i]), float(traj.range_m[i]),
+                               float(traj.footprint_w_m[i]), float(traj.footprint_h_m[i])), i)
+            for i in picks))
     tmp.replace(path)
     return path
+
+
+def _mux(container, stream, images) -> None:
+    """Encode BGR ``images`` as frames 0, 1, ... of ``stream`` into ``container``, then flush."""
+    import av
+
+    for n, image in enumerate(images):
+        frame = av.VideoFrame.from_ndarray(image, format="bgr24")
+        frame.pts = n
+        for packet in stream.encode(frame):
+            container.mux(packet)
+    for packet in stream.encode():
+        container.mux(packet)
 
 
 def textured_frames(size: tuple[int, int], frames: int, *, seed: int = 0):
@@ -119,13 +127,7 @@ def encode(path, frames, *, size: tuple[int, int], fps: float = 30.0, bitrate: f
         stream.width, stream.height = size
         stream.pix_fmt = "yuv420p"
         stream.time_base = 1 / rate
-        for n, image in enumerate(frames):
-            frame = av.VideoFrame.from_ndarray(image, format="bgr24")
-            frame.pts = n
-            for packet in stream.encode(frame):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+        _mux(container, stream, frames)
     tmp.replace(path)
     return path
 
