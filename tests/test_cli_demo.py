@@ -21,6 +21,9 @@ def test_demo_on_a_tiny_mission(tmp_path):
     evaluation = json.loads((out / "run" / "evaluation.json").read_text())
     assert evaluation["frames"]["evaluated"] == 16
     assert str(out / "run" / "report.html") in result.output
+    # the headline leads with the primary method, then the others as evaluated
+    found = [line.split()[0] for line in result.output.splitlines() if " found " in line]
+    assert found == ["adaptive", *[m for m in evaluation["methods"] if m != "adaptive"]]
     # A second demo into the same folder replaces the first.
     again = CliRunner().invoke(cli, [*args, "-q"], catch_exceptions=False)
     assert again.exit_code == 0, again.output

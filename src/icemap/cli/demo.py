@@ -78,20 +78,23 @@ def demo(ctx, out, frames, size, seed, workers, verbose, quiet):
         click.echo(f"\nanalysed {plural(f['analysed'], 'frame')} in "
                    f"{info['timings']['analysis_s']:.1f} s (start-up included); "
                    f"{plural(info['anomalies']['unique'], 'unique anomaly', 'unique anomalies')}")
-        for line in _headline(evaluation):
+        for line in _headline(evaluation, info["anomalies"].get("primary")):
             click.echo(f"  {line}")
         click.echo(f"\nopen the report:    {page}")
         click.echo(f"evaluation tables:  {run / 'evaluation.md'}")
         click.echo(f"ranked frames:      {run / 'frames_of_interest.csv'}")
 
 
-def _headline(evaluation: dict) -> list[str]:
-    """A few lines of the evaluation: anomalies found and false frames per method."""
+def _headline(evaluation: dict, primary: str | None = None) -> list[str]:
+    """A few lines of the evaluation: anomalies found and false frames per method, the
+    primary method first."""
+    methods = evaluation.get("methods", {})
     lines = []
-    for method, m in evaluation.get("methods", {}).items():
+    for method in sorted(methods, key=lambda m: m != primary):
+        m = methods[method]
         a, f = m["anomalies"], m["frames"]
         lines.append(f"{method:<14} found {a['detected']} of {a['total']} anomalies "
                      f"({'/'.join(m['scored_on'])}); frame accuracy "
-                     f"{m['frame_accuracy_pct']:.1f} %; {f['with_false_detection']} frames "
-                     f"with a false detection")
+                     f"{m['frame_accuracy_pct']:.1f} %; "
+                     f"{plural(f['with_false_detection'], 'frame')} with a false detection")
     return lines
