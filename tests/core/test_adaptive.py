@@ -228,6 +228,34 @@ def test_a_slow_residue_of_illumination_is_not_an_object():
     assert len(adaptive_anomalies(lit, model=model, params=every).detections) == 1
 
 
+def test_the_edge_of_a_mask_is_no_shading():
+    # Burned-in title on smooth ice, masked; the lamp lights the top of the frame. The masked
+    # cells must not stand for the frame's median lightness (a step at the mask's edge, a
+    # "bump" all along it) nor lend the glyphs' texture to the cells beside them.
+    world = _ice_world(seed=3, amplitude=4.0, scale=8.0)
+    mask = np.ones((H, W), np.uint8)
+    mask[4:30, 4:204] = 0
+
+    def title(f):
+        f = f.copy()
+        for colour, thickness in (((0, 0, 0), 4), ((255, 255, 255), 2)):  # outlined text
+            cv2.putText(f, "AUV-2 DIVE 07", (8, 24), cv2.FONT_HERSHEY_SIMPLEX, 0.7, colour,
+                        thickness, cv2.LINE_AA)
+        return f
+
+    frames = [title(f) for f in _clip(world=world)]
+    model = fit_background(frames, mask=mask)
+    yy = np.mgrid[0:H, 0:W][0]
+    ramp = 1.0 + 0.15 * np.clip(1 - yy / 90.0, 0, 1)            # lighter towards the top
+    lit = title(np.clip(frames[7] * ramp[..., None], 0, 255).astype(np.uint8))
+    assert adaptive_anomalies(lit, model=model, mask=mask).detections == ()
+    # a white patch just below the title is still found, and alone
+    cv2.circle(lit, (120, 44), 9, (245, 245, 245), -1)
+    found = adaptive_anomalies(lit, model=model, mask=mask).detections
+    assert len(found) == 1
+    assert found[0].x0 <= 120 <= found[0].x1 and found[0].y0 <= 44 <= found[0].y1
+
+
 def test_a_single_image_is_its_own_background():
     frame = _clip(n=1)[0]
     cv2.circle(frame, (120, 60), 10, (20, 200, 230), -1)          # a yellow sponge

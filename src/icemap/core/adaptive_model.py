@@ -221,11 +221,13 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
         energy[0], energy[-1] = energy[1], energy[-2]
         energy[:, 0], energy[:, -1] = energy[:, 1], energy[:, -2]
     energy = cv2.resize(energy, (gw, gh), interpolation=cv2.INTER_AREA)
-    # Texture is a property of a neighbourhood: the energy of one cell alone is as noisy as a
-    # chi-square of a few pixels.
-    energy = cv2.blur(energy, (3, 3), borderType=cv2.BORDER_REFLECT)
-    tex = 0.5 * np.log1p(energy)
     valid = _valid_cells(valid_px, grid)
+    # Texture is a property of a neighbourhood: the energy of one cell alone is as noisy as a
+    # chi-square of a few pixels. Masked cells are no data: their edges (burned-in text, a
+    # vehicle part) would otherwise lend texture to the valid cells beside them.
+    energy = _masked_smooth(energy, valid, lambda x: cv2.blur(x, (3, 3),
+                                                             borderType=cv2.BORDER_REFLECT))
+    tex = 0.5 * np.log1p(energy)
     if flat is not None:
         small /= flat
         # Gradients scale with the illumination: remove its log gain.
@@ -249,15 +251,30 @@ _SHADE_SIGMA = 2.0  # cells: above the grid's noise, below the size of the small
 
 
 def _shading(light: np.ndarray, valid: np.ndarray) -> np.ndarray:
-    """(gh, gw, 2) float32: the slope of L* along x and y (per cell) after smoothing over
-    ``_SHADE_SIGMA`` cells; masked cells take the frame's median lightness, so a mask's edge is
-    no slope."""
-    if valid.any() and not valid.all():
-        light = np.where(valid, light, np.float32(np.median(light[valid])))
-    smooth = cv2.GaussianBlur(light, (0, 0), _SHADE_SIGMA, borderType=cv2.BORDER_REFLECT)
+    """(gh, gw, 2) float32: the slope of L* along x and y (per cell) after smoothing the
+    valid cells over ``_SHADE_SIGMA`` cells. Masked cells take the lightness of the valid
+    cells around them, so a mask's edge is no slope (the frame's median there would be a step
+    wherever the ice beside the mask is lighter or darker than the frame as a whole)."""
+    smooth = _masked_smooth(light, valid, lambda x: cv2.GaussianBlur(
+        x, (0, 0), _SHADE_SIGMA, borderType=cv2.BORDER_REFLECT))
     gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REFLECT)
     gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REFLECT)
     return np.stack([gx, gy], axis=-1) * np.float32(1.0 / 8.0)
+
+
+def _masked_smooth(values: np.ndarray, valid: np.ndarray, smooth) -> np.ndarray:
+    """``smooth`` (a linear filter) of the valid cells' ``values`` alone: a normalised
+    convolution, smooth(values * valid) / smooth(valid). Cells with no valid cell within the
+    filter's reach take the valid cells' median. All cells valid: ``smooth(values)``."""
+    if valid.all() or not valid.any():
+        return smooth(values)
+    weight = valid.astype(np.float32)
+    total = smooth(weight)
+    out = smooth(np.where(valid, values, 0.0).astype(np.float32))
+    reached = total > 1e-3
+    out[reached] /= total[reached]
+    out[~reached] = np.median(values[valid])
+    return out
 
 
 def _valid_cells(valid_px: np.ndarray | None, grid: tuple[int, int]) -> np.ndarray:
