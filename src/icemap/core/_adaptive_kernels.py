@@ -117,3 +117,20 @@ def regions_with_core(core_labels, n_cores, labels, n, min_cells):
             if j > 0 and area[j] > min_cells:
                 cored[labels[y, x]] = True
     return cored
+
+
+@numba.njit(cache=True, nogil=True)
+def shading_novelty(shade, valid, mode_shading, out):
+    """Row 7 of ``out`` (see :func:`cell_novelty`): each valid cell's shading ``shade`` (N,)
+    float32 beyond its best mode's (row 1) centre, in that mode's spread above it
+    (``mode_shading`` (M, 2)), 0 elsewhere; row 0 takes the larger of the two. In float64, as
+    NumPy computes it."""
+    for i in range(shade.shape[0]):
+        value = 0.0
+        if valid[i]:
+            m = max(int(out[1, i]), 0)
+            d = np.float64(shade[i]) - mode_shading[m, 0]
+            value = (d if d > 0.0 else 0.0) / mode_shading[m, 1]
+        out[7, i] = np.float32(value)
+        if out[7, i] > out[0, i]:
+            out[0, i] = out[7, i]

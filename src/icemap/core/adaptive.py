@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from icemap.config import AdaptiveParams
-from icemap.core._adaptive_kernels import cell_novelty
+from icemap.core._adaptive_kernels import cell_novelty, shading_novelty
 from icemap.core.adaptive_fit import fit_background
 from icemap.core.adaptive_model import (_AB_MIN, _KIND_TEXTURE_WEIGHT, _STEP, METHOD,
                                         BackgroundModel, _Cells, _cells, _combined_valid,
@@ -119,10 +119,7 @@ def _add_shading(out: np.ndarray, shade: np.ndarray, valid: np.ndarray,
     its best mode's, in that mode's spreads; row 0 (novelty) takes the larger. A bump or a dip
     in smooth ice has neither colour nor fine texture of its own, only a lit and a shaded
     flank."""
-    best = np.maximum(out[1].astype(np.int64), 0)
-    centre, above = mode_shading[best, 0], mode_shading[best, 1]
-    out[7] = np.where(valid, np.maximum(shade - centre, 0.0) / above, 0.0)
-    np.maximum(out[0], out[7], out=out[0])
+    shading_novelty(shade, valid, mode_shading, out)
 
 
 # Blocks of the local scene-kind map: an eighth of the grid's width, so that an anomaly of
@@ -155,7 +152,7 @@ def _kinds_around(cells: _Cells, model: BackgroundModel, frame_kind: int) -> np.
     enough = np.count_nonzero(~np.isnan(blocks[..., 0]), axis=-1) >= 8
     block = np.full((ny, nx), -1, np.int64)
     if enough.any():
-        med = np.nanmedian(blocks[enough], axis=1)
+        med = _nan_medians(blocks[enough])
         dist = np.linalg.norm(med[:, None, :] - model.kind_centres[None], axis=-1)
         block[enough] = dist.argmin(axis=1)
     mask = np.where(block >= 0, np.left_shift(1, np.maximum(block, 0)), 0)
@@ -166,6 +163,19 @@ def _kinds_around(cells: _Cells, model: BackgroundModel, frame_kind: int) -> np.
             around |= padded[dy:dy + ny, dx:dx + nx]
     bits |= np.repeat(np.repeat(around, side, axis=0), side, axis=1)[:gh, :gw]
     return bits
+
+
+def _nan_medians(blocks: np.ndarray) -> np.ndarray:
+    """(B, F) medians over axis 1 of (B, N, F) float32 ``blocks``, NaN cells left out (whole
+    cells: a cell's features are all NaN or none); each block holds some. What
+    ``np.nanmedian(blocks, axis=1)`` gives - the middle value, or the mean of the middle two
+    in float32 - without its masked arrays (several times the cost)."""
+    ordered = np.sort(blocks, axis=1)  # NaN last
+    count = np.count_nonzero(~np.isnan(ordered[:, :, 0]), axis=1)
+    rows = np.arange(len(blocks))
+    high = ordered[rows, count // 2]
+    low = ordered[rows, (count - 1) // 2]
+    return (low + high) / np.float32(2.0)
 
 
 def adaptive_method(ctx) -> AdaptiveResult:

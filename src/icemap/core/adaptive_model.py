@@ -160,6 +160,13 @@ class BackgroundModel:
         return np.ascontiguousarray(self.mode_texture[:, 2])
 
     @functools.cached_property
+    def _static_u8(self) -> np.ndarray:
+        """The static mask as analysed pixels (uint8 0/1, read-only), made once per model."""
+        static = self.static_mask.astype(np.uint8)
+        static.flags.writeable = False
+        return static
+
+    @functools.cached_property
     def _tables(self) -> tuple[np.ndarray, np.ndarray]:
         """Colour distance of every quantised CIELAB colour to every mode: (M, L, a, b) for the
         full colour, (M, a, b) for chroma alone. Built once per model, not stored."""
@@ -212,10 +219,12 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
     # Texture: gradients at twice the grid's resolution (fine enough for platelets and
     # frazil crystals, 4x fewer pixels than the frame), their energy averaged into cells.
     th, tw = min(gray.shape[0], 2 * gh), min(gray.shape[1], 2 * gw)
-    fine = cv2.resize(gray, (tw, th), interpolation=cv2.INTER_AREA).astype(np.float32)
+    fine = cv2.resize(gray, (tw, th), interpolation=cv2.INTER_AREA)
+    # (from uint8: whole numbers, exact in float32 as from a float32 copy)
     gx = cv2.Sobel(fine, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(fine, cv2.CV_32F, 0, 1, ksize=3)
-    energy = gx * gx + gy * gy
+    energy = np.multiply(gx, gx, out=gx)
+    energy += np.multiply(gy, gy, out=gy)
     if th > 2 and tw > 2:
         # The derivative across the frame's edge is not measured there: take the next row's.
         energy[0], energy[-1] = energy[1], energy[-2]
@@ -278,11 +287,21 @@ def _masked_smooth(values: np.ndarray, valid: np.ndarray, smooth) -> np.ndarray:
 
 
 def _valid_cells(valid_px: np.ndarray | None, grid: tuple[int, int]) -> np.ndarray:
-    """(gh, gw) bool: cells all of whose pixels are analysed."""
+    """(gh, gw) bool: cells all of whose pixels are analysed. The last answer is kept: a run's
+    frames share one mask, and a frame's pixels cost more to average than to compare."""
     if valid_px is None:
         return np.ones(grid, bool)
+    last = _LAST_VALID.get("cells")
+    if (last is not None and last[1] == tuple(grid) and last[0].shape == valid_px.shape
+            and np.array_equal(last[0], valid_px)):
+        return last[2].copy()
     cover = cv2.resize(valid_px.astype(np.float32), grid[::-1], interpolation=cv2.INTER_AREA)
-    return cover > 0.999
+    valid = cover > 0.999
+    _LAST_VALID["cells"] = (valid_px.copy(), tuple(grid), valid.copy())  # replaced whole
+    return valid
+
+
+_LAST_VALID: dict[str, tuple] = {}
 
 
 def _exposure_level(small: np.ndarray, valid: np.ndarray) -> float:
@@ -299,7 +318,7 @@ def _combined_valid(model: BackgroundModel, mask: np.ndarray | None) -> np.ndarr
     """Analysed pixels (uint8 0/1): the user's mask and the model's static mask."""
     if model.static_mask is None or model.static_mask.all():
         return mask
-    static = model.static_mask.astype(np.uint8)
+    static = model._static_u8
     return static if mask is None else static & mask
 
 

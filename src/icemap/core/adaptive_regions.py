@@ -3,6 +3,7 @@ not specks, bright outlines or residues of the lighting, with their score and re
 
 from __future__ import annotations
 
+import functools
 from typing import NamedTuple
 
 import cv2
@@ -59,13 +60,13 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
         if by_shading[i] and not (_one_slope(cells.shade[box][own & shading[box]])
                                   and _two_flanks(cells_lab, labels, i, box)):
             continue
-        if _outline(cells_lab, labels, i, box):
-            continue
         # A slow rise of brightness is a residue of the lighting; texture (fine or shading) is
         # itself a measure of steepness, so a region novel mostly in texture is not one.
         core = own & (novelty[box] > threshold)
         by_texture = 2 * np.count_nonzero(core & (tex_d[box] > threshold)) >= np.count_nonzero(core)
         if not by_texture and _gradual(novelty, labels, i, box, threshold, params.fringe_cells):
+            continue
+        if _outline(cells_lab, labels, i, box):  # the costliest rule last
             continue
         values = novelty[box][own]
         peak = float(values.max())
@@ -148,7 +149,7 @@ def _cored(parts: list[np.ndarray], labels: np.ndarray, n: int, min_cells: float
            ) -> np.ndarray:
     """(n,) bool: which regions hold one connected core larger than noise, made of the cells
     of ``parts`` (bool grids, united)."""
-    core = np.logical_or.reduce(parts).astype(np.uint8)
+    core = functools.reduce(np.logical_or, parts).view(np.uint8)
     m, core_labels = cv2.connectedComponentsWithAlgorithm(core, 8, cv2.CV_32S, cv2.CCL_GRANA)
     return regions_with_core(core_labels, m, labels, n, min_cells)
 
@@ -250,7 +251,7 @@ def _towards_grey(lab: np.ndarray, mode: np.ndarray, model: BackgroundModel) -> 
     black, grey: the background's hue washed out), rather than of another colour?"""
     ab = model.mode_mean[mode, 1:].mean(axis=0)
     own = lab[:, 1:].mean(axis=0)
-    size, chroma = np.linalg.norm(ab), np.linalg.norm(own)
+    size, chroma = np.sqrt(ab.dot(ab)), np.sqrt(own.dot(own))  # as np.linalg.norm
     if chroma < 8.0:  # CIELAB chroma of a grey, whatever the background
         return True
     if chroma >= 0.7 * size:
@@ -263,10 +264,11 @@ def _reason(lab_d, ab_d, tex_d, greyer: bool, threshold: float) -> str:
     the background's colour), texture; every cue that a quarter of its cells show, joined with
     '+'."""
     chroma = ab_d > threshold
-    cue = np.stack([chroma & ~greyer, ((lab_d > threshold) & ~chroma) | (chroma & greyer),
-                    tex_d > threshold])
-    share = cue.mean(axis=1)
-    picked = [r for r, s in zip(_REASONS, share) if s >= 0.25]
+    light = lab_d > threshold
+    cells = (0 if greyer else np.count_nonzero(chroma),
+             np.count_nonzero(light | chroma if greyer else light & ~chroma),
+             np.count_nonzero(tex_d > threshold))
+    picked = [r for r, c in zip(_REASONS, cells) if c / len(ab_d) >= 0.25]
     if not picked:
         strength = np.array([0.0 if greyer else ab_d.max(), lab_d.max(), tex_d.max()])
         picked = [_REASONS[int(strength.argmax())]]

@@ -1,9 +1,11 @@
-"""The adaptive method's region steps give what the straightforward formulation gives.
+"""The adaptive method's fast steps give what the straightforward formulation gives.
 
 Labels are described in one numba pass instead of OpenCV's statistics, holes are filled by a
-flood from the window's edge instead of ``scipy.ndimage.binary_fill_holes``, and a region's
-mean cell from integer sums instead of the mean of its cells' indices; each is compared here
-with the direct computation, on a hand-made grid and on random ones.
+flood from the window's edge instead of ``scipy.ndimage.binary_fill_holes``, a region's mean
+cell comes from integer sums, the blocks' medians of the local scene kinds from one sort
+instead of ``np.nanmedian``, the shading cue from a numba loop, and the valid cells of a mask
+are kept for the next frame; each is compared here with the direct computation, on hand-made
+and on random input.
 """
 
 import cv2
@@ -12,7 +14,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from icemap.core._adaptive_kernels import label_stats, regions_with_core
+from icemap.core._adaptive_kernels import label_stats, regions_with_core, shading_novelty
+from icemap.core.adaptive import _nan_medians
+from icemap.core.adaptive_model import _valid_cells
 from icemap.core.adaptive_regions import _filled, _mean_index
 
 
@@ -94,3 +98,59 @@ def test_mean_index_equal_numpy(grid):
     ys, xs = np.nonzero(grid)
     assert _mean_index(grid, 0, len(xs)) == xs.mean()
     assert _mean_index(grid, 1, len(ys)) == ys.mean()
+
+
+def test_nan_medians_by_hand():
+    nan = np.nan
+    blocks = np.array([[[1, 10], [3, 30], [nan, nan], [2, 20]],      # odd: the middle
+                       [[4, 1], [nan, nan], [1, 2], [nan, nan]]],    # even: the middle two
+                      np.float32)
+    assert _nan_medians(blocks).tolist() == [[2.0, 20.0], [2.5, 1.5]]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 6), st.integers(1, 120), st.booleans())
+def test_nan_medians_equal_nanmedian(seed, n_blocks, n_cells, whole):
+    rng = np.random.default_rng(seed)
+    blocks = rng.normal(0, 10, (n_blocks, n_cells, 4)).astype(np.float32)
+    if whole:
+        blocks = np.round(blocks)  # ties
+    invalid = rng.random((n_blocks, n_cells)) < rng.uniform(0, 0.9)
+    invalid[:, 0] = False
+    blocks[invalid] = np.nan
+    expected = np.nanmedian(blocks, axis=1)
+    mine = _nan_medians(blocks)
+    assert mine.dtype == expected.dtype and np.array_equal(mine, expected)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 4))
+def test_shading_novelty_equal_numpy(seed, n_modes):
+    rng = np.random.default_rng(seed)
+    n = 500
+    shade = rng.gamma(1.0, 0.1, n).astype(np.float32)
+    valid = rng.random(n) < 0.9
+    modes = np.column_stack([rng.uniform(0, 0.2, n_modes), rng.uniform(0.05, 0.3, n_modes)])
+    out = np.zeros((8, n), np.float32)
+    out[0] = rng.gamma(1.0, 2.0, n)
+    out[1] = np.where(valid, rng.integers(0, n_modes, n), -1)
+    expected = out.copy()
+    best = np.maximum(expected[1].astype(np.int64), 0)
+    expected[7] = np.where(valid, np.maximum(shade - modes[best, 0], 0.0) / modes[best, 1], 0.0)
+    np.maximum(expected[0], expected[7], out=expected[0])
+    shading_novelty(shade, valid, modes, out)
+    assert np.array_equal(out, expected)
+
+
+def test_valid_cells_follow_the_mask():
+    grid = (9, 16)
+    mask = np.ones((90, 160), np.uint8)
+    mask[:30, :40] = 0
+    first = _valid_cells(mask, grid)
+    assert not first[:3, :4].any() and first[3:].all()
+    first[:] = False  # the caller's copy: the kept answer is not changed by it
+    assert _valid_cells(mask, grid)[3:].all()
+    mask[60:, 100:] = 0  # the same array, changed in place
+    second = _valid_cells(mask, grid)
+    assert not second[6:, 10:].any() and second[:6, 4:].all()
+    assert _valid_cells(None, grid).all()
