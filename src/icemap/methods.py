@@ -125,7 +125,7 @@ _ENTRIES = (
         frame_columns=(
             Column("colour_novelty_pct", "float", "%",
                    "share of valid pixels whose colour the run's reference (clean-ice) "
-                   "background does not explain (graded)"),
+                   "background does not explain: yellower than it (graded)"),
             Column("texture_novelty", "float", "%",
                    "share of valid pixels whose texture is novel for the frame's scene kind"),
             Column("scene_kind", "int", "", "the run's scene kind nearest to the frame"))),

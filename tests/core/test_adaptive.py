@@ -228,6 +228,20 @@ def test_a_slow_residue_of_illumination_is_not_an_object():
     assert len(adaptive_anomalies(lit, model=model, params=every).detections) == 1
 
 
+def test_colour_novelty_counts_what_is_yellower_than_the_clean_ice():
+    # Algae and sediment absorb blue first: a cell yellower (higher b*) than the reference
+    # explains is novel colour; a bluer one (clearer ice, open water) is not.
+    frames, model = _smooth_ice_model()
+    frame = frames[7].astype(np.float32)
+    assert colour_novelty_pct(frames[7], model=model) < 1.0
+    greener, bluer = frame.copy(), frame.copy()
+    greener[:, :W // 2] = (90, 150, 60)               # the left half green (b* far above)
+    bluer[:, :W // 2] += (60, 0, -40)                 # the left half a deeper blue
+    greener, bluer = (np.clip(f, 0, 255).astype(np.uint8) for f in (greener, bluer))
+    assert 49.0 <= colour_novelty_pct(greener, model=model) <= 51.0
+    assert colour_novelty_pct(bluer, model=model) < 1.0
+
+
 def test_the_edge_of_a_mask_is_no_shading():
     # Burned-in title on smooth ice, masked; the lamp lights the top of the frame. The masked
     # cells must not stand for the frame's median lightness (a step at the mask's edge, a

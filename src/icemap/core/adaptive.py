@@ -68,8 +68,9 @@ def adaptive_anomalies(frame: np.ndarray, /, *, model: BackgroundModel,
     -------
     AdaptiveResult
         Detections (``method="adaptive"``, ``score`` 0..1, ``extra["reason"]``), the share of
-        valid pixels whose colour the run's reference background does not explain, the share
-        of valid pixels of novel texture for the frame's scene kind, and that kind.
+        valid pixels whose colour the run's reference background does not explain (yellower
+        than it), the share of valid pixels of novel texture for the frame's scene kind, and
+        that kind.
     """
     check_frame(frame)
     if frame.shape[:2] != tuple(model.shape):
@@ -101,16 +102,26 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     n_valid = int(valid.sum())
     if n_valid == 0:
         return AdaptiveResult((), 0.0, 0.0, kind)
-    # Colour novelty against the reference background: graded from half the threshold
-    # (explained) to the threshold (not explained), so slow greening ranks smoothly.
-    dref = out[5][valid]
-    unexplained = np.clip((np.nan_to_num(dref, nan=0.0) - 0.5 * threshold) / (0.5 * threshold),
-                          0.0, 1.0)
-    colour_pct = float(round(100.0 * unexplained.sum() / n_valid, 6))
+    colour_pct = _colour_novelty(lab[valid], model, threshold)
     textured = np.maximum(out[4], out[7])[valid] > threshold
     texture_pct = float(round(100.0 * np.count_nonzero(textured) / n_valid, 6))
     detections = _components(out, cells, model, threshold, params)
     return AdaptiveResult(detections, colour_pct, texture_pct, kind)
+
+
+def _colour_novelty(lab: np.ndarray, model: BackgroundModel, threshold: float) -> float:
+    """Share (%) of the cells ``lab`` (N, 3) yellower than the run's reference background
+    explains: each cell's excess of b* over the nearest reference mode's, in that mode's
+    spread of b*, graded from half the threshold (0) to the threshold (1). What colours ice -
+    algae, sediment - absorbs blue first and raises b*; a bluer cell than the clean
+    ice (open water, a bright patch of clean ice) is no greening. Dark cells have no colour."""
+    ref = model.mode_kind == model.reference_kind
+    centre = model.mode_mean[ref, 2].astype(np.float32)
+    spread = np.sqrt(model.mode_cov[ref, 2, 2]).astype(np.float32)
+    excess = ((lab[:, 2, None] - centre) / spread).min(axis=1)
+    graded = np.clip((excess - 0.5 * threshold) / (0.5 * threshold), 0.0, 1.0)
+    graded[lab[:, 0] < model.min_lightness] = 0.0
+    return float(round(100.0 * graded.sum() / len(lab), 6))
 
 
 def _add_shading(out: np.ndarray, shade: np.ndarray, valid: np.ndarray,
