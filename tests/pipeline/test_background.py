@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from icemap.errors import OutputError
-from icemap.pipeline.background import frame_mask, sample_indices
+from icemap.pipeline.background import DECODE_PER_SAMPLE, frame_mask, sample_indices
 
 pytestmark = pytest.mark.slow  # whole runs with a model fit
 
@@ -27,9 +27,27 @@ def test_keyframes_are_the_sample_when_the_selection_has_enough():
     picks = sample_indices(100, 900, stride=1, n=4, keyframes=keyframes)
     assert set(picks) <= set(keyframes.tolist()) and len(picks) == 4
     assert picks == [200, 400, 600, 800]  # 16 keyframes 100..850: the 3rd, 7th, 11th, 15th
-    # too few keyframes in the selection: evenly spread frames instead
-    assert sample_indices(100, 900, stride=1, n=40, keyframes=keyframes) == \
-        sample_indices(100, 900, stride=1, n=40)
+    # too few keyframes in a selection of at most DECODE_PER_SAMPLE x 40 = 640 frames: evenly
+    # spread frames instead
+    assert sample_indices(100, 700, stride=1, n=40, keyframes=keyframes) == \
+        sample_indices(100, 700, stride=1, n=40)
+
+
+def test_a_long_selection_with_few_keyframes_is_sampled_soon_after_them():
+    keyframes = np.arange(0, 1000, 50)
+    picks = sample_indices(100, 900, stride=1, n=40, keyframes=keyframes)
+    # 800 frames, 16 groups of pictures: 640 / 16 = the first 40 frames after each keyframe
+    assert len(picks) == 40 == len(set(picks))
+    assert all((p - 100) % 50 < 40 for p in picks)
+    assert picks[:3] == [108, 124, 150] and picks[-1] == 882  # every 16th of those 640
+    # reading the picks decodes each group up to its last pick: within the budget
+    last = {}
+    for p in picks:
+        last[p // 50] = p % 50
+    assert sum(v + 1 for v in last.values()) <= DECODE_PER_SAMPLE * 40
+    # keyframes every 250 over 1750 frames (a camera's default): 7 groups, 92 frames each
+    picks = sample_indices(0, 1750, stride=1, n=40, keyframes=np.arange(0, 1750, 250))
+    assert all(p % 250 < 92 for p in picks) and picks[0] < 92 and picks[-1] >= 1500
 
 
 class _Model:

@@ -172,8 +172,8 @@ def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
     if flat is not None:
         corrected = stack / cv2.resize(flat, (sw, sh), interpolation=cv2.INTER_LINEAR)
     modes = np.stack([np.median(c[valid], axis=0) for c in corrected])
-    distinct = np.abs(corrected - modes[:, None, None, :]).max(axis=-1) > params.static_contrast
-    change = np.abs(np.diff(stack, axis=0)).max(axis=-1)
+    distinct = _channel_max(np.abs(corrected - modes[:, None, None, :])) > params.static_contrast
+    change = _channel_max(np.abs(np.diff(stack, axis=0)))
     # How much the scene changed between two sampled frames, smoothed first: sensor and
     # compression noise and a pixel of jitter are no change of the scene.
     smooth = [cv2.GaussianBlur(g, (0, 0), 2.0) for g in stack @ _GREY]
@@ -196,6 +196,12 @@ def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
         return np.zeros((h, w), bool)
     static = cv2.dilate(static.astype(np.uint8), np.ones((5, 5), np.uint8))
     return cv2.resize(static, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+
+
+def _channel_max(values: np.ndarray) -> np.ndarray:
+    """The largest of the 3 channels (last axis): ``values.max(axis=-1)``, at a fifth of the
+    cost of NumPy's reduction over so short an axis."""
+    return np.maximum(np.maximum(values[..., 0], values[..., 1]), values[..., 2])
 
 
 def _steady_share(steady: np.ndarray, informative: np.ndarray, params: AdaptiveParams

@@ -3,8 +3,9 @@
 The ``adaptive`` method compares every frame with what this run's ice usually looks like
 (:mod:`icemap.core.adaptive`). The pipeline fits that model here, in a first pass over a sample
 spread over the selected frames - keyframes where the video has enough of them, since a keyframe
-decodes alone, while any other frame costs the decoding of its group of pictures; a folder's
-images; the one image - stores it in ``OUT/.icemap/adaptive_model.npz`` (so ``--resume`` reuses
+decodes alone, while any other frame costs the decoding of its group of pictures, so where they
+are too few, frames soon after them (:func:`sample_indices`); a folder's images; the one
+image - stores it in ``OUT/.icemap/adaptive_model.npz`` (so ``--resume`` reuses
 it) and writes its static mask to ``OUT/static_mask.png``, white = analysed (the ``--mask``
 convention), so it can be inspected, edited and given back as ``--mask``.
 
@@ -69,26 +70,53 @@ def needs_model(config: AnalysisConfig) -> bool:
     return "adaptive" in config.pipeline.methods or config.pipeline.auto_mask == "all"
 
 
+# Reading a frame between keyframes decodes the frames before it in its group of pictures. Where
+# a video has too few keyframes for the sample, the sample is drawn from the frames close enough
+# after a keyframe that reading it decodes at most about this many frames per sampled frame
+# (icemap's choice: 16 x 40 = 640 frames, 2-3 s of one 1080p core; a clip of up to 640 frames,
+# each preset's 600, keeps its evenly spread sample).
+DECODE_PER_SAMPLE = 16
+
+
 def sample_indices(start: int, stop: int, *, stride: int, n: int,
                    keyframes: np.ndarray | None = None) -> list[int]:
     """At most ``n`` source frames spread evenly over the selection ``[start, stop)``.
 
     With ``keyframes`` (a video's keyframe indices), the sample is drawn from the keyframes of
     the selection when it holds at least ``n`` of them (each decodes without its group of
-    pictures); otherwise from the selected frames (``index % stride == 0``). Each pick is the
-    middle of one of ``n`` equal parts, so the sample depends on the selection alone.
+    pictures). Otherwise it is drawn from the selected frames (``index % stride == 0``) - only
+    from those within ``reach`` frames after a keyframe when the selection is longer than
+    ``DECODE_PER_SAMPLE * n`` frames, ``reach`` being that budget shared out over the groups of
+    pictures the selection touches: the sample still spans the whole selection, and reading it
+    decodes a bounded number of frames however far apart the keyframes are. Each pick is the
+    middle of one of ``n`` equal parts of what it is drawn from, so the sample depends on the
+    selection and the keyframes alone.
     """
     first = -(-start // stride) * stride
     pool = np.arange(first, stop, stride, dtype=np.int64)
     if keyframes is not None and len(keyframes):
-        kf = np.asarray(keyframes, np.int64)
-        kf = kf[(kf >= start) & (kf < stop)]
+        every = np.sort(np.asarray(keyframes, np.int64))
+        kf = every[(every >= start) & (every < stop)]
         if len(kf) >= n:
             pool = kf
+        elif len(pool) > n and stop - start > DECODE_PER_SAMPLE * n:
+            pool = _near_keyframes(pool, every, DECODE_PER_SAMPLE * n, n)
     if len(pool) <= n:
         return pool.tolist()
     picks = ((np.arange(n) + 0.5) * len(pool) / n).astype(np.int64)
     return pool[picks].tolist()
+
+
+def _near_keyframes(pool: np.ndarray, keyframes: np.ndarray, budget: int, n: int
+                    ) -> np.ndarray:
+    """The frames of ``pool`` within ``budget`` / (groups of pictures it touches) frames after
+    the keyframe before them (frames before the first keyframe count from frame 0); ``pool``
+    itself when fewer than ``n`` of its frames are that close."""
+    group = np.searchsorted(keyframes, pool, side="right") - 1
+    since = pool - np.where(group >= 0, keyframes[np.maximum(group, 0)], 0)
+    reach = -(-budget // len(np.unique(group)))
+    near = pool[since < reach]
+    return near if len(near) >= n else pool
 
 
 def _fit_key(config: AnalysisConfig, source_desc: dict, sample: list[int],
