@@ -1,6 +1,6 @@
 """The `adaptive` method on the real footage of ../shared/realdata: prints the goal figures.
 
-    python benchmarks/realdata.py [--realdata PATH] [--pictures DIR]
+    python benchmarks/realdata.py [--realdata PATH] [--pictures DIR] [--only buoys|mbari]
 
 - WARM buoys (a fixed camera under sea ice, one image a day, chlorophyll measured beside it):
   Spearman correlation of `colour_novelty_pct` (and of the paper's `nonice_pct`) with `chl` per
@@ -9,7 +9,8 @@
   hanging below the camera should be in it).
 - MBARI clips: detections per frame; on the two clips with boxes (a detector's output, not
   hand-drawn), the share of detections that meet a box and of boxes met.
-`--pictures DIR` writes the static masks and annotated frames as PNGs to look at.
+`--pictures DIR` writes the static masks and annotated frames as PNGs to look at; `--only`
+measures one of the two parts (the buoys take about 10 s, the clips about 20 s of one core).
 The footage is not part of icemap: without the folder this prints where it is expected and
 exits 0.
 """
@@ -164,6 +165,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--realdata", type=Path, default=DEFAULT)
     parser.add_argument("--pictures", type=Path, default=None)
+    parser.add_argument("--only", choices=("buoys", "mbari"), default=None)
     args = parser.parse_args()
     root = args.realdata.resolve()
     if not (root / "warm-buoys").is_dir():
@@ -174,8 +176,10 @@ def main() -> int:
         args.pictures.mkdir(parents=True, exist_ok=True)
     cv2.setNumThreads(1)
     params = AdaptiveParams()
-    buoys(root, params, args.pictures)
-    mbari(root, params, args.pictures)
+    if args.only != "mbari":
+        buoys(root, params, args.pictures)
+    if args.only != "buoys":
+        mbari(root, params, args.pictures)
     return 0
 
 
