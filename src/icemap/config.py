@@ -209,6 +209,13 @@ class AdaptiveParams(_Section):
         doc="at least half of a novel region must lie within this many cells of its cells "
             "above the threshold: an object's edge is sharp, a residue of the illumination "
             "rises slowly")
+    common_share: float = _num(
+        0.1, 0.0, 1.0,
+        source="icemap: more than any group of objects covers in one view, less than a bloom",
+        doc="a region novel in colour, of another chromaticity than its surround, whose "
+            "chromaticity covers at least this share of the frame's valid cells outside it and "
+            "every novel region is a patch of the frame's own background (ice algae in patches, "
+            "a stain), not an object (1 = off)")
     colour_floor: float = _num(
         2.0, 0.1, 50.0, source="icemap: compression and sensor noise of a cell, CIELAB units",
         doc="smallest standard deviation of a background colour mode on each CIELAB axis")

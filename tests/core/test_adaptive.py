@@ -2,6 +2,7 @@
 round trip. Frames are built here with answers known by construction."""
 
 import io
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -133,6 +134,7 @@ def test_slow_change_of_ice_colour_is_a_change_of_kind_not_detections():
 
 
 @pytest.mark.parametrize("colour, reason", [((245, 245, 245), "brightness"),
+                                            ((255, 255, 255), "brightness"),   # clipped
                                             ((10, 10, 10), "brightness")])
 @pytest.mark.slow
 def test_white_and_black_features_on_smooth_ice(colour, reason):
@@ -352,3 +354,120 @@ def test_analyze_frame_runs_adaptive_as_a_registered_method():
     single = analyze_frame(frame, config=config)
     assert single.detections["adaptive"] == adaptive_anomalies(
         frame, model=fit_background([frame])).detections
+
+
+def test_a_bubble_finer_than_the_grid_is_a_ring_but_a_white_patch_is_not():
+    # 4-px cells (a 720p frame's): a bubble's 2-px rim and clear middle are finer than a cell.
+    coarse = AdaptiveParams(grid_width=80)
+    world = _ice_world(seed=3, amplitude=4.0, scale=8.0)
+    frames = _clip(world=world)
+    model = fit_background(frames, params=coarse)
+    frame = frames[7].copy()
+    cv2.circle(frame, (80, 90), 12, (240, 240, 235), 2)               # a bubble
+    cv2.circle(frame, (200, 4), 12, (240, 240, 235), 2)               # one cut by the edge
+    assert adaptive_anomalies(frame, model=model, params=coarse).detections == ()
+    cv2.circle(frame, (260, 110), 12, (245, 245, 245), -1)            # a white patch
+    found = adaptive_anomalies(frame, model=model, params=coarse).detections
+    assert len(found) == 1 and found[0].x0 <= 260 <= found[0].x1
+
+
+def test_a_coloured_object_with_a_light_rim_is_not_a_bubble():
+    frames, model = _smooth_ice_model()
+    frame = frames[7].copy()
+    # an orange shrimp as light as the ice, its shell lit at the edge: not a rim round ice
+    ice = cv2.cvtColor(frame[80:100, 150:170].astype(np.float32) / 255, cv2.COLOR_BGR2Lab)
+    orange = np.float32([[[np.median(ice[..., 0]), 30.0, 45.0]]])
+    bgr = cv2.cvtColor(orange, cv2.COLOR_Lab2BGR)[0, 0] * 255
+    cv2.circle(frame, (160, 90), 18, (245, 245, 245), 3)
+    cv2.circle(frame, (160, 90), 16, tuple(float(v) for v in bgr), -1)
+    found = adaptive_anomalies(frame, model=model).detections
+    assert len(found) == 1 and found[0].x0 <= 160 <= found[0].x1
+
+
+def _bloom(frames, seed=7, n=14, darker=1.0):
+    """Patches of ice algae (olive green) over a third of each frame: the ice's own colour."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for f in frames:
+        f = f.copy()
+        for x, y in zip(rng.integers(0, W, n), rng.integers(0, H, n)):
+            cv2.circle(f, (int(x), int(y)), 22, (70, 130, 80), -1)
+        out.append(f)
+    return out
+
+
+def test_a_patch_of_a_colour_common_in_its_frame_is_background():
+    world = _ice_world(seed=3, amplitude=4.0, scale=8.0)
+    frames = _clip(world=world)
+    frames[5:25] = _bloom(frames[5:25])                    # a bloom for two thirds of the run
+    model = fit_background(frames)
+    frame = frames[15].copy()
+    # one patch on clear ice, darker (a thicker patch, the lamp's fall-off): novel, but of the
+    # chromaticity of a third of the frame
+    clear = np.zeros((H, W), np.uint8)
+    cv2.circle(clear, (260, 120), 40, 1, -1)
+    frame[clear > 0] = _clip(world=world)[15][clear > 0]
+    patch = np.zeros((H, W), np.uint8)
+    cv2.circle(patch, (260, 120), 24, 1, -1)
+    frame[patch > 0] = (50, 100, 60)
+    assert adaptive_anomalies(frame, model=model).detections == ()
+    off = AdaptiveParams(common_share=1.0)
+    assert len(adaptive_anomalies(frame, model=model, params=off).detections) == 1
+    # a patch of a colour the frame shows nowhere else is an object
+    cv2.circle(frame, (60, 60), 20, (40, 60, 200), -1)
+    found = adaptive_anomalies(frame, model=model).detections
+    assert len(found) == 1 and found[0].x0 <= 60 <= found[0].x1
+
+
+def test_a_large_anomaly_in_a_few_sampled_frames_does_not_widen_the_background():
+    world = _ice_world(seed=3, amplitude=4.0, scale=8.0)
+    frames = _clip(world=world)
+    sample = [f.copy() for f in frames]
+    for f in sample[::5]:                                   # in 6 of the 30 sampled frames,
+        cv2.circle(f, (160, 90), 80, (160, 140, 55), -1)    # a greenish patch fills a third:
+    # 7 % of the sampled cells, more than the 5 % a widening of the pooled cells allows for
+    model = fit_background(sample)
+    frame = frames[9].copy()
+    cv2.circle(frame, (160, 90), 40, (160, 140, 55), -1)
+    found = adaptive_anomalies(frame, model=model).detections
+    assert len(found) == 1 and found[0].x0 <= 160 <= found[0].x1
+
+
+def test_lightness_is_spread_per_side_a_light_tail_of_crystals_is_background():
+    rng = np.random.default_rng(11)
+    world = _ice_world(seed=3, amplitude=4.0, scale=8.0)
+    frames = []
+    for f in _clip(world=world):                            # platelet ice: lit crystals
+        f = f.copy()
+        for x, y, a in zip(rng.integers(0, W, 20), rng.integers(0, H, 20),
+                           rng.integers(0, 180, 20)):
+            cv2.ellipse(f, (int(x), int(y)), (9, 3), int(a), 0, 360, (235, 150, 50), -1)
+        frames.append(f)
+    model = fit_background(frames)
+    below, above = model.mode_lightness[0]
+    assert below == pytest.approx(np.sqrt(model.mode_cov[0, 0, 0])) and above > 1.5 * below
+    # two crystals crossing are lighter than one, but no lighter than the ice's own tail
+    frame = frames[7].copy()
+    for a in (60, 120):
+        cv2.ellipse(frame, (160, 90), (9, 3), a, 0, 360, (242, 155, 52), -1)
+    assert adaptive_anomalies(frame, model=model).detections == ()
+    # judged by the covariance's spread on both sides, lit crystals are novel
+    symmetric = replace(model, mode_lightness=None)
+    found = adaptive_anomalies(frame, model=symmetric).detections
+    assert any(d.x0 <= 160 <= d.x1 and d.y0 <= 90 <= d.y1 for d in found)
+    # smooth ice has no such tail
+    smooth = fit_background(_clip(world=world)).mode_lightness[0]
+    assert smooth[1] < 1.1 * smooth[0]
+
+
+def test_clipped_cells_have_no_colour_only_lightness():
+    from icemap.core.adaptive_model import _cells
+
+    frame = np.full((H, W, 3), (190, 120, 40), np.uint8)
+    frame[:20, :40] = (255, 200, 120)                       # a saturated highlight
+    frame[100:120, :40] = (240, 150, 50)                    # lifted past the top below
+    flat = np.ones((H, W, 3), np.float32)
+    flat[100:120, :40] = 0.9
+    cells = _cells(frame, (H, W), flat, None)
+    assert cells.clipped[:20, :40].all() and cells.clipped[100:120, :40].all()
+    assert cells.clipped.sum() == 2 * 20 * 40

@@ -10,24 +10,27 @@ import numpy as np
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _texture_distance(t, centre, below, above):
-    # The spreads below and above the centre differ: log gradient energy is skewed.
+    # The spreads below and above the centre differ: log gradient energy (and lightness) is
+    # skewed.
     d = t - centre
     return d / above if d > 0.0 else -d / below
 
 
 @numba.njit(cache=True, nogil=True)
-def cell_novelty(lab, tex, valid, allowed, lab_lut, ab_lut, tex_centre, tex_below, tex_above,
-                 mode_kind, ref_kind, min_lightness, step, ab_min, out):
+def cell_novelty(lab, tex, valid, clipped, allowed, lab_lut, ab_lut, tex_centre, tex_below,
+                 tex_above, light, mode_kind, ref_kind, min_lightness, step, ab_min, out):
     """Fill ``out`` (7, N) float32 for N cells (flattened grid) of CIELAB ``lab`` (N, 3) and
     texture ``tex`` (N,); the tables are indexed by CIELAB quantised to ``step``. ``allowed``
-    (N,) int64 has bit k set when scene kind k is around the cell. Rows:
+    (N,) int64 has bit k set when scene kind k is around the cell; ``clipped`` (N,) bool marks
+    cells whose colour was lost to clipping, judged by L* alone against each mode's ``light``
+    (M, 3: centre, spread below, spread above). Rows:
 
     0 novelty: min over the modes of the allowed kinds of max(colour, texture distance)
     1 that best mode's index
-    2 its colour distance (CIELAB; L* only for dark cells: the table says so)
-    3 its chroma distance (a*, b*; 0 for dark cells, which have no colour)
+    2 its colour distance (CIELAB; L* only for dark and clipped cells)
+    3 its chroma distance (a*, b*; 0 for dark and clipped cells, which have no colour)
     4 its texture distance
-    5 chroma distance to the reference kind's nearest mode (NaN for dark cells)
+    5 chroma distance to the reference kind's nearest mode (NaN for dark and clipped cells)
     6 novelty for every kind: min over all modes of max(colour, texture distance)
     Invalid cells get 0 (row 5: NaN).
     """
@@ -43,14 +46,17 @@ def cell_novelty(lab, tex, valid, allowed, lab_lut, ab_lut, tex_centre, tex_belo
         ql = min(max(int(lab[i, 0] / step), 0), n_l - 1)
         qa = min(max(int((lab[i, 1] - ab_min) / step), 0), n_ab - 1)
         qb = min(max(int((lab[i, 2] - ab_min) / step), 0), n_ab - 1)
-        dark = lab[i, 0] < min_lightness
+        dark = lab[i, 0] < min_lightness or clipped[i]
         own = np.inf
         own_m = -1
         every = np.inf
         dref = np.inf
         for m in range(n_modes):
             dt = _texture_distance(tex[i], tex_centre[m], tex_below[m], tex_above[m])
-            dc = lab_lut[m, ql, qa, qb]
+            if clipped[i]:
+                dc = _texture_distance(lab[i, 0], light[m, 0], light[m, 1], light[m, 2])
+            else:
+                dc = lab_lut[m, ql, qa, qb]
             d = dc if dc > dt else dt
             if d < every:
                 every = d
@@ -63,7 +69,9 @@ def cell_novelty(lab, tex, valid, allowed, lab_lut, ab_lut, tex_centre, tex_belo
                     dref = dab
         out[0, i] = own
         out[1, i] = own_m
-        out[2, i] = lab_lut[own_m, ql, qa, qb]
+        out[2, i] = (_texture_distance(lab[i, 0], light[own_m, 0], light[own_m, 1],
+                                       light[own_m, 2]) if clipped[i]
+                     else lab_lut[own_m, ql, qa, qb])
         out[3, i] = 0.0 if dark else ab_lut[own_m, qa, qb]
         out[4, i] = _texture_distance(tex[i], tex_centre[own_m], tex_below[own_m],
                                       tex_above[own_m])

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from icemap.config import AdaptiveParams
@@ -83,6 +84,8 @@ def adaptive_anomalies(frame: np.ndarray, /, *, model: BackgroundModel,
 
 def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, gray=None
               ) -> AdaptiveResult:
+    if gray is None:
+        gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
     cells = _cells(frame, model.grid, model.flat_field, valid_px, gray, model.exposure)
     desc = _descriptor(cells)
     kind = int(np.linalg.norm(model.kind_centres - desc, axis=1).argmin())
@@ -91,10 +94,10 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     lab_lut, ab_lut = model._tables
     out = np.zeros((8, len(lab)), np.float32)  # row 7: shading, filled below
     allowed = _kinds_around(cells, model, kind).ravel()
-    cell_novelty(lab, cells.tex.ravel(), valid, allowed, lab_lut, ab_lut,
+    cell_novelty(lab, cells.tex.ravel(), valid, cells.clipped.ravel(), allowed, lab_lut, ab_lut,
                  model._texture_centre, model._texture_below, model._texture_above,
-                 model.mode_kind, model.reference_kind, model.min_lightness, _STEP, _AB_MIN,
-                 out)
+                 model._light, model.mode_kind, model.reference_kind, model.min_lightness,
+                 _STEP, _AB_MIN, out)
     if model.mode_shading is not None:
         _add_shading(out, np.hypot(cells.shade[..., 0], cells.shade[..., 1]).ravel(), valid,
                      model.mode_shading)
@@ -105,7 +108,7 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     colour_pct = _colour_novelty(lab[valid], model, threshold)
     textured = np.maximum(out[4], out[7])[valid] > threshold
     texture_pct = float(round(100.0 * np.count_nonzero(textured) / n_valid, 6))
-    detections = _components(out, cells, model, threshold, params)
+    detections = _components(out, cells, model, threshold, params, gray)
     return AdaptiveResult(detections, colour_pct, texture_pct, kind)
 
 

@@ -11,7 +11,7 @@ import numpy as np
 from icemap.config import AdaptiveParams
 from icemap.core.adaptive_model import (_GREY, _KIND_TEXTURE_WEIGHT, BackgroundModel, _Cells,
                                         _cells, _descriptor, _exposure_level, _grid_size,
-                                        _valid_cells)
+                                        _lightness_factor, _valid_cells)
 from icemap.core.validate import check_frame, check_mask
 from icemap.errors import InputError
 
@@ -99,7 +99,8 @@ def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None =
         mode_texture=np.array([m[3] for m in modes], np.float64).reshape(-1, 3),
         mode_share=np.array([m[4] for m in modes], np.float64),
         min_lightness=params.min_lightness, exposure=exposure,
-        mode_shading=np.array([m[5] for m in modes], np.float64).reshape(-1, 2))
+        mode_shading=np.array([m[5] for m in modes], np.float64).reshape(-1, 2),
+        mode_lightness=np.array([m[6] for m in modes], np.float64).reshape(-1, 2))
 
 
 def _reference_kind(centres: np.ndarray, counts: np.ndarray, min_lightness: float) -> int:
@@ -275,9 +276,10 @@ def _background_modes(cells: list[_Cells], params: AdaptiveParams):
     tex = np.concatenate([c.tex[c.valid] for c in cells]).astype(np.float64)
     shade = np.concatenate([np.hypot(c.shade[..., 0], c.shade[..., 1])[c.valid]
                             for c in cells]).astype(np.float64)
+    frame = np.concatenate([np.full(np.count_nonzero(c.valid), i) for i, c in enumerate(cells)])
     if len(lab) > 60000:  # an even subsample: deterministic, and enough for a few modes
         keep = np.linspace(0, len(lab) - 1, 60000).astype(np.int64)
-        lab, tex, shade = lab[keep], tex[keep], shade[keep]
+        lab, tex, shade, frame = lab[keep], tex[keep], shade[keep], frame[keep]
     feats = np.column_stack([lab, _KIND_TEXTURE_WEIGHT * tex]).astype(np.float32)
     best = None
     for k in range(1, max(1, min(params.max_modes, len(feats) // 50)) + 1):
@@ -288,7 +290,7 @@ def _background_modes(cells: list[_Cells], params: AdaptiveParams):
             labels = labels.ravel()
         else:
             labels = np.zeros(len(feats), np.int64)
-        modes, dist = _fit_modes(lab, tex, shade, labels, k, params)
+        modes, dist = _fit_modes(lab, tex, shade, frame, labels, k, params)
         best = modes
         if np.mean(dist > 3.0) < 0.05:
             break
@@ -299,10 +301,19 @@ def _background_modes(cells: list[_Cells], params: AdaptiveParams):
 # 3-D (chi-square: P(chi2_3 <= 9) / P(chi2_5 <= 9)): the trimmed cloud is narrower than the mode.
 _TRIM_D2, _TRIM_FACTOR = 9.0, 0.9707 / 0.8909
 _Z99 = 2.3263  # standard normal quantile of 0.99
-_CHI2_3_95 = 7.8147  # chi-square (3 degrees of freedom) quantile of 0.95
+# Tails are compared with a Gaussian's at these quantiles (chi-square, 3 degrees of freedom).
+_TAIL_Q, _TAIL_CHI2 = [0.95], np.array([7.8147])
 
 
-def _fit_modes(lab, tex, shade, labels, k, params: AdaptiveParams):
+def _typical_quantiles(values: np.ndarray, frame: np.ndarray, q: list[float]) -> np.ndarray:
+    """The median over sampled frames (those holding at least 50 of the values) of each
+    frame's quantiles ``q`` of ``values``; the pooled quantiles when no frame holds that many."""
+    ids, counts = np.unique(frame, return_counts=True)
+    per = [np.quantile(values[frame == f], q) for f in ids[counts >= 50]]
+    return np.median(per, axis=0) if per else np.quantile(values, q)
+
+
+def _fit_modes(lab, tex, shade, frame, labels, k, params: AdaptiveParams):
     floor = params.colour_floor ** 2 * np.eye(3)
     shares = np.bincount(labels, minlength=k) / len(labels)
     modes = []
@@ -319,12 +330,14 @@ def _fit_modes(lab, tex, shade, labels, k, params: AdaptiveParams):
             diff = x - mean
             d2 = np.einsum("ni,ij,nj->n", diff, np.linalg.inv(cov), diff)
             keep = d2 < _TRIM_D2
-        # Heavy tails: widen the mode until 95 % of its cells lie within the Gaussian's 95 %
-        # (a Gaussian is left as it is; anomalies of the sample are fewer than 5 %).
-        q95 = float(np.quantile(d2, 0.95))
-        if q95 > _CHI2_3_95:
-            cov = cov * (q95 / _CHI2_3_95)
-            keep = d2 * (_CHI2_3_95 / q95) < _TRIM_D2
+        # Heavy tails: widen the mode until, in its typical sampled frame, 95 % of the frame's
+        # cells lie within the Gaussian's 95 % (a Gaussian is left as it is). Judged frame by
+        # frame and the median taken: a large anomaly (an algae patch filling a fifth of a
+        # frame) fills a few sampled frames, not most of them, and must not widen the mode.
+        widen = float(np.max(_typical_quantiles(d2, frame[labels == m], _TAIL_Q) / _TAIL_CHI2))
+        if widen > 1.0:
+            cov = cov * widen
+            keep = d2 / widen < _TRIM_D2
         # Texture: the median and a spread on each side from the 1st and 99th percentiles
         # (log gradient energy is skewed, and its tails are the background's own).
         lo, t_c, hi = (float(v) for v in np.quantile(t[keep], [0.01, 0.5, 0.99]))
@@ -333,8 +346,15 @@ def _fit_modes(lab, tex, shade, labels, k, params: AdaptiveParams):
         # Shading: only a steeper slope than the background's is novel (its 99th percentile).
         s_c, s_hi = (float(v) for v in np.quantile(sh[keep], [0.5, 0.99]))
         s_above = float(np.hypot((s_hi - s_c) / _Z99, params.shading_floor))
-        modes.append((mean, cov, (t_c, below, above), float(shares[m]), (s_c, s_above)))
+        # Lightness is skewed too: lit crystals and facets of the ice make a long light tail,
+        # shadows a dark one. Each side's spread from the 1st and 99th percentiles of the
+        # mode's cells in its typical sampled frame (never narrower than the covariance's).
+        sd = float(np.sqrt(cov[0, 0]))
+        l_lo, l_hi = _typical_quantiles(x[:, 0], frame[labels == m], [0.01, 0.99])
+        light = np.array([max(sd, (mean[0] - l_lo) / _Z99), max(sd, (l_hi - mean[0]) / _Z99)])
+        modes.append((mean, cov, (t_c, below, above), float(shares[m]), (s_c, s_above), light))
         diff = lab - mean
+        diff[:, 0] *= _lightness_factor(diff[:, 0], sd, light)
         d_col = np.sqrt(np.einsum("ni,ij,nj->n", diff, np.linalg.inv(cov), diff))
         d_tex = np.where(tex > t_c, (tex - t_c) / above, (t_c - tex) / below)
         dist = np.minimum(dist, np.maximum(d_col, d_tex))

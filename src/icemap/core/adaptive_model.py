@@ -21,6 +21,9 @@ _KIND_TEXTURE_WEIGHT = 10.0
 # (anything beyond is far from every under-water background anyway).
 _L_BINS, _AB_BINS, _STEP, _AB_MIN = 51, 64, 2.0, -64.0
 _GREY = np.array([0.114, 0.587, 0.299], np.float32)  # OpenCV's BGR -> grey weights
+# A channel at 98 % of the top of its range after the flat field and exposure is clipped: a
+# cell is 5 px across at 1080p, so it reaches this only when most of its pixels saturated.
+_CLIPPED = 0.98
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +63,9 @@ class BackgroundModel:
         The run's exposure level (median grey after the flat field) each frame is scaled to.
     mode_shading : (M, 2) float64 or None
         Each mode's shading (slope of L*) centre and spread above it (with the floor).
+    mode_lightness : (M, 2) float64 or None
+        Each mode's spread of L* below and above its centre (never narrower than its
+        covariance's); None: as its covariance's on both sides.
     """
 
     shape: tuple[int, int]
@@ -78,6 +84,7 @@ class BackgroundModel:
     min_lightness: float
     exposure: tuple[float, float] | None = None
     mode_shading: np.ndarray | None = None
+    mode_lightness: np.ndarray | None = None
 
     @property
     def n_kinds(self) -> int:
@@ -96,6 +103,8 @@ class BackgroundModel:
             out["exposure"] = np.array(self.exposure, np.float64)
         if self.mode_shading is not None:
             out["mode_shading"] = self.mode_shading
+        if self.mode_lightness is not None:
+            out["mode_lightness"] = self.mode_lightness
         if self.static_mask is not None:
             out["static_mask"] = self.static_mask
         if self.flat_field is not None:
@@ -124,7 +133,9 @@ class BackgroundModel:
                 exposure=(tuple(float(v) for v in get["exposure"]) if "exposure" in get
                           else None),
                 mode_shading=(get["mode_shading"].astype(np.float64)
-                              if "mode_shading" in get else None))
+                              if "mode_shading" in get else None),
+                mode_lightness=(get["mode_lightness"].astype(np.float64)
+                                if "mode_lightness" in get else None))
         except KeyError as exc:
             raise InputError(f"adaptive background model lacks {exc.args[0]!r}: it was not "
                              "written by BackgroundModel.to_arrays; fit it again") from None
@@ -159,6 +170,21 @@ class BackgroundModel:
     def _texture_above(self) -> np.ndarray:
         return np.ascontiguousarray(self.mode_texture[:, 2])
 
+    def _lightness_scaled(self, m: int, dl: np.ndarray) -> np.ndarray:
+        """Differences of L* from mode ``m``'s centre, in units of its covariance's spread of L*
+        times that spread: lighter and darker each by its own side's spread."""
+        if self.mode_lightness is None:
+            return dl
+        return dl * _lightness_factor(dl, np.sqrt(self.mode_cov[m, 0, 0]), self.mode_lightness[m])
+
+    @functools.cached_property
+    def _light(self) -> np.ndarray:
+        """(M, 3): each mode's L* centre and spreads below and above it."""
+        sd = np.sqrt(self.mode_cov[:, 0, 0])
+        spreads = (np.column_stack([sd, sd]) if self.mode_lightness is None
+                   else self.mode_lightness)
+        return np.ascontiguousarray(np.column_stack([self.mode_mean[:, 0], spreads]))
+
     @functools.cached_property
     def _static_u8(self) -> np.ndarray:
         """The static mask as analysed pixels (uint8 0/1, read-only), made once per model."""
@@ -181,14 +207,22 @@ class BackgroundModel:
         for m in range(n):
             icov = np.linalg.inv(self.mode_cov[m])
             diff = grid - self.mode_mean[m]
+            diff[..., 0] = self._lightness_scaled(m, diff[..., 0])
             lab[m] = np.sqrt(np.einsum("...i,ij,...j->...", diff, icov, diff))
             # Too dark to have a colour: only lightness tells it from the background.
-            lab[m, dark] = (np.abs(lc[dark] - self.mode_mean[m, 0])
+            lab[m, dark] = (np.abs(self._lightness_scaled(m, lc[dark] - self.mode_mean[m, 0]))
                             / np.sqrt(self.mode_cov[m, 0, 0]))[:, None, None]
             icov_ab = np.linalg.inv(self.mode_cov[m, 1:, 1:])
             dab = ab_grid - self.mode_mean[m, 1:]
             ab[m] = np.sqrt(np.einsum("...i,ij,...j->...", dab, icov_ab, dab))
         return lab, ab
+
+
+def _lightness_factor(dl: np.ndarray, sd: float, spreads: np.ndarray) -> np.ndarray:
+    """The factor that turns differences of L* ``dl`` from a mode whose covariance spreads L*
+    by ``sd`` into differences in that spread's units, lighter and darker by their own
+    ``spreads`` (below, above)."""
+    return np.where(dl > 0, sd / spreads[1], sd / spreads[0])
 
 
 # --------------------------------------------------------------------------- features
@@ -204,6 +238,7 @@ class _Cells:
     tex: np.ndarray     # (gh, gw) float32 log RMS gradient after the flat field
     valid: np.ndarray   # (gh, gw) bool: every pixel of the cell analysed
     shade: np.ndarray   # (gh, gw, 2) float32 coarse slope of L* (shading) along x, y, per cell
+    clipped: np.ndarray  # (gh, gw) bool: a channel at the top of its range (no colour)
 
 
 def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
@@ -237,6 +272,7 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
     energy = _masked_smooth(energy, valid, lambda x: cv2.blur(x, (3, 3),
                                                              borderType=cv2.BORDER_REFLECT))
     tex = 0.5 * np.log1p(energy)
+    raw_top = small.max(axis=-1)
     if flat is not None:
         small /= flat
         # Gradients scale with the illumination: remove its log gain.
@@ -248,9 +284,13 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
             gain = float(np.clip(target / level, 1.0 / most, most))
             small *= gain
             tex += np.log(gain)
+    # A cell whose brightest channel reached the sensor's top (in the frame, or lifted past it
+    # by the flat field and the exposure) lost its colour to clipping - a lit highlight turns
+    # cyan or white: only its lightness is compared.
+    clipped = np.maximum(raw_top, small.max(axis=-1)) >= _CLIPPED
     np.clip(small, 0.0, 1.0, out=small)
     lab = cv2.cvtColor(small, cv2.COLOR_BGR2Lab)
-    return _Cells(lab=lab, tex=tex.astype(np.float32), valid=valid,
+    return _Cells(lab=lab, tex=tex.astype(np.float32), valid=valid, clipped=clipped,
                   shade=_shading(lab[..., 0], valid))
 
 

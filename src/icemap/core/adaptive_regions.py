@@ -18,7 +18,7 @@ _REASONS = ("colour", "brightness", "texture")
 
 
 def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshold: float,
-                params: AdaptiveParams) -> tuple[Detection, ...]:
+                params: AdaptiveParams, gray: np.ndarray) -> tuple[Detection, ...]:
     cells_lab, valid = cells.lab, cells.valid
     gh, gw = model.grid
     h, w = model.shape
@@ -66,7 +66,17 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
         by_texture = 2 * np.count_nonzero(core & (tex_d[box] > threshold)) >= np.count_nonzero(core)
         if not by_texture and _gradual(novelty, labels, i, box, threshold, params.fringe_cells):
             continue
-        if _outline(cells_lab, labels, i, box):  # the costliest rule last
+        # A region novel by its colour may be of a colour its own frame shows widely.
+        by_colour = 2 * np.count_nonzero(core & (lab_d[box] > threshold)) >= np.count_nonzero(core)
+        if by_colour and _common(cells_lab, valid, labels, i, box, cells_lab[box][core],
+                                 model.mode_cov[np.bincount(best[box][core]).argmax()],
+                                 0.5 * threshold, params.common_share, model.min_lightness):
+            continue
+        if max(bw, bh) <= _RING_CELLS and _ring(
+                gray, int(np.floor(x * sx)), int(np.floor(y * sy)),
+                min(w, int(np.ceil((x + bw) * sx))), min(h, int(np.ceil((y + bh) * sy)))):
+            continue
+        if _outline(cells_lab, lab_d, threshold, labels, i, box):  # the costliest rule last
             continue
         values = novelty[box][own]
         peak = float(values.max())
@@ -196,15 +206,19 @@ def _two_flanks(lab: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, s
     return min(lighter, darker) >= max(lighter, darker) / 3.0 > 0.0
 
 
-def _outline(lab: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, slice]) -> bool:
+def _outline(lab: np.ndarray, colour: np.ndarray, threshold: float, labels: np.ndarray, i: int,
+             box: tuple[slice, slice]) -> bool:
     """Is region ``i`` a bright outline round background - the rim of a bubble, lit edge-on -
     rather than an object: its rim is lighter than what surrounds it, its centre is not?
 
     Centre: the cells of the region (holes filled) farthest from its edge (the deepest
-    quarter); rim: its other cells; surround: a band of 2 cells outside it. Lightness alone is
-    compared: a thin bright rim leaves colour fringes inside it (lateral colour, demosaicing).
-    An object - a hole, a sponge, a white patch - differs from its surround at its centre at
-    least as much as at its rim; a crack or a thin region has no centre of its own.
+    quarter); rim: its other cells; surround: a band of 2 cells outside it. Lightness is
+    compared: a thin bright rim leaves colour fringes inside it (lateral colour, demosaicing),
+    but fringes do not fill the centre: a centre of which most cells have a novel colour
+    (``colour`` distance above ``threshold``) is an object's own - an orange shrimp among lit
+    platelets, an algae patch, are about as light as the ice round them. An object - a hole,
+    a sponge, a white patch - differs from its surround at its centre at least as much as at
+    its rim; a crack or a thin region has no centre of its own.
     """
     y, x = box[0].start, box[1].start
     gh, gw = labels.shape
@@ -217,6 +231,8 @@ def _outline(lab: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, slic
     if deepest < 3.0:  # too thin to have a centre of its own
         return False
     centre = depth >= 0.75 * deepest
+    if np.median(colour[y0:y1, x0:x1][centre]) > threshold:
+        return False
     rim = own & ~centre
     grown = cv2.dilate(filled, np.ones((5, 5), np.uint8))[1:-1, 1:-1] > 0
     around = grown & (labels[y0:y1, x0:x1] == 0)
@@ -244,6 +260,101 @@ def _mean_index(own: np.ndarray, axis: int, count: int) -> float:
     integer sums, as ``np.nonzero(own)[1 - axis].mean()``."""
     per = np.count_nonzero(own, axis=axis)
     return int(per @ np.arange(len(per))) / count
+
+
+# Regions at most this many cells across are checked for a ring at the frame's resolution: a
+# bubble's rim (a pixel or two at 720p) and its clear middle are finer than the grid's cells
+# there; larger regions have a centre of cells of their own (_outline).
+_RING_CELLS = 16
+
+
+def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
+    """Is the region in the box (x0, y0, x1, y1) of the frame's grey plane a thin bright ring
+    round a middle that is not lit - a bubble under the ice, its rim lit edge-on (total
+    reflection), its middle showing the dimmer light through it - seen at the frame's own
+    resolution?
+
+    Surround: a margin round the box (a quarter of its size, at least 3 px); rim: the largest
+    connected set of pixels in the box brighter than halfway from the surround's median to the
+    box's brightest; middle: what the rim encloses (with the frame's edge, where it cuts the
+    ring), less a pixel next to the rim. A ring is lighter than its surround by more than 4
+    robust standard deviations of the surround (not the lighter half of the ice's own
+    texture round a dark thing), and encloses a middle of at least a fifth of its filled area
+    whose median grey rises above the surround's by less than 0.3 of the rim's contrast. A
+    white patch, a sea star or a sponge is bright across its middle; it encloses no dim middle.
+    """
+    h, w = gray.shape
+    m = max(3, (x1 - x0) // 4, (y1 - y0) // 4)
+    X0, Y0, X1, Y1 = max(0, x0 - m), max(0, y0 - m), min(w, x1 + m), min(h, y1 + m)
+    crop = gray[Y0:Y1, X0:X1].astype(np.float32)
+    inside = np.zeros(crop.shape, bool)
+    inside[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0] = True
+    if inside.all():
+        return False
+    ref = float(np.median(crop[~inside]))
+    peak = float(np.quantile(crop[inside], 0.98))
+    if peak <= ref:
+        return False
+    bright = ((crop > 0.5 * (ref + peak)) & inside).astype(np.uint8)
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(bright, connectivity=8)
+    if n < 2:
+        return False
+    rim = labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
+    # A ring cut by the frame's edge is closed by it.
+    closed = np.pad(rim, 1)
+    closed[0, :], closed[-1, :] = Y0 == 0, Y1 == h
+    closed[:, 0], closed[:, -1] = X0 == 0, X1 == w
+    filled = _filled(closed)[2:-2, 2:-2] > 0
+    middle = filled & ~rim
+    if np.count_nonzero(middle) < 0.2 * np.count_nonzero(filled):
+        return False
+    # The optics (focus, motion, compression) spread the rim's light a pixel into its middle.
+    inner = cv2.erode(middle.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+    if np.count_nonzero(inner) >= 4:
+        middle = inner
+    contrast = float(crop[rim].mean()) - ref
+    spread = 1.4826 * float(np.median(np.abs(crop[~inside] - ref)))
+    return contrast > 4.0 * spread and float(np.median(crop[middle])) - ref < 0.3 * contrast
+
+
+def _common(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray, i: int,
+            box: tuple[slice, slice], core: np.ndarray, cov: np.ndarray, radius: float,
+            share: float, min_lightness: float) -> bool:
+    """Is region ``i`` a patch of a second stuff common in its frame - its core's chromaticity
+    (``core``: (N, 3) CIELAB) unlike its surround's, but within ``radius`` (in the chroma
+    spreads of the region's best mode, ``cov``) of the a*, b* of at least ``share`` of the
+    frame's valid cells outside its box and every novel region?
+
+    Then the region is of this frame's own background - a bloom of ice algae in patches, a
+    stain - seen darker or brighter there (a thicker patch, a lamp's fall-off: lightness
+    changes, chromaticity much less), not an object: an object is rare in its frame, however
+    large, and the cells of its colour lie in it (its box holds its own paler parts). A
+    region of its surround's chromaticity (a hole, a shadow, a lamp's residue: the same ice,
+    darker or lighter) is judged by the other rules; a core too dark to have a colour
+    (``min_lightness``) never is common. Every other cell each way is counted (as good a
+    share).
+    """
+    centre = np.median(core, axis=0)
+    if centre[0] < min_lightness:
+        return False
+    icov = np.linalg.inv(cov[1:, 1:])
+    gh, gw = labels.shape
+    y0, x0 = max(0, box[0].start - 3), max(0, box[1].start - 3)
+    y1, x1 = min(gh, box[0].stop + 3), min(gw, box[1].stop + 3)
+    grown = cv2.dilate((labels[y0:y1, x0:x1] == i).astype(np.uint8), np.ones((5, 5), np.uint8))
+    around = (grown > 0) & (labels[y0:y1, x0:x1] == 0) & valid[y0:y1, x0:x1]
+    if around.any():
+        step = np.median(lab[y0:y1, x0:x1, 1:][around], axis=0) - centre[1:]
+        if step @ icov @ step < radius * radius:
+            return False
+    outside = labels == 0
+    outside[box] = False
+    rest = outside[::2, ::2] & valid[::2, ::2] & (lab[::2, ::2, 0] >= min_lightness)
+    if not rest.any():
+        return False
+    diff = lab[::2, ::2, 1:][rest] - centre[1:]
+    d2 = np.einsum("ni,ij,nj->n", diff, icov, diff)
+    return bool(np.count_nonzero(d2 < radius * radius) >= share * np.count_nonzero(valid[::2, ::2]))
 
 
 def _towards_grey(lab: np.ndarray, mode: np.ndarray, model: BackgroundModel) -> bool:
