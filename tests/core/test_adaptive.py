@@ -366,9 +366,17 @@ def test_a_bubble_finer_than_the_grid_is_a_ring_but_a_white_patch_is_not():
     cv2.circle(frame, (80, 90), 12, (240, 240, 235), 2)               # a bubble
     cv2.circle(frame, (200, 4), 12, (240, 240, 235), 2)               # one cut by the edge
     assert adaptive_anomalies(frame, model=model, params=coarse).detections == ()
+    cv2.circle(frame, (140, 40), 7, (240, 240, 235), 4)               # small: a thick rim
+    assert adaptive_anomalies(frame, model=model, params=coarse).detections == ()
     cv2.circle(frame, (260, 110), 12, (245, 245, 245), -1)            # a white patch
     found = adaptive_anomalies(frame, model=model, params=coarse).detections
     assert len(found) == 1 and found[0].x0 <= 260 <= found[0].x1
+    # a yellow sponge with dark spots encloses many small dim holes, not one middle
+    cv2.circle(frame, (40, 140), 13, (40, 220, 240), -1)
+    for dx, dy in ((-5, -4), (4, -5), (-4, 5), (5, 4), (0, 0)):
+        cv2.circle(frame, (40 + dx, 140 + dy), 2, (30, 60, 70), -1)
+    found = adaptive_anomalies(frame, model=model, params=coarse).detections
+    assert len(found) == 2 and any(d.x0 <= 40 <= d.x1 and d.y0 <= 140 <= d.y1 for d in found)
 
 
 def test_a_coloured_object_with_a_light_rim_is_not_a_bubble():

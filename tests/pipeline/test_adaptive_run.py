@@ -148,16 +148,19 @@ def test_auto_mask_modes_change_exactly_the_masks_they_should(overlaid, config, 
         pd.testing.assert_frame_equal(a, b)
     with pytest.raises(AssertionError):
         pd.testing.assert_frame_equal(paper_part(everything)[0], paper_part(ref)[0])
-    # ... and the adaptive method sees what it saw by default
+    # ... and the adaptive method sees what it saw by default (an empty table read back from
+    # a CSV has no column types to compare: on this clip of plain ice there may be none)
     for a, b in zip(adaptive_part(everything), adaptive_part(ref)):
-        pd.testing.assert_frame_equal(a, b)
+        pd.testing.assert_frame_equal(a, b, check_dtype=not (a.empty and b.empty))
     # off: the paper's methods as by default, the adaptive method without the static mask
     off = tmp_path / "off"
     info = analyse(overlaid, off, config, "--workers", 1, "--no-auto-mask")
     assert info["adaptive_model"]["static_mask"]["applied_to"] == []
     assert info["config"]["pipeline"]["auto_mask"] == "off"
+    # (the paper's columns are empty on adaptive rows: whether the adaptive method found
+    # anything in a run changes their type when read back, not their values)
     for a, b in zip(paper_part(off), paper_part(ref)):
-        pd.testing.assert_frame_equal(a, b)
+        pd.testing.assert_frame_equal(a, b, check_dtype=False)
     both = run([overlaid, "-o", tmp_path / "x", "--auto-mask", "all", "--no-auto-mask"])
     assert both.exit_code == 2 and "contradict" in both.output
 

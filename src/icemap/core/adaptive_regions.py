@@ -279,9 +279,10 @@ def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
     box's brightest; middle: what the rim encloses (with the frame's edge, where it cuts the
     ring), less a pixel next to the rim. A ring is lighter than its surround by more than 4
     robust standard deviations of the surround (not the lighter half of the ice's own
-    texture round a dark thing), and encloses a middle of at least a fifth of its filled area
-    whose median grey rises above the surround's by less than 0.3 of the rim's contrast. A
-    white patch, a sea star or a sponge is bright across its middle; it encloses no dim middle.
+    texture round a dark thing), and encloses one middle (a connected part holds 80 % of it)
+    of at least a tenth of its filled area (a small bubble's rim, blurred, is thick) whose
+    median grey rises above the surround's by less than 0.3 of the rim's contrast. A white
+    patch is bright across its middle; a sponge's or a sea star's dark spots are many.
     """
     h, w = gray.shape
     m = max(3, (x1 - x0) // 4, (y1 - y0) // 4)
@@ -306,7 +307,12 @@ def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
     closed[:, 0], closed[:, -1] = X0 == 0, X1 == w
     filled = _filled(closed)[2:-2, 2:-2] > 0
     middle = filled & ~rim
-    if np.count_nonzero(middle) < 0.2 * np.count_nonzero(filled):
+    size = np.count_nonzero(middle)
+    if size < 0.1 * np.count_nonzero(filled):
+        return False
+    # One middle: a sponge's or a sea star's dark spots are many small holes, not one.
+    n, parts, stats, _ = cv2.connectedComponentsWithStats(middle.astype(np.uint8), connectivity=4)
+    if stats[1:, cv2.CC_STAT_AREA].max() < 0.8 * size:
         return False
     # The optics (focus, motion, compression) spread the rim's light a pixel into its middle.
     inner = cv2.erode(middle.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
