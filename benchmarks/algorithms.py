@@ -9,7 +9,8 @@ with the paper's three anomaly methods, as the paper has them, without `adaptive
 
 Frames are textured under-ice-like scenes made here (blue ice with bright and dark platelets,
 a few coloured blobs), so the keypoint counts are realistic for platelet ice. Single thread, as
-in a pipeline worker. Each figure is the median of ``--repeat`` calls; CPU time
+in a pipeline worker. Each figure is the median of ``--repeat`` calls (those of "all four" and
+``adaptive`` taking turns, so that the share is measured under one load); CPU time
 (``time.process_time``: this process's CPU, whatever else runs on the machine) is the one to
 compare on a shared machine, wall time (``time.perf_counter``) grows with the machine's load.
 The load average is printed with the table.
@@ -61,14 +62,22 @@ def scene(width: int, height: int, seed: int = 0) -> np.ndarray:
 def timed(fn, repeat: int) -> tuple[float, float]:
     """(CPU, wall) ms of one call: medians of ``repeat`` calls after one to warm up (numba
     compile, caches)."""
-    fn()
-    cpu, wall = [], []
-    for _ in range(repeat):
-        c, t = time.process_time(), time.perf_counter()
+    return timed_together([fn], repeat)[0]
+
+
+def timed_together(fns, repeat: int) -> list[tuple[float, float]]:
+    """:func:`timed` for each of ``fns``, their calls taking turns: a ratio of two is measured
+    under the same load."""
+    for fn in fns:
         fn()
-        wall.append(time.perf_counter() - t)
-        cpu.append(time.process_time() - c)
-    return 1000 * statistics.median(cpu), 1000 * statistics.median(wall)
+    cpu, wall = [[] for _ in fns], [[] for _ in fns]
+    for _ in range(repeat):
+        for k, fn in enumerate(fns):
+            c, t = time.process_time(), time.perf_counter()
+            fn()
+            wall[k].append(time.perf_counter() - t)
+            cpu[k].append(time.process_time() - c)
+    return [(1000 * statistics.median(c), 1000 * statistics.median(w)) for c, w in zip(cpu, wall)]
 
 
 def measure(width: int, height: int, repeat: int) -> dict[str, tuple[float, float]]:
@@ -93,13 +102,15 @@ def measure(width: int, height: int, repeat: int) -> dict[str, tuple[float, floa
         "hue-peaks": timed(lambda: _hue_anomalies(planes, "hue-peaks", config.hue), repeat),
         "hue-thresh": timed(lambda: _hue_anomalies(planes, "hue-threshold", config.hue),
                             repeat),
-        "all four": timed(lambda: analyze_frame(frame, config=paper), repeat),
     }
     # adaptive, given the grey plane the four already computed, against a model fitted on a
-    # few frames of the same kind of scene (the fit is once per run, not per frame)
+    # few frames of the same kind of scene (the fit is once per run, not per frame); timed
+    # taking turns with the four, so that its share is measured under one load
     model = fit_background([scene(width, height, seed) for seed in range(1, 5)],
                            params=config.adaptive)
-    row["adaptive"] = timed(lambda: _adaptive(frame, model, None, config.adaptive, gray), repeat)
+    row["all four"], row["adaptive"] = timed_together(
+        [lambda: analyze_frame(frame, config=paper),
+         lambda: _adaptive(frame, model, None, config.adaptive, gray)], repeat)
     row["adaptive %"] = tuple(100 * a / p for a, p in zip(row["adaptive"], row["all four"]))
     row["n_gftt"], row["n_surf"] = (len(gftt),) * 2, (len(surf),) * 2
     return row

@@ -105,7 +105,8 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     n_valid = int(valid.sum())
     if n_valid == 0:
         return AdaptiveResult((), 0.0, 0.0, kind)
-    colour_pct = _colour_novelty(lab[valid], model, threshold)
+    colour_pct = _colour_novelty(lab if n_valid == len(valid) else lab.compress(valid, axis=0),
+                                 model, threshold)
     textured = np.maximum(out[4], out[7])[valid] > threshold
     texture_pct = float(round(100.0 * np.count_nonzero(textured) / n_valid, 6))
     detections = _components(out, cells, model, threshold, params, gray)
@@ -121,7 +122,11 @@ def _colour_novelty(lab: np.ndarray, model: BackgroundModel, threshold: float) -
     ref = model.mode_kind == model.reference_kind
     centre = model.mode_mean[ref, 2].astype(np.float32)
     spread = np.sqrt(model.mode_cov[ref, 2, 2]).astype(np.float32)
-    excess = ((lab[:, 2, None] - centre) / spread).min(axis=1)
+    # the nearest mode's, one mode at a time (a reduction over so short an axis costs more)
+    b = lab[:, 2]
+    excess = (b - centre[0]) / spread[0]
+    for c, s in zip(centre[1:], spread[1:]):
+        np.minimum(excess, (b - c) / s, out=excess)
     graded = np.clip((excess - 0.5 * threshold) / (0.5 * threshold), 0.0, 1.0)
     graded[lab[:, 0] < model.min_lightness] = 0.0
     return float(round(100.0 * graded.sum() / len(lab), 6))

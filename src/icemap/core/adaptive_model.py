@@ -351,7 +351,13 @@ def _exposure_level(small: np.ndarray, valid: np.ndarray) -> float:
     v = valid[::3, ::3]
     if not v.any():
         return 0.0
-    return float(np.median(small[::3, ::3][v] @ _GREY))
+    return float(np.median(_cells_of(small[::3, ::3], v) @ _GREY))
+
+
+def _cells_of(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
+    """``values[valid]``, the same rows in the same order; a copy without the boolean index
+    when every cell is valid."""
+    return values.reshape(-1, *values.shape[2:]) if valid.all() else values[valid]
 
 
 def _combined_valid(model: BackgroundModel, mask: np.ndarray | None) -> np.ndarray | None:
@@ -372,6 +378,6 @@ def _descriptor(cells: _Cells) -> np.ndarray:
             return np.zeros(4)
         lab, tex = np.median(cells.lab[v], axis=0), np.median(cells.tex[v])
     else:
-        lab = np.median(cells.lab[::3, ::3][v], axis=0)
-        tex = np.median(cells.tex[::3, ::3][v])
+        lab = np.median(_cells_of(cells.lab[::3, ::3], v), axis=0)
+        tex = np.median(_cells_of(cells.tex[::3, ::3], v))
     return np.array([*lab, _KIND_TEXTURE_WEIGHT * tex], np.float64)
