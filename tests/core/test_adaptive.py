@@ -479,3 +479,20 @@ def test_clipped_cells_have_no_colour_only_lightness():
     cells = _cells(frame, (H, W), flat, None)
     assert cells.clipped[:20, :40].all() and cells.clipped[100:120, :40].all()
     assert cells.clipped.sum() == 2 * 20 * 40
+
+
+def test_where_the_flat_field_is_capped_only_chroma_is_compared():
+    world = _ice_world(seed=3, amplitude=4.0, scale=8.0)
+    x = np.arange(W, dtype=np.float32)
+    lamp = np.clip(0.25 + x / 120.0, 0.25, 1.0)[None, :, None]   # the lamp's cone ends left
+    frames = [np.clip(f * lamp, 0, 255).astype(np.uint8) for f in _clip(world=world)]
+    model = fit_background(frames)
+    assert model._under_lit[:, :10].all() and not model._under_lit[:, W // 2:].any()
+    frame = frames[7].copy()
+    cv2.circle(frame, (20, 90), 12, (20, 60, 60), -1)          # an olive patch in the dark
+    found = adaptive_anomalies(frame, model=model).detections
+    assert len(found) == 1 and found[0].x0 <= 20 <= found[0].x1
+    # judged by its lightness too, the dim edge itself is novel
+    uncapped = replace(model, flat_field=np.maximum(model.flat_field, np.float32(0.51)))
+    assert len(adaptive_anomalies(frames[7], model=uncapped).detections) >= 1
+    assert adaptive_anomalies(frames[7], model=model).detections == ()

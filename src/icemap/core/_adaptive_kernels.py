@@ -16,18 +16,31 @@ def _texture_distance(t, centre, below, above):
     return d / above if d > 0.0 else -d / below
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _colour_distance(cue, lightness, m, ql, qa, qb, lab_lut, ab_lut, light):
+    # cue 1: the colour was clipped, L* alone; 2: the lighting was not fully corrected, a* and
+    # b* alone; 0: the full colour (L* alone for dark cells: the table says so).
+    if cue == 1:
+        return _texture_distance(lightness, light[m, 0], light[m, 1], light[m, 2])
+    if cue == 2:
+        return ab_lut[m, qa, qb]
+    return lab_lut[m, ql, qa, qb]
+
+
 @numba.njit(cache=True, nogil=True)
-def cell_novelty(lab, tex, valid, clipped, allowed, lab_lut, ab_lut, tex_centre, tex_below,
+def cell_novelty(lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centre, tex_below,
                  tex_above, light, mode_kind, ref_kind, min_lightness, step, ab_min, out):
     """Fill ``out`` (7, N) float32 for N cells (flattened grid) of CIELAB ``lab`` (N, 3) and
     texture ``tex`` (N,); the tables are indexed by CIELAB quantised to ``step``. ``allowed``
-    (N,) int64 has bit k set when scene kind k is around the cell; ``clipped`` (N,) bool marks
-    cells whose colour was lost to clipping, judged by L* alone against each mode's ``light``
-    (M, 3: centre, spread below, spread above). Rows:
+    (N,) int64 has bit k set when scene kind k is around the cell; ``cues`` (N,) int8 says
+    what of a cell's colour is known: 0 all of it, 1 its lightness alone (its colour was lost
+    to clipping; judged against each mode's ``light``, (M, 3): centre, spread below, spread
+    above), 2 its chroma alone (the flat field was capped there: the lamp's fall-off is not
+    fully corrected, so the cell is darker than its background by an unknown amount). Rows:
 
     0 novelty: min over the modes of the allowed kinds of max(colour, texture distance)
     1 that best mode's index
-    2 its colour distance (CIELAB; L* only for dark and clipped cells)
+    2 its colour distance (CIELAB; L* only for dark and clipped cells, a*, b* only for cues 2)
     3 its chroma distance (a*, b*; 0 for dark and clipped cells, which have no colour)
     4 its texture distance
     5 chroma distance to the reference kind's nearest mode (NaN for dark and clipped cells)
@@ -46,17 +59,18 @@ def cell_novelty(lab, tex, valid, clipped, allowed, lab_lut, ab_lut, tex_centre,
         ql = min(max(int(lab[i, 0] / step), 0), n_l - 1)
         qa = min(max(int((lab[i, 1] - ab_min) / step), 0), n_ab - 1)
         qb = min(max(int((lab[i, 2] - ab_min) / step), 0), n_ab - 1)
-        dark = lab[i, 0] < min_lightness or clipped[i]
+        cue = cues[i]
+        dark = lab[i, 0] < min_lightness
+        if dark and cue == 2:
+            cue = 0  # too dark to have a colour: its lightness is all there is
+        dark = dark or cue == 1
         own = np.inf
         own_m = -1
         every = np.inf
         dref = np.inf
         for m in range(n_modes):
             dt = _texture_distance(tex[i], tex_centre[m], tex_below[m], tex_above[m])
-            if clipped[i]:
-                dc = _texture_distance(lab[i, 0], light[m, 0], light[m, 1], light[m, 2])
-            else:
-                dc = lab_lut[m, ql, qa, qb]
+            dc = _colour_distance(cue, lab[i, 0], m, ql, qa, qb, lab_lut, ab_lut, light)
             d = dc if dc > dt else dt
             if d < every:
                 every = d
@@ -69,9 +83,7 @@ def cell_novelty(lab, tex, valid, clipped, allowed, lab_lut, ab_lut, tex_centre,
                     dref = dab
         out[0, i] = own
         out[1, i] = own_m
-        out[2, i] = (_texture_distance(lab[i, 0], light[own_m, 0], light[own_m, 1],
-                                       light[own_m, 2]) if clipped[i]
-                     else lab_lut[own_m, ql, qa, qb])
+        out[2, i] = _colour_distance(cue, lab[i, 0], own_m, ql, qa, qb, lab_lut, ab_lut, light)
         out[3, i] = 0.0 if dark else ab_lut[own_m, qa, qb]
         out[4, i] = _texture_distance(tex[i], tex_centre[own_m], tex_below[own_m],
                                       tex_above[own_m])

@@ -94,7 +94,14 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     lab_lut, ab_lut = model._tables
     out = np.zeros((8, len(lab)), np.float32)  # row 7: shading, filled below
     allowed = _kinds_around(cells, model, kind).ravel()
-    cell_novelty(lab, cells.tex.ravel(), valid, cells.clipped.ravel(), allowed, lab_lut, ab_lut,
+    # What of each cell's colour is known: all (0), its lightness (1: clipped), its chroma
+    # (2: where the flat field is capped the lamp's fall-off is corrected only in part).
+    cues = np.where(cells.clipped, 1, np.where(model._under_lit, 2, 0)).astype(np.int8).ravel()
+    dim = (cues == 2) & valid
+    if dim.any() and (valid & ~dim).any():
+        lab = lab.copy()
+        lab[dim, 1:] *= _chroma_at(lab[dim, 0], float(np.median(lab[valid & ~dim, 0])))
+    cell_novelty(lab, cells.tex.ravel(), valid, cues, allowed, lab_lut, ab_lut,
                  model._texture_centre, model._texture_below, model._texture_above,
                  model._light, model.mode_kind, model.reference_kind, model.min_lightness,
                  _STEP, _AB_MIN, out)
@@ -111,6 +118,14 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     texture_pct = float(round(100.0 * np.count_nonzero(textured) / n_valid, 6))
     detections = _components(out, cells, model, threshold, params, gray)
     return AdaptiveResult(detections, colour_pct, texture_pct, kind)
+
+
+def _chroma_at(lightness: np.ndarray, target: float) -> np.ndarray:
+    """(N, 1): the factor that takes the a*, b* of colours of L* ``lightness`` to those of the
+    same colours lit to L* ``target``. Dimmer light scales X, Y, Z alike, and CIELAB's cube
+    roots turn that into one factor on L* + 16, a* and b*: a dim cell's chroma is smaller by
+    as much as its lightness, so compared at the background's lightness it is its own."""
+    return ((target + 16.0) / (np.maximum(lightness, 0.0) + 16.0))[:, None].astype(np.float32)
 
 
 def _colour_novelty(lab: np.ndarray, model: BackgroundModel, threshold: float) -> float:

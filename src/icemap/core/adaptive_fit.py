@@ -9,15 +9,12 @@ import cv2
 import numpy as np
 
 from icemap.config import AdaptiveParams
-from icemap.core.adaptive_model import (_GREY, _KIND_TEXTURE_WEIGHT, BackgroundModel, _Cells,
-                                        _cells, _descriptor, _exposure_level, _grid_size,
-                                        _lightness_factor, _valid_cells)
+from icemap.core.adaptive_model import (_GREY, _KIND_TEXTURE_WEIGHT, _MAX_GAIN, BackgroundModel,
+                                        _Cells, _cells, _descriptor, _exposure_level,
+                                        _grid_size, _lightness_factor, _valid_cells)
 from icemap.core.validate import check_frame, check_mask
 from icemap.errors import InputError
 
-# A flat field corrects illumination by at most this factor: beyond it (black water outside
-# the lamp's cone) correcting would only amplify noise and marine snow.
-_MAX_GAIN = 2.0
 
 
 def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None = None,
@@ -122,7 +119,8 @@ def _poly_terms(x: np.ndarray, y: np.ndarray, degree: int) -> np.ndarray:
 def _flat_field(median: np.ndarray, valid: np.ndarray, degree: int) -> np.ndarray | None:
     """Illumination gain (gh, gw, 3), mean 1 over valid cells: a robust polynomial fit to the
     log of the sample's per-cell median. Scene content averages out over a moving sample; what
-    stays is the lamp and the lens."""
+    stays is the lamp and the lens. No gain is below 1 / ``_MAX_GAIN`` (all channels of a cell
+    raised alike)."""
     if degree == 0 or not valid.any():
         return None
     gh, gw = median.shape[:2]
@@ -147,9 +145,12 @@ def _flat_field(median: np.ndarray, valid: np.ndarray, degree: int) -> np.ndarra
             spread = 1.4826 * np.median(np.abs(resid[use])) + 0.02
             use = valid & (np.abs(resid) < 3.0 * spread) & (median[..., ch] > 4.0 / 255.0)
         gain = np.exp(fit)
-        gain /= gain[valid].mean()
-        flat[..., ch] = np.maximum(gain, 1.0 / _MAX_GAIN)
-    return flat
+        flat[..., ch] = gain / gain[valid].mean()
+    # Capped where the weakest channel's gain falls below 1 / _MAX_GAIN, all channels alike:
+    # the lamp's colour stays corrected (a channel capped alone would tint the dim edge), only
+    # its brightness is corrected in part there.
+    weakest = flat.min(axis=-1, keepdims=True)
+    return flat * np.maximum(1.0, (1.0 / _MAX_GAIN) / weakest)
 
 
 def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,

@@ -21,6 +21,9 @@ _KIND_TEXTURE_WEIGHT = 10.0
 # (anything beyond is far from every under-water background anyway).
 _L_BINS, _AB_BINS, _STEP, _AB_MIN = 51, 64, 2.0, -64.0
 _GREY = np.array([0.114, 0.587, 0.299], np.float32)  # OpenCV's BGR -> grey weights
+# A flat field corrects illumination by at most this factor: beyond it (black water outside
+# the lamp's cone) correcting would only amplify noise and marine snow.
+_MAX_GAIN = 2.0
 # A channel at 98 % of the top of its range after the flat field and exposure is clipped: a
 # cell is 5 px across at 1080p, so it reaches this only when most of its pixels saturated.
 _CLIPPED = 0.98
@@ -176,6 +179,14 @@ class BackgroundModel:
         if self.mode_lightness is None:
             return dl
         return dl * _lightness_factor(dl, np.sqrt(self.mode_cov[m, 0, 0]), self.mode_lightness[m])
+
+    @functools.cached_property
+    def _under_lit(self) -> np.ndarray:
+        """(gh, gw) bool: cells where the flat field is at its cap (a channel's gain
+        1 / _MAX_GAIN): the lamp's fall-off there is corrected only in part."""
+        if self.flat_field is None:
+            return np.zeros(self.grid, bool)
+        return self.flat_field.min(axis=-1) <= np.float32(1.0 / _MAX_GAIN) * 1.0001
 
     @functools.cached_property
     def _light(self) -> np.ndarray:
