@@ -174,16 +174,18 @@ class BackgroundModel:
         return np.ascontiguousarray(self.mode_texture[:, 2])
 
     def _lightness_scaled(self, m: int, dl: np.ndarray) -> np.ndarray:
-        """Differences of L* from mode ``m``'s centre, in units of its covariance's spread of L*
-        times that spread: lighter and darker each by its own side's spread."""
+        """Differences of L* ``dl`` from mode ``m``'s centre rescaled so that the covariance's
+        spread of L* measures them as each side's own spread would: a lighter cell in the
+        spread above, a darker one in the spread below."""
         if self.mode_lightness is None:
             return dl
         return dl * _lightness_factor(dl, np.sqrt(self.mode_cov[m, 0, 0]), self.mode_lightness[m])
 
     @functools.cached_property
     def _under_lit(self) -> np.ndarray:
-        """(gh, gw) bool: cells where the flat field is at its cap (a channel's gain
-        1 / _MAX_GAIN): the lamp's fall-off there is corrected only in part."""
+        """(gh, gw) bool: cells where the flat field is at its cap (the weakest channel's gain
+        is 1 / _MAX_GAIN, the others raised alike): the lamp's fall-off there is corrected only
+        in part."""
         if self.flat_field is None:
             return np.zeros(self.grid, bool)
         return self.flat_field.min(axis=-1) <= np.float32(1.0 / _MAX_GAIN) * 1.0001
