@@ -84,6 +84,21 @@ def test_caption_appearing_part_way_is_masked():
     assert static[caption != 0].mean() > 0.8
 
 
+def test_a_defective_row_that_follows_the_scene_is_masked():
+    # A camera's last row tinted red (a sensor or encoder defect, as on the WARM buoys): it
+    # follows the scene's brightness, so it is never steady, but its offset from the rows
+    # beside it is the same in every frame.
+    gains = 0.6 + 0.8 * np.random.default_rng(1).random(30)          # the daylight varies
+    frames = [np.clip(f * g, 0, 255).astype(np.uint8) for f, g in zip(_clip(n=30), gains)]
+    for f in frames:
+        f[-1, :, 2] = np.clip(f[-1, :, 2].astype(np.int16) + 80, 0, 255).astype(np.uint8)
+    model = fit_background(frames)
+    static = ~model.static_mask
+    assert static[-1].mean() > 0.95
+    assert static[:-3].mean() < 0.001                    # nothing above the row and its margin
+    assert not any(d.y1 >= H - 2 for d in adaptive_anomalies(frames[9], model=model).detections)
+
+
 @pytest.mark.slow
 def test_a_still_scene_gets_no_static_mask():
     # Nothing moves between the sampled frames: nothing tells overlay from scene.

@@ -183,7 +183,10 @@ def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
                       for a, b in zip(smooth, smooth[1:])])
     informative = scene > params.static_scene_change
     steady = (change <= params.static_tolerance) & distinct[1:] & distinct[:-1]
-    static = _steady_share(steady, informative, params) & valid
+    static = _steady_share(steady, informative, params)
+    if informative.sum() >= 2:
+        static |= _fixed_offset(corrected, params)
+    static &= valid
     if static.any():
         # Did the scene change at all during the sample (the view moved by 2 % of its width,
         # or the scene itself changed)? While the camera only jitters over a still scene, its
@@ -206,6 +209,25 @@ def _channel_max(values: np.ndarray) -> np.ndarray:
     return np.maximum(np.maximum(values[..., 0], values[..., 1]), values[..., 2])
 
 
+def _fixed_offset(corrected: np.ndarray, params: AdaptiveParams) -> np.ndarray:
+    """(h, w) bool: pixels whose colour keeps one offset from their neighbourhood in most
+    sampled frames while the scene changes - a defective sensor row or column, a tinted
+    margin the encoder adds. Such a pixel follows the scene's brightness, so it is not steady
+    itself, but its difference from the pixels around it (a 3 x 3 median) is the same frame
+    after frame: its median over the sample is beyond ``static_contrast`` in some channel and
+    beyond 3 robust spreads of itself. Scene content (a moving animal, texture) has no fixed
+    offset at one place."""
+    # Mirrored at the frame's edge (not replicated): an edge row's neighbours are the rows
+    # inside, so a defective edge row is not its own neighbourhood.
+    around = np.stack([cv2.medianBlur(cv2.copyMakeBorder(c, 1, 1, 1, 1, cv2.BORDER_REFLECT_101),
+                                      3)[1:-1, 1:-1] for c in corrected])
+    offset = corrected - around
+    median = np.median(offset, axis=0)
+    spread = 1.4826 * np.median(np.abs(offset - median), axis=0)
+    return ((np.abs(median) > params.static_contrast) & (np.abs(median) > 3.0 * spread)).any(
+        axis=-1)
+
+
 def _steady_share(steady: np.ndarray, informative: np.ndarray, params: AdaptiveParams
                   ) -> np.ndarray:
     if informative.sum() < 2:
@@ -220,6 +242,8 @@ def _view_changed(a: np.ndarray, b: np.ndarray, hidden: np.ndarray,
     still differ by more than ``min_change`` DN on average once aligned (a fixed camera over
     ice that changes)? Jitter of a pixel or two, sensor noise and marine snow are no change.
     Hidden pixels are filled with noise drawn anew for each frame: they favour no shift."""
+    if hidden.all():
+        return False  # nothing left to compare
     frames = []
     for g in (a, b):
         g = g.copy()
