@@ -3,8 +3,10 @@
 Labels are described in one numba pass instead of OpenCV's statistics, holes are filled by a
 flood from the window's edge instead of ``scipy.ndimage.binary_fill_holes``, a region's mean
 cell comes from integer sums, the blocks' medians of the local scene kinds from one sort
-instead of ``np.nanmedian``, the shading cue from a numba loop, and the valid cells of a mask
-are kept for the next frame; each is compared here with the direct computation, on hand-made
+instead of ``np.nanmedian``, the shading cue from a numba loop, the valid cells of a mask
+are kept for the next frame, a region's share of cells of its chromaticity is counted by one
+numba pass, a cell's largest channel comes from two ``np.maximum``, each cell's novelty from a
+numba loop over the modes; each is compared here with the direct computation, on hand-made
 and on random input.
 """
 
@@ -14,10 +16,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from icemap.core._adaptive_kernels import label_stats, regions_with_core, shading_novelty
+from icemap.core._adaptive_kernels import (cell_novelty, label_stats, near_chroma,
+                                           regions_with_core, shading_novelty)
 from icemap.core.adaptive import _nan_medians
-from icemap.core.adaptive_model import _valid_cells
-from icemap.core.adaptive_regions import _filled, _mean_index
+from icemap.core.adaptive_model import _channel_max, _valid_cells
+from icemap.core.adaptive_regions import _common, _common_direct, _filled, _mean_index
 
 
 def blobs(seed: int, shape: tuple[int, int], level: float) -> np.ndarray:
@@ -131,13 +134,13 @@ def test_shading_novelty_equal_numpy(seed, n_modes):
     shade = rng.gamma(1.0, 0.1, n).astype(np.float32)
     valid = rng.random(n) < 0.9
     modes = np.column_stack([rng.uniform(0, 0.2, n_modes), rng.uniform(0.05, 0.3, n_modes)])
-    out = np.zeros((8, n), np.float32)
+    out = np.zeros((6, n), np.float32)
     out[0] = rng.gamma(1.0, 2.0, n)
     out[1] = np.where(valid, rng.integers(0, n_modes, n), -1)
     expected = out.copy()
     best = np.maximum(expected[1].astype(np.int64), 0)
-    expected[7] = np.where(valid, np.maximum(shade - modes[best, 0], 0.0) / modes[best, 1], 0.0)
-    np.maximum(expected[0], expected[7], out=expected[0])
+    expected[5] = np.where(valid, np.maximum(shade - modes[best, 0], 0.0) / modes[best, 1], 0.0)
+    np.maximum(expected[0], expected[5], out=expected[0])
     shading_novelty(shade, valid, modes, out)
     assert np.array_equal(out, expected)
 
@@ -154,3 +157,163 @@ def test_valid_cells_follow_the_mask():
     second = _valid_cells(mask, grid)
     assert not second[6:, 10:].any() and second[:6, 4:].all()
     assert _valid_cells(None, grid).all()
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.tuples(st.integers(1, 30), st.integers(1, 30)))
+def test_channel_max_equal_numpy(seed, shape):
+    rng = np.random.default_rng(seed)
+    values = rng.normal(0.5, 0.3, (*shape, 3)).astype(np.float32)
+    tie = rng.random(shape) < 0.2
+    values[tie] = np.round(values[tie] * 4) / 4
+    assert np.array_equal(_channel_max(values), values.max(axis=-1))
+
+
+def _common_case(seed: int, shape: tuple[int, int], level: float):
+    """A grid of cells (CIELAB of a bluish ice with a second, greener stuff in patches, some
+    dark, some masked) labelled into novel regions, as :func:`_common` sees it."""
+    rng = np.random.default_rng(seed)
+    h, w = shape
+    lab = np.empty((h, w, 3), np.float32)
+    lab[..., 0] = rng.uniform(5, 80, shape)
+    second = blobs(seed + 1, shape, 0.5)
+    lab[..., 1] = np.where(second, -12.0, -2.0) + rng.normal(0, 3, shape)
+    lab[..., 2] = np.where(second, 8.0, -20.0) + rng.normal(0, 3, shape)
+    if rng.random() < 0.3:  # whole numbers: distances exactly at the radius
+        lab = np.round(lab)
+    valid = rng.random(shape) > rng.uniform(0, 0.3)
+    weak = blobs(seed, shape, level).astype(np.uint8)
+    n, labels = cv2.connectedComponentsWithAlgorithm(weak, 8, cv2.CV_32S, cv2.CCL_GRANA)
+    cov = np.diag([25.0, 9.0, 9.0])
+    cov[1, 2] = cov[2, 1] = rng.uniform(-4, 4)
+    return lab, valid, n, labels, np.linalg.inv(cov[1:, 1:])
+
+
+def _common_by_numpy(lab, valid, labels, i, box, core, icov, radius, share, min_lightness):
+    """:func:`_common` as it was written before :func:`near_chroma`, on NumPy arrays."""
+    centre = np.median(core, axis=0)
+    if centre[0] < min_lightness:
+        return False
+    gh, gw = labels.shape
+    y0, x0 = max(0, box[0].start - 3), max(0, box[1].start - 3)
+    y1, x1 = min(gh, box[0].stop + 3), min(gw, box[1].stop + 3)
+    grown = cv2.dilate((labels[y0:y1, x0:x1] == i).astype(np.uint8), np.ones((5, 5), np.uint8))
+    around = (grown > 0) & (labels[y0:y1, x0:x1] == 0) & valid[y0:y1, x0:x1]
+    if around.any():
+        step = np.median(lab[y0:y1, x0:x1, 1:][around], axis=0) - centre[1:]
+        if step @ icov @ step < radius * radius:
+            return False
+    outside = labels == 0
+    outside[box] = False
+    rest = outside[::2, ::2] & valid[::2, ::2] & (lab[::2, ::2, 0] >= min_lightness)
+    if not rest.any():
+        return False
+    diff = lab[::2, ::2, 1:][rest] - centre[1:]
+    d2 = np.einsum("ni,ij,nj->n", diff, icov, diff)
+    return bool(np.count_nonzero(d2 < radius * radius) >= share * np.count_nonzero(valid[::2, ::2]))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.tuples(st.integers(2, 40), st.integers(2, 40)),
+       st.floats(0.5, 0.6), st.floats(0.5, 4.0), st.floats(0.0, 0.5))
+def test_common_equal_numpy(seed, shape, level, radius, share):
+    lab, valid, n, labels, icov = _common_case(seed, shape, level)
+    for i in range(1, n):
+        ys, xs = np.nonzero(labels == i)
+        box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
+        core = lab[labels == i]
+        args = (lab, valid, labels, i, box, core, icov, radius, share, 20.0)
+        assert _common(*args) == _common_by_numpy(*args)
+        # the count alone (the surround's test aside), and NumPy's direct count of it
+        centre = np.median(core, axis=0)
+        n_valid, cells, near, unsure = near_chroma(
+            lab, valid, labels, 20.0, box[0].start, box[0].stop, box[1].start, box[1].stop,
+            np.ascontiguousarray(centre[1:]), icov, float(radius * radius))
+        assert n_valid == np.count_nonzero(valid[::2, ::2])
+        if not unsure:
+            assert (bool(cells > 0 and near >= share * n_valid)
+                    == _common_direct(lab, valid, labels, box, centre, icov, radius, share, 20.0))
+
+
+def test_near_chroma_by_hand():
+    # a 1 x 10 grid: every other cell counted (columns 0, 2, 4, 6, 8)
+    lab = np.zeros((1, 10, 3), np.float32)
+    lab[0, ::2, 0] = 50.0
+    lab[0, ::2, 1] = [0, 1, 0, 3, 0.5]
+    lab[0, ::2, 2] = [0, 0, 2, 0, 0]
+    lab[0, 1::2] = 99.0                      # never read
+    valid = np.ones((1, 10), bool)
+    labels = np.zeros((1, 10), np.int32)
+    icov, centre = np.eye(2), np.float32([0, 0])
+    # radius 1.5: columns 0, 2, 8 are within; 4 (distance 2) and 6 (3) are not
+    assert near_chroma(lab, valid, labels, 20.0, 0, 0, 0, 0, centre, icov, 2.25) == (5, 5, 3, 0)
+    # the box of columns 0-2 leaves out two cells, a region's cell (label 1) one more, a dark
+    # cell another; an invalid cell is not counted at all
+    labels[0, 8] = 1
+    lab[0, 6, 0] = 10.0
+    valid[0, 4] = False
+    assert near_chroma(lab, valid, labels, 20.0, 0, 1, 0, 3, centre, icov, 2.25) == (4, 0, 0, 0)
+    # a cell exactly at the radius is left to NumPy
+    labels[:], lab[0, 6, 0], valid[0, 4] = 0, 50.0, True
+    assert near_chroma(lab, valid, labels, 20.0, 0, 0, 0, 0, centre, icov, 4.0) == (5, 5, 3, 1)
+
+
+def _novelty_by_numpy(lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centre, tex_below,
+                      tex_above, light, mode_kind, min_lightness, step, ab_min):
+    """Rows 0-4 of :func:`cell_novelty` for every cell and mode at once, in NumPy."""
+    n_l, n_ab = lab_lut.shape[1], lab_lut.shape[2]
+    ql = np.clip((lab[:, 0] / step).astype(np.int64), 0, n_l - 1)
+    qa = np.clip(((lab[:, 1] - ab_min) / step).astype(np.int64), 0, n_ab - 1)
+    qb = np.clip(((lab[:, 2] - ab_min) / step).astype(np.int64), 0, n_ab - 1)
+    dark = lab[:, 0] < min_lightness
+    cue = np.where(dark & (cues == 2), 0, cues)
+    no_colour = dark | (cue == 1)
+
+    def skewed(value, centre, below, above):  # (N, M)
+        d = value[:, None] - centre[None]
+        return np.where(d > 0, d / above[None], -d / below[None])
+
+    dt = skewed(tex, tex_centre, tex_below, tex_above)
+    dc = np.where(cue[:, None] == 1, skewed(lab[:, 0], light[:, 0], light[:, 1], light[:, 2]),
+                  np.where(cue[:, None] == 2, ab_lut[:, qa, qb].T.astype(np.float64),
+                           lab_lut[:, ql, qa, qb].T.astype(np.float64)))
+    d = np.maximum(dc, dt)
+    d[((allowed[:, None] >> mode_kind[None]) & 1) == 0] = np.inf
+    best = d.argmin(axis=1)
+    own = d[np.arange(len(d)), best]
+    best[own == np.inf] = len(mode_kind) - 1       # no allowed mode: the last one's distances
+    rows = np.arange(len(d))
+    out = np.stack([own, np.where(own == np.inf, -1, best), dc[rows, best],
+                    np.where(no_colour, 0.0, ab_lut[best, qa, qb]), dt[rows, best]])
+    out[:, ~valid] = 0.0
+    return out.astype(np.float32)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 5), st.integers(1, 3))
+def test_cell_novelty_equal_numpy(seed, n_modes, n_kinds):
+    rng = np.random.default_rng(seed)
+    n, n_l, n_ab, step, ab_min = 400, 51, 64, 2.0, -64.0
+    lab = np.column_stack([rng.uniform(-5, 110, n), rng.uniform(-80, 80, n),
+                           rng.uniform(-80, 80, n)]).astype(np.float32)
+    if rng.random() < 0.3:
+        lab = np.round(lab / 2) * 2  # on the tables' bin edges
+    tex = rng.normal(2.0, 1.0, n).astype(np.float32)
+    valid = rng.random(n) < 0.9
+    cues = rng.choice(np.array([0, 1, 2], np.int8), n, p=[0.6, 0.2, 0.2])
+    mode_kind = rng.integers(0, n_kinds, n_modes)
+    allowed = rng.integers(0, 2 ** n_kinds, n).astype(np.int64)  # some cells: no allowed mode
+    lab_lut = rng.gamma(2.0, 2.0, (n_modes, n_l, n_ab, n_ab)).astype(np.float32)
+    ab_lut = rng.gamma(2.0, 2.0, (n_modes, n_ab, n_ab)).astype(np.float32)
+    if rng.random() < 0.3:
+        lab_lut, ab_lut = np.round(lab_lut), np.round(ab_lut)  # ties between modes
+    tex_centre = rng.normal(2.0, 0.5, n_modes)
+    tex_below, tex_above = rng.uniform(0.1, 1.0, n_modes), rng.uniform(0.1, 1.0, n_modes)
+    light = np.column_stack([rng.uniform(20, 80, n_modes), rng.uniform(1, 10, n_modes),
+                             rng.uniform(1, 10, n_modes)])
+    args = (lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centre, tex_below, tex_above,
+            light, mode_kind, 30.0, step, ab_min)
+    out = np.full((6, n), 7.0, np.float32)
+    cell_novelty(*args, out)
+    assert np.array_equal(out[:5], _novelty_by_numpy(*args))
+    assert (out[5] == 7.0).all()  # shading's row is left alone

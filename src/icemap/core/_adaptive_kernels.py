@@ -8,87 +8,89 @@ import numba
 import numpy as np
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
-def _texture_distance(t, centre, below, above):
-    # The spreads below and above the centre differ: log gradient energy (and lightness) is
-    # skewed.
-    d = t - centre
-    return d / above if d > 0.0 else -d / below
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _colour_distance(cue, lightness, m, ql, qa, qb, lab_lut, ab_lut, light):
-    # cue 1: the colour was clipped, L* alone; 2: the lighting was not fully corrected, a* and
-    # b* alone; 0: the full colour (L* alone for dark cells: the table says so).
-    if cue == 1:
-        return _texture_distance(lightness, light[m, 0], light[m, 1], light[m, 2])
-    if cue == 2:
-        return ab_lut[m, qa, qb]
-    return lab_lut[m, ql, qa, qb]
-
-
 @numba.njit(cache=True, nogil=True)
 def cell_novelty(lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centre, tex_below,
-                 tex_above, light, mode_kind, ref_kind, min_lightness, step, ab_min, out):
-    """Fill ``out`` (7, N) float32 for N cells (flattened grid) of CIELAB ``lab`` (N, 3) and
-    texture ``tex`` (N,); the tables are indexed by CIELAB quantised to ``step``. ``allowed``
-    (N,) int64 has bit k set when scene kind k is around the cell; ``cues`` (N,) int8 says
-    what of a cell's colour is known: 0 all of it, 1 its lightness alone (its colour was lost
-    to clipping; judged against each mode's ``light``, (M, 3): centre, spread below, spread
-    above), 2 its chroma alone (the flat field was capped there: the lamp's fall-off is not
-    fully corrected, so the cell is darker than its background by an unknown amount). Rows:
+                 tex_above, light, mode_kind, min_lightness, step, ab_min, out):
+    """Fill rows 0-4 of ``out`` (6, N) float32 for N cells (flattened grid) of CIELAB ``lab``
+    (N, 3) and texture ``tex`` (N,); the tables are indexed by CIELAB quantised to ``step``.
+    ``allowed`` (N,) int64 has bit k set when scene kind k is around the cell; ``cues`` (N,)
+    int8 says what of a cell's colour is known: 0 all of it, 1 its lightness alone (its
+    colour was lost to clipping; judged against each mode's ``light``, (M, 3): centre, spread
+    below, spread above), 2 its chroma alone (the flat field was capped there: the lamp's
+    fall-off is not fully corrected, so the cell is darker than its background by an unknown
+    amount). Rows:
 
     0 novelty: min over the modes of the allowed kinds of max(colour, texture distance)
     1 that best mode's index
     2 its colour distance (CIELAB; L* only for dark and clipped cells, a*, b* only for cues 2)
     3 its chroma distance (a*, b*; 0 for dark and clipped cells, which have no colour)
     4 its texture distance
-    5 chroma distance to the reference kind's nearest mode (NaN for dark and clipped cells)
-    6 novelty for every kind: min over all modes of max(colour, texture distance)
-    Invalid cells get 0 (row 5: NaN).
+    Invalid cells get 0. (Row 5, shading, is :func:`shading_novelty`'s.) A cell with no mode
+    of an allowed kind (never: the frame's kind is always allowed) gets novelty inf and the
+    last mode's distances.
     """
     n = lab.shape[0]
     n_modes = tex_centre.shape[0]
     n_l, n_ab = lab_lut.shape[1], lab_lut.shape[2]
     for i in range(n):
         if not valid[i]:
-            for r in range(7):
+            for r in range(5):
                 out[r, i] = 0.0
-            out[5, i] = np.nan
             continue
-        ql = min(max(int(lab[i, 0] / step), 0), n_l - 1)
+        lightness = lab[i, 0]
+        ql = min(max(int(lightness / step), 0), n_l - 1)
         qa = min(max(int((lab[i, 1] - ab_min) / step), 0), n_ab - 1)
         qb = min(max(int((lab[i, 2] - ab_min) / step), 0), n_ab - 1)
-        cue = cues[i]
-        dark = lab[i, 0] < min_lightness
+        cue = np.int64(cues[i])
+        dark = lightness < min_lightness
         if dark and cue == 2:
             cue = 0  # too dark to have a colour: its lightness is all there is
         dark = dark or cue == 1
+        t = tex[i]
+        kinds = allowed[i]
         own = np.inf
-        own_m = -1
-        every = np.inf
-        dref = np.inf
+        own_m = n_modes - 1
+        own_dc = 0.0
+        own_dt = 0.0
         for m in range(n_modes):
-            dt = _texture_distance(tex[i], tex_centre[m], tex_below[m], tex_above[m])
-            dc = _colour_distance(cue, lab[i, 0], m, ql, qa, qb, lab_lut, ab_lut, light)
+            if not (kinds >> mode_kind[m]) & 1:
+                continue
+            # The spreads below and above the centre differ: log gradient energy (and
+            # lightness) is skewed.
+            dt = t - tex_centre[m]
+            dt = dt / tex_above[m] if dt > 0.0 else -dt / tex_below[m]
+            # cue 1: the colour was clipped, L* alone; 2: the lighting was not fully
+            # corrected, a* and b* alone; 0: the full colour (L* alone for dark cells: the
+            # table says so).
+            if cue == 1:
+                dc = lightness - light[m, 0]
+                dc = dc / light[m, 2] if dc > 0.0 else -dc / light[m, 1]
+            elif cue == 2:
+                dc = np.float64(ab_lut[m, qa, qb])
+            else:
+                dc = np.float64(lab_lut[m, ql, qa, qb])
             d = dc if dc > dt else dt
-            if d < every:
-                every = d
-            if (allowed[i] >> mode_kind[m]) & 1 and d < own:
+            if d < own:
                 own = d
                 own_m = m
-            if mode_kind[m] == ref_kind:
-                dab = ab_lut[m, qa, qb]
-                if dab < dref:
-                    dref = dab
+                own_dc = dc
+                own_dt = dt
+        if own == np.inf:  # no allowed mode: the last mode's distances (as its index)
+            dt = t - tex_centre[own_m]
+            own_dt = dt / tex_above[own_m] if dt > 0.0 else -dt / tex_below[own_m]
+            if cue == 1:
+                dc = lightness - light[own_m, 0]
+                own_dc = dc / light[own_m, 2] if dc > 0.0 else -dc / light[own_m, 1]
+            elif cue == 2:
+                own_dc = np.float64(ab_lut[own_m, qa, qb])
+            else:
+                own_dc = np.float64(lab_lut[own_m, ql, qa, qb])
+            own_m = -1
         out[0, i] = own
         out[1, i] = own_m
-        out[2, i] = _colour_distance(cue, lab[i, 0], own_m, ql, qa, qb, lab_lut, ab_lut, light)
-        out[3, i] = 0.0 if dark else ab_lut[own_m, qa, qb]
-        out[4, i] = _texture_distance(tex[i], tex_centre[own_m], tex_below[own_m],
-                                      tex_above[own_m])
-        out[5, i] = np.nan if dark else dref
-        out[6, i] = every
+        out[2, i] = own_dc
+        out[3, i] = 0.0 if dark else ab_lut[own_m if own_m >= 0 else n_modes - 1, qa, qb]
+        out[4, i] = own_dt
 
 
 @numba.njit(cache=True, nogil=True)
@@ -141,7 +143,7 @@ def regions_with_core(core_labels, n_cores, labels, n, min_cells):
 
 @numba.njit(cache=True, nogil=True)
 def shading_novelty(shade, valid, mode_shading, out):
-    """Row 7 of ``out`` (see :func:`cell_novelty`): each valid cell's shading ``shade`` (N,)
+    """Row 5 of ``out`` (see :func:`cell_novelty`): each valid cell's shading ``shade`` (N,)
     float32 beyond its best mode's (row 1) centre, in that mode's spread above it
     (``mode_shading`` (M, 2)), 0 elsewhere; row 0 takes the larger of the two. In float64, as
     NumPy computes it."""
@@ -151,6 +153,48 @@ def shading_novelty(shade, valid, mode_shading, out):
             m = max(int(out[1, i]), 0)
             d = np.float64(shade[i]) - mode_shading[m, 0]
             value = (d if d > 0.0 else 0.0) / mode_shading[m, 1]
-        out[7, i] = np.float32(value)
-        if out[7, i] > out[0, i]:
-            out[0, i] = out[7, i]
+        out[5, i] = np.float32(value)
+        if out[5, i] > out[0, i]:
+            out[0, i] = out[5, i]
+
+
+@numba.njit(cache=True, nogil=True)
+def near_chroma(lab, valid, labels, min_lightness, y0, y1, x0, x1, centre, icov, r2):
+    """(valid, cells, near, unsure), counted over every other cell each way of the grid
+    (``lab`` (h, w, 3) float32 CIELAB, ``valid`` (h, w) bool, ``labels`` (h, w) int32): the
+    valid cells; those of them outside every region (label 0) and the box [y0, y1) x [x0, x1)
+    with a colour (L* >= ``min_lightness``); and how many of those lie within a squared
+    Mahalanobis distance ``r2`` of ``centre`` (2,) float32 in a*, b* under ``icov`` (2, 2)
+    float64: ``einsum("ni,ij,nj->n", diff, icov, diff) < r2`` with ``diff = ab - centre`` in
+    float32. A cell whose distance here is so near ``r2`` that rounding (any order of the four
+    products' sums) could put it on the other side is ``unsure``, and not counted as near: the
+    caller settles those with NumPy."""
+    h, w = labels.shape
+    n_valid = 0
+    cells = 0
+    near = 0
+    unsure = 0
+    for y in range(0, h, 2):
+        for x in range(0, w, 2):
+            if not valid[y, x]:
+                continue
+            n_valid += 1
+            if labels[y, x] != 0 or lab[y, x, 0] < min_lightness or (
+                    y0 <= y < y1 and x0 <= x < x1):
+                continue
+            cells += 1
+            da = np.float64(lab[y, x, 1] - centre[0])  # float32 difference, as NumPy's
+            db = np.float64(lab[y, x, 2] - centre[1])
+            t00 = da * icov[0, 0] * da
+            t01 = da * icov[0, 1] * db
+            t10 = db * icov[1, 0] * da
+            t11 = db * icov[1, 1] * db
+            d2 = t00 + t01 + t10 + t11
+            # Each product and sum rounds by at most 2**-53 of its size: 8 roundings of
+            # terms no larger than the sum of their magnitudes, far inside this margin.
+            margin = 1e-12 * (abs(t00) + abs(t01) + abs(t10) + abs(t11)) + 1e-300
+            if abs(d2 - r2) <= margin:
+                unsure += 1
+            elif d2 < r2:
+                near += 1
+    return n_valid, cells, near, unsure

@@ -92,7 +92,7 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     lab = cells.lab.reshape(-1, 3)
     valid = cells.valid.ravel()
     lab_lut, ab_lut = model._tables
-    out = np.zeros((8, len(lab)), np.float32)  # row 7: shading, filled below
+    out = np.empty((6, len(lab)), np.float32)  # row 5: shading, filled below
     allowed = _kinds_around(cells, model, kind).ravel()
     # What of each cell's colour is known: all (0), its lightness (1: clipped), its chroma
     # (2: where the flat field is capped the lamp's fall-off is corrected only in part).
@@ -103,18 +103,19 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
         lab[dim, 1:] *= _chroma_at(lab[dim, 0], float(np.median(lab[valid & ~dim, 0])))
     cell_novelty(lab, cells.tex.ravel(), valid, cues, allowed, lab_lut, ab_lut,
                  model._texture_centre, model._texture_below, model._texture_above,
-                 model._light, model.mode_kind, model.reference_kind, model.min_lightness,
-                 _STEP, _AB_MIN, out)
+                 model._light, model.mode_kind, model.min_lightness, _STEP, _AB_MIN, out)
     if model.mode_shading is not None:
         _add_shading(out, np.hypot(cells.shade[..., 0], cells.shade[..., 1]).ravel(), valid,
                      model.mode_shading)
+    else:
+        out[5] = 0.0
     threshold = params.novelty_threshold / params.sensitivity
     n_valid = int(valid.sum())
     if n_valid == 0:
         return AdaptiveResult((), 0.0, 0.0, kind)
     colour_pct = _colour_novelty(lab if n_valid == len(valid) else lab.compress(valid, axis=0),
                                  model, threshold)
-    textured = np.maximum(out[4], out[7])[valid] > threshold
+    textured = np.maximum(out[4], out[5])[valid] > threshold
     texture_pct = float(round(100.0 * np.count_nonzero(textured) / n_valid, 6))
     detections = _components(out, cells, model, threshold, params, gray)
     return AdaptiveResult(detections, colour_pct, texture_pct, kind)
@@ -149,7 +150,7 @@ def _colour_novelty(lab: np.ndarray, model: BackgroundModel, threshold: float) -
 
 def _add_shading(out: np.ndarray, shade: np.ndarray, valid: np.ndarray,
                  mode_shading: np.ndarray) -> None:
-    """Shading as a cue of texture: row 7 of ``out`` = each cell's slope of lightness beyond
+    """Shading as a cue of texture: row 5 of ``out`` = each cell's slope of lightness beyond
     its best mode's, in that mode's spreads; row 0 (novelty) takes the larger. A bump or a dip
     in smooth ice has neither colour nor fine texture of its own, only a lit and a shaded
     flank."""

@@ -10,7 +10,7 @@ import numpy as np
 
 from icemap.config import AdaptiveParams
 from icemap.core.adaptive_model import (_GREY, _KIND_TEXTURE_WEIGHT, _MAX_GAIN, BackgroundModel,
-                                        _Cells, _cells, _descriptor, _exposure_level,
+                                        _Cells, _cells, _channel_max, _descriptor, _exposure_level,
                                         _grid_size, _lightness_factor, _valid_cells)
 from icemap.core.validate import check_frame, check_mask
 from icemap.errors import InputError
@@ -201,12 +201,6 @@ def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
         return np.zeros((h, w), bool)
     static = cv2.dilate(static.astype(np.uint8), np.ones((5, 5), np.uint8))
     return cv2.resize(static, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
-
-
-def _channel_max(values: np.ndarray) -> np.ndarray:
-    """The largest of the 3 channels (last axis): ``values.max(axis=-1)``, at a fifth of the
-    cost of NumPy's reduction over so short an axis."""
-    return np.maximum(np.maximum(values[..., 0], values[..., 1]), values[..., 2])
 
 
 def _fixed_offset(corrected: np.ndarray, params: AdaptiveParams) -> np.ndarray:

@@ -182,6 +182,12 @@ class BackgroundModel:
         return dl * _lightness_factor(dl, np.sqrt(self.mode_cov[m, 0, 0]), self.mode_lightness[m])
 
     @functools.cached_property
+    def _chroma_icov(self) -> np.ndarray:
+        """(M, 2, 2): the inverse of each mode's covariance of a*, b* (as ``np.linalg.inv`` of
+        each alone: it is one stacked call)."""
+        return np.linalg.inv(self.mode_cov[:, 1:, 1:])
+
+    @functools.cached_property
     def _under_lit(self) -> np.ndarray:
         """(gh, gw) bool: cells where the flat field is at its cap (the weakest channel's gain
         is 1 / _MAX_GAIN, the others raised alike): the lamp's fall-off there is corrected only
@@ -285,7 +291,7 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
     energy = _masked_smooth(energy, valid, lambda x: cv2.blur(x, (3, 3),
                                                              borderType=cv2.BORDER_REFLECT))
     tex = 0.5 * np.log1p(energy)
-    raw_top = small.max(axis=-1)
+    raw_top = _channel_max(small)
     if flat is not None:
         small /= flat
         # Gradients scale with the illumination: remove its log gain.
@@ -300,11 +306,17 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
     # A cell whose brightest channel reached the sensor's top (in the frame, or lifted past it
     # by the flat field and the exposure) lost its colour to clipping - a lit highlight turns
     # cyan or white: only its lightness is compared.
-    clipped = np.maximum(raw_top, small.max(axis=-1)) >= _CLIPPED
+    clipped = np.maximum(raw_top, _channel_max(small)) >= _CLIPPED
     np.clip(small, 0.0, 1.0, out=small)
     lab = cv2.cvtColor(small, cv2.COLOR_BGR2Lab)
     return _Cells(lab=lab, tex=tex.astype(np.float32), valid=valid, clipped=clipped,
                   shade=_shading(lab[..., 0], valid))
+
+
+def _channel_max(values: np.ndarray) -> np.ndarray:
+    """The largest of the 3 channels (last axis): ``values.max(axis=-1)``, at a fifth of the
+    cost of NumPy's reduction over so short an axis."""
+    return np.maximum(np.maximum(values[..., 0], values[..., 1]), values[..., 2])
 
 
 # Shading is the slope of lightness over a few cells: a bump or a dip in the ice, lit from one

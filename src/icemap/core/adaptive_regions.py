@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 
 from icemap.config import AdaptiveParams
-from icemap.core._adaptive_kernels import label_stats, regions_with_core
+from icemap.core._adaptive_kernels import label_stats, near_chroma, regions_with_core
 from icemap.core.adaptive_model import METHOD, BackgroundModel, _Cells
 from icemap.core.results import Detection
 
@@ -34,7 +34,7 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
     sx, sy = w / gw, h / gh
     lab_d, ab_d, tex_d = (out[r].reshape(gh, gw) for r in (2, 3, 4))
     best = out[1].reshape(gh, gw).astype(np.int64)
-    shade_d = out[7].reshape(gh, gw)
+    shade_d = out[5].reshape(gh, gw)
     # The core is what a region itself shows, not its hysteresis fringe, nor a scatter of
     # specks joined by it (marine snow, sediment grains, bubbles frozen into the ice: each a
     # cell or two). Colour is measured per cell and counts as it is. Texture is measured with a
@@ -69,7 +69,7 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
         # A region novel by its colour may be of a colour its own frame shows widely.
         by_colour = 2 * np.count_nonzero(core & (lab_d[box] > threshold)) >= np.count_nonzero(core)
         if by_colour and _common(cells_lab, valid, labels, i, box, cells_lab[box][core],
-                                 model.mode_cov[np.bincount(best[box][core]).argmax()],
+                                 model._chroma_icov[np.bincount(best[box][core]).argmax()],
                                  0.5 * threshold, params.common_share, model.min_lightness):
             continue
         if max(bw, bh) <= _RING_CELLS and _ring(
@@ -324,12 +324,13 @@ def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
 
 
 def _common(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray, i: int,
-            box: tuple[slice, slice], core: np.ndarray, cov: np.ndarray, radius: float,
+            box: tuple[slice, slice], core: np.ndarray, icov: np.ndarray, radius: float,
             share: float, min_lightness: float) -> bool:
     """Is region ``i`` a patch of a second stuff common in its frame - its core's chromaticity
     (``core``: (N, 3) CIELAB) unlike its surround's, but within ``radius`` (in the chroma
-    spreads of the region's best mode, ``cov``) of the a*, b* of at least ``share`` of the
-    frame's valid cells outside its box and every novel region?
+    spreads of the region's best mode: ``icov`` is the inverse of its a*, b* covariance) of
+    the a*, b* of at least ``share`` of the frame's valid cells outside its box and every
+    novel region?
 
     Then the region is of this frame's own background - a bloom of ice algae in patches, a
     stain - seen darker or brighter there (a thicker patch, a lamp's fall-off: lightness
@@ -338,12 +339,11 @@ def _common(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray, i: int,
     region of its surround's chromaticity (a hole, a shadow, a lamp's residue: the same ice,
     darker or lighter) is judged by the other rules; a core too dark to have a colour
     (``min_lightness``) never is common. Every other cell each way is counted (as good a
-    share).
+    share), by one numba pass (:func:`near_chroma`; what :func:`_common_direct` computes).
     """
     centre = np.median(core, axis=0)
     if centre[0] < min_lightness:
         return False
-    icov = np.linalg.inv(cov[1:, 1:])
     gh, gw = labels.shape
     y0, x0 = max(0, box[0].start - 3), max(0, box[1].start - 3)
     y1, x1 = min(gh, box[0].stop + 3), min(gw, box[1].stop + 3)
@@ -353,6 +353,21 @@ def _common(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray, i: int,
         step = np.median(lab[y0:y1, x0:x1, 1:][around], axis=0) - centre[1:]
         if step @ icov @ step < radius * radius:
             return False
+    n_valid, cells, near, unsure = near_chroma(
+        lab, valid, labels, float(min_lightness), box[0].start, box[0].stop, box[1].start,
+        box[1].stop, np.ascontiguousarray(centre[1:]), icov, float(radius * radius))
+    if unsure:  # a distance at the radius to rounding: NumPy's own sums settle it
+        return _common_direct(lab, valid, labels, box, centre, icov, radius, share,
+                              min_lightness)
+    return bool(cells > 0 and near >= share * n_valid)
+
+
+def _common_direct(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray,
+                   box: tuple[slice, slice], centre: np.ndarray, icov: np.ndarray,
+                   radius: float, share: float, min_lightness: float) -> bool:
+    """The last step of :func:`_common` computed directly: do at least ``share`` of the valid
+    cells (every other one each way) lie outside ``box`` and every novel region, with a colour,
+    within ``radius`` of the chromaticity of ``centre``?"""
     outside = labels == 0
     outside[box] = False
     rest = outside[::2, ::2] & valid[::2, ::2] & (lab[::2, ::2, 0] >= min_lightness)
