@@ -261,6 +261,13 @@ class AdaptiveParams(_Section):
         6.0, 0.0, 255.0, source="icemap",
         doc="two sampled frames tell static from scene only when the scene changed by more "
             "than this between them (a tenth of the pixels, smoothed, DN)")
+    static_edge_slope: float = _num(
+        2.0, 0.0, 255.0,
+        source="icemap: 2.5-5x the fixed slope a changing scene leaves at 19 of 20 pixels "
+               "over a 40-frame sample (0.4 DN/px on the paper and sediment presets, "
+               "0.55-0.8 on the WARM buoys)",
+        doc="a static region grows over joined pixels whose grey slope (median over the sample, "
+            "DN per pixel at static_width) is steeper than this: its own blurred edge")
     static_min_share: float = _num(
         0.3, 0.0, 1.0, source="icemap: a caption shown for a third of the run is masked",
         doc="a pixel is static when it is steady and distinct in at least this share of the "

@@ -95,8 +95,36 @@ def test_a_defective_row_that_follows_the_scene_is_masked():
     model = fit_background(frames)
     static = ~model.static_mask
     assert static[-1].mean() > 0.95
-    assert static[:-3].mean() < 0.001                    # nothing above the row and its margin
+    # nothing above the row and its margin (2 px, and the pixel its fixed slope reaches)
+    assert static[:-4].mean() < 0.001
     assert not any(d.y1 >= H - 2 for d in adaptive_anomalies(frames[9], model=model).detections)
+
+
+def _rod(alpha_core=1.0, sigma=2.5):
+    """(H, W) float32 opacity of an out-of-focus rod hanging into the view (a buoy's instrument
+    string): a thick dark part from the bottom edge, a thin faint end, both blurred."""
+    a = np.zeros((H, W), np.float32)
+    cv2.line(a, (250, H + 5), (190, 100), 1.0, 9)
+    cv2.line(a, (190, 100), (165, 65), 0.5, 3)      # the thin end, half as opaque
+    return alpha_core * cv2.GaussianBlur(a, (0, 0), sigma)
+
+
+def test_an_out_of_focus_rod_is_masked_with_its_blurred_edge_and_faint_end():
+    # Its dark core is steady; its blurred edge mixes the rod and the scene, so it follows the
+    # scene's brightness (never steady), but its slope is there in every frame.
+    gains = 0.6 + 0.8 * np.random.default_rng(2).random(30)          # the daylight varies
+    alpha = _rod()[..., None]
+    frames = [np.clip((f * g) * (1 - alpha) + 10.0 * alpha, 0, 255).astype(np.uint8)
+              for f, g in zip(_clip(n=30), gains)]
+    model = fit_background(frames)
+    static = ~model.static_mask
+    rod = alpha[..., 0] > 0.1
+    assert static[rod].mean() > 0.97                      # core, edge and thin end
+    far = cv2.dilate(rod.astype(np.uint8), np.ones((21, 21), np.uint8)) == 0
+    assert static[far].mean() < 0.001                     # nothing else
+    for i in (5, 17, 26):
+        assert not any(d.x1 > 150 and d.y1 > 55 and d.x0 < 260 for d in
+                       adaptive_anomalies(frames[i], model=model).detections)
 
 
 @pytest.mark.slow

@@ -187,18 +187,27 @@ def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
     if informative.sum() >= 2:
         static |= _fixed_offset(corrected, params)
     static &= valid
+    edges = None
+    if static.any() and informative.sum() >= 2:
+        edges = _fixed_edges(static, corrected, valid, params)
     if static.any():
         # Did the scene change at all during the sample (the view moved by 2 % of its width,
         # or the scene itself changed)? While the camera only jitters over a still scene, its
         # objects keep still too and nothing tells them from an overlay (a 1-s ROV clip).
         gray = stack @ _GREY
-        hidden = cv2.dilate((static | ~valid).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+        hidden = static | ~valid if edges is None else static | edges | ~valid
+        hidden = cv2.dilate(hidden.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
         rng = np.random.default_rng(0)
         if not any(_view_changed(gray[0], gray[i], hidden, rng, 0.02 * sw,
                                  params.static_scene_change) for i in range(1, len(gray))):
             static[:] = False
     if not static.any():
         return np.zeros((h, w), bool)
+    if edges is not None:
+        static |= edges
+    # A margin of 2 px: a sharp edge's antialiasing, a blurred edge's faint outer part (its
+    # slope below static_edge_slope, but still the object blended into the scene). A sharp
+    # edge's slope reaches a pixel beyond it, so its margin is 3 px.
     static = cv2.dilate(static.astype(np.uint8), np.ones((5, 5), np.uint8))
     return cv2.resize(static, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
 
@@ -220,6 +229,31 @@ def _fixed_offset(corrected: np.ndarray, params: AdaptiveParams) -> np.ndarray:
     spread = 1.4826 * np.median(np.abs(offset - median), axis=0)
     return ((np.abs(median) > params.static_contrast) & (np.abs(median) > 3.0 * spread)).any(
         axis=-1)
+
+
+def _fixed_edges(static: np.ndarray, corrected: np.ndarray, valid: np.ndarray,
+                 params: AdaptiveParams) -> np.ndarray:
+    """(h, w) bool: the static regions' own edges, not static themselves: the valid pixels
+    joined to a static region (8-connected) through pixels whose grey slope keeps one direction
+    and steepness over the sample - its median gradient (per component, over the sampled
+    frames) is steeper than ``static_edge_slope`` DN per pixel. An out-of-focus object (a buoy's instrument string)
+    has a dark core that is steady and a blurred edge that is a mix of the object and the
+    scene, so it follows the scene's brightness and is never steady itself - but its slope is
+    there in every frame; so is a thin end fainter than ``static_contrast``. Scene texture
+    moving past has no fixed slope at one place, and only what is joined to a region already
+    static grows."""
+    grey = corrected @ _GREY
+    gx = np.median(np.stack([cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) for g in grey]), axis=0)
+    gy = np.median(np.stack([cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) for g in grey]), axis=0)
+    # Sobel's 3 x 3 kernel weighs a slope of 1 DN per pixel as 8
+    edge = (np.hypot(gx, gy) > 8.0 * params.static_edge_slope) & valid
+    edge &= ~static
+    if not edge.any():
+        return edge
+    _, labels = cv2.connectedComponents((edge | static).astype(np.uint8), connectivity=8)
+    joined = np.zeros(labels.max() + 1, bool)
+    joined[labels[static]] = True
+    return joined[labels] & edge
 
 
 def _steady_share(steady: np.ndarray, informative: np.ndarray, params: AdaptiveParams
