@@ -103,15 +103,18 @@ def _adaptive_group(frame: np.ndarray) -> None:
 
 
 def _region_kernels() -> None:
-    # The adaptive method's region kernels run only on frames with novel regions: called
-    # directly so that they are compiled (or loaded) whatever the frame shows.
-    from icemap.core._adaptive_kernels import label_stats, near_chroma, regions_with_core
+    # The adaptive method's region kernels run only on frames with novel regions, its
+    # averaging down only on frames a whole multiple of its grid (3 or more): called directly
+    # so that they are compiled (or loaded) whatever the frame shows.
+    from icemap.core._adaptive_kernels import (area_down, label_stats, near_chroma,
+                                               regions_with_core)
 
     labels = np.zeros((2, 2), np.int32)
     label_stats(labels, 1)
     regions_with_core(labels, 1, labels, 1, np.float64(0.0))
     near_chroma(np.zeros((2, 2, 3), np.float32), np.ones((2, 2), bool), labels, 0.0, 0, 0, 0, 0,
                 np.zeros(2, np.float32), np.eye(2), 1.0)
+    area_down(np.zeros((3, 9), np.uint8), 3, 3)
 
 
 def _whole_frame(frame: np.ndarray) -> None:

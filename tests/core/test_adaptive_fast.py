@@ -6,8 +6,9 @@ cell comes from integer sums, the blocks' medians of the local scene kinds from 
 instead of ``np.nanmedian``, the shading cue from a numba loop, the valid cells of a mask
 are kept for the next frame, a region's share of cells of its chromaticity is counted by one
 numba pass, a cell's largest channel comes from two ``np.maximum``, each cell's novelty from a
-numba loop over the modes; each is compared here with the direct computation, on hand-made
-and on random input.
+numba loop over the modes, the median and a quantile of a crop's grey levels from their
+counts, a frame is averaged down by a whole factor in numba; each is compared here with the
+direct computation, on hand-made and on random input.
 """
 
 import cv2
@@ -16,11 +17,12 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from icemap.core._adaptive_kernels import (cell_novelty, label_stats, near_chroma,
+from icemap.core._adaptive_kernels import (area_down, cell_novelty, label_stats, near_chroma,
                                            regions_with_core, shading_novelty)
 from icemap.core.adaptive import _nan_medians
-from icemap.core.adaptive_model import _channel_max, _valid_cells
-from icemap.core.adaptive_regions import _common, _common_direct, _filled, _mean_index
+from icemap.core.adaptive_model import _area, _channel_max, _valid_cells
+from icemap.core.adaptive_regions import (_common, _common_direct, _filled, _mean_index,
+                                          _median_of_counts, _quantile_of_counts)
 
 
 def blobs(seed: int, shape: tuple[int, int], level: float) -> np.ndarray:
@@ -317,3 +319,53 @@ def test_cell_novelty_equal_numpy(seed, n_modes, n_kinds):
     cell_novelty(*args, out)
     assert np.array_equal(out[:5], _novelty_by_numpy(*args))
     assert (out[5] == 7.0).all()  # shading's row is left alone
+
+
+def test_order_statistics_of_counts_by_hand():
+    counts = np.zeros(256, np.int64)
+    counts[[3, 10]] = 1          # values 3, 10
+    assert _median_of_counts(counts) == 6.5
+    counts[200] = 1              # 3, 10, 200
+    assert _median_of_counts(counts) == 10.0
+    assert _quantile_of_counts(counts, 0.5) == 10.0
+    assert _quantile_of_counts(counts, 0.75) == 105.0
+    assert _quantile_of_counts(counts, 1.0) == 200.0
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 3000),
+       st.one_of(st.sampled_from([0.98, 0.5, 0.0, 1.0]), st.floats(0.0, 1.0)),
+       st.integers(1, 256))
+def test_order_statistics_of_counts_equal_numpy(seed, n, q, levels):
+    rng = np.random.default_rng(seed)
+    values = rng.integers(0, levels, n).astype(np.uint8) + rng.integers(0, 256 - levels + 1)
+    counts = np.bincount(values, minlength=256)
+    as_float = values.astype(np.float32)
+    assert _median_of_counts(counts) == float(np.median(as_float))
+    assert _quantile_of_counts(counts, q) == float(np.quantile(as_float, q))
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 18), st.integers(1, 12), st.integers(1, 12),
+       st.sampled_from([1, 3]), st.booleans())
+def test_area_equal_opencv(seed, k, gw, gh, channels, smooth):
+    rng = np.random.default_rng(seed)
+    shape = (gh * k, gw * k) + ((channels,) if channels > 1 else ())
+    image = rng.integers(0, 256, shape).astype(np.uint8)
+    if smooth:  # neighbours alike: block sums near the halves
+        image = cv2.GaussianBlur(image, (0, 0), 2.0)
+    expected = cv2.resize(image, (gw, gh), interpolation=cv2.INTER_AREA)
+    mine = _area(image, (gw, gh))
+    assert mine.shape == expected.shape and mine.dtype == expected.dtype
+    assert np.array_equal(mine, expected)
+
+
+def test_area_down_every_block_sum():
+    # every sum a k x k block can have, one block each, against OpenCV
+    for k in range(3, 17):
+        n = k * k * 255 + 1
+        base, extra = np.divmod(np.arange(n), k * k)
+        blocks = base[:, None] + (np.arange(k * k)[None] < extra[:, None])
+        image = blocks.reshape(n, k, k).transpose(1, 0, 2).reshape(k, n * k).astype(np.uint8)
+        expected = cv2.resize(image, (n, 1), interpolation=cv2.INTER_AREA)
+        assert np.array_equal(area_down(image, k, 1), expected), k

@@ -198,3 +198,37 @@ def near_chroma(lab, valid, labels, min_lightness, y0, y1, x0, x1, centre, icov,
             elif d2 < r2:
                 near += 1
     return n_valid, cells, near, unsure
+
+
+@numba.njit(cache=True, nogil=True)
+def area_down(img, k, channels):
+    """``cv2.resize(img, (w // k, h // k), interpolation=cv2.INTER_AREA)`` for a uint8 image
+    whose sides are multiples of ``k`` (3..16), given as (h, w * channels): the mean of each
+    k x k block, as OpenCV's integer-scale path computes it (the block's integer sum times
+    the float32 1 / k², rounded half to even). Rows are summed first, then the blocks across
+    them; the sums are scaled in a pass of their own (twice as fast as in the same loop)."""
+    h, wc = img.shape
+    out_h, out_w = h // k, wc // (k * channels)
+    row = np.empty(wc, np.uint16)
+    sums = np.empty((out_h, out_w * channels), np.uint16)
+    for by in range(out_h):
+        y0 = by * k
+        for x in range(wc):
+            row[x] = img[y0, x]
+        for dy in range(1, k):
+            line = img[y0 + dy]
+            for x in range(wc):
+                row[x] += line[x]
+        for bx in range(out_w):
+            base = bx * k * channels
+            for c in range(channels):
+                total = 0
+                for dx in range(k):
+                    total += row[base + dx * channels + c]
+                sums[by, bx * channels + c] = total
+    scale = np.float32(1.0) / np.float32(k * k)
+    out = np.empty(sums.shape, np.uint8)
+    for i in range(out_h):
+        for j in range(out_w * channels):
+            out[i, j] = np.uint8(np.rint(np.float32(sums[i, j]) * scale))
+    return out

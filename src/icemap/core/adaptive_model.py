@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from icemap.core._adaptive_kernels import area_down
 from icemap.errors import InputError
 
 METHOD = "adaptive"
@@ -266,14 +267,14 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
     """A frame's cells; ``exposure`` = (the run's exposure level, the largest gain): each
     frame is scaled to that level after the flat field (auto-exposure, range to the ice)."""
     gh, gw = grid
-    small = cv2.resize(frame, (gw, gh), interpolation=cv2.INTER_AREA).astype(np.float32)
+    small = _area(frame, (gw, gh)).astype(np.float32)
     small *= 1.0 / 255.0
     if gray is None:
         gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
     # Texture: gradients at twice the grid's resolution (fine enough for platelets and
     # frazil crystals, 4x fewer pixels than the frame), their energy averaged into cells.
     th, tw = min(gray.shape[0], 2 * gh), min(gray.shape[1], 2 * gw)
-    fine = cv2.resize(gray, (tw, th), interpolation=cv2.INTER_AREA)
+    fine = _area(gray, (tw, th))
     # (from uint8: whole numbers, exact in float32 as from a float32 copy)
     gx = cv2.Sobel(fine, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(fine, cv2.CV_32F, 0, 1, ksize=3)
@@ -311,6 +312,20 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
     lab = cv2.cvtColor(small, cv2.COLOR_BGR2Lab)
     return _Cells(lab=lab, tex=tex.astype(np.float32), valid=valid, clipped=clipped,
                   shade=_shading(lab[..., 0], valid))
+
+
+def _area(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """``cv2.resize(image, size, interpolation=cv2.INTER_AREA)`` of a uint8 image; by
+    :func:`area_down` (the same numbers, in about half the time) when both sides shrink by
+    one whole factor of 3 to 16 (a 1080p frame to the default grid: 6)."""
+    h, w = image.shape[:2]
+    k = w // size[0]
+    if (image.dtype == np.uint8 and 3 <= k <= 16 and w == k * size[0] and h == k * size[1]
+            and image.flags.c_contiguous):
+        channels = 1 if image.ndim == 2 else image.shape[2]
+        return area_down(image.reshape(h, w * channels), k, channels).reshape(
+            size[1], size[0], *image.shape[2:])
+    return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
 
 def _channel_max(values: np.ndarray) -> np.ndarray:

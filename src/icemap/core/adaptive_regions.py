@@ -292,8 +292,13 @@ def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
     inside[y0 - Y0:y1 - Y0, x0 - X0:x1 - X0] = True
     if inside.all():
         return False
-    ref = float(np.median(crop[~inside]))
-    peak = float(np.quantile(crop[inside], 0.98))
+    if gray.dtype == np.uint8:  # by counts of its 256 grey levels (the same numbers)
+        counts_in = np.bincount(gray[y0:y1, x0:x1].ravel(), minlength=256)
+        counts_out = np.bincount(gray[Y0:Y1, X0:X1].ravel(), minlength=256) - counts_in
+        ref, peak = _median_of_counts(counts_out), _quantile_of_counts(counts_in, 0.98)
+    else:
+        ref = float(np.median(crop[~inside]))
+        peak = float(np.quantile(crop[inside], 0.98))
     if peak <= ref:
         return False
     bright = ((crop > 0.5 * (ref + peak)) & inside).astype(np.uint8)
@@ -302,7 +307,8 @@ def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
         return False
     rim = labels == 1 + int(np.argmax(stats[1:, cv2.CC_STAT_AREA]))
     # A ring cut by the frame's edge is closed by it.
-    closed = np.pad(rim, 1)
+    closed = np.zeros((rim.shape[0] + 2, rim.shape[1] + 2), bool)
+    closed[1:-1, 1:-1] = rim
     closed[0, :], closed[-1, :] = Y0 == 0, Y1 == h
     closed[:, 0], closed[:, -1] = X0 == 0, X1 == w
     filled = _filled(closed)[2:-2, 2:-2] > 0
@@ -321,6 +327,36 @@ def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
     contrast = float(crop[rim].mean()) - ref
     spread = 1.4826 * float(np.median(np.abs(crop[~inside] - ref)))
     return contrast > 4.0 * spread and float(np.median(crop[middle])) - ref < 0.3 * contrast
+
+
+def _median_of_counts(counts: np.ndarray) -> float:
+    """``float(np.median(values))`` of float32 ``values`` given as ``counts`` (256,) of each
+    whole number 0..255 (at least one): the middle one, or the mean of the middle two."""
+    cum = np.cumsum(counts)
+    n = int(cum[-1])
+    low = int(np.searchsorted(cum, (n - 1) // 2, side="right"))
+    high = int(np.searchsorted(cum, n // 2, side="right"))
+    return float((np.float32(low) + np.float32(high)) / np.float32(2.0))
+
+
+def _quantile_of_counts(counts: np.ndarray, q: float) -> float:
+    """``float(np.quantile(values, q))`` (its default, linear interpolation) of float32
+    ``values`` given as ``counts`` (256,) of each whole number 0..255 (at least one), with
+    NumPy's own arithmetic: the index (n - 1) q in float64, the two values it falls between
+    interpolated in float32 from the nearer one."""
+    cum = np.cumsum(counts)
+    n = int(cum[-1])
+    at = (n - 1) * q
+    if at >= n - 1:
+        return float(np.searchsorted(cum, n - 1, side="right"))
+    k = int(np.floor(at))
+    t = at - k
+    a = np.float32(np.searchsorted(cum, k, side="right"))
+    b = np.float32(np.searchsorted(cum, k + 1, side="right"))
+    diff = b - a
+    if t >= 0.5:
+        return float(b - diff * np.float32(1 - t))
+    return float(a + diff * np.float32(t))
 
 
 def _common(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray, i: int,
