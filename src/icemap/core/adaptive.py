@@ -96,7 +96,7 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     allowed = _kinds_around(cells, model, kind).ravel()
     # What of each cell's colour is known: all (0), its lightness (1: clipped), its chroma
     # (2: where the flat field is capped the lamp's fall-off is corrected only in part).
-    cues = np.where(cells.clipped, 1, np.where(model._under_lit, 2, 0)).astype(np.int8).ravel()
+    cues = np.where(cells.clipped, np.int8(1), model._dim_cue).ravel()
     dim = (cues == 2) & valid
     if dim.any() and (valid & ~dim).any():
         lab = lab.copy()
@@ -105,8 +105,7 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
                  model._texture_centre, model._texture_below, model._texture_above,
                  model._light, model.mode_kind, model.min_lightness, _STEP, _AB_MIN, out)
     if model.mode_shading is not None:
-        _add_shading(out, np.hypot(cells.shade[..., 0], cells.shade[..., 1]).ravel(), valid,
-                     model.mode_shading)
+        _add_shading(out, cells.steepness.ravel(), valid, model.mode_shading)
     else:
         out[5] = 0.0
     threshold = params.novelty_threshold / params.sensitivity

@@ -327,8 +327,7 @@ def _background_modes(cells: list[_Cells], params: AdaptiveParams):
     """
     lab = np.concatenate([c.lab[c.valid] for c in cells]).astype(np.float64)
     tex = np.concatenate([c.tex[c.valid] for c in cells]).astype(np.float64)
-    shade = np.concatenate([np.hypot(c.shade[..., 0], c.shade[..., 1])[c.valid]
-                            for c in cells]).astype(np.float64)
+    shade = np.concatenate([c.steepness[c.valid] for c in cells]).astype(np.float64)
     frame = np.concatenate([np.full(np.count_nonzero(c.valid), i) for i, c in enumerate(cells)])
     if len(lab) > 60000:  # an even subsample: deterministic, and enough for a few modes
         keep = np.linspace(0, len(lab) - 1, 60000).astype(np.int64)

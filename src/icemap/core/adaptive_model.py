@@ -198,6 +198,11 @@ class BackgroundModel:
         return self.flat_field.min(axis=-1) <= np.float32(1.0 / _MAX_GAIN) * 1.0001
 
     @functools.cached_property
+    def _dim_cue(self) -> np.ndarray:
+        """(gh, gw) int8: 2 where the cells are under-lit (:attr:`_under_lit`), else 0."""
+        return np.where(self._under_lit, 2, 0).astype(np.int8)
+
+    @functools.cached_property
     def _light(self) -> np.ndarray:
         """(M, 3): each mode's L* centre and spreads below and above it."""
         sd = np.sqrt(self.mode_cov[:, 0, 0])
@@ -259,6 +264,7 @@ class _Cells:
     valid: np.ndarray   # (gh, gw) bool: every pixel of the cell analysed
     shade: np.ndarray   # (gh, gw, 2) float32 coarse slope of L* (shading) along x, y, per cell
     clipped: np.ndarray  # (gh, gw) bool: a channel at the top of its range (no colour)
+    steepness: np.ndarray  # (gh, gw) float32: the length of shade (np.hypot of its two)
 
 
 def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
@@ -296,7 +302,7 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
     if flat is not None:
         small /= flat
         # Gradients scale with the illumination: remove its log gain.
-        tex -= np.log(flat @ _GREY)
+        tex -= _log_grey_gain(flat)
     if exposure is not None:
         level = _exposure_level(small, valid)
         if level > 0.0:
@@ -310,8 +316,21 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
     clipped = np.maximum(raw_top, _channel_max(small)) >= _CLIPPED
     np.clip(small, 0.0, 1.0, out=small)
     lab = cv2.cvtColor(small, cv2.COLOR_BGR2Lab)
+    shade, steepness = _shading(lab[..., 0], valid)
     return _Cells(lab=lab, tex=tex.astype(np.float32), valid=valid, clipped=clipped,
-                  shade=_shading(lab[..., 0], valid))
+                  shade=shade, steepness=steepness)
+
+
+def _log_grey_gain(flat: np.ndarray) -> np.ndarray:
+    """``np.log(flat @ _GREY)``: the flat field's log gain of grey, per cell; the last answer is
+    kept (a run's frames share one flat field)."""
+    last = _LAST.get("flat")
+    if last is not None and last[0] is flat:
+        return last[1]
+    gain = np.log(flat @ _GREY)
+    gain.flags.writeable = False
+    _LAST["flat"] = (flat, gain)
+    return gain
 
 
 def _area(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -339,16 +358,18 @@ def _channel_max(values: np.ndarray) -> np.ndarray:
 _SHADE_SIGMA = 2.0  # cells: above the grid's noise, below the size of the smallest anomaly
 
 
-def _shading(light: np.ndarray, valid: np.ndarray) -> np.ndarray:
+def _shading(light: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(gh, gw, 2) float32: the slope of L* along x and y (per cell) after smoothing the
-    valid cells over ``_SHADE_SIGMA`` cells. Masked cells take the lightness of the valid
+    valid cells over ``_SHADE_SIGMA`` cells; and (gh, gw) its length. Masked cells take the lightness of the valid
     cells around them, so a mask's edge is no slope (the frame's median there would be a step
     wherever the ice beside the mask is lighter or darker than the frame as a whole)."""
     smooth = _masked_smooth(light, valid, lambda x: cv2.GaussianBlur(
         x, (0, 0), _SHADE_SIGMA, borderType=cv2.BORDER_REFLECT))
     gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REFLECT)
     gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REFLECT)
-    return np.stack([gx, gy], axis=-1) * np.float32(1.0 / 8.0)
+    gx *= np.float32(1.0 / 8.0)
+    gy *= np.float32(1.0 / 8.0)
+    return np.stack([gx, gy], axis=-1), np.hypot(gx, gy)
 
 
 def _masked_smooth(values: np.ndarray, valid: np.ndarray, smooth) -> np.ndarray:
@@ -371,17 +392,17 @@ def _valid_cells(valid_px: np.ndarray | None, grid: tuple[int, int]) -> np.ndarr
     frames share one mask, and a frame's pixels cost more to average than to compare."""
     if valid_px is None:
         return np.ones(grid, bool)
-    last = _LAST_VALID.get("cells")
+    last = _LAST.get("cells")
     if (last is not None and last[1] == tuple(grid) and last[0].shape == valid_px.shape
             and np.array_equal(last[0], valid_px)):
         return last[2].copy()
     cover = cv2.resize(valid_px.astype(np.float32), grid[::-1], interpolation=cv2.INTER_AREA)
     valid = cover > 0.999
-    _LAST_VALID["cells"] = (valid_px.copy(), tuple(grid), valid.copy())  # replaced whole
+    _LAST["cells"] = (valid_px.copy(), tuple(grid), valid.copy())  # replaced whole
     return valid
 
 
-_LAST_VALID: dict[str, tuple] = {}
+_LAST: dict[str, tuple] = {}  # answers kept for the next frame of a run (see their users)
 
 
 def _exposure_level(small: np.ndarray, valid: np.ndarray) -> float:

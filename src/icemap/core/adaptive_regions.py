@@ -31,6 +31,10 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
     stats = label_stats(labels, n)
     cell_area = h * w / (gh * gw)
     min_cells = params.min_area_fraction * valid.sum()
+    large = stats[:, 4] > min_cells  # smaller regions are noise, whatever they show
+    large[0] = False
+    if not large.any():
+        return ()
     sx, sy = w / gw, h / gh
     lab_d, ab_d, tex_d = (out[r].reshape(gh, gw) for r in (2, 3, 4))
     best = out[1].reshape(gh, gw).astype(np.int64)
@@ -51,10 +55,8 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
     by_shading = _cored([colour, fine, shading], labels, n, min_cells) & ~cored
     tex_d = np.maximum(tex_d, shade_d)  # from here on shading counts as texture
     found = []
-    for i in range(1, n):
-        x, y, bw, bh, area = (int(v) for v in stats[i])
-        if area <= min_cells or not (cored[i] or by_shading[i]):
-            continue
+    for i in np.flatnonzero(large & (cored | by_shading)).tolist():
+        x, y, bw, bh, area = stats[i].tolist()
         box = (slice(y, y + bh), slice(x, x + bw))
         own = labels[box] == i
         if by_shading[i] and not (_one_slope(cells.shade[box][own & shading[box]])
