@@ -127,6 +127,23 @@ def test_an_out_of_focus_rod_is_masked_with_its_blurred_edge_and_faint_end():
                        adaptive_anomalies(frames[i], model=model).detections)
 
 
+def test_an_object_in_every_sampled_frame_is_not_explained_as_a_tail_of_the_background():
+    # The camera drifts slowly past a pale pink coral that stays in view the whole clip and
+    # covers ~8 % of each frame: it fills the typical frame's tail, but it is a second colour
+    # cloud, fewer cells than a mode needs, not a heavy tail of the ice.
+    world = _ice_world(seed=3)
+    coral = np.zeros(world.shape[:2], np.uint8)
+    cv2.ellipse(coral, (2 * W - 200, 90), (22, 60), 0, 0, 360, 1, -1)
+    world[coral == 1] += np.array([170, 150, 225], np.float32) - ICE  # textured like the ice
+    frames = [_view(world, 150 + 8 * i) for i in range(30)]
+    model = fit_background(frames)
+    for i in (3, 15, 27):
+        x = 290 - 8 * i                                  # the coral's centre in frame i
+        found = adaptive_anomalies(frames[i], model=model).detections
+        assert any(d.x0 <= x <= d.x1 and d.y0 <= 90 <= d.y1 for d in found)
+        assert all(d.x0 >= x - 30 and d.x1 <= x + 30 for d in found)
+
+
 @pytest.mark.slow
 def test_a_still_scene_gets_no_static_mask():
     # Nothing moves between the sampled frames: nothing tells overlay from scene.

@@ -322,8 +322,10 @@ def _background_modes(cells: list[_Cells], params: AdaptiveParams):
 
     As few modes as explain the kind's sampled cells: one robust Gaussian first, more (k-means
     in colour and texture) only while over 5 % of the cells lie beyond 3 standard deviations of
-    every mode. Splitting a unimodal cloud would leave its tails to narrow modes, and make the
-    ordinary extremes of the background novel.
+    every mode's core (its trimmed Gaussian, before the tails are widened: a second cloud of
+    fewer cells than ``min_mode_share`` - a coral the camera stays on for the whole clip - is
+    no tail of the background). Splitting a unimodal cloud would leave its tails to narrow
+    modes, and make the ordinary extremes of the background novel.
     """
     lab = np.concatenate([c.lab[c.valid] for c in cells]).astype(np.float64)
     tex = np.concatenate([c.tex[c.valid] for c in cells]).astype(np.float64)
@@ -387,6 +389,7 @@ def _fit_modes(lab, tex, shade, frame, labels, k, params: AdaptiveParams):
         # frame and the median taken: a large anomaly (an algae patch filling a fifth of a
         # frame) fills a few sampled frames, not most of them, and must not widen the mode.
         widen = float(np.max(_typical_quantiles(d2, frame[labels == m], _TAIL_Q) / _TAIL_CHI2))
+        core = cov
         if widen > 1.0:
             cov = cov * widen
             keep = d2 / widen < _TRIM_D2
@@ -405,9 +408,13 @@ def _fit_modes(lab, tex, shade, frame, labels, k, params: AdaptiveParams):
         l_lo, l_hi = _typical_quantiles(x[:, 0], frame[labels == m], [0.01, 0.99])
         light = np.array([max(sd, (mean[0] - l_lo) / _Z99), max(sd, (l_hi - mean[0]) / _Z99)])
         modes.append((mean, cov, (t_c, below, above), float(shares[m]), (s_c, s_above), light))
+        # Whether more modes are needed is judged by the mode's core, before its tails are
+        # widened: a second cloud (a coral the camera stays on) fills the typical frame's tail
+        # as a heavy tail would, and widening would explain it away. Lightness is judged by
+        # its spread on each side (the lit and shaded tails are the background's own).
         diff = lab - mean
-        diff[:, 0] *= _lightness_factor(diff[:, 0], sd, light)
-        d_col = np.sqrt(np.einsum("ni,ij,nj->n", diff, np.linalg.inv(cov), diff))
+        diff[:, 0] *= _lightness_factor(diff[:, 0], float(np.sqrt(core[0, 0])), light)
+        d_col = np.sqrt(np.einsum("ni,ij,nj->n", diff, np.linalg.inv(core), diff))
         d_tex = np.where(tex > t_c, (tex - t_c) / above, (t_c - tex) / below)
         dist = np.minimum(dist, np.maximum(d_col, d_tex))
     return modes, dist
