@@ -11,6 +11,7 @@ import pytest
 from icemap.config import AdaptiveParams
 from icemap.core.adaptive import (BackgroundModel, adaptive_anomalies, colour_novelty_pct,
                                   fit_background, scene_kind)
+from icemap.core.adaptive_model import _Cells, _lines, _shading
 from icemap.core.adaptive_regions import _join_flanks, _Region
 from icemap.errors import InputError
 
@@ -556,3 +557,60 @@ def test_where_the_flat_field_is_capped_only_chroma_is_compared():
     uncapped = replace(model, flat_field=np.maximum(model.flat_field, np.float32(0.51)))
     assert len(adaptive_anomalies(frames[7], model=uncapped).detections) >= 1
     assert adaptive_anomalies(frames[7], model=model).detections == ()
+
+
+def _light_cells(light):
+    """The cells of a grid of lightness ``light`` (all valid), as _cells makes them."""
+    lab = np.zeros((*light.shape, 3), np.float32)
+    lab[..., 0] = light
+    valid = np.ones(light.shape, bool)
+    shade, steepness, smooth = _shading(light, valid)
+    return _Cells(lab=lab, tex=np.zeros(light.shape, np.float32), valid=valid, shade=shade,
+                  clipped=~valid, steepness=steepness, smooth=smooth)
+
+
+def test_a_thin_line_is_measured_along_its_length_and_a_speck_is_no_line():
+    # L* 40 with a column of L* 28 (a crack a cell wide): -12 on it; the cells two across are
+    # lighter than their flanks (the crack is one of them) by 6; no direction reaches past
+    # the frame's edge, so the 4 rows at the top and at the bottom are 0 (a half is 4 cells).
+    light = np.full((30, 40), 40.0, np.float32)
+    light[:, 20] = 28.0
+    line = _lines(_light_cells(light))
+    assert np.all(line[4:26, 20] == -12.0)
+    assert not line[:4, 20].any() and not line[26:, 20].any()
+    assert np.all(line[4:26, 18] == 6.0) and np.all(line[4:26, 22] == 6.0)
+    assert not line[:, [19, 21]].any() and not line[:, :17].any() and not line[:, 24:].any()
+    # one dark cell: no direction has both halves darker than their flanks
+    speck = np.full((30, 40), 40.0, np.float32)
+    speck[15, 20] = 28.0
+    assert not _lines(_light_cells(speck)).any()
+
+
+def test_a_thin_crack_is_found_along_its_length_not_its_darkness_scattered():
+    # 4-px cells; ice with fine texture and slow changes of lightness (the lamp's residue,
+    # thicker and thinner ice): each cell's lightness spreads widely, a line's contrast with
+    # the ice beside it little
+    coarse = AdaptiveParams(grid_width=80)
+    world = _ice_world(seed=3, amplitude=4.0, scale=4.0) + _ice_world(
+        seed=4, amplitude=20.0, scale=40.0) - ICE
+    frames = _clip(world=world)
+    model = fit_background(frames, params=coarse)
+    assert not any(adaptive_anomalies(f, model=model, params=coarse).detections for f in frames)
+    crack = np.zeros((H, W), np.uint8)
+    cv2.line(crack, (60, 20), (140, 160), 1, 3)                    # 3 px wide, 30 % darker
+    frame = frames[7].astype(np.float32)
+    frame[crack > 0] *= 0.7
+    frame = np.clip(frame, 0, 255).astype(np.uint8)
+    (found,) = adaptive_anomalies(frame, model=model, params=coarse).detections
+    assert found.x0 <= 60 and found.x1 >= 140 and found.y0 <= 20 and found.y1 >= 160
+    # without the line cue, no cell alone is novel enough
+    no_line = replace(model, mode_line=None)
+    assert adaptive_anomalies(frame, model=no_line, params=coarse).detections == ()
+    # the same darkness in specks along the crack's path (every 8 px) is no line
+    specks = np.zeros((H, W), np.uint8)
+    for t in np.arange(0.0, 1.0, 0.05):
+        cv2.circle(specks, (int(60 + 80 * t), int(20 + 140 * t)), 1, 1, -1)
+    frame = frames[7].astype(np.float32)
+    frame[specks > 0] *= 0.7
+    frame = np.clip(frame, 0, 255).astype(np.uint8)
+    assert adaptive_anomalies(frame, model=model, params=coarse).detections == ()

@@ -2,13 +2,13 @@
 
 Labels are described in one numba pass instead of OpenCV's statistics, holes are filled by a
 flood from the window's edge instead of ``scipy.ndimage.binary_fill_holes``, a region's mean
-cell comes from integer sums, the blocks' medians of the local scene kinds from one sort
-instead of ``np.nanmedian``, the shading cue from a numba loop, the valid cells of a mask
-are kept for the next frame, a region's share of cells of its chromaticity is counted by one
-numba pass, a cell's largest channel comes from two ``np.maximum``, each cell's novelty from a
-numba loop over the modes, the median and a quantile of a crop's grey levels from their
-counts, a frame is averaged down by a whole factor in numba; each is compared here with the
-direct computation, on hand-made and on random input.
+cell comes from integer sums, the blocks' medians of the local scene kinds from one sort instead
+of ``np.nanmedian``, the shading cue and the thin lines' contrast from numba loops, the valid
+cells of a mask are kept for the next frame, a region's share of cells of its chromaticity is
+counted by one numba pass, a cell's largest channel comes from two ``np.maximum``, each cell's
+novelty from a numba loop over the modes, the median and a quantile of a crop's grey levels from
+their counts, a frame is averaged down by a whole factor in numba; each is compared here with
+the direct computation, on hand-made and on random input.
 """
 
 import cv2
@@ -17,10 +17,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from icemap.core._adaptive_kernels import (area_down, cell_novelty, label_stats, near_chroma,
-                                           regions_with_core, shading_novelty)
+from icemap.core._adaptive_kernels import (area_down, cell_novelty, label_stats, line_contrast,
+                                           near_chroma, regions_with_core, shading_novelty)
 from icemap.core.adaptive import _nan_medians
-from icemap.core.adaptive_model import _area, _channel_max, _valid_cells
+from icemap.core.adaptive_model import (_LINE_ALONG, _LINE_FLANKS, _area, _channel_max,
+                                        _valid_cells)
 from icemap.core.adaptive_regions import (_common, _common_direct, _filled, _mean_index,
                                           _median_of_counts, _quantile_of_counts)
 
@@ -369,3 +370,44 @@ def test_area_down_every_block_sum():
         image = blocks.reshape(n, k, k).transpose(1, 0, 2).reshape(k, n * k).astype(np.uint8)
         expected = cv2.resize(image, (n, 1), interpolation=cv2.INTER_AREA)
         assert np.array_equal(area_down(image, k, 1), expected), k
+
+
+def _line_direct(light: np.ndarray) -> np.ndarray:
+    """The strongest thin line through every cell, straight from its definition."""
+    gh, gw = light.shape
+    out = np.zeros((gh, gw))
+
+    def at(y, x):
+        return float(light[y, x]) if 0 <= y < gh and 0 <= x < gw else None
+
+    for i in range(gh):
+        for j in range(gw):
+            best = 0.0
+            for along, (fy, fx) in zip(_LINE_ALONG, _LINE_FLANKS):
+                def contrast(y, x):
+                    c, f1, f2 = at(y, x), at(y + fy, x + fx), at(y - fy, x - fx)
+                    return None if None in (c, f1, f2) else c - 0.5 * (f1 + f2)
+                own = contrast(i, j)
+                a = [contrast(i + dy, j + dx) for dy, dx in along]
+                b = [contrast(i - dy, j - dx) for dy, dx in along]
+                if own is None or None in a or None in b:
+                    continue  # the direction leaves the grid
+                a, b = np.mean(a), np.mean(b)
+                if a * b > 0 and a * own > 0:
+                    weakest = min(abs(a), abs(b), abs(own))
+                    if weakest > abs(best):
+                        best = np.copysign(weakest, a)
+            out[i, j] = best
+    return out
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 24), st.integers(1, 24))
+def test_line_contrast_equal_its_definition(seed, gh, gw):
+    rng = np.random.default_rng(seed)
+    light = (40 + 8 * rng.standard_normal((gh, gw))).astype(np.float32)
+    if gw > 12:
+        light[:, gw // 2] -= 15  # a line, so that some cells have one
+    values = np.zeros(gh * gw, np.float32)
+    line_contrast(light, np.arange(gh * gw, dtype=np.int64), _LINE_ALONG, _LINE_FLANKS, values)
+    assert np.allclose(values.reshape(gh, gw), _line_direct(light), atol=1e-4)

@@ -11,7 +11,7 @@ import numpy as np
 @numba.njit(cache=True, nogil=True)
 def cell_novelty(lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centre, tex_below,
                  tex_above, light, mode_kind, min_lightness, step, ab_min, out):
-    """Fill rows 0-4 of ``out`` (6, N) float32 for N cells (flattened grid) of CIELAB ``lab``
+    """Fill rows 0-4 of ``out`` (7, N) float32 for N cells (flattened grid) of CIELAB ``lab``
     (N, 3) and texture ``tex`` (N,); the tables are indexed by CIELAB quantised to ``step``.
     ``allowed`` (N,) int64 has bit k set when scene kind k is around the cell; ``cues`` (N,)
     int8 says what of a cell's colour is known: 0 all of it, 1 its lightness alone (its
@@ -25,9 +25,9 @@ def cell_novelty(lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centre, te
     2 its colour distance (CIELAB; L* only for dark and clipped cells, a*, b* only for cues 2)
     3 its chroma distance (a*, b*; 0 for dark and clipped cells, which have no colour)
     4 its texture distance
-    Invalid cells get 0. (Row 5, shading, is :func:`shading_novelty`'s.) A cell with no mode
-    of an allowed kind (never: the frame's kind is always allowed) gets novelty inf and the
-    last mode's distances.
+    Invalid cells get 0. (Row 5, shading, is :func:`shading_novelty`'s; row 6, thin lines,
+    ``adaptive._add_lines``'s.) A cell with no mode of an allowed kind (never: the frame's kind
+    is always allowed) gets novelty inf and the last mode's distances.
     """
     n = lab.shape[0]
     n_modes = tex_centre.shape[0]
@@ -232,3 +232,48 @@ def area_down(img, k, channels):
         for j in range(out_w * channels):
             out[i, j] = np.uint8(np.rint(np.float32(sums[i, j]) * scale))
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def line_contrast(light, cells, along, flank, out):
+    """For the cells ``cells`` (C,) int64 (flattened indices into ``light`` (gh, gw) float32),
+    ``out`` (C,) float32 = the contrast (L*, darker < 0) of the strongest thin line through the
+    cell, over the directions k of ``along`` (K, T, 2) int64 (row, column offsets of one half's
+    T cells) and ``flank`` (K, 2) int64 (offset to the parallel rows on either side): for each
+    half, the mean over its cells of the cell minus the mean of its two flank cells; for the
+    cell itself, the same. Where both halves and the cell agree in sign, the weakest of the
+    three; 0 where no direction has them agree or every direction would leave the grid."""
+    gh, gw = light.shape
+    n_dir, n_along = along.shape[0], along.shape[1]
+    reach = np.zeros((n_dir, 2), np.int64)  # how far each direction reads, rows and columns
+    for k in range(n_dir):
+        for t in range(n_along):
+            reach[k, 0] = max(reach[k, 0], abs(along[k, t, 0]) + abs(flank[k, 0]))
+            reach[k, 1] = max(reach[k, 1], abs(along[k, t, 1]) + abs(flank[k, 1]))
+    for c in range(cells.shape[0]):
+        i = cells[c] // gw
+        j = cells[c] % gw
+        best = 0.0
+        for k in range(n_dir):
+            if (i < reach[k, 0] or i >= gh - reach[k, 0] or j < reach[k, 1]
+                    or j >= gw - reach[k, 1]):
+                continue
+            fy, fx = flank[k, 0], flank[k, 1]
+            own = np.float64(light[i, j]) - 0.5 * (np.float64(light[i + fy, j + fx])
+                                                   + np.float64(light[i - fy, j - fx]))
+            a = 0.0
+            b = 0.0
+            for t in range(n_along):
+                y, x = i + along[k, t, 0], j + along[k, t, 1]
+                a += np.float64(light[y, x]) - 0.5 * (np.float64(light[y + fy, x + fx])
+                                                      + np.float64(light[y - fy, x - fx]))
+                y, x = i - along[k, t, 0], j - along[k, t, 1]
+                b += np.float64(light[y, x]) - 0.5 * (np.float64(light[y + fy, x + fx])
+                                                      + np.float64(light[y - fy, x - fx]))
+            a /= n_along
+            b /= n_along
+            if a * b > 0.0 and a * own > 0.0:
+                weakest = min(abs(a), abs(b), abs(own))
+                if weakest > abs(best):
+                    best = weakest if a > 0.0 else -weakest
+        out[c] = np.float32(best)

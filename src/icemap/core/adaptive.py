@@ -21,7 +21,7 @@ from icemap.core._adaptive_kernels import cell_novelty, shading_novelty
 from icemap.core.adaptive_fit import fit_background
 from icemap.core.adaptive_model import (_AB_MIN, _KIND_TEXTURE_WEIGHT, _STEP, METHOD,
                                         BackgroundModel, _Cells, _cells, _combined_valid,
-                                        _descriptor)
+                                        _descriptor, _lines)
 from icemap.core.adaptive_regions import _components
 from icemap.core.results import Detection
 from icemap.core.validate import check_frame, check_mask
@@ -92,7 +92,7 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     lab = cells.lab.reshape(-1, 3)
     valid = cells.valid.ravel()
     lab_lut, ab_lut = model._tables
-    out = np.empty((6, len(lab)), np.float32)  # row 5: shading, filled below
+    out = np.empty((7, len(lab)), np.float32)  # rows 5, 6: shading and lines, below
     allowed = _kinds_around(cells, model, kind).ravel()
     # What of each cell's colour is known: all (0), its lightness (1: clipped), its chroma
     # (2: where the flat field is capped the lamp's fall-off is corrected only in part).
@@ -109,6 +109,14 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
     else:
         out[5] = 0.0
     threshold = params.novelty_threshold / params.sensitivity
+    if model.mode_line is not None:
+        # Measured only where a cell is at least half as novel as the threshold on its own:
+        # a thin line's cells are darker or lighter than their background already, only not
+        # enough each alone (2-15 % of the cells of the simulated hard preset's frames).
+        weak = (out[0] > 0.5 * threshold).reshape(cells.valid.shape)
+        _add_lines(out, _lines(cells, weak).ravel(), valid, model.mode_line)
+    else:
+        out[6] = 0.0
     n_valid = int(valid.sum())
     if n_valid == 0:
         return AdaptiveResult((), 0.0, 0.0, kind)
@@ -154,6 +162,18 @@ def _add_shading(out: np.ndarray, shade: np.ndarray, valid: np.ndarray,
     in smooth ice has neither colour nor fine texture of its own, only a lit and a shaded
     flank."""
     shading_novelty(shade, valid, mode_shading, out)
+
+
+def _add_lines(out: np.ndarray, line: np.ndarray, valid: np.ndarray,
+               mode_line: np.ndarray) -> None:
+    """Thin lines as a cue of brightness: row 6 of ``out`` = each valid cell's line contrast
+    (absolute) beyond its best mode's centre, in that mode's spread above it; row 0 (novelty)
+    takes the larger. A crack a cell wide is averaged into its surround by the grid; along
+    its length its contrast is its own."""
+    m = np.maximum(out[1], 0).astype(np.intp)
+    d = (np.abs(line) - mode_line[m, 0]) / mode_line[m, 1]
+    out[6] = np.where(valid, np.maximum(d, 0.0), 0.0)
+    np.maximum(out[0], out[6], out=out[0])
 
 
 # Blocks of the local scene-kind map: an eighth of the grid's width, so that an anomaly of

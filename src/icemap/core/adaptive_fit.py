@@ -9,9 +9,10 @@ import cv2
 import numpy as np
 
 from icemap.config import AdaptiveParams
-from icemap.core.adaptive_model import (_GREY, _KIND_TEXTURE_WEIGHT, _MAX_GAIN, BackgroundModel,
-                                        _Cells, _cells, _channel_max, _descriptor, _exposure_level,
-                                        _grid_size, _lightness_factor, _valid_cells)
+from icemap.core.adaptive_model import (_GREY, _KIND_TEXTURE_WEIGHT, _LINE_HALF, _MAX_GAIN,
+                                        BackgroundModel, _Cells, _cells, _channel_max,
+                                        _descriptor, _exposure_level, _grid_size,
+                                        _lightness_factor, _lines, _valid_cells)
 from icemap.core.validate import check_frame, check_mask
 from icemap.errors import InputError
 
@@ -97,7 +98,8 @@ def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None =
         mode_share=np.array([m[4] for m in modes], np.float64),
         min_lightness=params.min_lightness, exposure=exposure,
         mode_shading=np.array([m[5] for m in modes], np.float64).reshape(-1, 2),
-        mode_lightness=np.array([m[6] for m in modes], np.float64).reshape(-1, 2))
+        mode_lightness=np.array([m[6] for m in modes], np.float64).reshape(-1, 2),
+        mode_line=np.array([m[7] for m in modes], np.float64).reshape(-1, 2))
 
 
 def _reference_kind(centres: np.ndarray, counts: np.ndarray, min_lightness: float) -> int:
@@ -318,7 +320,8 @@ def _scene_kinds(desc: np.ndarray, radius: float, max_kinds: int
 
 def _background_modes(cells: list[_Cells], params: AdaptiveParams):
     """The background modes of one scene kind: (mean, cov, texture (centre, below, above),
-    share, shading (centre, above)).
+    share, shading (centre, above), lightness spreads (below, above), thin lines' contrast
+    (centre, above)).
 
     As few modes as explain the kind's sampled cells: one robust Gaussian first, more (k-means
     in colour and texture) only while over 5 % of the cells lie beyond 3 standard deviations of
@@ -330,10 +333,11 @@ def _background_modes(cells: list[_Cells], params: AdaptiveParams):
     lab = np.concatenate([c.lab[c.valid] for c in cells]).astype(np.float64)
     tex = np.concatenate([c.tex[c.valid] for c in cells]).astype(np.float64)
     shade = np.concatenate([c.steepness[c.valid] for c in cells]).astype(np.float64)
+    line = np.concatenate([np.abs(_lines(c)[c.valid]) for c in cells]).astype(np.float64)
     frame = np.concatenate([np.full(np.count_nonzero(c.valid), i) for i, c in enumerate(cells)])
     if len(lab) > 60000:  # an even subsample: deterministic, and enough for a few modes
         keep = np.linspace(0, len(lab) - 1, 60000).astype(np.int64)
-        lab, tex, shade, frame = lab[keep], tex[keep], shade[keep], frame[keep]
+        lab, tex, shade, line, frame = lab[keep], tex[keep], shade[keep], line[keep], frame[keep]
     feats = np.column_stack([lab, _KIND_TEXTURE_WEIGHT * tex]).astype(np.float32)
     best = None
     for k in range(1, max(1, min(params.max_modes, len(feats) // 50)) + 1):
@@ -344,7 +348,7 @@ def _background_modes(cells: list[_Cells], params: AdaptiveParams):
             labels = labels.ravel()
         else:
             labels = np.zeros(len(feats), np.int64)
-        modes, dist = _fit_modes(lab, tex, shade, frame, labels, k, params)
+        modes, dist = _fit_modes(lab, tex, shade, line, frame, labels, k, params)
         best = modes
         if np.mean(dist > 3.0) < 0.05:
             break
@@ -367,15 +371,18 @@ def _typical_quantiles(values: np.ndarray, frame: np.ndarray, q: list[float]) ->
     return np.median(per, axis=0) if per else np.quantile(values, q)
 
 
-def _fit_modes(lab, tex, shade, frame, labels, k, params: AdaptiveParams):
+def _fit_modes(lab, tex, shade, line, frame, labels, k, params: AdaptiveParams):
     floor = params.colour_floor ** 2 * np.eye(3)
+    # A line's contrast is a difference of the means of _LINE_HALF cells and of twice as
+    # many: with the colour floor's noise in each cell, its spread is at least this.
+    line_floor = params.colour_floor * np.sqrt(1.5 / _LINE_HALF)
     shares = np.bincount(labels, minlength=k) / len(labels)
     modes = []
     dist = np.full(len(lab), np.inf)
     for m in np.argsort(-shares, kind="stable"):
         if shares[m] < params.min_mode_share and modes:
             continue
-        x, t, sh = lab[labels == m], tex[labels == m], shade[labels == m]
+        x, t, sh, li = lab[labels == m], tex[labels == m], shade[labels == m], line[labels == m]
         keep = np.ones(len(x), bool)
         for _ in range(3):  # trimmed estimate: the anomalies in the sample do not widen it
             mean = np.median(x[keep], axis=0)
@@ -401,13 +408,17 @@ def _fit_modes(lab, tex, shade, frame, labels, k, params: AdaptiveParams):
         # Shading: only a steeper slope than the background's is novel (its 99th percentile).
         s_c, s_hi = (float(v) for v in np.quantile(sh[keep], [0.5, 0.99]))
         s_above = float(np.hypot((s_hi - s_c) / _Z99, params.shading_floor))
+        # Thin lines: only a stronger contrast than the background's own (its 99th percentile).
+        line_c, line_hi = (float(v) for v in np.quantile(li[keep], [0.5, 0.99]))
+        line_above = float(np.hypot((line_hi - line_c) / _Z99, line_floor))
         # Lightness is skewed too: lit crystals and facets of the ice make a long light tail,
         # shadows a dark one. Each side's spread from the 1st and 99th percentiles of the
         # mode's cells in its typical sampled frame (never narrower than the covariance's).
         sd = float(np.sqrt(cov[0, 0]))
         l_lo, l_hi = _typical_quantiles(x[:, 0], frame[labels == m], [0.01, 0.99])
         light = np.array([max(sd, (mean[0] - l_lo) / _Z99), max(sd, (l_hi - mean[0]) / _Z99)])
-        modes.append((mean, cov, (t_c, below, above), float(shares[m]), (s_c, s_above), light))
+        modes.append((mean, cov, (t_c, below, above), float(shares[m]), (s_c, s_above), light,
+                      (line_c, line_above)))
         # Whether more modes are needed is judged by the mode's core, before its tails are
         # widened: a second cloud (a coral the camera stays on) fills the typical frame's tail
         # as a heavy tail would, and widening would explain it away. Lightness is judged by

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from icemap.core._adaptive_kernels import area_down
+from icemap.core._adaptive_kernels import area_down, line_contrast
 from icemap.errors import InputError
 
 METHOD = "adaptive"
@@ -70,6 +70,9 @@ class BackgroundModel:
     mode_lightness : (M, 2) float64 or None
         Each mode's spread of L* below and above its centre (never narrower than its
         covariance's); None: as its covariance's on both sides.
+    mode_line : (M, 2) float64 or None
+        Each mode's contrast of thin lines (absolute, L*) centre and spread above it (with the
+        floor); None: no line cue.
     """
 
     shape: tuple[int, int]
@@ -89,6 +92,7 @@ class BackgroundModel:
     exposure: tuple[float, float] | None = None
     mode_shading: np.ndarray | None = None
     mode_lightness: np.ndarray | None = None
+    mode_line: np.ndarray | None = None
 
     @property
     def n_kinds(self) -> int:
@@ -109,6 +113,8 @@ class BackgroundModel:
             out["mode_shading"] = self.mode_shading
         if self.mode_lightness is not None:
             out["mode_lightness"] = self.mode_lightness
+        if self.mode_line is not None:
+            out["mode_line"] = self.mode_line
         if self.static_mask is not None:
             out["static_mask"] = self.static_mask
         if self.flat_field is not None:
@@ -139,7 +145,9 @@ class BackgroundModel:
                 mode_shading=(get["mode_shading"].astype(np.float64)
                               if "mode_shading" in get else None),
                 mode_lightness=(get["mode_lightness"].astype(np.float64)
-                                if "mode_lightness" in get else None))
+                                if "mode_lightness" in get else None),
+                mode_line=(get["mode_line"].astype(np.float64) if "mode_line" in get
+                           else None))
         except KeyError as exc:
             raise InputError(f"adaptive background model lacks {exc.args[0]!r}: it was not "
                              "written by BackgroundModel.to_arrays; fit it again") from None
@@ -265,6 +273,7 @@ class _Cells:
     shade: np.ndarray   # (gh, gw, 2) float32 coarse slope of L* (shading) along x, y, per cell
     clipped: np.ndarray  # (gh, gw) bool: a channel at the top of its range (no colour)
     steepness: np.ndarray  # (gh, gw) float32: the length of shade (np.hypot of its two)
+    smooth: np.ndarray | None = None  # (gh, gw) float32 L* smoothed over the valid cells
 
 
 def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
@@ -316,9 +325,9 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
     clipped = np.maximum(raw_top, _channel_max(small)) >= _CLIPPED
     np.clip(small, 0.0, 1.0, out=small)
     lab = cv2.cvtColor(small, cv2.COLOR_BGR2Lab)
-    shade, steepness = _shading(lab[..., 0], valid)
+    shade, steepness, smooth = _shading(lab[..., 0], valid)
     return _Cells(lab=lab, tex=tex.astype(np.float32), valid=valid, clipped=clipped,
-                  shade=shade, steepness=steepness)
+                  shade=shade, steepness=steepness, smooth=smooth)
 
 
 def _log_grey_gain(flat: np.ndarray) -> np.ndarray:
@@ -358,18 +367,65 @@ def _channel_max(values: np.ndarray) -> np.ndarray:
 _SHADE_SIGMA = 2.0  # cells: above the grid's noise, below the size of the smallest anomaly
 
 
-def _shading(light: np.ndarray, valid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _shading(light: np.ndarray, valid: np.ndarray
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(gh, gw, 2) float32: the slope of L* along x and y (per cell) after smoothing the
-    valid cells over ``_SHADE_SIGMA`` cells; and (gh, gw) its length. Masked cells take the lightness of the valid
-    cells around them, so a mask's edge is no slope (the frame's median there would be a step
-    wherever the ice beside the mask is lighter or darker than the frame as a whole)."""
+    valid cells over ``_SHADE_SIGMA`` cells; (gh, gw) its length; and that smoothed L*.
+    Masked cells take the lightness of the valid cells around them, so a mask's edge is no
+    slope (the frame's median there would be a step wherever the ice beside the mask is
+    lighter or darker than the frame as a whole)."""
     smooth = _masked_smooth(light, valid, lambda x: cv2.GaussianBlur(
         x, (0, 0), _SHADE_SIGMA, borderType=cv2.BORDER_REFLECT))
     gx = cv2.Sobel(smooth, cv2.CV_32F, 1, 0, ksize=3, borderType=cv2.BORDER_REFLECT)
     gy = cv2.Sobel(smooth, cv2.CV_32F, 0, 1, ksize=3, borderType=cv2.BORDER_REFLECT)
     gx *= np.float32(1.0 / 8.0)
     gy *= np.float32(1.0 / 8.0)
-    return np.stack([gx, gy], axis=-1), np.hypot(gx, gy)
+    return np.stack([gx, gy], axis=-1), np.hypot(gx, gy), smooth
+
+
+# Thin lines (a crack, a lead, a sea whip, a cable): a cell or two wide, so the grid's cells
+# average them into their surround and each cell alone is barely novel; along their length
+# they are. A line's contrast is measured on each side of a cell along it: the mean L* of
+# _LINE_HALF cells one way minus the mean of the two parallel rows of cells _LINE_FLANK cells
+# to either side, and likewise the other way; a line runs through the cell when both halves
+# agree (a speck lies on one half only), in one of _LINE_ANGLES directions.
+_LINE_HALF, _LINE_FLANK, _LINE_ANGLES = 4, 2, 8
+
+
+def _line_offsets() -> tuple[np.ndarray, np.ndarray]:
+    """(K, _LINE_HALF, 2) int64: per direction, the (row, column) offsets of one half's cells
+    (1.._LINE_HALF cells along it, to the nearest cell); (K, 2) int64: the offset of the
+    flanks (_LINE_FLANK cells across)."""
+    along, flank = [], []
+    for k in range(_LINE_ANGLES):
+        angle = np.pi * k / _LINE_ANGLES
+        dx, dy = np.cos(angle), np.sin(angle)
+        along.append([(round(t * dy), round(t * dx)) for t in range(1, _LINE_HALF + 1)])
+        flank.append((round(_LINE_FLANK * dx), round(-_LINE_FLANK * dy)))
+    return np.array(along, np.int64), np.array(flank, np.int64)
+
+
+_LINE_ALONG, _LINE_FLANKS = _line_offsets()
+
+
+def _lines(cells: _Cells, where: np.ndarray | None = None) -> np.ndarray:
+    """(gh, gw) float32: the contrast (L*, darker < 0) of the strongest thin line through
+    each valid cell (or each cell of ``where``, a (gh, gw) bool; 0 elsewhere): of the two
+    halves' and the cell's own contrasts, where they agree in sign, the weakest; 0 where no
+    direction has them agree. Masked cells take the smoothed lightness of the valid cells
+    around them (as the shading), so a mask's edge is no line. No line is measured where a
+    half or a flank would leave the frame: mirrored, anything the edge cuts across (a
+    bubble's sides) would be doubled into a line."""
+    light = cells.lab[..., 0]
+    filled = light if cells.valid.all() else np.where(cells.valid, light, cells.smooth)
+    pick = cells.valid if where is None else where & cells.valid
+    idx = np.flatnonzero(pick)
+    values = np.zeros(len(idx), np.float32)
+    line_contrast(np.ascontiguousarray(filled, np.float32), idx, _LINE_ALONG, _LINE_FLANKS,
+                  values)
+    out = np.zeros(light.shape, np.float32)
+    out.ravel()[idx] = values
+    return out
 
 
 def _masked_smooth(values: np.ndarray, valid: np.ndarray, smooth) -> np.ndarray:

@@ -39,20 +39,22 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
     lab_d, ab_d, tex_d = (out[r].reshape(gh, gw) for r in (2, 3, 4))
     best = out[1].reshape(gh, gw).astype(np.int64)
     shade_d = out[5].reshape(gh, gw)
-    # The core is what a region itself shows, not its hysteresis fringe, nor a scatter of
-    # specks joined by it (marine snow, sediment grains, bubbles frozen into the ice: each a
-    # cell or two). Colour is measured per cell and counts as it is. Texture is measured with a
-    # 3 x 3 gradient averaged over a cell's neighbourhood, so a speck is texture-novel up to 2
-    # cells beyond itself: texture-novel cells count once that footprint is taken off (eroded
-    # by 5 x 5). Shading is the slope of smoothed lightness, steep round any bright speck too:
-    # shading-novel cells count only where their slopes point one way (a bump or a dip lit
-    # from one side), not out from a middle.
+    line_d = out[6].reshape(gh, gw)
+    # The core is what a region itself shows, not its hysteresis fringe, nor a scatter of specks
+    # joined by it (marine snow, sediment grains, bubbles frozen into the ice: each a cell or two).
+    # Colour is measured per cell and counts as it is, and so does a thin line (whose two halves and
+    # the cell itself must agree: a speck is none). Texture is measured with a 3 x 3 gradient
+    # averaged over a cell's neighbourhood, so a speck is texture-novel up to 2 cells beyond itself:
+    # texture-novel cells count once that footprint is taken off (eroded by 5 x 5). Shading is the
+    # slope of smoothed lightness, steep round any bright speck too: shading-novel cells count only
+    # where their slopes point one way (a bump or a dip lit from one side), not out from a middle.
     colour = strong & (lab_d > threshold)
     fine = cv2.erode((strong & (tex_d > threshold)).astype(np.uint8), np.ones((5, 5), np.uint8),
                      borderType=cv2.BORDER_REPLICATE) > 0
     shading = strong & (shade_d > threshold)
-    cored = _cored([colour, fine], labels, n, min_cells)
-    by_shading = _cored([colour, fine, shading], labels, n, min_cells) & ~cored
+    line = strong & (line_d > threshold)
+    cored = _cored([colour, fine, line], labels, n, min_cells)
+    by_shading = _cored([colour, fine, line, shading], labels, n, min_cells) & ~cored
     tex_d = np.maximum(tex_d, shade_d)  # from here on shading counts as texture
     found = []
     for i in np.flatnonzero(large & (cored | by_shading)).tolist():
@@ -84,7 +86,9 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
         peak = float(values.max())
         mode = best[box][own]
         greyer = _towards_grey(cells_lab[box][own], mode, model)
-        reason = _reason(lab_d[box][own], ab_d[box][own], tex_d[box][own], greyer, threshold)
+        # a thin line is a difference of lightness
+        reason = _reason(np.maximum(lab_d[box][own], line_d[box][own]), ab_d[box][own],
+                         tex_d[box][own], greyer, threshold)
         found.append(_Region((x, y, x + bw, y + bh), _mean_index(own, 0, area) + x + 0.5,
                              _mean_index(own, 1, area) + y + 0.5, area, peak, reason,
                              bool(by_shading[i])))
