@@ -145,6 +145,25 @@ def test_an_object_in_every_sampled_frame_is_not_explained_as_a_tail_of_the_back
         assert all(d.x0 >= x - 30 and d.x1 <= x + 30 for d in found)
 
 
+def test_a_dark_clip_lit_only_at_one_edge_gets_a_finite_model():
+    # A lamp lights only the bottom quarter; the rest is black water. The flat field's
+    # polynomial, fitted on the lit band, is extrapolated over the black: it overflowed to inf
+    # and the model to NaN, and a white patch in the lit band came out as one frame-wide box.
+    world = _ice_world(seed=4) * 0.5
+    rows = np.arange(H)[:, None, None]
+    lamp = np.clip((rows - 0.75 * H) / (0.25 * H), 0, 1) ** 2
+    frames = [np.clip(_view(world, 30 * i) * lamp + 1, 0, 255).astype(np.uint8)
+              for i in range(20)]
+    model = fit_background(frames)
+    assert np.isfinite(model.flat_field).all() and np.isfinite(model.kind_centres).all()
+    frame = frames[5].copy()
+    frame[160:172, 150:166] = 235                          # a white patch in the lit band
+    found = adaptive_anomalies(frame, model=model).detections
+    assert len(found) == 1
+    assert found[0].x0 <= 150 and found[0].x1 >= 166 and found[0].y0 <= 160
+    assert found[0].x1 - found[0].x0 < 40 and found[0].y1 - found[0].y0 < 40
+
+
 @pytest.mark.slow
 def test_a_still_scene_gets_no_static_mask():
     # Nothing moves between the sampled frames: nothing tells overlay from scene.

@@ -146,7 +146,10 @@ def _flat_field(median: np.ndarray, valid: np.ndarray, degree: int) -> np.ndarra
             resid = value - fit
             spread = 1.4826 * np.median(np.abs(resid[use])) + 0.02
             use = valid & (np.abs(resid) < 3.0 * spread) & (median[..., ch] > 4.0 / 255.0)
-        gain = np.exp(fit)
+        # A cell's median lies between 1 and 255 DN: beyond that the polynomial is extrapolated
+        # past anything the sensor recorded (a dark clip lit only at one edge: exp() overflowed
+        # to inf there, and the whole model to NaN).
+        gain = np.exp(np.clip(fit, np.log(1.0 / 255.0), 0.0))
         flat[..., ch] = gain / gain[valid].mean()
     # Capped where the weakest channel's gain falls below 1 / _MAX_GAIN, all channels alike:
     # the lamp's colour stays corrected (a channel capped alone would tint the dim edge), only
