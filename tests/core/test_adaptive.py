@@ -633,3 +633,23 @@ def test_a_thin_crack_is_found_along_its_length_not_its_darkness_scattered():
     frame[specks > 0] *= 0.7
     frame = np.clip(frame, 0, 255).astype(np.uint8)
     assert adaptive_anomalies(frame, model=model, params=coarse).detections == ()
+
+
+def test_a_lamp_lit_bubble_whose_middle_passes_light_is_a_ring():
+    # Under a lamp a bubble's middle shows the lit ice above it: lighter than the ice round it
+    # by 40 % of its rim's contrast, still below the halfway level that made the rim.
+    coarse = AdaptiveParams(grid_width=80)
+    world = _ice_world(seed=3, amplitude=4.0, scale=8.0)
+    frames = _clip(world=world)
+    model = fit_background(frames, params=coarse)
+    frame = frames[7].copy()
+    ice = frame[80:100, 70:90].reshape(-1, 3).mean(axis=0)
+    rim = np.array([240.0, 240.0, 235.0])
+    cv2.circle(frame, (80, 90), 9, tuple(float(v) for v in ice + 0.4 * (rim - ice)), -1)
+    cv2.circle(frame, (80, 90), 10, tuple(float(v) for v in rim), 3)
+    assert adaptive_anomalies(frame, model=model, params=coarse).detections == ()
+    # lit across its middle (80 % of the rim's contrast): a white patch with a brighter edge
+    cv2.circle(frame, (200, 90), 9, tuple(float(v) for v in ice + 0.8 * (rim - ice)), -1)
+    cv2.circle(frame, (200, 90), 10, tuple(float(v) for v in rim), 3)
+    found = adaptive_anomalies(frame, model=model, params=coarse).detections
+    assert len(found) == 1 and found[0].x0 <= 200 <= found[0].x1

@@ -287,8 +287,11 @@ def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
     robust standard deviations of the surround (not the lighter half of the ice's own
     texture round a dark thing), and encloses one middle (a connected part holds 80 % of it)
     of at least a tenth of its filled area (a small bubble's rim, blurred, is thick) whose
-    median grey rises above the surround's by less than 0.3 of the rim's contrast. A white
-    patch is bright across its middle; a sponge's or a sea star's dark spots are many.
+    median grey rises above the surround's by less than half the rim's contrast: below the
+    level that made the rim, so not of the bright thing, only enclosed by it (under a lamp a
+    bubble's middle passes the light of the ice above it: a third to a half of the rim's
+    contrast on the simulated hard preset). A white patch is bright across its middle; a
+    sponge's or a sea star's dark spots are many.
     """
     h, w = gray.shape
     m = max(3, (x1 - x0) // 4, (y1 - y0) // 4)
@@ -332,7 +335,7 @@ def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
         middle = inner
     contrast = float(crop[rim].mean()) - ref
     spread = 1.4826 * float(np.median(np.abs(crop[~inside] - ref)))
-    return contrast > 4.0 * spread and float(np.median(crop[middle])) - ref < 0.3 * contrast
+    return contrast > 4.0 * spread and float(np.median(crop[middle])) - ref < 0.5 * contrast
 
 
 def _median_of_counts(counts: np.ndarray) -> float:
