@@ -7,8 +7,8 @@ of ``np.nanmedian``, the shading cue and the thin lines' contrast from numba loo
 cells of a mask are kept for the next frame, a region's share of cells of its chromaticity is
 counted by one numba pass, a cell's largest channel comes from two ``np.maximum``, each cell's
 novelty from a numba loop over the modes, the median and a quantile of a crop's grey levels from
-their counts, a frame is averaged down by a whole factor in numba; each is compared here with
-the direct computation, on hand-made and on random input.
+their counts, a frame is averaged down by a whole factor and its gradient energy to the grid in
+numba; each is compared here with the direct computation, on hand-made and on random input.
 """
 
 import cv2
@@ -17,8 +17,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from icemap.core._adaptive_kernels import (area_down, cell_novelty, label_stats, line_contrast,
-                                           near_chroma, regions_with_core, shading_novelty)
+from icemap.core._adaptive_kernels import (area_down, cell_novelty, gradient_energy_down,
+                                           label_stats, line_contrast, near_chroma,
+                                           regions_with_core, shading_novelty)
 from icemap.core.adaptive import _nan_medians
 from icemap.core.adaptive_model import (_LINE_ALONG, _LINE_FLANKS, _area, _channel_max,
                                         _valid_cells)
@@ -411,3 +412,27 @@ def test_line_contrast_equal_its_definition(seed, gh, gw):
     values = np.zeros(gh * gw, np.float32)
     line_contrast(light, np.arange(gh * gw, dtype=np.int64), _LINE_ALONG, _LINE_FLANKS, values)
     assert np.allclose(values.reshape(gh, gw), _line_direct(light), atol=1e-4)
+def _gradient_energy_by_opencv(fine: np.ndarray) -> np.ndarray:
+    """What :func:`icemap.core.adaptive_model._cells` computes without the kernel."""
+    gx = cv2.Sobel(fine, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(fine, cv2.CV_32F, 0, 1, ksize=3)
+    energy = gx * gx + gy * gy
+    energy[0], energy[-1] = energy[1], energy[-2]
+    energy[:, 0], energy[:, -1] = energy[:, 1], energy[:, -2]
+    h, w = fine.shape
+    return cv2.resize(energy, (w // 2, h // 2), interpolation=cv2.INTER_AREA)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(2, 30), st.integers(2, 30),
+       st.sampled_from(["noise", "smooth", "extremes"]))
+def test_gradient_energy_down_equal_opencv(seed, half_h, half_w, kind):
+    rng = np.random.default_rng(seed)
+    fine = rng.integers(0, 256, (2 * half_h, 2 * half_w)).astype(np.uint8)
+    if kind == "smooth":
+        fine = cv2.GaussianBlur(fine, (0, 0), 1.5)
+    elif kind == "extremes":  # the largest gradients: 0 beside 255
+        fine = np.where(rng.random(fine.shape) < 0.5, 0, 255).astype(np.uint8)
+    expected = _gradient_energy_by_opencv(fine)
+    mine = gradient_energy_down(fine)
+    assert mine.dtype == expected.dtype and np.array_equal(mine, expected)

@@ -277,3 +277,38 @@ def line_contrast(light, cells, along, flank, out):
                 if weakest > abs(best):
                     best = weakest if a > 0.0 else -weakest
         out[c] = np.float32(best)
+
+
+@numba.njit(cache=True, nogil=True)
+def gradient_energy_down(fine):
+    """Gradient energy of a uint8 image ``fine`` (h, w), both even and above 2, averaged over
+    2 x 2 blocks: (h / 2, w / 2) float32. The energy of a pixel is gx² + gy² of OpenCV's 3 x 3
+    Sobel filters (``cv2.Sobel(fine, cv2.CV_32F, ...)``), the frame's edge rows and columns
+    taking their inner neighbours' (where the filters would reach past the edge), and the
+    blocks' means are ``cv2.resize(..., interpolation=cv2.INTER_AREA)``'s. Every value is a
+    whole number below 2**24 (a quarter of one, for the means), so float32 holds each exactly
+    whatever the order of the sums."""
+    h, w = fine.shape
+    out = np.empty((h // 2, w // 2), np.float32)
+    energy = np.empty(w, np.int32)
+    blocks = np.empty(w // 2, np.int32)
+    for by in range(h // 2):
+        blocks[:] = 0
+        for dy in range(2):
+            y = min(max(2 * by + dy, 1), h - 2)
+            up, mid, down = fine[y - 1], fine[y], fine[y + 1]
+            for x in range(1, w - 1):
+                a = np.int32(up[x - 1])
+                c = np.int32(up[x + 1])
+                g = np.int32(down[x - 1])
+                j = np.int32(down[x + 1])
+                gx = (c + 2 * np.int32(mid[x + 1]) + j) - (a + 2 * np.int32(mid[x - 1]) + g)
+                gy = (g + 2 * np.int32(down[x]) + j) - (a + 2 * np.int32(up[x]) + c)
+                energy[x] = gx * gx + gy * gy
+            energy[0] = energy[1]
+            energy[w - 1] = energy[w - 2]
+            for bx in range(w // 2):
+                blocks[bx] += energy[2 * bx] + energy[2 * bx + 1]
+        for bx in range(w // 2):
+            out[by, bx] = np.float32(blocks[bx]) * np.float32(0.25)
+    return out

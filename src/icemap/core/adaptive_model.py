@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from icemap.core._adaptive_kernels import area_down, line_contrast
+from icemap.core._adaptive_kernels import area_down, gradient_energy_down, line_contrast
 from icemap.errors import InputError
 
 METHOD = "adaptive"
@@ -290,16 +290,20 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
     # frazil crystals, 4x fewer pixels than the frame), their energy averaged into cells.
     th, tw = min(gray.shape[0], 2 * gh), min(gray.shape[1], 2 * gw)
     fine = _area(gray, (tw, th))
-    # (from uint8: whole numbers, exact in float32 as from a float32 copy)
-    gx = cv2.Sobel(fine, cv2.CV_32F, 1, 0, ksize=3)
-    gy = cv2.Sobel(fine, cv2.CV_32F, 0, 1, ksize=3)
-    energy = np.multiply(gx, gx, out=gx)
-    energy += np.multiply(gy, gy, out=gy)
-    if th > 2 and tw > 2:
-        # The derivative across the frame's edge is not measured there: take the next row's.
-        energy[0], energy[-1] = energy[1], energy[-2]
-        energy[:, 0], energy[:, -1] = energy[:, 1], energy[:, -2]
-    energy = cv2.resize(energy, (gw, gh), interpolation=cv2.INTER_AREA)
+    if (th, tw) == (2 * gh, 2 * gw) and th > 2 and tw > 2 and fine.dtype == np.uint8:
+        energy = gradient_energy_down(fine)  # what the lines below compute, in one pass
+    else:
+        # (from uint8: whole numbers, exact in float32 as from a float32 copy)
+        gx = cv2.Sobel(fine, cv2.CV_32F, 1, 0, ksize=3)
+        gy = cv2.Sobel(fine, cv2.CV_32F, 0, 1, ksize=3)
+        energy = np.multiply(gx, gx, out=gx)
+        energy += np.multiply(gy, gy, out=gy)
+        if th > 2 and tw > 2:
+            # The derivative across the frame's edge is not measured there: take the next
+            # row's.
+            energy[0], energy[-1] = energy[1], energy[-2]
+            energy[:, 0], energy[:, -1] = energy[:, 1], energy[:, -2]
+        energy = cv2.resize(energy, (gw, gh), interpolation=cv2.INTER_AREA)
     valid = _valid_cells(valid_px, grid)
     # Texture is a property of a neighbourhood: the energy of one cell alone is as noisy as a
     # chi-square of a few pixels. Masked cells are no data: their edges (burned-in text, a
