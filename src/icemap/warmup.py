@@ -107,8 +107,8 @@ def _region_kernels() -> None:
     # averaging down only on frames a whole multiple of its grid (3 or more), its gradient
     # energy only on frames at least twice its grid: called directly so that they are compiled
     # (or loaded) whatever the frame shows.
-    from icemap.core._adaptive_kernels import (area_down, gradient_energy_down, label_stats,
-                                               near_chroma, regions_with_core)
+    from icemap.core._adaptive_kernels import (AREA_DOWN, area_down, gradient_energy_down,
+                                               label_stats, near_chroma, regions_with_core)
 
     labels = np.zeros((2, 2), np.int32)
     label_stats(labels, 1)
@@ -116,6 +116,8 @@ def _region_kernels() -> None:
     near_chroma(np.zeros((2, 2, 3), np.float32), np.ones((2, 2), bool), labels, 0.0, 0, 0, 0, 0,
                 np.zeros(2, np.float32), np.eye(2), 1.0)
     area_down(np.zeros((3, 9), np.uint8), 3, 3)
+    for (k, channels), kernel in AREA_DOWN.items():
+        kernel(np.zeros((k, k * channels), np.uint8))
     gradient_energy_down(np.zeros((4, 4), np.uint8))
 
 

@@ -17,9 +17,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from icemap.core._adaptive_kernels import (area_down, cell_novelty, gradient_energy_down,
-                                           label_stats, line_contrast, near_chroma,
-                                           regions_with_core, shading_novelty)
+from icemap.core._adaptive_kernels import (AREA_DOWN, area_down, cell_novelty,
+                                           gradient_energy_down, label_stats, line_contrast,
+                                           near_chroma, regions_with_core, shading_novelty)
 from icemap.core.adaptive import _nan_medians
 from icemap.core.adaptive_model import (_LINE_ALONG, _LINE_FLANKS, _area, _channel_max,
                                         _valid_cells)
@@ -436,3 +436,14 @@ def test_gradient_energy_down_equal_opencv(seed, half_h, half_w, kind):
     expected = _gradient_energy_by_opencv(fine)
     mine = gradient_energy_down(fine)
     assert mine.dtype == expected.dtype and np.array_equal(mine, expected)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 12), st.integers(1, 12))
+def test_area_down_compiled_for_one_factor_equal_opencv(seed, gw, gh):
+    rng = np.random.default_rng(seed)
+    for (k, channels), kernel in AREA_DOWN.items():
+        image = rng.integers(0, 256, (gh * k, gw * k * channels)).astype(np.uint8)
+        expected = cv2.resize(image.reshape(gh * k, gw * k, channels), (gw, gh),
+                              interpolation=cv2.INTER_AREA).reshape(gh, gw * channels)
+        assert np.array_equal(kernel(image), expected), (k, channels)

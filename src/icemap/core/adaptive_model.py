@@ -11,7 +11,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from icemap.core._adaptive_kernels import area_down, gradient_energy_down, line_contrast
+from icemap.core._adaptive_kernels import (AREA_DOWN, area_down, gradient_energy_down,
+                                           line_contrast)
 from icemap.errors import InputError
 
 METHOD = "adaptive"
@@ -355,8 +356,10 @@ def _area(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     if (image.dtype == np.uint8 and 3 <= k <= 16 and w == k * size[0] and h == k * size[1]
             and image.flags.c_contiguous):
         channels = 1 if image.ndim == 2 else image.shape[2]
-        return area_down(image.reshape(h, w * channels), k, channels).reshape(
-            size[1], size[0], *image.shape[2:])
+        flat = image.reshape(h, w * channels)
+        kernel = AREA_DOWN.get((k, channels))
+        down = area_down(flat, k, channels) if kernel is None else kernel(flat)
+        return down.reshape(size[1], size[0], *image.shape[2:])
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
 
