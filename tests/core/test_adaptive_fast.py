@@ -19,7 +19,8 @@ from scipy import ndimage
 
 from icemap.core._adaptive_kernels import (AREA_DOWN, area_down, cell_novelty,
                                            gradient_energy_down, label_stats, line_contrast,
-                                           near_chroma, regions_with_core, shading_novelty)
+                                           line_novelty, near_chroma, regions_with_core,
+                                           shading_novelty)
 from icemap.core.adaptive import _nan_medians
 from icemap.core.adaptive_model import (_LINE_ALONG, _LINE_FLANKS, _area, _channel_max,
                                         _valid_cells)
@@ -447,3 +448,24 @@ def test_area_down_compiled_for_one_factor_equal_opencv(seed, gw, gh):
         expected = cv2.resize(image.reshape(gh * k, gw * k, channels), (gw, gh),
                               interpolation=cv2.INTER_AREA).reshape(gh, gw * channels)
         assert np.array_equal(kernel(image), expected), (k, channels)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.integers(1, 4))
+def test_line_novelty_equal_numpy(seed, n_modes):
+    rng = np.random.default_rng(seed)
+    n = 500
+    line = rng.normal(0, 4, n).astype(np.float32)
+    line[rng.random(n) < 0.3] = 0.0
+    valid = rng.random(n) < 0.9
+    modes = np.column_stack([rng.uniform(0, 3, n_modes), rng.uniform(0.5, 3, n_modes)])
+    out = np.zeros((7, n), np.float32)
+    out[0] = rng.gamma(1.0, 2.0, n)
+    out[1] = np.where(valid, rng.integers(0, n_modes, n), -1)
+    expected = out.copy()
+    best = np.maximum(expected[1], 0).astype(np.intp)
+    d = (np.abs(line) - modes[best, 0]) / modes[best, 1]
+    expected[6] = np.where(valid, np.maximum(d, 0.0), 0.0)
+    np.maximum(expected[0], expected[6], out=expected[0])
+    line_novelty(line, valid, modes, out)
+    assert np.array_equal(out, expected)

@@ -159,6 +159,23 @@ def shading_novelty(shade, valid, mode_shading, out):
 
 
 @numba.njit(cache=True, nogil=True)
+def line_novelty(line, valid, mode_line, out):
+    """Row 6 of ``out`` (see :func:`cell_novelty`): each valid cell's thin-line contrast
+    ``line`` (N,) float32, absolute, beyond its best mode's (row 1) centre, in that mode's
+    spread above it (``mode_line`` (M, 2)), 0 elsewhere; row 0 takes the larger of the two. In
+    float64, as NumPy computes it."""
+    for i in range(line.shape[0]):
+        value = 0.0
+        if valid[i]:
+            m = max(int(out[1, i]), 0)
+            d = (np.float64(abs(line[i])) - mode_line[m, 0]) / mode_line[m, 1]
+            value = d if d > 0.0 or np.isnan(d) else 0.0
+        out[6, i] = np.float32(value)
+        if out[6, i] > out[0, i]:
+            out[0, i] = out[6, i]
+
+
+@numba.njit(cache=True, nogil=True)
 def near_chroma(lab, valid, labels, min_lightness, y0, y1, x0, x1, centre, icov, r2):
     """(valid, cells, near, unsure), counted over every other cell each way of the grid
     (``lab`` (h, w, 3) float32 CIELAB, ``valid`` (h, w) bool, ``labels`` (h, w) int32): the

@@ -17,7 +17,7 @@ import cv2
 import numpy as np
 
 from icemap.config import AdaptiveParams
-from icemap.core._adaptive_kernels import cell_novelty, shading_novelty
+from icemap.core._adaptive_kernels import cell_novelty, line_novelty, shading_novelty
 from icemap.core.adaptive_fit import fit_background
 from icemap.core.adaptive_model import (_AB_MIN, _KIND_TEXTURE_WEIGHT, _STEP, METHOD,
                                         BackgroundModel, _Cells, _cells, _combined_valid,
@@ -170,10 +170,7 @@ def _add_lines(out: np.ndarray, line: np.ndarray, valid: np.ndarray,
     (absolute) beyond its best mode's centre, in that mode's spread above it; row 0 (novelty)
     takes the larger. A crack a cell wide is averaged into its surround by the grid; along
     its length its contrast is its own."""
-    m = np.maximum(out[1], 0).astype(np.intp)
-    d = (np.abs(line) - mode_line[m, 0]) / mode_line[m, 1]
-    out[6] = np.where(valid, np.maximum(d, 0.0), 0.0)
-    np.maximum(out[0], out[6], out=out[0])
+    line_novelty(line, valid, mode_line, out)
 
 
 # Blocks of the local scene-kind map: an eighth of the grid's width, so that an anomaly of
