@@ -40,8 +40,9 @@ reproduce: $(STAMP)
 	$(VENV)/bin/icemap evaluate repro/run --truth repro/mission/truth.json
 	$(VENV)/bin/icemap report repro/run --truth repro/mission/truth.json
 
-# Detection quality of every method on every simulator preset (docs/quality.md; 9 min on 2 idle
-# cores, measured; renders are kept in bench-quality/ and reused). One preset, fewer frames:
+# Detection quality of every method on every simulator preset (docs/quality.md; 7 min on 2
+# cores with the renders reused, measured; renders are kept in bench-quality/ and reused).
+# One preset, fewer frames:
 #   .venv/bin/python benchmarks/quality.py --preset hard --frames 200
 quality: $(STAMP)
 	$(PY) benchmarks/quality.py
