@@ -1,8 +1,9 @@
 """Typed, validated configuration fields: the machinery behind :mod:`icemap.config`.
 
-Each parameter is a dataclass field made by :func:`num`, :func:`choice`, :func:`text` or
-:func:`texts` or :func:`flag`, whose metadata holds its range or choices, where its default comes from and what it
-means; a :class:`Section` checks every field on construction and knows its TOML table.
+Each parameter is a dataclass field made by :func:`num`, :func:`choice`, :func:`text`,
+:func:`texts` or :func:`flag`, whose metadata holds its range or choices, where its default
+comes from and what it means; a :class:`Section` checks every field on construction and knows
+its TOML table.
 """
 
 from __future__ import annotations

@@ -241,12 +241,12 @@ def _fixed_edges(static: np.ndarray, corrected: np.ndarray, valid: np.ndarray,
     """(h, w) bool: the static regions' own edges, not static themselves: the valid pixels
     joined to a static region (8-connected) through pixels whose grey slope keeps one direction
     and steepness over the sample - its median gradient (per component, over the sampled
-    frames) is steeper than ``static_edge_slope`` DN per pixel. An out-of-focus object (a buoy's instrument string)
-    has a dark core that is steady and a blurred edge that is a mix of the object and the
-    scene, so it follows the scene's brightness and is never steady itself - but its slope is
-    there in every frame; so is a thin end fainter than ``static_contrast``. Scene texture
-    moving past has no fixed slope at one place, and only what is joined to a region already
-    static grows."""
+    frames) is steeper than ``static_edge_slope`` DN per pixel. An out-of-focus object (a
+    buoy's instrument string) has a dark core that is steady and a blurred edge that is a mix
+    of the object and the scene, so it follows the scene's brightness and is never steady
+    itself - but its slope is there in every frame; so is a thin end fainter than
+    ``static_contrast``. Scene texture moving past has no fixed slope at one place, and only
+    what is joined to a region already static grows."""
     grey = corrected @ _GREY
     gx = np.median(np.stack([cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) for g in grey]), axis=0)
     gy = np.median(np.stack([cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) for g in grey]), axis=0)
