@@ -195,7 +195,8 @@ def _common_case(seed: int, shape: tuple[int, int], level: float):
 
 
 def _common_by_numpy(lab, valid, labels, i, box, core, icov, radius, share, min_lightness):
-    """:func:`_common` as it was written before :func:`near_chroma`, on NumPy arrays."""
+    """:func:`_common` as it was written before :func:`near_chroma`, on NumPy arrays (its last
+    step is :func:`_common_direct`)."""
     centre = np.median(core, axis=0)
     if centre[0] < min_lightness:
         return False
@@ -208,14 +209,7 @@ def _common_by_numpy(lab, valid, labels, i, box, core, icov, radius, share, min_
         step = np.median(lab[y0:y1, x0:x1, 1:][around], axis=0) - centre[1:]
         if step @ icov @ step < radius * radius:
             return False
-    outside = labels == 0
-    outside[box] = False
-    rest = outside[::2, ::2] & valid[::2, ::2] & (lab[::2, ::2, 0] >= min_lightness)
-    if not rest.any():
-        return False
-    diff = lab[::2, ::2, 1:][rest] - centre[1:]
-    d2 = np.einsum("ni,ij,nj->n", diff, icov, diff)
-    return bool(np.count_nonzero(d2 < radius * radius) >= share * np.count_nonzero(valid[::2, ::2]))
+    return _common_direct(lab, valid, labels, box, centre, icov, radius, share, min_lightness)
 
 
 @settings(max_examples=300, deadline=None)
