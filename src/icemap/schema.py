@@ -69,6 +69,13 @@ _FRAMES = (
                                    "`--fps` for image folders)"),
     Column("file", "text", "", "the image's file name (frames follow the natural order of "
                                "the names)", "image folders", "run"),
+    Column("skipped", "bool", "", "`True` for a frame `icemap live` received but did not "
+                                  "analyse, having fallen behind (its scores are empty); "
+                                  "`False` for an analysed one", "runs of `icemap live`", "run"),
+    Column("model_id", "text", "", "the `adaptive` background model that scored the frame "
+                                   "(`icemap live` fits it on the stream's first seconds and "
+                                   "refits it as the dive goes); empty before the first fit",
+           "runs of `icemap live` with `adaptive`", "run"),
     Column("texture_px", "int", "px", "point-cover pixels (paper III.A)"),
     Column("texture_pct", "float", "%", "point cover, share of the valid image area"),
     Column("texture_spread", "float", "px/point",

@@ -22,6 +22,7 @@ COMMANDS = {
     "config": "icemap.cli.config_cmd:config",
     "evaluate": "icemap.cli.evaluate:evaluate",
     "demo": "icemap.cli.demo:demo",
+    "live": "icemap.cli.live:live",
     "report": "icemap.cli.report:report",
     "simulate": "icemap.cli.simulate:simulate",
     "warm-up": "icemap.cli.warm_up:warm_up",

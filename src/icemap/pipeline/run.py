@@ -30,8 +30,8 @@ from icemap.pipeline.plan import AnalyzeOptions, MissionPlan, open_mission, plan
 from icemap.pipeline.resume import OUTPUT_FILES, STATE_DIR, mark_finished
 
 __all__ = ["OUTPUT_FILES", "STATE_DIR", "AnalyzeOptions", "Interrupted", "MissionPlan",
-           "Progress", "analyze_mission", "finish_mission", "open_mission", "plan_mission",
-           "run_missions"]
+           "Progress", "analyze_mission", "finish_mission", "finish_tables", "link_and_rank",
+           "open_mission", "plan_mission", "run_missions"]
 
 logger = logging.getLogger(__name__)
 
@@ -113,18 +113,37 @@ def finish_mission(plan: MissionPlan, *, t0: float, t_analysis: float) -> dict[s
     if frames.empty:
         raise InputError(f"no frame of {plan.source_path} could be decoded "
                          f"({len(skipped)} skipped): check the file with ffprobe")
-    tables = in_schema(_link_and_rank(plan, frames, det), plan.config.pipeline.methods,
-                       source=plan.source)
+    return finish_tables(plan, frames, det, skipped, t0=t0, t_analysis=t_analysis)
+
+
+def finish_tables(plan: MissionPlan, frames, det, skipped: list, *, t0: float,
+                  t_analysis: float, unscored=None) -> dict[str, Any]:
+    """Map, link and rank analysed ``frames`` and their ``det``; write the tables and run.json.
+
+    ``skipped``: the ``(frame, reason)`` pairs of frames that could not be decoded.
+    ``unscored``: rows of frames that were received but not analysed (``icemap live`` skips
+    frames when it falls behind): written in ``frames.csv`` with their times and positions,
+    left out of the linking and the ranking. Returns the ``run.json`` content.
+    """
+    tables = link_and_rank(plan, frames, det)
+    if unscored is not None and len(unscored):
+        tables.frames = _with_unscored(plan, tables.frames, unscored)
+    tables = in_schema(tables, plan.config.pipeline.methods, source=plan.source)
     write_tables(plan.out, tables)
     info = run_info(plan, tables, skipped, wall_s=time.perf_counter() - t0,
                     analysis_s=t_analysis)
+    if unscored is not None:
+        info["frames"]["analysed"] = len(frames)
+        info["frames"]["not_analysed"] = len(unscored)
+        info["timings"]["frames_per_s"] = (round(len(frames) / t_analysis, 3) if t_analysis
+                                           else None)
     write_run_info(plan.out, info)
     if not plan.opts.keep_chunks:
         mark_finished(plan.out, info["run_id"])
     return info
 
 
-def _link_and_rank(plan: MissionPlan, frames, det) -> RunTables:
+def link_and_rank(plan: MissionPlan, frames, det) -> RunTables:
     """Times and positions, detections linked into anomalies, the frames of interest."""
     nav, config = plan.nav, plan.config
     width, height = plan.source.width, plan.source.height
@@ -145,3 +164,18 @@ def _link_and_rank(plan: MissionPlan, frames, det) -> RunTables:
                              frame_step=plan.opts.stride, detections=det, params=config.pipeline,
                              primary=config.pipeline.lead)
     return RunTables(frames=frames, detections=det, anomalies=anomalies, foi=foi)
+
+
+def _with_unscored(plan: MissionPlan, frames, unscored):
+    """``frames`` and the ``unscored`` rows (times and positions added), in frame order; the
+    integer columns stay integers, empty in the unscored rows."""
+    import pandas as pd
+
+    extra = add_utc(unscored.copy(), plan.video_start)
+    if plan.nav is not None:
+        extra, _ = add_navigation(extra, pd.DataFrame(), plan.nav, plan.config.camera,
+                                  plan.source.width, plan.source.height)
+    ints = [c for c in frames.columns if pd.api.types.is_integer_dtype(frames[c])
+            and c != "frame"]
+    both = pd.concat([frames.astype({c: "Int64" for c in ints}), extra], ignore_index=True)
+    return both.sort_values("frame", kind="stable").reset_index(drop=True)

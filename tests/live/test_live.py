@@ -1,0 +1,228 @@
+"""``icemap live``: streams on the loopback, a growing folder, replay equivalence with
+``analyze``, drops, kill -9 and Ctrl-C, the status counters. Network only on 127.0.0.1; every
+loop is bounded by a duration or an idle timeout."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from conftest import FPS, UdpSender, free_udp_port, scene
+
+from icemap.config import AnalysisConfig
+from icemap.live import LiveOptions, LiveRun, run_live
+from icemap.errors import InputError
+from icemap.live.sources import source_kind, stream_options
+
+PAPER = AnalysisConfig().with_values(pipeline__methods=("points", "hue-peaks", "hue-threshold"))
+ICEMAP = [str(Path(sys.executable).with_name("icemap"))]
+
+
+def test_source_kinds_and_options(tmp_path, clip):
+    assert source_kind("udp://0.0.0.0:5000") == "stream"
+    assert source_kind("rtsp://10.0.0.2/live") == "stream"
+    assert source_kind("/dev/video0") == "device"
+    assert source_kind(str(tmp_path)) == "folder"
+    assert source_kind(str(clip), replay=True) == "replay"
+    with pytest.raises(InputError, match="--replay"):
+        source_kind(str(clip))
+    with pytest.raises(InputError, match="neither"):
+        source_kind(str(tmp_path / "nothing"))
+    url, fmt, opts = stream_options("udp://0.0.0.0:5000?pkt_size=1316")
+    assert "fifo_size=65536" in url and "overrun_nonfatal=1" in url and "pkt_size=1316" in url
+    assert stream_options("rtsp://cam/1")[2]["rtsp_transport"] == "tcp"
+    sdp = tmp_path / "video.sdp"
+    sdp.write_text("v=0\n")
+    assert stream_options(str(sdp))[1] == "sdp"
+    assert stream_options("/dev/video2")[1] == "v4l2"
+
+
+def test_status_before_the_first_frame(tmp_path):
+    (tmp_path / "incoming").mkdir()
+    run = LiveRun(str(tmp_path / "incoming"), tmp_path / "out")
+    s = run.status.snapshot()
+    for key in ("frames_received", "frames_analysed", "frames_skipped", "latency_p50_s",
+                "latency_p95_s", "anomalies", "model", "source_state"):
+        assert key in s
+    assert (s["frames_received"], s["frames_analysed"], s["frames_skipped"]) == (0, 0, 0)
+    assert s["model"] == "none" and s["source_state"] == "waiting"
+    assert s["latency_p50_s"] is None
+
+
+def _write_slowly(path: Path, data: bytes):
+    """Half the file, a pause longer than a poll, then the rest: a camera still writing."""
+    with open(path, "wb") as f:
+        f.write(data[: len(data) // 2])
+        f.flush()
+        time.sleep(0.15)
+        f.write(data[len(data) // 2:])
+
+
+def test_growing_image_folder(tmp_path):
+    incoming = tmp_path / "DCIM"
+    incoming.mkdir()
+    out = tmp_path / "out"
+    opts = LiveOptions(idle_timeout_s=2.0, workers=1, checkpoint_s=1.0)
+    run = LiveRun(str(incoming), out, config=PAPER, options=opts)
+    run.start()
+
+    def camera():
+        for i in range(5):
+            ok, png = cv2.imencode(".png", scene(20 + i))
+            _write_slowly(incoming / f"GOPR{i:04d}.png", png.tobytes())
+            (incoming / "notes.txt").write_text("not an image")
+            time.sleep(0.3)
+
+    t = threading.Thread(target=camera)
+    t.start()
+    run.wait()
+    t.join()
+    info = run.finish()
+    frames = pd.read_csv(out / "frames.csv")
+    assert list(frames["file"]) == [f"GOPR{i:04d}.png" for i in range(5)]  # each once, in order
+    assert list(frames["frame"]) == [0, 1, 2, 3, 4]
+    assert not frames["skipped"].any()
+    assert info["live"]["frames_received"] == 5
+    # the same numbers as analysing each image on its own
+    from icemap.core.frame import analyze_frame
+
+    one = analyze_frame(scene(22), config=PAPER).as_record()
+    assert frames.loc[2, "n_gftt"] == one["n_gftt"]
+    assert frames.loc[2, "texture_pct"] == pytest.approx(one["texture_pct"], abs=1e-6)
+
+
+@pytest.mark.slow
+def test_udp_mpegts_stream_with_a_drop(tmp_path):
+    """A stream sent at real-time pace over UDP, silent for 5 s in the middle: the run goes on,
+    the gap is recorded, the frames after it are analysed."""
+    port = free_udp_port()
+    out = tmp_path / "out"
+    opts = LiveOptions(idle_timeout_s=4.0, stall_s=1.0, checkpoint_s=1.0)
+    run = LiveRun(f"udp://127.0.0.1:{port}", out, config=PAPER, options=opts)
+    run.start()
+    sender = UdpSender(port, 60, pause=(25, 5.0), start_delay=0.2)
+    sender.start()
+    run.wait()
+    sender.join()
+    info = run.finish()
+    live = info["live"]
+    assert len(live["gaps"]) == 1
+    assert 4.0 <= live["gaps"][0]["seconds"] <= 8.0
+    frames = pd.read_csv(out / "frames.csv")
+    t = frames["time_s"].to_numpy()
+    assert (np.diff(t) > 4.0).sum() == 1          # one hole of about 5 s in the times
+    before, after = (t < t[np.argmax(np.diff(t))] + 1).sum(), (t > t[np.argmax(np.diff(t))] + 1).sum()
+    assert before >= 5 and after >= 15
+    assert live["frames_received"] == len(frames)
+    assert json.loads((out / "run.json").read_text())["live"]["state"] == "finished"
+
+
+@pytest.mark.slow
+def test_replay_scores_frames_as_analyze_does(tmp_path, clip):
+    """Paper methods: every analysed frame's values equal those of ``icemap analyze``."""
+    from icemap.pipeline.run import AnalyzeOptions, analyze_mission
+
+    ref = tmp_path / "ref"
+    analyze_mission(clip, ref, config=PAPER, options=AnalyzeOptions(workers=1))
+    info = run_live(str(clip), tmp_path / "live", config=PAPER,
+                    options=LiveOptions(replay=True, max_wait_s=5.0))
+    a = pd.read_csv(ref / "frames.csv")
+    b = pd.read_csv(tmp_path / "live" / "frames.csv")
+    assert info["live"]["frames_skipped"] == 0 and len(b) == len(a) == 40
+    shared = [c for c in a.columns if c != "utc"]
+    pd.testing.assert_frame_equal(a[shared], b[shared])
+    da = pd.read_csv(ref / "detections.csv")
+    db = pd.read_csv(tmp_path / "live" / "detections.csv")
+    pd.testing.assert_frame_equal(da.drop(columns="anomaly_id"), db.drop(columns="anomaly_id"))
+    assert len(pd.read_csv(ref / "anomalies.csv")) == len(pd.read_csv(tmp_path / "live"
+                                                                      / "anomalies.csv"))
+
+
+def _live_process(args, log: Path):
+    """``icemap live ARGS`` in its own process group, its messages into ``log``."""
+    with open(log, "w") as f:
+        return subprocess.Popen([*ICEMAP, "live", *args], stdout=f, stderr=subprocess.STDOUT,
+                                stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def _wait_for(predicate, timeout: float):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.2)
+    return False
+
+
+def _rows(path: Path) -> int:
+    try:
+        return len(pd.read_csv(path))
+    except (FileNotFoundError, pd.errors.EmptyDataError):
+        return 0
+
+
+@pytest.mark.slow
+def test_kill_9_leaves_readable_tables_and_a_report(tmp_path):
+    from conftest import write_video
+
+    clip = write_video(tmp_path / "long.mp4", 300)   # 30 s: killed long before its end
+    out = tmp_path / "out"
+    log = tmp_path / "live.log"
+    proc = _live_process([str(clip), "--replay", "-o", str(out), "--no-report", "-q"], log)
+    try:
+        assert _wait_for(lambda: _rows(out / "frames.csv") >= 60
+                         and (out / "run.json").exists(), 90), log.read_text()
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(30)
+    frames = pd.read_csv(out / "frames.csv")       # whole rows only
+    assert len(frames) >= 60 and frames["frame"].is_monotonic_increasing
+    assert frames["frame"].tolist() == list(range(len(frames)))
+    pd.read_csv(out / "detections.csv")
+    done = subprocess.run([*ICEMAP, "report", str(out), "-q"], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    assert (out / "report.html").is_file()
+
+
+@pytest.mark.slow
+def test_ctrl_c_finishes_the_run(tmp_path):
+    incoming = tmp_path / "incoming"
+    incoming.mkdir()
+    out = tmp_path / "out"
+    log = tmp_path / "live.log"
+    proc = _live_process([str(incoming), "-o", str(out), "--no-report",
+                          "--config", str(_paper_toml(tmp_path))], log)
+    try:
+        for i in range(6):
+            cv2.imwrite(str(incoming / f"img{i:03d}.png"), scene(20 + i))
+        assert _wait_for(lambda: _rows(out / "frames.csv") >= 6, 90)
+        os.killpg(proc.pid, signal.SIGINT)
+        proc.wait(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(30)
+    assert proc.returncode == 0, log.read_text()
+    info = json.loads((out / "run.json").read_text())
+    assert info["live"]["state"] == "finished" and info["live"]["stop_reason"] == "Ctrl-C"
+    assert info["frames"]["analysed"] == 6
+    for name in ("anomalies.csv", "frames_of_interest.csv", "frames.parquet"):
+        assert (out / name).is_file()
+    assert "skipped" in pd.read_csv(out / "frames.csv")
+
+
+def _paper_toml(tmp_path: Path) -> Path:
+    path = tmp_path / "paper.toml"
+    path.write_text('[pipeline]\nmethods = ["points", "hue-peaks", "hue-threshold"]\n')
+    return path
