@@ -162,8 +162,10 @@
       if (ev.target.closest("a,button,select,input")) return;
       select(els.indexOf(el), false);
     });
-    el.addEventListener("focusin", function () {
-      if (els[current] !== el) select(els.indexOf(el), false);
+    el.addEventListener("focusin", function (ev) {
+      // Focus that lands on one of the tile's own controls (the note field reached by a click,
+      // Tab or assistive input) stays there: the tile becomes current without taking it.
+      if (els[current] !== el) select(els.indexOf(el), false, ev.target === el);
     });
   }
   function paint(key) {
@@ -239,7 +241,7 @@
     });
     redrawMap();
   }
-  function select(i, scroll) {
+  function select(i, scroll, focus) {
     if (current >= 0 && els[current]) els[current].classList.remove("current");
     document.querySelectorAll("#map-svg .an.current").forEach(function (g) { g.classList.remove("current"); });
     current = i;
@@ -249,7 +251,7 @@
     var g = document.querySelector('#map-svg .an[data-key="' + el.getAttribute("data-rv") + '"]');
     if (g) g.classList.add("current");
     if (scroll !== false) el.scrollIntoView({block: "nearest"});
-    el.focus({preventScroll: true});
+    if (focus !== false) el.focus({preventScroll: true});
   }
   function step(delta) {
     var n = els.length, i = current;
