@@ -157,7 +157,18 @@ def test_workers_end_when_the_run_is_killed(mission, tmp_path, tiny_chunks):
     import sys
     import time
 
+    import psutil
     from helpers import _wait_group_gone
+
+    def _workers(parent):
+        found = []
+        for child in parent.children():
+            try:
+                if "resource_tracker" not in " ".join(child.cmdline()):
+                    found.append(child)
+            except psutil.Error:
+                continue
+        return found
 
     out = tmp_path / "out"
     cmd = [sys.executable, "-c", "from icemap.cli.main import cli; cli()", "analyze",
@@ -166,10 +177,15 @@ def test_workers_end_when_the_run_is_killed(mission, tmp_path, tiny_chunks):
     proc = subprocess.Popen(cmd, start_new_session=True, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL)
     try:
+        parent = psutil.Process(proc.pid)
         deadline = time.monotonic() + 300
-        while not list(out.glob(".icemap/chunks/chunk-*.done.json")):
+        # Once both workers are up, stop the run where it is (SIGSTOP): from then on it cannot
+        # finish before it is killed, however fast the chunks go on this machine.
+        while len(_workers(parent)) < 2:
             assert proc.poll() is None and time.monotonic() < deadline, "run ended too early"
             time.sleep(0.002)
+        os.kill(proc.pid, signal.SIGSTOP)
+        assert proc.poll() is None, "run ended before it could be stopped"
         os.kill(proc.pid, signal.SIGKILL)  # the run only, not its process group
         proc.wait()
         _wait_group_gone(proc.pid, timeout=10.0)

@@ -69,20 +69,20 @@ def run_serial(tasks: Sequence[ChunkTask], on_done: OnDone, on_frames: OnFrames)
 _pool_ticks = None
 
 
-def _init_pool_worker(ticks) -> None:
+def _init_pool_worker(ticks, parent: int) -> None:
     global _pool_ticks
     _pool_ticks = ticks
-    _end_with_parent()
+    _end_with_parent(parent)
     init_worker()
 
 
-def _end_with_parent(poll_s: float = 0.5) -> None:
-    """End this worker soon after the process that started it is gone. A parent that stops
-    normally (or on Ctrl-C) closes its pool; one killed outright (SIGTERM/SIGKILL, a crash)
-    cannot, and its workers would go on analysing chunks nobody collects. A daemon thread
-    notices the parent's end by this process being handed to another parent."""
-    parent = os.getppid()
-
+def _end_with_parent(parent: int, poll_s: float = 0.5) -> None:
+    """End this worker soon after ``parent``, the process that started it, is gone. A parent
+    that stops normally (or on Ctrl-C) closes its pool; one killed outright (SIGTERM/SIGKILL, a
+    crash) cannot, and its workers would go on analysing chunks nobody collects. A daemon thread
+    notices the parent's end by this process being handed to another parent. The parent's pid
+    comes from the parent itself: one killed while this worker was still starting has already
+    handed it on, and ``os.getppid()`` here would name the new parent."""
     def watch() -> None:
         while os.getppid() == parent:
             time.sleep(poll_s)
@@ -112,7 +112,7 @@ class LocalPool:
             self.ticks = ctx.Queue()
             self.executor = ProcessPoolExecutor(max_workers=workers, mp_context=ctx,
                                                 initializer=_init_pool_worker,
-                                                initargs=(self.ticks,))
+                                                initargs=(self.ticks, os.getpid()))
             self.started = time.perf_counter()
             # each submit starts one more process; each runs once its process is set up
             self._ready = [self.executor.submit(os.getpid) for _ in range(workers)]
