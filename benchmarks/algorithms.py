@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from icemap.config import AnalysisConfig
-from icemap.core.adaptive import _adaptive, fit_background
+from icemap.core.adaptive import adaptive_anomalies, fit_background
 from icemap.core.color import _hue_anomalies, hue_planes, nonice_pct_of
 from icemap.core.features import all_points, gftt_keypoints, surf_keypoints, to_gray
 from icemap.core.frame import analyze_frame
@@ -110,7 +110,7 @@ def measure(width: int, height: int, repeat: int) -> dict[str, tuple[float, floa
                            params=config.adaptive)
     row["all four"], row["adaptive"] = timed_together(
         [lambda: analyze_frame(frame, config=paper),
-         lambda: _adaptive(frame, model, None, config.adaptive, gray)], repeat)
+         lambda: adaptive_anomalies(frame, model=model, params=config.adaptive, gray=gray)], repeat)
     row["adaptive %"] = tuple(100 * a / p for a, p in zip(row["adaptive"], row["all four"]))
     row["n_gftt"], row["n_surf"] = (len(gftt),) * 2, (len(surf),) * 2
     return row

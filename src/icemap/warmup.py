@@ -29,7 +29,7 @@ from icemap.io.atomic import write_json
 
 # The modules whose kernels are cached; their sources are part of the "compiled" stamp.
 KERNEL_MODULES = ("icemap.core.fasthessian", "icemap.core.gftt", "icemap.core.color",
-                  "icemap.core.texture", "icemap.core._adaptive_kernels")
+                  "icemap.core.texture", "icemap.core.adaptive._kernels")
 _STAMP = "icemap-warm.json"
 
 
@@ -94,31 +94,12 @@ def _colour_group(frame: np.ndarray) -> None:
 
 
 def _adaptive_group(frame: np.ndarray) -> None:
-    from icemap.core.adaptive import adaptive_anomalies, fit_background
+    from icemap.core.adaptive import adaptive_anomalies, fit_background, warm_up_kernels
 
     model = fit_background([frame])
     adaptive_anomalies(frame, model=model)
     adaptive_anomalies(frame, model=model, mask=np.ones(frame.shape[:2], np.uint8))
-    _region_kernels()
-
-
-def _region_kernels() -> None:
-    # The adaptive method's region kernels run only on frames with novel regions, its
-    # averaging down only on frames a whole multiple of its grid (3 or more), its gradient
-    # energy only on frames at least twice its grid: called directly so that they are compiled
-    # (or loaded) whatever the frame shows.
-    from icemap.core._adaptive_kernels import (AREA_DOWN, area_down, gradient_energy_down,
-                                               label_stats, near_chroma, regions_with_core)
-
-    labels = np.zeros((2, 2), np.int32)
-    label_stats(labels, 1)
-    regions_with_core(labels, 1, labels, 1, np.float64(0.0))
-    near_chroma(np.zeros((2, 2, 3), np.float32), np.ones((2, 2), bool), labels, 0.0, 0, 0, 0, 0,
-                np.zeros(2, np.float32), np.eye(2), 1.0)
-    area_down(np.zeros((3, 9), np.uint8), 3, 3)
-    for (k, channels), kernel in AREA_DOWN.items():
-        kernel(np.zeros((k, k * channels), np.uint8))
-    gradient_energy_down(np.zeros((4, 4), np.uint8))
+    warm_up_kernels()
 
 
 def _whole_frame(frame: np.ndarray) -> None:
@@ -127,7 +108,7 @@ def _whole_frame(frame: np.ndarray) -> None:
     # cost a worker 0.35 s at every start, so the adaptive part runs on a corner of the frame
     # with a model of that corner (the same kernels, typed by dtype and layout, not by size).
     from icemap.config import AnalysisConfig
-    from icemap.core.adaptive import adaptive_anomalies, fit_background
+    from icemap.core.adaptive import adaptive_anomalies, fit_background, warm_up_kernels
     from icemap.core.frame import analyze_frame
     from icemap.methods import default_methods
 
@@ -139,7 +120,7 @@ def _whole_frame(frame: np.ndarray) -> None:
     model = fit_background([corner])
     for mask in (None, np.ones(corner.shape[:2], np.uint8)):
         adaptive_anomalies(corner, model=model, mask=mask)
-    _region_kernels()
+    warm_up_kernels()
 
 
 # Kernels that compile independently, the largest first (seconds of one core to compile, on

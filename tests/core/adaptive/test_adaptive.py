@@ -11,8 +11,8 @@ import pytest
 from icemap.config import AdaptiveParams
 from icemap.core.adaptive import (BackgroundModel, adaptive_anomalies, colour_novelty_pct,
                                   fit_background, scene_kind)
-from icemap.core.adaptive_model import _Cells, _lines, _shading
-from icemap.core.adaptive_regions import _join_flanks, _Region
+from icemap.core.adaptive._model import CellGrid, cell_lines, cell_shading
+from icemap.core.adaptive._regions import Region, join_flanks
 from icemap.errors import InputError
 
 H, W = 180, 320
@@ -285,18 +285,18 @@ def test_a_bump_in_smooth_ice_is_found_by_its_shading():
 def test_the_flanks_of_one_relief_are_one_detection():
     # a dome lit from the left: a lit flank (x 10-20) and a shaded flank (x 26-36), 10 cells
     # wide with a 6-cell crest between them, both found by their shading alone
-    lit = _Region((10, 40, 20, 70), 15.0, 55.0, 200, 3.0, "texture", True)
-    shaded = _Region((26, 42, 36, 72), 31.0, 57.0, 100, 4.0, "brightness+texture", True)
-    (dome,) = _join_flanks([lit, shaded])
+    lit = Region((10, 40, 20, 70), 15.0, 55.0, 200, 3.0, "texture", True)
+    shaded = Region((26, 42, 36, 72), 31.0, 57.0, 100, 4.0, "brightness+texture", True)
+    (dome,) = join_flanks([lit, shaded])
     assert dome.box == (10, 40, 36, 72) and dome.area == 300 and dome.peak == 4.0
     assert dome.cx == pytest.approx((15 * 200 + 31 * 100) / 300)
     assert dome.reason == "brightness+texture"
     # a gap as wide as the narrower flank: two reliefs
     apart = shaded._replace(box=(30, 42, 40, 72))
-    assert len(_join_flanks([lit, apart])) == 2
+    assert len(join_flanks([lit, apart])) == 2
     # an object with a core of its own (a sponge) is never joined to a flank beside it
     sponge = shaded._replace(flank=False)
-    assert sorted(r.flank for r in _join_flanks([lit, sponge])) == [False, True]
+    assert sorted(r.flank for r in join_flanks([lit, sponge])) == [False, True]
 
 
 def test_a_slow_residue_of_illumination_is_not_an_object():
@@ -549,14 +549,14 @@ def test_lightness_is_spread_per_side_a_light_tail_of_crystals_is_background():
 
 
 def test_clipped_cells_have_no_colour_only_lightness():
-    from icemap.core.adaptive_model import _cells
+    from icemap.core.adaptive._model import frame_cells
 
     frame = np.full((H, W, 3), (190, 120, 40), np.uint8)
     frame[:20, :40] = (255, 200, 120)                       # a saturated highlight
     frame[100:120, :40] = (240, 150, 50)                    # lifted past the top below
     flat = np.ones((H, W, 3), np.float32)
     flat[100:120, :40] = 0.9
-    cells = _cells(frame, (H, W), flat, None)
+    cells = frame_cells(frame, (H, W), flat, None)
     assert cells.clipped[:20, :40].all() and cells.clipped[100:120, :40].all()
     assert cells.clipped.sum() == 2 * 20 * 40
 
@@ -567,7 +567,8 @@ def test_where_the_flat_field_is_capped_only_chroma_is_compared():
     lamp = np.clip(0.25 + x / 120.0, 0.25, 1.0)[None, :, None]   # the lamp's cone ends left
     frames = [np.clip(f * lamp, 0, 255).astype(np.uint8) for f in _clip(world=world)]
     model = fit_background(frames)
-    assert model._under_lit[:, :10].all() and not model._under_lit[:, W // 2:].any()
+    under_lit = model.scoring.under_lit
+    assert under_lit[:, :10].all() and not under_lit[:, W // 2:].any()
     frame = frames[7].copy()
     cv2.circle(frame, (20, 90), 12, (20, 60, 60), -1)          # an olive patch in the dark
     found = adaptive_anomalies(frame, model=model).detections
@@ -579,12 +580,12 @@ def test_where_the_flat_field_is_capped_only_chroma_is_compared():
 
 
 def _light_cells(light):
-    """The cells of a grid of lightness ``light`` (all valid), as _cells makes them."""
+    """The cells of a grid of lightness ``light`` (all valid), as frame_cells makes them."""
     lab = np.zeros((*light.shape, 3), np.float32)
     lab[..., 0] = light
     valid = np.ones(light.shape, bool)
-    shade, steepness, smooth = _shading(light, valid)
-    return _Cells(lab=lab, tex=np.zeros(light.shape, np.float32), valid=valid, shade=shade,
+    shade, steepness, smooth = cell_shading(light, valid)
+    return CellGrid(lab=lab, tex=np.zeros(light.shape, np.float32), valid=valid, shade=shade,
                   clipped=~valid, steepness=steepness, smooth=smooth)
 
 
@@ -594,7 +595,7 @@ def test_a_thin_line_is_measured_along_its_length_and_a_speck_is_no_line():
     # the frame's edge, so the 4 rows at the top and at the bottom are 0 (a half is 4 cells).
     light = np.full((30, 40), 40.0, np.float32)
     light[:, 20] = 28.0
-    line = _lines(_light_cells(light))
+    line = cell_lines(_light_cells(light))
     assert np.all(line[4:26, 20] == -12.0)
     assert not line[:4, 20].any() and not line[26:, 20].any()
     assert np.all(line[4:26, 18] == 6.0) and np.all(line[4:26, 22] == 6.0)
@@ -602,7 +603,7 @@ def test_a_thin_line_is_measured_along_its_length_and_a_speck_is_no_line():
     # one dark cell: no direction has both halves darker than their flanks
     speck = np.full((30, 40), 40.0, np.float32)
     speck[15, 20] = 28.0
-    assert not _lines(_light_cells(speck)).any()
+    assert not cell_lines(_light_cells(speck)).any()
 
 
 def test_a_thin_crack_is_found_along_its_length_not_its_darkness_scattered():

@@ -1,13 +1,5 @@
-"""icemap's ``adaptive`` method: flag what is unusual for this run's own background.
-
-Beyond the paper (whose hue band and point rule assume evenly lit blue ice). A background model
-is fitted once per run on a sample of its frames (:func:`fit_background`): a static mask (burned-in
-text, vehicle parts: pixels that do not change with the scene), a flat field (vignetting, the
-lamp's hot spot), and scene kinds (frames of similar colour and texture), each with a few
-background modes of colour (CIELAB) and texture (log gradient energy). Each frame is then scored
-alone against that model (:func:`adaptive_anomalies`): regions that no background mode explains,
-in colour, brightness or texture, are detections. docs/algorithms.md describes it.
-"""
+"""Scoring one frame against the run's background model (the ``adaptive`` method's per-frame
+step): each grid cell's novelty, the frame's colour and texture novelty, its scene kind."""
 
 from __future__ import annotations
 
@@ -17,19 +9,17 @@ import cv2
 import numpy as np
 
 from icemap.config import AdaptiveParams
-from icemap.core._adaptive_kernels import cell_novelty, line_novelty, shading_novelty
-from icemap.core.adaptive_fit import fit_background
-from icemap.core.adaptive_model import (_AB_MIN, _KIND_TEXTURE_WEIGHT, _STEP, METHOD,
-                                        BackgroundModel, _Cells, _cells, _combined_valid,
-                                        _descriptor, _lines)
-from icemap.core.adaptive_regions import _components
+from icemap.core.adaptive._fit import fit_background
+from icemap.core.adaptive._kernels import (N_ROWS, ROW_LINE, ROW_NOVELTY, ROW_SHADING,
+                                           ROW_TEXTURE, cell_novelty, line_novelty,
+                                           shading_novelty)
+from icemap.core.adaptive._model import (AB_MIN, KIND_TEXTURE_WEIGHT, LAB_STEP,
+                                         BackgroundModel, CellGrid, cell_lines, combined_valid,
+                                         frame_cells, frame_descriptor)
+from icemap.core.adaptive._regions import frame_detections
 from icemap.core.results import Detection
 from icemap.core.validate import check_frame, check_mask
 from icemap.errors import InputError
-
-__all__ = ["METHOD", "AdaptiveResult", "BackgroundModel", "adaptive_anomalies",
-           "adaptive_method", "colour_novelty_pct", "fit_background", "scene_kind",
-           "texture_novelty"]
 
 
 @dataclass(frozen=True)
@@ -78,7 +68,7 @@ def adaptive_anomalies(frame: np.ndarray, /, *, model: BackgroundModel,
         raise InputError(f"frame is {frame.shape[1]}x{frame.shape[0]} but the adaptive model "
                          f"was fitted on {model.shape[1]}x{model.shape[0]} frames: fit it on "
                          "frames of this input")
-    valid_px = _combined_valid(model, check_mask(mask, frame.shape[:2]))
+    valid_px = combined_valid(model, check_mask(mask, frame.shape[:2]))
     return _adaptive(frame, model, valid_px, params, gray)
 
 
@@ -86,45 +76,45 @@ def _adaptive(frame, model: BackgroundModel, valid_px, params: AdaptiveParams, g
               ) -> AdaptiveResult:
     if gray is None:
         gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
-    cells = _cells(frame, model.grid, model.flat_field, valid_px, gray, model.exposure)
-    desc = _descriptor(cells)
+    cells = frame_cells(frame, model.grid, model.flat_field, valid_px, gray, model.exposure)
+    desc = frame_descriptor(cells)
     kind = int(np.linalg.norm(model.kind_centres - desc, axis=1).argmin())
     lab = cells.lab.reshape(-1, 3)
     valid = cells.valid.ravel()
-    lab_lut, ab_lut = model._tables
-    out = np.empty((7, len(lab)), np.float32)  # rows 5, 6: shading and lines, below
+    tables = model.scoring
+    out = np.empty((N_ROWS, len(lab)), np.float32)  # the shading and line rows: below
     allowed = _kinds_around(cells, model, kind).ravel()
     # What of each cell's colour is known: all (0), its lightness (1: clipped), its chroma
     # (2: where the flat field is capped the lamp's fall-off is corrected only in part).
-    cues = np.where(cells.clipped, np.int8(1), model._dim_cue).ravel()
+    cues = np.where(cells.clipped, np.int8(1), tables.dim_cue).ravel()
     dim = (cues == 2) & valid
     if dim.any() and (valid & ~dim).any():
         lab = lab.copy()
         lab[dim, 1:] *= _chroma_at(lab[dim, 0], float(np.median(lab[valid & ~dim, 0])))
-    cell_novelty(lab, cells.tex.ravel(), valid, cues, allowed, lab_lut, ab_lut,
-                 model._texture_centre, model._texture_below, model._texture_above,
-                 model._light, model.mode_kind, model.min_lightness, _STEP, _AB_MIN, out)
+    cell_novelty(lab, cells.tex.ravel(), valid, cues, allowed, tables.lab_lut, tables.ab_lut,
+                 tables.texture_centre, tables.texture_below, tables.texture_above,
+                 tables.light, model.mode_kind, model.min_lightness, LAB_STEP, AB_MIN, out)
     if model.mode_shading is not None:
         _add_shading(out, cells.steepness.ravel(), valid, model.mode_shading)
     else:
-        out[5] = 0.0
+        out[ROW_SHADING] = 0.0
     threshold = params.novelty_threshold / params.sensitivity
     if model.mode_line is not None:
         # Measured only where a cell is at least half as novel as the threshold on its own:
         # a thin line's cells are darker or lighter than their background already, only not
         # enough each alone (2-15 % of the cells of the simulated hard preset's frames).
-        weak = (out[0] > 0.5 * threshold).reshape(cells.valid.shape)
-        _add_lines(out, _lines(cells, weak).ravel(), valid, model.mode_line)
+        weak = (out[ROW_NOVELTY] > 0.5 * threshold).reshape(cells.valid.shape)
+        _add_lines(out, cell_lines(cells, weak).ravel(), valid, model.mode_line)
     else:
-        out[6] = 0.0
+        out[ROW_LINE] = 0.0
     n_valid = int(valid.sum())
     if n_valid == 0:
         return AdaptiveResult((), 0.0, 0.0, kind)
     colour_pct = _colour_novelty(lab if n_valid == len(valid) else lab.compress(valid, axis=0),
                                  model, threshold)
-    textured = np.maximum(out[4], out[5])[valid] > threshold
+    textured = np.maximum(out[ROW_TEXTURE], out[ROW_SHADING])[valid] > threshold
     texture_pct = float(round(100.0 * np.count_nonzero(textured) / n_valid, 6))
-    detections = _components(out, cells, model, threshold, params, gray)
+    detections = frame_detections(out, cells, model, threshold, params, gray)
     return AdaptiveResult(detections, colour_pct, texture_pct, kind)
 
 
@@ -157,8 +147,8 @@ def _colour_novelty(lab: np.ndarray, model: BackgroundModel, threshold: float) -
 
 def _add_shading(out: np.ndarray, shade: np.ndarray, valid: np.ndarray,
                  mode_shading: np.ndarray) -> None:
-    """Shading as a cue of texture: row 5 of ``out`` = each cell's slope of lightness beyond
-    its best mode's, in that mode's spreads; row 0 (novelty) takes the larger. A bump or a dip
+    """Shading as a cue of texture: ROW_SHADING of ``out`` = each cell's slope of lightness
+    beyond its best mode's, in that mode's spreads; ROW_NOVELTY takes the larger. A bump or a dip
     in smooth ice has neither colour nor fine texture of its own, only a lit and a shaded
     flank."""
     shading_novelty(shade, valid, mode_shading, out)
@@ -166,8 +156,8 @@ def _add_shading(out: np.ndarray, shade: np.ndarray, valid: np.ndarray,
 
 def _add_lines(out: np.ndarray, line: np.ndarray, valid: np.ndarray,
                mode_line: np.ndarray) -> None:
-    """Thin lines as a cue of brightness: row 6 of ``out`` = each valid cell's line contrast
-    (absolute) beyond its best mode's centre, in that mode's spread above it; row 0 (novelty)
+    """Thin lines as a cue of brightness: ROW_LINE of ``out`` = each valid cell's line contrast
+    (absolute) beyond its best mode's centre, in that mode's spread above it; ROW_NOVELTY
     takes the larger. A crack a cell wide is averaged into its surround by the grid; along
     its length its contrast is its own."""
     line_novelty(line, valid, mode_line, out)
@@ -178,7 +168,7 @@ def _add_lines(out: np.ndarray, line: np.ndarray, valid: np.ndarray,
 _BLOCKS_ACROSS = 8
 
 
-def _kinds_around(cells: _Cells, model: BackgroundModel, frame_kind: int) -> np.ndarray:
+def _kinds_around(cells: CellGrid, model: BackgroundModel, frame_kind: int) -> np.ndarray:
     """(gh, gw) int64 bit sets: the scene kinds a cell is judged against.
 
     The grid is cut into blocks; each block takes the kind nearest to its median colour and
@@ -193,7 +183,7 @@ def _kinds_around(cells: _Cells, model: BackgroundModel, frame_kind: int) -> np.
     side = 2 * max(2, -(-gw // (2 * _BLOCKS_ACROSS)))  # even: blocks of whole cell pairs
     ny, nx = -(-gh // side), -(-gw // side)
     # Every other cell of each block (as good a median), blocks padded with NaN at the edges.
-    feats = np.concatenate([cells.lab, _KIND_TEXTURE_WEIGHT * cells.tex[..., None]], axis=-1)
+    feats = np.concatenate([cells.lab, KIND_TEXTURE_WEIGHT * cells.tex[..., None]], axis=-1)
     feats = np.where(cells.valid[..., None], feats, np.nan)[::2, ::2]
     half = side // 2
     padded = np.full((ny * half, nx * half, 4), np.nan, np.float32)
@@ -203,7 +193,7 @@ def _kinds_around(cells: _Cells, model: BackgroundModel, frame_kind: int) -> np.
     enough = np.count_nonzero(~np.isnan(blocks[..., 0]), axis=-1) >= 8
     block = np.full((ny, nx), -1, np.int64)
     if enough.any():
-        med = _nan_medians(blocks[enough])
+        med = nan_medians(blocks[enough])
         dist = np.linalg.norm(med[:, None, :] - model.kind_centres[None], axis=-1)
         block[enough] = dist.argmin(axis=1)
     mask = np.where(block >= 0, np.left_shift(1, np.maximum(block, 0)), 0)
@@ -216,7 +206,7 @@ def _kinds_around(cells: _Cells, model: BackgroundModel, frame_kind: int) -> np.
     return bits
 
 
-def _nan_medians(blocks: np.ndarray) -> np.ndarray:
+def nan_medians(blocks: np.ndarray) -> np.ndarray:
     """(B, F) medians over axis 1 of (B, N, F) float32 ``blocks``, NaN cells left out (whole
     cells: a cell's features are all NaN or none); each block holds some. What
     ``np.nanmedian(blocks, axis=1)`` gives - the middle value, or the mean of the middle two
@@ -239,7 +229,7 @@ def adaptive_method(ctx) -> AdaptiveResult:
         raise InputError(f"frame is {ctx.shape[1]}x{ctx.shape[0]} but the adaptive model was "
                          f"fitted on {model.shape[1]}x{model.shape[0]} frames: fit it on "
                          "frames of this input")
-    return _adaptive(ctx.frame, model, _combined_valid(model, ctx.valid), ctx.config.adaptive,
+    return _adaptive(ctx.frame, model, combined_valid(model, ctx.valid), ctx.config.adaptive,
                      ctx.gray)
 
 
@@ -262,6 +252,6 @@ def scene_kind(frame: np.ndarray, /, *, model: BackgroundModel,
                mask: np.ndarray | None = None) -> int:
     """Index of the model's scene kind nearest to the frame (median colour and texture)."""
     check_frame(frame)
-    valid_px = _combined_valid(model, check_mask(mask, frame.shape[:2]))
-    cells = _cells(frame, model.grid, model.flat_field, valid_px, exposure=model.exposure)
-    return int(np.linalg.norm(model.kind_centres - _descriptor(cells), axis=1).argmin())
+    valid_px = combined_valid(model, check_mask(mask, frame.shape[:2]))
+    cells = frame_cells(frame, model.grid, model.flat_field, valid_px, exposure=model.exposure)
+    return int(np.linalg.norm(model.kind_centres - frame_descriptor(cells), axis=1).argmin())

@@ -9,13 +9,37 @@ import cv2
 import numpy as np
 
 from icemap.config import AdaptiveParams
-from icemap.core.adaptive_model import (_GREY, _KIND_TEXTURE_WEIGHT, _LINE_HALF, _MAX_GAIN,
-                                        BackgroundModel, _Cells, _cells, _channel_max,
-                                        _descriptor, _exposure_level, _grid_size,
-                                        _lightness_factor, _lines, _valid_cells)
+from icemap.core.adaptive._model import (GREY, KIND_TEXTURE_WEIGHT, LINE_HALF, MAX_GAIN,
+                                         BackgroundModel, CellGrid, cell_lines, channel_max,
+                                         exposure_level, frame_cells, frame_descriptor,
+                                         grid_size, lightness_factor, valid_cells)
 from icemap.core.validate import check_frame, check_mask
 from icemap.errors import InputError
 
+# A scene kind can be the run's reference (clean-ice) background when it holds at least this
+# share of the sampled frames: fewer is a passing scene (a patch of algae the camera crossed).
+_REFERENCE_MIN_SHARE = 0.1
+# The flat field is fitted on cells brighter than 4 DN (of 255) in the channel: below it the
+# log of the median is sensor noise and quantisation, not illumination (black water).
+_FLAT_MIN_LEVEL = 4.0 / 255.0
+# Its robust fit: 4 rounds of least squares, each leaving out the cells beyond 3 robust
+# standard deviations of the last fit's residual (scene content that did not average out);
+# the spread is the residual's median absolute deviation taken to a Gaussian's standard
+# deviation (x 1.4826), plus 0.02 in log gain (2 %: the cells' own noise and compression, so
+# that a sample of very even cells does not reject half of them).
+_FLAT_ROUNDS, _FLAT_OUTLIER_SD, _MAD_TO_SD, _FLAT_SPREAD_FLOOR = 4, 3.0, 1.4826, 0.02
+# At least this many fitted cells per polynomial term, else no flat field (too few to fit).
+_FLAT_CELLS_PER_TERM = 4
+# Phase correlation's peak below this: the two frames share no shifted view (the scene
+# changed beyond recognition); OpenCV's response is about 1 for a pure shift, near 0 for noise.
+_MIN_CORRELATION = 0.2
+# k-means of the background modes: stops after 50 rounds or when centres move by 0.01 (CIELAB
+# units: far below the colour floor).
+_KMEANS_ROUNDS, _KMEANS_EPS = 50, 0.01
+# More modes are fitted while more than 5 % of a kind's cells lie beyond 3 standard deviations
+# of every mode's core: a Gaussian leaves 0.3-3 % of its cells beyond 3 sd (in 1-4 dimensions),
+# so more than 5 % is a second cloud, not a tail.
+_MODE_OUTLIER_SD, _MODE_OUTLIER_SHARE = 3.0, 0.05
 
 
 def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None = None,
@@ -53,7 +77,7 @@ def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None =
                              f"{frames[0].shape}: the sample must be of one frame size")
     shape = frames[0].shape[:2]
     user = check_mask(mask, shape)
-    grid = _grid_size(shape, params.grid_width)
+    grid = grid_size(shape, params.grid_width)
     smalls = np.stack([cv2.resize(f, (grid[1], grid[0]), interpolation=cv2.INTER_AREA)
                        for f in frames]).astype(np.float32) / 255.0
     user_grid = (np.ones(grid, bool) if user is None else
@@ -75,11 +99,11 @@ def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None =
     exposure = None
     if params.exposure_gain_max > 1.0:
         # The run's exposure level: the median of the sampled frames' levels.
-        cell_valid = _valid_cells(model_valid, grid)
-        levels = [_exposure_level(s if flat is None else s / flat, cell_valid) for s in smalls]
+        cell_valid = valid_cells(model_valid, grid)
+        levels = [exposure_level(s if flat is None else s / flat, cell_valid) for s in smalls]
         exposure = (float(np.median(levels)), params.exposure_gain_max)
-    cells = [_cells(f, grid, flat, model_valid, exposure=exposure) for f in frames]
-    desc = np.stack([_descriptor(c) for c in cells])
+    cells = [frame_cells(f, grid, flat, model_valid, exposure=exposure) for f in frames]
+    desc = np.stack([frame_descriptor(c) for c in cells])
     centres, labels = _scene_kinds(desc, params.kind_radius, params.max_kinds)
     modes = []
     for k in range(len(centres)):
@@ -107,7 +131,8 @@ def _reference_kind(centres: np.ndarray, counts: np.ndarray, min_lightness: floa
     light enough to have a colour, the least yellow (lowest b*). What colours ice - algae,
     sediment - absorbs blue first, so it raises b*; the water and clean ice are blue."""
     common = [k for k in range(len(centres))
-              if counts[k] >= 0.1 * counts.sum() and centres[k, 0] >= min_lightness]
+              if counts[k] >= _REFERENCE_MIN_SHARE * counts.sum()
+              and centres[k, 0] >= min_lightness]
     if not common:
         return int(np.argmax(counts))
     return min(common, key=lambda k: (centres[k, 2], k))
@@ -121,7 +146,7 @@ def _poly_terms(x: np.ndarray, y: np.ndarray, degree: int) -> np.ndarray:
 def _flat_field(median: np.ndarray, valid: np.ndarray, degree: int) -> np.ndarray | None:
     """Illumination gain (gh, gw, 3), mean 1 over valid cells: a robust polynomial fit to the
     log of the sample's per-cell median. Scene content averages out over a moving sample; what
-    stays is the lamp and the lens. No gain is below 1 / ``_MAX_GAIN`` (all channels of a cell
+    stays is the lamp and the lens. No gain is below 1 / ``MAX_GAIN`` (all channels of a cell
     raised alike)."""
     if degree == 0 or not valid.any():
         return None
@@ -137,25 +162,26 @@ def _flat_field(median: np.ndarray, valid: np.ndarray, degree: int) -> np.ndarra
     flat = np.empty(median.shape, np.float32)
     for ch in range(3):
         value = np.log(np.maximum(median[..., ch], 1.0 / 255.0))
-        use = valid & (median[..., ch] > 4.0 / 255.0)
-        if use.sum() < terms.shape[-1] * 4:
+        use = valid & (median[..., ch] > _FLAT_MIN_LEVEL)
+        if use.sum() < terms.shape[-1] * _FLAT_CELLS_PER_TERM:
             return None
-        for _ in range(4):
+        for _ in range(_FLAT_ROUNDS):
             coef, *_ = np.linalg.lstsq(terms[use], value[use], rcond=None)
             fit = terms @ coef
             resid = value - fit
-            spread = 1.4826 * np.median(np.abs(resid[use])) + 0.02
-            use = valid & (np.abs(resid) < 3.0 * spread) & (median[..., ch] > 4.0 / 255.0)
+            spread = _MAD_TO_SD * np.median(np.abs(resid[use])) + _FLAT_SPREAD_FLOOR
+            use = (valid & (np.abs(resid) < _FLAT_OUTLIER_SD * spread)
+                   & (median[..., ch] > _FLAT_MIN_LEVEL))
         # A cell's median lies between 1 and 255 DN: beyond that the polynomial is extrapolated
         # past anything the sensor recorded (a dark clip lit only at one edge: exp() overflowed
         # to inf there, and the whole model to NaN).
         gain = np.exp(np.clip(fit, np.log(1.0 / 255.0), 0.0))
         flat[..., ch] = gain / gain[valid].mean()
-    # Capped where the weakest channel's gain falls below 1 / _MAX_GAIN, all channels alike:
+    # Capped where the weakest channel's gain falls below 1 / MAX_GAIN, all channels alike:
     # the lamp's colour stays corrected (a channel capped alone would tint the dim edge), only
     # its brightness is corrected in part there.
     weakest = flat.min(axis=-1, keepdims=True)
-    return flat * np.maximum(1.0, (1.0 / _MAX_GAIN) / weakest)
+    return flat * np.maximum(1.0, (1.0 / MAX_GAIN) / weakest)
 
 
 def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
@@ -170,7 +196,7 @@ def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
     animal is never steady for long at one place; a caption shown for part of the run is.
     """
     h, w = frames[0].shape[:2]
-    sh, sw = _grid_size((h, w), params.static_width)
+    sh, sw = grid_size((h, w), params.static_width)
     stack = np.stack([cv2.resize(f, (sw, sh), interpolation=cv2.INTER_AREA) for f in frames])
     stack = stack.astype(np.float32)
     valid = (np.ones((sh, sw), bool) if user is None else
@@ -179,11 +205,11 @@ def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
     if flat is not None:
         corrected = stack / cv2.resize(flat, (sw, sh), interpolation=cv2.INTER_LINEAR)
     modes = np.stack([np.median(c[valid], axis=0) for c in corrected])
-    distinct = _channel_max(np.abs(corrected - modes[:, None, None, :])) > params.static_contrast
-    change = _channel_max(np.abs(np.diff(stack, axis=0)))
+    distinct = channel_max(np.abs(corrected - modes[:, None, None, :])) > params.static_contrast
+    change = channel_max(np.abs(np.diff(stack, axis=0)))
     # How much the scene changed between two sampled frames, smoothed first: sensor and
     # compression noise and a pixel of jitter are no change of the scene.
-    smooth = [cv2.GaussianBlur(g, (0, 0), 2.0) for g in stack @ _GREY]
+    smooth = [cv2.GaussianBlur(g, (0, 0), 2.0) for g in stack @ GREY]
     scene = np.array([np.quantile(np.abs(b - a)[valid], 0.9)
                       for a, b in zip(smooth, smooth[1:])])
     informative = scene > params.static_scene_change
@@ -199,7 +225,7 @@ def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
         # Did the scene change at all during the sample (the view moved by 2 % of its width,
         # or the scene itself changed)? While the camera only jitters over a still scene, its
         # objects keep still too and nothing tells them from an overlay (a 1-s ROV clip).
-        gray = stack @ _GREY
+        gray = stack @ GREY
         hidden = static | ~valid if edges is None else static | edges | ~valid
         hidden = cv2.dilate(hidden.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
         rng = np.random.default_rng(0)
@@ -231,7 +257,7 @@ def _fixed_offset(corrected: np.ndarray, params: AdaptiveParams) -> np.ndarray:
                                       3)[1:-1, 1:-1] for c in corrected])
     offset = corrected - around
     median = np.median(offset, axis=0)
-    spread = 1.4826 * np.median(np.abs(offset - median), axis=0)
+    spread = _MAD_TO_SD * np.median(np.abs(offset - median), axis=0)
     return ((np.abs(median) > params.static_contrast) & (np.abs(median) > 3.0 * spread)).any(
         axis=-1)
 
@@ -247,7 +273,7 @@ def _fixed_edges(static: np.ndarray, corrected: np.ndarray, valid: np.ndarray,
     itself - but its slope is there in every frame; so is a thin end fainter than
     ``static_contrast``. Scene texture moving past has no fixed slope at one place, and only
     what is joined to a region already static grows."""
-    grey = corrected @ _GREY
+    grey = corrected @ GREY
     gx = np.median(np.stack([cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=3) for g in grey]), axis=0)
     gy = np.median(np.stack([cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=3) for g in grey]), axis=0)
     # Sobel's 3 x 3 kernel weighs a slope of 1 DN per pixel as 8
@@ -285,7 +311,7 @@ def _view_changed(a: np.ndarray, b: np.ndarray, hidden: np.ndarray,
         frames.append(g.astype(np.float32))
     window = cv2.createHanningWindow(a.shape[::-1], cv2.CV_32F)
     (dx, dy), response = cv2.phaseCorrelate(frames[0], frames[1], window)
-    if response < 0.2 or np.hypot(dx, dy) >= shift_px:
+    if response < _MIN_CORRELATION or np.hypot(dx, dy) >= shift_px:
         return True
     shift = np.float32([[1, 0, -dx], [0, 1, -dy]])
     aligned = cv2.warpAffine(b.astype(np.float32), shift, a.shape[::-1],
@@ -321,7 +347,7 @@ def _scene_kinds(desc: np.ndarray, radius: float, max_kinds: int
     return centres[order], np.array([remap[v] for v in labels.tolist()], np.int64)
 
 
-def _background_modes(cells: list[_Cells], params: AdaptiveParams):
+def _background_modes(cells: list[CellGrid], params: AdaptiveParams):
     """The background modes of one scene kind: (mean, cov, texture (centre, below, above),
     share, shading (centre, above), lightness spreads (below, above), thin lines' contrast
     (centre, above)).
@@ -336,24 +362,25 @@ def _background_modes(cells: list[_Cells], params: AdaptiveParams):
     lab = np.concatenate([c.lab[c.valid] for c in cells]).astype(np.float64)
     tex = np.concatenate([c.tex[c.valid] for c in cells]).astype(np.float64)
     shade = np.concatenate([c.steepness[c.valid] for c in cells]).astype(np.float64)
-    line = np.concatenate([np.abs(_lines(c)[c.valid]) for c in cells]).astype(np.float64)
+    line = np.concatenate([np.abs(cell_lines(c)[c.valid]) for c in cells]).astype(np.float64)
     frame = np.concatenate([np.full(np.count_nonzero(c.valid), i) for i, c in enumerate(cells)])
     if len(lab) > 60000:  # an even subsample: deterministic, and enough for a few modes
         keep = np.linspace(0, len(lab) - 1, 60000).astype(np.int64)
         lab, tex, shade, line, frame = lab[keep], tex[keep], shade[keep], line[keep], frame[keep]
-    feats = np.column_stack([lab, _KIND_TEXTURE_WEIGHT * tex]).astype(np.float32)
+    feats = np.column_stack([lab, KIND_TEXTURE_WEIGHT * tex]).astype(np.float32)
     best = None
     for k in range(1, max(1, min(params.max_modes, len(feats) // 50)) + 1):
         if k > 1:
             cv2.setRNGSeed(0)
-            criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 50, 0.01)
+            criteria = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, _KMEANS_ROUNDS,
+                        _KMEANS_EPS)
             _, labels, _ = cv2.kmeans(feats, k, None, criteria, 1, cv2.KMEANS_PP_CENTERS)
             labels = labels.ravel()
         else:
             labels = np.zeros(len(feats), np.int64)
         modes, dist = _fit_modes(lab, tex, shade, line, frame, labels, k, params)
         best = modes
-        if np.mean(dist > 3.0) < 0.05:
+        if np.mean(dist > _MODE_OUTLIER_SD) < _MODE_OUTLIER_SHARE:
             break
     return best
 
@@ -376,9 +403,9 @@ def _typical_quantiles(values: np.ndarray, frame: np.ndarray, q: list[float]) ->
 
 def _fit_modes(lab, tex, shade, line, frame, labels, k, params: AdaptiveParams):
     floor = params.colour_floor ** 2 * np.eye(3)
-    # A line's contrast is a difference of the means of _LINE_HALF cells and of twice as
+    # A line's contrast is a difference of the means of LINE_HALF cells and of twice as
     # many: with the colour floor's noise in each cell, its spread is at least this.
-    line_floor = params.colour_floor * np.sqrt(1.5 / _LINE_HALF)
+    line_floor = params.colour_floor * np.sqrt(1.5 / LINE_HALF)
     shares = np.bincount(labels, minlength=k) / len(labels)
     modes = []
     dist = np.full(len(lab), np.inf)
@@ -427,7 +454,7 @@ def _fit_modes(lab, tex, shade, line, frame, labels, k, params: AdaptiveParams):
         # as a heavy tail would, and widening would explain it away. Lightness is judged by
         # its spread on each side (the lit and shaded tails are the background's own).
         diff = lab - mean
-        diff[:, 0] *= _lightness_factor(diff[:, 0], float(np.sqrt(core[0, 0])), light)
+        diff[:, 0] *= lightness_factor(diff[:, 0], float(np.sqrt(core[0, 0])), light)
         d_col = np.sqrt(np.einsum("ni,ij,nj->n", diff, np.linalg.inv(core), diff))
         d_tex = np.where(tex > t_c, (tex - t_c) / above, (t_c - tex) / below)
         dist = np.minimum(dist, np.maximum(d_col, d_tex))

@@ -1,32 +1,44 @@
-"""Numba kernel of the ``adaptive`` method: each grid cell's novelty against the background
-modes, by table look-up (the tables are built once per model in
-:mod:`icemap.core.adaptive_model`)."""
+"""Numba kernels of the ``adaptive`` method: each grid cell's novelty against the background
+modes, by table look-up (the tables are built once per model in :mod:`._model`), and the
+passes over a frame's grid and pixels that the model, the scoring and the region rules share."""
 
 from __future__ import annotations
 
 import numba
 import numpy as np
 
+# The rows of the novelty array, (N_ROWS, N) float32 for the N cells of a frame's grid
+# (flattened), that the kernels fill and the region rules read.
+ROW_NOVELTY = 0  # the best mode's distance: the largest of its colour, texture, shading, line
+ROW_MODE = 1     # that best mode's index
+ROW_COLOUR = 2   # its colour distance (CIELAB)
+ROW_CHROMA = 3   # its chroma distance (a*, b*)
+ROW_TEXTURE = 4  # its texture distance
+ROW_SHADING = 5  # shading steeper than the mode's (shading_novelty)
+ROW_LINE = 6     # thin-line contrast beyond the mode's (line_novelty)
+N_ROWS = 7
+
 
 @numba.njit(cache=True, nogil=True)
 def cell_novelty(lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centre, tex_below,
                  tex_above, light, mode_kind, min_lightness, step, ab_min, out):
-    """Fill rows 0-4 of ``out`` (7, N) float32 for N cells (flattened grid) of CIELAB ``lab``
-    (N, 3) and texture ``tex`` (N,); the tables are indexed by CIELAB quantised to ``step``.
-    ``allowed`` (N,) int64 has bit k set when scene kind k is around the cell; ``cues`` (N,)
-    int8 says what of a cell's colour is known: 0 all of it, 1 its lightness alone (its
-    colour was lost to clipping; judged against each mode's ``light``, (M, 3): centre, spread
-    below, spread above), 2 its chroma alone (the flat field was capped there: the lamp's
-    fall-off is not fully corrected, so the cell is darker than its background by an unknown
-    amount). Rows:
+    """Fill rows 0-4 of ``out`` (N_ROWS, N) float32 for N cells (flattened grid) of CIELAB
+    ``lab`` (N, 3) and texture ``tex`` (N,); the tables are indexed by CIELAB quantised to
+    ``step``. ``allowed`` (N,) int64 has bit k set when scene kind k is around the cell;
+    ``cues`` (N,) int8 says what of a cell's colour is known: 0 all of it, 1 its lightness
+    alone (its colour was lost to clipping; judged against each mode's ``light``, (M, 3):
+    centre, spread below, spread above), 2 its chroma alone (the flat field was capped there:
+    the lamp's fall-off is not fully corrected, so the cell is darker than its background by
+    an unknown amount). Rows:
 
-    0 novelty: min over the modes of the allowed kinds of max(colour, texture distance)
-    1 that best mode's index
-    2 its colour distance (CIELAB; L* only for dark and clipped cells, a*, b* only for cues 2)
-    3 its chroma distance (a*, b*; 0 for dark and clipped cells, which have no colour)
-    4 its texture distance
-    Invalid cells get 0. (Row 5, shading, is :func:`shading_novelty`'s; row 6, thin lines,
-    ``adaptive._add_lines``'s.) A cell with no mode of an allowed kind (never: the frame's kind
+    ROW_NOVELTY: min over the modes of the allowed kinds of max(colour, texture distance)
+    ROW_MODE: that best mode's index
+    ROW_COLOUR: its colour distance (CIELAB; L* only for dark and clipped cells, a*, b* only
+    for cues 2)
+    ROW_CHROMA: its chroma distance (a*, b*; 0 for dark and clipped cells: no colour)
+    ROW_TEXTURE: its texture distance
+    Invalid cells get 0. (ROW_SHADING is :func:`shading_novelty`'s; ROW_LINE, thin lines,
+    :func:`line_novelty`'s.) A cell with no mode of an allowed kind (never: the frame's kind
     is always allowed) gets novelty inf and the last mode's distances.
     """
     n = lab.shape[0]
@@ -34,7 +46,7 @@ def cell_novelty(lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centre, te
     n_l, n_ab = lab_lut.shape[1], lab_lut.shape[2]
     for i in range(n):
         if not valid[i]:
-            for r in range(5):
+            for r in range(ROW_SHADING):  # rows 0-4
                 out[r, i] = 0.0
             continue
         lightness = lab[i, 0]
@@ -86,11 +98,12 @@ def cell_novelty(lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centre, te
             else:
                 own_dc = np.float64(lab_lut[own_m, ql, qa, qb])
             own_m = -1
-        out[0, i] = own
-        out[1, i] = own_m
-        out[2, i] = own_dc
-        out[3, i] = 0.0 if dark else ab_lut[own_m if own_m >= 0 else n_modes - 1, qa, qb]
-        out[4, i] = own_dt
+        out[ROW_NOVELTY, i] = own
+        out[ROW_MODE, i] = own_m
+        out[ROW_COLOUR, i] = own_dc
+        out[ROW_CHROMA, i] = 0.0 if dark else ab_lut[own_m if own_m >= 0 else n_modes - 1, qa,
+                                                     qb]
+        out[ROW_TEXTURE, i] = own_dt
 
 
 @numba.njit(cache=True, nogil=True)
@@ -143,36 +156,36 @@ def regions_with_core(core_labels, n_cores, labels, n, min_cells):
 
 @numba.njit(cache=True, nogil=True)
 def shading_novelty(shade, valid, mode_shading, out):
-    """Row 5 of ``out`` (see :func:`cell_novelty`): each valid cell's shading ``shade`` (N,)
-    float32 beyond its best mode's (row 1) centre, in that mode's spread above it
-    (``mode_shading`` (M, 2)), 0 elsewhere; row 0 takes the larger of the two. In float64, as
-    NumPy computes it."""
+    """ROW_SHADING of ``out`` (see :func:`cell_novelty`): each valid cell's shading ``shade``
+    (N,) float32 beyond its best mode's (ROW_MODE) centre, in that mode's spread above it
+    (``mode_shading`` (M, 2)), 0 elsewhere; ROW_NOVELTY takes the larger of the two. In
+    float64, as NumPy computes it."""
     for i in range(shade.shape[0]):
         value = 0.0
         if valid[i]:
-            m = max(int(out[1, i]), 0)
+            m = max(int(out[ROW_MODE, i]), 0)
             d = np.float64(shade[i]) - mode_shading[m, 0]
             value = (d if d > 0.0 else 0.0) / mode_shading[m, 1]
-        out[5, i] = np.float32(value)
-        if out[5, i] > out[0, i]:
-            out[0, i] = out[5, i]
+        out[ROW_SHADING, i] = np.float32(value)
+        if out[ROW_SHADING, i] > out[ROW_NOVELTY, i]:
+            out[ROW_NOVELTY, i] = out[ROW_SHADING, i]
 
 
 @numba.njit(cache=True, nogil=True)
 def line_novelty(line, valid, mode_line, out):
-    """Row 6 of ``out`` (see :func:`cell_novelty`): each valid cell's thin-line contrast
-    ``line`` (N,) float32, absolute, beyond its best mode's (row 1) centre, in that mode's
-    spread above it (``mode_line`` (M, 2)), 0 elsewhere; row 0 takes the larger of the two. In
+    """ROW_LINE of ``out`` (see :func:`cell_novelty`): each valid cell's thin-line contrast
+    ``line`` (N,) float32, absolute, beyond its best mode's (ROW_MODE) centre, in that mode's
+    spread above it (``mode_line`` (M, 2)), 0 elsewhere; ROW_NOVELTY takes the larger. In
     float64, as NumPy computes it."""
     for i in range(line.shape[0]):
         value = 0.0
         if valid[i]:
-            m = max(int(out[1, i]), 0)
+            m = max(int(out[ROW_MODE, i]), 0)
             d = (np.float64(abs(line[i])) - mode_line[m, 0]) / mode_line[m, 1]
             value = d if d > 0.0 or np.isnan(d) else 0.0
-        out[6, i] = np.float32(value)
-        if out[6, i] > out[0, i]:
-            out[0, i] = out[6, i]
+        out[ROW_LINE, i] = np.float32(value)
+        if out[ROW_LINE, i] > out[ROW_NOVELTY, i]:
+            out[ROW_NOVELTY, i] = out[ROW_LINE, i]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -366,3 +379,19 @@ def gradient_energy_down(fine):
         for bx in range(w // 2):
             out[by, bx] = np.float32(blocks[bx]) * np.float32(0.25)
     return out
+
+
+def warm_up_kernels() -> None:
+    """Compile (or load from the cache) the kernels that a frame does not always reach: the
+    region kernels run only on frames with novel regions, the averaging down only on frames a
+    whole multiple of the grid (3 or more), the gradient energy only on frames at least twice
+    the grid. Called directly, so that they are ready whatever the frame shows."""
+    labels = np.zeros((2, 2), np.int32)
+    label_stats(labels, 1)
+    regions_with_core(labels, 1, labels, 1, np.float64(0.0))
+    near_chroma(np.zeros((2, 2, 3), np.float32), np.ones((2, 2), bool), labels, 0.0, 0, 0, 0, 0,
+                np.zeros(2, np.float32), np.eye(2), 1.0)
+    area_down(np.zeros((3, 9), np.uint8), 3, 3)
+    for (k, channels), kernel in AREA_DOWN.items():
+        kernel(np.zeros((k, k * channels), np.uint8))
+    gradient_energy_down(np.zeros((4, 4), np.uint8))

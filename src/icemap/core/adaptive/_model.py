@@ -1,5 +1,5 @@
 """The background model of icemap's ``adaptive`` method, and the per-cell features that the fit
-(:mod:`icemap.core.adaptive_fit`) and each frame's scoring (:mod:`icemap.core.adaptive`) share:
+(:mod:`._fit`) and each frame's scoring (:mod:`._score`) share:
 a frame averaged down to a grid of cells, each with a colour (CIELAB) and a texture (log
 gradient energy), after the run's flat field and exposure."""
 
@@ -11,21 +11,21 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from icemap.core._adaptive_kernels import (AREA_DOWN, area_down, gradient_energy_down,
+from icemap.core.adaptive._kernels import (AREA_DOWN, area_down, gradient_energy_down,
                                            line_contrast)
 from icemap.errors import InputError
 
 METHOD = "adaptive"
 # Texture (log RMS gradient, ~0..5) is weighed x 10 against CIELAB units when scene kinds are
 # told apart: a change of 0.5 (gradients 1.6 x stronger) counts as much as 5 colour units.
-_KIND_TEXTURE_WEIGHT = 10.0
+KIND_TEXTURE_WEIGHT = 10.0
 # Look-up tables of colour distance: CIELAB quantised to 2 units, a* and b* clipped to +-64
 # (anything beyond is far from every under-water background anyway).
-_L_BINS, _AB_BINS, _STEP, _AB_MIN = 51, 64, 2.0, -64.0
-_GREY = np.array([0.114, 0.587, 0.299], np.float32)  # OpenCV's BGR -> grey weights
+_L_BINS, _AB_BINS, LAB_STEP, AB_MIN = 51, 64, 2.0, -64.0
+GREY = np.array([0.114, 0.587, 0.299], np.float32)  # OpenCV's BGR -> grey weights
 # A flat field corrects illumination by at most this factor: beyond it (black water outside
 # the lamp's cone) correcting would only amplify noise and marine snow.
-_MAX_GAIN = 2.0
+MAX_GAIN = 2.0
 # A channel at 98 % of the top of its range after the flat field and exposure is clipped: a
 # cell is 5 px across at 1080p, so it reaches this only when most of its pixels saturated.
 _CLIPPED = 0.98
@@ -164,7 +164,7 @@ class BackgroundModel:
             kinds.append(dict(
                 kind=k, sample_frames=int(self.kind_frames[k]),
                 lab=[round(float(v), 1) for v in centre[:3]],
-                texture=round(float(centre[3] / _KIND_TEXTURE_WEIGHT), 3),
+                texture=round(float(centre[3] / KIND_TEXTURE_WEIGHT), 3),
                 modes=int(np.count_nonzero(self.mode_kind == k))))
         return dict(method=METHOD, frame_size=[self.shape[1], self.shape[0]],
                     n_sample=self.n_sample, grid=[self.grid[1], self.grid[0]],
@@ -172,16 +172,25 @@ class BackgroundModel:
                     reference_kind=self.reference_kind, kinds=kinds)
 
     @functools.cached_property
-    def _texture_centre(self) -> np.ndarray:
-        return np.ascontiguousarray(self.mode_texture[:, 0])
-
-    @functools.cached_property
-    def _texture_below(self) -> np.ndarray:
-        return np.ascontiguousarray(self.mode_texture[:, 1])
-
-    @functools.cached_property
-    def _texture_above(self) -> np.ndarray:
-        return np.ascontiguousarray(self.mode_texture[:, 2])
+    def scoring(self) -> ScoringTables:
+        """The arrays each frame's scoring reads, derived from the modes once per model (not
+        stored with it)."""
+        lab_lut, ab_lut = self._distance_tables()
+        if self.flat_field is None:
+            under_lit = np.zeros(self.grid, bool)
+        else:
+            under_lit = self.flat_field.min(axis=-1) <= np.float32(1.0 / MAX_GAIN) * 1.0001
+        sd = np.sqrt(self.mode_cov[:, 0, 0])
+        spreads = (np.column_stack([sd, sd]) if self.mode_lightness is None
+                   else self.mode_lightness)
+        return ScoringTables(
+            lab_lut=lab_lut, ab_lut=ab_lut,
+            texture_centre=np.ascontiguousarray(self.mode_texture[:, 0]),
+            texture_below=np.ascontiguousarray(self.mode_texture[:, 1]),
+            texture_above=np.ascontiguousarray(self.mode_texture[:, 2]),
+            light=np.ascontiguousarray(np.column_stack([self.mode_mean[:, 0], spreads])),
+            chroma_icov=np.linalg.inv(self.mode_cov[:, 1:, 1:]),
+            under_lit=under_lit, dim_cue=np.where(under_lit, 2, 0).astype(np.int8))
 
     def _lightness_scaled(self, m: int, dl: np.ndarray) -> np.ndarray:
         """Differences of L* ``dl`` from mode ``m``'s centre rescaled so that the covariance's
@@ -189,35 +198,7 @@ class BackgroundModel:
         spread above, a darker one in the spread below."""
         if self.mode_lightness is None:
             return dl
-        return dl * _lightness_factor(dl, np.sqrt(self.mode_cov[m, 0, 0]), self.mode_lightness[m])
-
-    @functools.cached_property
-    def _chroma_icov(self) -> np.ndarray:
-        """(M, 2, 2): the inverse of each mode's covariance of a*, b* (as ``np.linalg.inv`` of
-        each alone: it is one stacked call)."""
-        return np.linalg.inv(self.mode_cov[:, 1:, 1:])
-
-    @functools.cached_property
-    def _under_lit(self) -> np.ndarray:
-        """(gh, gw) bool: cells where the flat field is at its cap (the weakest channel's gain
-        is 1 / _MAX_GAIN, the others raised alike): the lamp's fall-off there is corrected only
-        in part."""
-        if self.flat_field is None:
-            return np.zeros(self.grid, bool)
-        return self.flat_field.min(axis=-1) <= np.float32(1.0 / _MAX_GAIN) * 1.0001
-
-    @functools.cached_property
-    def _dim_cue(self) -> np.ndarray:
-        """(gh, gw) int8: 2 where the cells are under-lit (:attr:`_under_lit`), else 0."""
-        return np.where(self._under_lit, 2, 0).astype(np.int8)
-
-    @functools.cached_property
-    def _light(self) -> np.ndarray:
-        """(M, 3): each mode's L* centre and spreads below and above it."""
-        sd = np.sqrt(self.mode_cov[:, 0, 0])
-        spreads = (np.column_stack([sd, sd]) if self.mode_lightness is None
-                   else self.mode_lightness)
-        return np.ascontiguousarray(np.column_stack([self.mode_mean[:, 0], spreads]))
+        return dl * lightness_factor(dl, np.sqrt(self.mode_cov[m, 0, 0]), self.mode_lightness[m])
 
     @functools.cached_property
     def _static_u8(self) -> np.ndarray:
@@ -226,12 +207,11 @@ class BackgroundModel:
         static.flags.writeable = False
         return static
 
-    @functools.cached_property
-    def _tables(self) -> tuple[np.ndarray, np.ndarray]:
+    def _distance_tables(self) -> tuple[np.ndarray, np.ndarray]:
         """Colour distance of every quantised CIELAB colour to every mode: (M, L, a, b) for the
-        full colour, (M, a, b) for chroma alone. Built once per model, not stored."""
-        lc = (np.arange(_L_BINS) + 0.5) * _STEP
-        abc = _AB_MIN + (np.arange(_AB_BINS) + 0.5) * _STEP
+        full colour, (M, a, b) for chroma alone."""
+        lc = (np.arange(_L_BINS) + 0.5) * LAB_STEP
+        abc = AB_MIN + (np.arange(_AB_BINS) + 0.5) * LAB_STEP
         grid = np.stack(np.meshgrid(lc, abc, abc, indexing="ij"), axis=-1)
         n = len(self.mode_mean)
         lab = np.empty((n, _L_BINS, _AB_BINS, _AB_BINS), np.float32)
@@ -252,7 +232,40 @@ class BackgroundModel:
         return lab, ab
 
 
-def _lightness_factor(dl: np.ndarray, sd: float, spreads: np.ndarray) -> np.ndarray:
+@dataclass(frozen=True, eq=False)
+class ScoringTables:
+    """What scoring a frame reads of a :class:`BackgroundModel` (:attr:`BackgroundModel.scoring`).
+
+    Attributes
+    ----------
+    lab_lut : (M, L, a, b) float32, ab_lut : (M, a, b) float32
+        Each mode's colour distance of every CIELAB colour quantised to ``LAB_STEP`` (a*, b*
+        from ``AB_MIN``): the full colour (L* alone where too dark to have one), chroma alone.
+    texture_centre, texture_below, texture_above : (M,) float64
+        Each mode's texture centre and spreads below and above it (contiguous).
+    light : (M, 3) float64
+        Each mode's L* centre and spreads below and above it.
+    chroma_icov : (M, 2, 2) float64
+        The inverse of each mode's covariance of a*, b*.
+    under_lit : (gh, gw) bool
+        Cells where the flat field is at its cap (the weakest channel's gain is 1 / MAX_GAIN,
+        the others raised alike): the lamp's fall-off there is corrected only in part.
+    dim_cue : (gh, gw) int8
+        2 where the cells are under-lit, else 0 (the cue :func:`cell_novelty` reads).
+    """
+
+    lab_lut: np.ndarray
+    ab_lut: np.ndarray
+    texture_centre: np.ndarray
+    texture_below: np.ndarray
+    texture_above: np.ndarray
+    light: np.ndarray
+    chroma_icov: np.ndarray
+    under_lit: np.ndarray
+    dim_cue: np.ndarray
+
+
+def lightness_factor(dl: np.ndarray, sd: float, spreads: np.ndarray) -> np.ndarray:
     """The factor that turns differences of L* ``dl`` from a mode whose covariance spreads L*
     by ``sd`` into differences in that spread's units, lighter and darker by their own
     ``spreads`` (below, above)."""
@@ -260,14 +273,16 @@ def _lightness_factor(dl: np.ndarray, sd: float, spreads: np.ndarray) -> np.ndar
 
 
 # --------------------------------------------------------------------------- features
-def _grid_size(shape: tuple[int, int], width: int) -> tuple[int, int]:
+def grid_size(shape: tuple[int, int], width: int) -> tuple[int, int]:
     h, w = shape
     gw = min(w, width)
     return max(1, round(h * gw / w)), gw
 
 
 @dataclass(frozen=True, eq=False)
-class _Cells:
+class CellGrid:
+    """A frame averaged down to the model's grid of cells (:func:`frame_cells`)."""
+
     lab: np.ndarray     # (gh, gw, 3) float32 CIELAB after the flat field
     tex: np.ndarray     # (gh, gw) float32 log RMS gradient after the flat field
     valid: np.ndarray   # (gh, gw) bool: every pixel of the cell analysed
@@ -277,20 +292,20 @@ class _Cells:
     smooth: np.ndarray | None = None  # (gh, gw) float32 L* smoothed over the valid cells
 
 
-def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
-           valid_px: np.ndarray | None, gray: np.ndarray | None = None,
-           exposure: tuple[float, float] | None = None) -> _Cells:
+def frame_cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
+                valid_px: np.ndarray | None, gray: np.ndarray | None = None,
+                exposure: tuple[float, float] | None = None) -> CellGrid:
     """A frame's cells; ``exposure`` = (the run's exposure level, the largest gain): each
     frame is scaled to that level after the flat field (auto-exposure, range to the ice)."""
     gh, gw = grid
-    small = _area(frame, (gw, gh)).astype(np.float32)
+    small = resize_area(frame, (gw, gh)).astype(np.float32)
     small *= 1.0 / 255.0
     if gray is None:
         gray = cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
     # Texture: gradients at twice the grid's resolution (fine enough for platelets and
     # frazil crystals, 4x fewer pixels than the frame), their energy averaged into cells.
     th, tw = min(gray.shape[0], 2 * gh), min(gray.shape[1], 2 * gw)
-    fine = _area(gray, (tw, th))
+    fine = resize_area(gray, (tw, th))
     if (th, tw) == (2 * gh, 2 * gw) and th > 2 and tw > 2 and fine.dtype == np.uint8:
         energy = gradient_energy_down(fine)  # what the lines below compute, in one pass
     else:
@@ -305,20 +320,20 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
             energy[0], energy[-1] = energy[1], energy[-2]
             energy[:, 0], energy[:, -1] = energy[:, 1], energy[:, -2]
         energy = cv2.resize(energy, (gw, gh), interpolation=cv2.INTER_AREA)
-    valid = _valid_cells(valid_px, grid)
+    valid = valid_cells(valid_px, grid)
     # Texture is a property of a neighbourhood: the energy of one cell alone is as noisy as a
     # chi-square of a few pixels. Masked cells are no data: their edges (burned-in text, a
     # vehicle part) would otherwise lend texture to the valid cells beside them.
     energy = _masked_smooth(energy, valid, lambda x: cv2.blur(x, (3, 3),
                                                              borderType=cv2.BORDER_REFLECT))
     tex = 0.5 * np.log1p(energy)
-    raw_top = _channel_max(small)
+    raw_top = channel_max(small)
     if flat is not None:
         small /= flat
         # Gradients scale with the illumination: remove its log gain.
         tex -= _log_grey_gain(flat)
     if exposure is not None:
-        level = _exposure_level(small, valid)
+        level = exposure_level(small, valid)
         if level > 0.0:
             target, most = exposure
             gain = float(np.clip(target / level, 1.0 / most, most))
@@ -327,27 +342,27 @@ def _cells(frame: np.ndarray, grid: tuple[int, int], flat: np.ndarray | None,
     # A cell whose brightest channel reached the sensor's top (in the frame, or lifted past it
     # by the flat field and the exposure) lost its colour to clipping - a lit highlight turns
     # cyan or white: only its lightness is compared.
-    clipped = np.maximum(raw_top, _channel_max(small)) >= _CLIPPED
+    clipped = np.maximum(raw_top, channel_max(small)) >= _CLIPPED
     np.clip(small, 0.0, 1.0, out=small)
     lab = cv2.cvtColor(small, cv2.COLOR_BGR2Lab)
-    shade, steepness, smooth = _shading(lab[..., 0], valid)
-    return _Cells(lab=lab, tex=tex.astype(np.float32), valid=valid, clipped=clipped,
+    shade, steepness, smooth = cell_shading(lab[..., 0], valid)
+    return CellGrid(lab=lab, tex=tex.astype(np.float32), valid=valid, clipped=clipped,
                   shade=shade, steepness=steepness, smooth=smooth)
 
 
 def _log_grey_gain(flat: np.ndarray) -> np.ndarray:
-    """``np.log(flat @ _GREY)``: the flat field's log gain of grey, per cell; the last answer is
+    """``np.log(flat @ GREY)``: the flat field's log gain of grey, per cell; the last answer is
     kept (a run's frames share one flat field)."""
     last = _LAST.get("flat")
     if last is not None and last[0] is flat:
         return last[1]
-    gain = np.log(flat @ _GREY)
+    gain = np.log(flat @ GREY)
     gain.flags.writeable = False
     _LAST["flat"] = (flat, gain)
     return gain
 
 
-def _area(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+def resize_area(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """``cv2.resize(image, size, interpolation=cv2.INTER_AREA)`` of a uint8 image; by
     :func:`area_down` (the same numbers, in about half the time) when both sides shrink by
     one whole factor of 3 to 16 (a 1080p frame to the default grid: 6)."""
@@ -363,7 +378,7 @@ def _area(image: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     return cv2.resize(image, size, interpolation=cv2.INTER_AREA)
 
 
-def _channel_max(values: np.ndarray) -> np.ndarray:
+def channel_max(values: np.ndarray) -> np.ndarray:
     """The largest of the 3 channels (last axis): ``values.max(axis=-1)``, at a fifth of the
     cost of NumPy's reduction over so short an axis."""
     return np.maximum(np.maximum(values[..., 0], values[..., 1]), values[..., 2])
@@ -374,7 +389,7 @@ def _channel_max(values: np.ndarray) -> np.ndarray:
 _SHADE_SIGMA = 2.0  # cells: above the grid's noise, below the size of the smallest anomaly
 
 
-def _shading(light: np.ndarray, valid: np.ndarray
+def cell_shading(light: np.ndarray, valid: np.ndarray
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(gh, gw, 2) float32: the slope of L* along x and y (per cell) after smoothing the
     valid cells over ``_SHADE_SIGMA`` cells; (gh, gw) its length; and that smoothed L*.
@@ -393,29 +408,29 @@ def _shading(light: np.ndarray, valid: np.ndarray
 # Thin lines (a crack, a lead, a sea whip, a cable): a cell or two wide, so the grid's cells
 # average them into their surround and each cell alone is barely novel; along their length
 # they are. A line's contrast is measured on each side of a cell along it: the mean L* of
-# _LINE_HALF cells one way minus the mean of the two parallel rows of cells _LINE_FLANK cells
+# LINE_HALF cells one way minus the mean of the two parallel rows of cells _LINE_FLANK cells
 # to either side, and likewise the other way; a line runs through the cell when both halves
 # agree (a speck lies on one half only), in one of _LINE_ANGLES directions.
-_LINE_HALF, _LINE_FLANK, _LINE_ANGLES = 4, 2, 8
+LINE_HALF, _LINE_FLANK, _LINE_ANGLES = 4, 2, 8
 
 
 def _line_offsets() -> tuple[np.ndarray, np.ndarray]:
-    """(K, _LINE_HALF, 2) int64: per direction, the (row, column) offsets of one half's cells
+    """(K, LINE_HALF, 2) int64: per direction, the (row, column) offsets of one half's cells
     (1.._LINE_HALF cells along it, to the nearest cell); (K, 2) int64: the offset of the
     flanks (_LINE_FLANK cells across)."""
     along, flank = [], []
     for k in range(_LINE_ANGLES):
         angle = np.pi * k / _LINE_ANGLES
         dx, dy = np.cos(angle), np.sin(angle)
-        along.append([(round(t * dy), round(t * dx)) for t in range(1, _LINE_HALF + 1)])
+        along.append([(round(t * dy), round(t * dx)) for t in range(1, LINE_HALF + 1)])
         flank.append((round(_LINE_FLANK * dx), round(-_LINE_FLANK * dy)))
     return np.array(along, np.int64), np.array(flank, np.int64)
 
 
-_LINE_ALONG, _LINE_FLANKS = _line_offsets()
+LINE_ALONG, LINE_FLANKS = _line_offsets()
 
 
-def _lines(cells: _Cells, where: np.ndarray | None = None) -> np.ndarray:
+def cell_lines(cells: CellGrid, where: np.ndarray | None = None) -> np.ndarray:
     """(gh, gw) float32: the contrast (L*, darker < 0) of the strongest thin line through
     each valid cell (or each cell of ``where``, a (gh, gw) bool; 0 elsewhere): of the two
     halves' and the cell's own contrasts, where they agree in sign, the weakest; 0 where no
@@ -428,7 +443,7 @@ def _lines(cells: _Cells, where: np.ndarray | None = None) -> np.ndarray:
     pick = cells.valid if where is None else where & cells.valid
     idx = np.flatnonzero(pick)
     values = np.zeros(len(idx), np.float32)
-    line_contrast(np.ascontiguousarray(filled, np.float32), idx, _LINE_ALONG, _LINE_FLANKS,
+    line_contrast(np.ascontiguousarray(filled, np.float32), idx, LINE_ALONG, LINE_FLANKS,
                   values)
     out = np.zeros(light.shape, np.float32)
     out.ravel()[idx] = values
@@ -450,7 +465,7 @@ def _masked_smooth(values: np.ndarray, valid: np.ndarray, smooth) -> np.ndarray:
     return out
 
 
-def _valid_cells(valid_px: np.ndarray | None, grid: tuple[int, int]) -> np.ndarray:
+def valid_cells(valid_px: np.ndarray | None, grid: tuple[int, int]) -> np.ndarray:
     """(gh, gw) bool: cells all of whose pixels are analysed. The last answer is kept: a run's
     frames share one mask, and a frame's pixels cost more to average than to compare."""
     if valid_px is None:
@@ -468,14 +483,14 @@ def _valid_cells(valid_px: np.ndarray | None, grid: tuple[int, int]) -> np.ndarr
 _LAST: dict[str, tuple] = {}  # answers kept for the next frame of a run (see their users)
 
 
-def _exposure_level(small: np.ndarray, valid: np.ndarray) -> float:
+def exposure_level(small: np.ndarray, valid: np.ndarray) -> float:
     """A frame's exposure: the median grey (0..1) of its valid cells after the flat field
     (every third cell each way: as good a median). A bright anomaly smaller than half the
     frame does not move it."""
     v = valid[::3, ::3]
     if not v.any():
         return 0.0
-    return float(np.median(_cells_of(small[::3, ::3], v) @ _GREY))
+    return float(np.median(_cells_of(small[::3, ::3], v) @ GREY))
 
 
 def _cells_of(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
@@ -484,7 +499,7 @@ def _cells_of(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
     return values.reshape(-1, *values.shape[2:]) if valid.all() else values[valid]
 
 
-def _combined_valid(model: BackgroundModel, mask: np.ndarray | None) -> np.ndarray | None:
+def combined_valid(model: BackgroundModel, mask: np.ndarray | None) -> np.ndarray | None:
     """Analysed pixels (uint8 0/1): the user's mask and the model's static mask."""
     if model.static_mask is None or model.static_mask.all():
         return mask
@@ -492,7 +507,7 @@ def _combined_valid(model: BackgroundModel, mask: np.ndarray | None) -> np.ndarr
     return static if mask is None else static & mask
 
 
-def _descriptor(cells: _Cells) -> np.ndarray:
+def frame_descriptor(cells: CellGrid) -> np.ndarray:
     """A frame's median colour and texture (every third cell each way: the median of a
     ninth of the cells is as good, at a ninth of the cost)."""
     v = cells.valid[::3, ::3]
@@ -504,4 +519,4 @@ def _descriptor(cells: _Cells) -> np.ndarray:
     else:
         lab = np.median(_cells_of(cells.lab[::3, ::3], v), axis=0)
         tex = np.median(_cells_of(cells.tex[::3, ::3], v))
-    return np.array([*lab, _KIND_TEXTURE_WEIGHT * tex], np.float64)
+    return np.array([*lab, KIND_TEXTURE_WEIGHT * tex], np.float64)

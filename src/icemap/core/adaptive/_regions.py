@@ -10,19 +10,24 @@ import cv2
 import numpy as np
 
 from icemap.config import AdaptiveParams
-from icemap.core._adaptive_kernels import label_stats, near_chroma, regions_with_core
-from icemap.core.adaptive_model import METHOD, BackgroundModel, _Cells
+from icemap.core.adaptive._kernels import (ROW_CHROMA, ROW_COLOUR, ROW_LINE, ROW_MODE,
+                                           ROW_NOVELTY, ROW_SHADING, ROW_TEXTURE, label_stats,
+                                           near_chroma, regions_with_core)
+from icemap.core.adaptive._model import METHOD, BackgroundModel, CellGrid
 from icemap.core.results import Detection
 
 _REASONS = ("colour", "brightness", "texture")
 
 
-def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshold: float,
-                params: AdaptiveParams, gray: np.ndarray) -> tuple[Detection, ...]:
+def frame_detections(out: np.ndarray, cells: CellGrid, model: BackgroundModel,
+                     threshold: float, params: AdaptiveParams, gray: np.ndarray
+                     ) -> tuple[Detection, ...]:
+    """The detections of one frame from its novelty array ``out`` (the ROW_* rows of
+    :mod:`._kernels`, one column per grid cell) and its cells."""
     cells_lab, valid = cells.lab, cells.valid
     gh, gw = model.grid
     h, w = model.shape
-    novelty = out[0].reshape(gh, gw)
+    novelty = out[ROW_NOVELTY].reshape(gh, gw)
     strong = novelty > threshold
     if not strong.any():
         return ()
@@ -36,10 +41,10 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
     if not large.any():
         return ()
     sx, sy = w / gw, h / gh
-    lab_d, ab_d, tex_d = (out[r].reshape(gh, gw) for r in (2, 3, 4))
-    best = out[1].reshape(gh, gw).astype(np.int64)
-    shade_d = out[5].reshape(gh, gw)
-    line_d = out[6].reshape(gh, gw)
+    lab_d, ab_d, tex_d = (out[r].reshape(gh, gw) for r in (ROW_COLOUR, ROW_CHROMA, ROW_TEXTURE))
+    best = out[ROW_MODE].reshape(gh, gw).astype(np.int64)
+    shade_d = out[ROW_SHADING].reshape(gh, gw)
+    line_d = out[ROW_LINE].reshape(gh, gw)
     # The core is what a region itself shows, not its hysteresis fringe, nor a scatter of specks
     # joined by it (marine snow, sediment grains, bubbles frozen into the ice: each a cell or two).
     # Colour is measured per cell and counts as it is, and so does a thin line (whose two halves and
@@ -72,8 +77,8 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
             continue
         # A region novel by its colour may be of a colour its own frame shows widely.
         by_colour = 2 * np.count_nonzero(core & (lab_d[box] > threshold)) >= np.count_nonzero(core)
-        if by_colour and _common(cells_lab, valid, labels, i, box, cells_lab[box][core],
-                                 model._chroma_icov[np.bincount(best[box][core]).argmax()],
+        if by_colour and common_colour(cells_lab, valid, labels, i, box, cells_lab[box][core],
+                                 model.scoring.chroma_icov[np.bincount(best[box][core]).argmax()],
                                  0.5 * threshold, params.common_share, model.min_lightness):
             continue
         if max(bw, bh) <= _RING_CELLS and _ring(
@@ -89,11 +94,11 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
         # a thin line is a difference of lightness
         reason = _reason(np.maximum(lab_d[box][own], line_d[box][own]), ab_d[box][own],
                          tex_d[box][own], greyer, threshold)
-        found.append(_Region((x, y, x + bw, y + bh), _mean_index(own, 0, area) + x + 0.5,
-                             _mean_index(own, 1, area) + y + 0.5, area, peak, reason,
+        found.append(Region((x, y, x + bw, y + bh), mean_index(own, 0, area) + x + 0.5,
+                             mean_index(own, 1, area) + y + 0.5, area, peak, reason,
                              bool(by_shading[i])))
     detections = []
-    for r in _join_flanks(found):
+    for r in join_flanks(found):
         x0, y0, x1, y1 = r.box
         detections.append(Detection(
             method=METHOD, x0=int(np.floor(x0 * sx)), y0=int(np.floor(y0 * sy)),
@@ -105,7 +110,7 @@ def _components(out: np.ndarray, cells: _Cells, model: BackgroundModel, threshol
     return tuple(detections)
 
 
-class _Region(NamedTuple):
+class Region(NamedTuple):
     """A kept region of the grid: box (x0, y0, x1, y1) in cells, half-open; centroid in
     cells; area in cells; peak novelty; reason; whether its shading alone made it."""
 
@@ -118,7 +123,7 @@ class _Region(NamedTuple):
     flank: bool
 
 
-def _join_flanks(regions: list[_Region]) -> list[_Region]:
+def join_flanks(regions: list[Region]) -> list[Region]:
     """One region per relief: regions made by their shading alone that lie within each other's
     width are joined.
 
@@ -146,14 +151,14 @@ def _join_flanks(regions: list[_Region]) -> list[_Region]:
             width = min(ra[2] - ra[0], ra[3] - ra[1], rb[2] - rb[0], rb[3] - rb[1])
             if gap < width:
                 parent[root(kb)] = root(ka)
-    groups: dict[int, list[_Region]] = {}
+    groups: dict[int, list[Region]] = {}
     for k in flanks:
         groups.setdefault(root(k), []).append(regions[k])
     joined = [r for r in regions if not r.flank]
     for parts in groups.values():
         area = sum(r.area for r in parts)
         cues = {c for r in parts for c in r.reason.split("+")}
-        joined.append(_Region(
+        joined.append(Region(
             (min(r.box[0] for r in parts), min(r.box[1] for r in parts),
              max(r.box[2] for r in parts), max(r.box[3] for r in parts)),
             sum(r.cx * r.area for r in parts) / area, sum(r.cy * r.area for r in parts) / area,
@@ -201,7 +206,7 @@ def _two_flanks(lab: np.ndarray, labels: np.ndarray, i: int, box: tuple[slice, s
     y0, x0 = max(0, box[0].start - 3), max(0, box[1].start - 3)
     y1, x1 = min(gh, box[0].stop + 3), min(gw, box[1].stop + 3)
     own = labels[y0:y1, x0:x1] == i
-    grown = cv2.dilate(_filled(own), np.ones((5, 5), np.uint8))[1:-1, 1:-1]
+    grown = cv2.dilate(fill_holes(own), np.ones((5, 5), np.uint8))[1:-1, 1:-1]
     around = (grown > 0) & (labels[y0:y1, x0:x1] == 0)
     if not around.any():
         return False
@@ -231,7 +236,7 @@ def _outline(lab: np.ndarray, colour: np.ndarray, threshold: float, labels: np.n
     y0, x0 = max(0, y - 3), max(0, x - 3)
     y1, x1 = min(gh, box[0].stop + 3), min(gw, box[1].stop + 3)
     own = labels[y0:y1, x0:x1] == i
-    filled = _filled(own)
+    filled = fill_holes(own)
     depth = cv2.distanceTransform(filled, cv2.DIST_L2, 3)[1:-1, 1:-1]
     deepest = float(depth.max())
     if deepest < 3.0:  # too thin to have a centre of its own
@@ -250,7 +255,7 @@ def _outline(lab: np.ndarray, colour: np.ndarray, threshold: float, labels: np.n
     return lighter > 0.0 and abs(float(light[centre].mean()) - ref) < 0.3 * lighter
 
 
-def _filled(own: np.ndarray) -> np.ndarray:
+def fill_holes(own: np.ndarray) -> np.ndarray:
     """(h + 2, w + 2) uint8: the region ``own`` (h, w bool) with its holes filled (1), in a
     border of one 0. A hole is background that the window's edge cannot reach in steps across
     cell sides (as ``scipy.ndimage.binary_fill_holes``)."""
@@ -261,7 +266,7 @@ def _filled(own: np.ndarray) -> np.ndarray:
     return (flood != 2).view(np.uint8)
 
 
-def _mean_index(own: np.ndarray, axis: int, count: int) -> float:
+def mean_index(own: np.ndarray, axis: int, count: int) -> float:
     """Mean column (``axis`` 0) or row (1) index of the ``count`` cells of ``own``: exact
     integer sums, as ``np.nonzero(own)[1 - axis].mean()``."""
     per = np.count_nonzero(own, axis=axis)
@@ -304,7 +309,7 @@ def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
     if gray.dtype == np.uint8:  # by counts of its 256 grey levels (the same numbers)
         counts_in = np.bincount(gray[y0:y1, x0:x1].ravel(), minlength=256)
         counts_out = np.bincount(gray[Y0:Y1, X0:X1].ravel(), minlength=256) - counts_in
-        ref, peak = _median_of_counts(counts_out), _quantile_of_counts(counts_in, 0.98)
+        ref, peak = median_of_counts(counts_out), quantile_of_counts(counts_in, 0.98)
     else:
         ref = float(np.median(crop[~inside]))
         peak = float(np.quantile(crop[inside], 0.98))
@@ -320,7 +325,7 @@ def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
     closed[1:-1, 1:-1] = rim
     closed[0, :], closed[-1, :] = Y0 == 0, Y1 == h
     closed[:, 0], closed[:, -1] = X0 == 0, X1 == w
-    filled = _filled(closed)[2:-2, 2:-2] > 0
+    filled = fill_holes(closed)[2:-2, 2:-2] > 0
     middle = filled & ~rim
     size = np.count_nonzero(middle)
     if size < 0.1 * np.count_nonzero(filled):
@@ -338,7 +343,7 @@ def _ring(gray: np.ndarray, x0: int, y0: int, x1: int, y1: int) -> bool:
     return contrast > 4.0 * spread and float(np.median(crop[middle])) - ref < 0.5 * contrast
 
 
-def _median_of_counts(counts: np.ndarray) -> float:
+def median_of_counts(counts: np.ndarray) -> float:
     """``float(np.median(values))`` of float32 ``values`` given as ``counts`` (256,) of each
     whole number 0..255 (at least one): the middle one, or the mean of the middle two."""
     cum = np.cumsum(counts)
@@ -348,7 +353,7 @@ def _median_of_counts(counts: np.ndarray) -> float:
     return float((np.float32(low) + np.float32(high)) / np.float32(2.0))
 
 
-def _quantile_of_counts(counts: np.ndarray, q: float) -> float:
+def quantile_of_counts(counts: np.ndarray, q: float) -> float:
     """``float(np.quantile(values, q))`` (its default, linear interpolation) of float32
     ``values`` given as ``counts`` (256,) of each whole number 0..255 (at least one), with
     NumPy's own arithmetic: the index (n - 1) q in float64, the two values it falls between
@@ -368,7 +373,7 @@ def _quantile_of_counts(counts: np.ndarray, q: float) -> float:
     return float(a + diff * np.float32(t))
 
 
-def _common(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray, i: int,
+def common_colour(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray, i: int,
             box: tuple[slice, slice], core: np.ndarray, icov: np.ndarray, radius: float,
             share: float, min_lightness: float) -> bool:
     """Is region ``i`` a patch of a second stuff common in its frame - its core's chromaticity
@@ -384,7 +389,7 @@ def _common(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray, i: int,
     region of its surround's chromaticity (a hole, a shadow, a lamp's residue: the same ice,
     darker or lighter) is judged by the other rules; a core too dark to have a colour
     (``min_lightness``) never is common. Every other cell each way is counted (as good a
-    share), by one numba pass (:func:`near_chroma`; what :func:`_common_direct` computes).
+    share), by one numba pass (:func:`near_chroma`; what :func:`common_colour_direct` computes).
     """
     centre = np.median(core, axis=0)
     if centre[0] < min_lightness:
@@ -402,15 +407,15 @@ def _common(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray, i: int,
         lab, valid, labels, float(min_lightness), box[0].start, box[0].stop, box[1].start,
         box[1].stop, np.ascontiguousarray(centre[1:]), icov, float(radius * radius))
     if unsure:  # a distance at the radius to rounding: NumPy's own sums settle it
-        return _common_direct(lab, valid, labels, box, centre, icov, radius, share,
+        return common_colour_direct(lab, valid, labels, box, centre, icov, radius, share,
                               min_lightness)
     return bool(cells > 0 and near >= share * n_valid)
 
 
-def _common_direct(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray,
+def common_colour_direct(lab: np.ndarray, valid: np.ndarray, labels: np.ndarray,
                    box: tuple[slice, slice], centre: np.ndarray, icov: np.ndarray,
                    radius: float, share: float, min_lightness: float) -> bool:
-    """The last step of :func:`_common` computed directly: do at least ``share`` of the valid
+    """The last step of :func:`common_colour` computed directly: do at least ``share`` of the valid
     cells (every other one each way) lie outside ``box`` and every novel region, with a colour,
     within ``radius`` of the chromaticity of ``centre``?"""
     outside = labels == 0

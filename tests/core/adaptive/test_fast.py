@@ -17,15 +17,16 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy import ndimage
 
-from icemap.core._adaptive_kernels import (AREA_DOWN, area_down, cell_novelty,
+from icemap.core.adaptive._kernels import (AREA_DOWN, N_ROWS, ROW_LINE, ROW_MODE,
+                                           ROW_NOVELTY, ROW_SHADING, area_down, cell_novelty,
                                            gradient_energy_down, label_stats, line_contrast,
                                            line_novelty, near_chroma, regions_with_core,
                                            shading_novelty)
-from icemap.core.adaptive import _nan_medians
-from icemap.core.adaptive_model import (_LINE_ALONG, _LINE_FLANKS, _area, _channel_max,
-                                        _valid_cells)
-from icemap.core.adaptive_regions import (_common, _common_direct, _filled, _mean_index,
-                                          _median_of_counts, _quantile_of_counts)
+from icemap.core.adaptive._model import (LINE_ALONG, LINE_FLANKS, channel_max, resize_area,
+                                         valid_cells)
+from icemap.core.adaptive._regions import (common_colour, common_colour_direct, fill_holes,
+                                           mean_index, median_of_counts, quantile_of_counts)
+from icemap.core.adaptive._score import nan_medians
 
 
 def blobs(seed: int, shape: tuple[int, int], level: float) -> np.ndarray:
@@ -79,23 +80,23 @@ def test_filled_by_hand():
                      [1, 0, 1, 0],
                      [1, 1, 1, 0],
                      [0, 0, 0, 0]], bool)
-    filled = _filled(ring)
+    filled = fill_holes(ring)
     assert filled.shape == (6, 6)
     assert filled[0].sum() == filled[-1].sum() == filled[:, 0].sum() == filled[:, -1].sum() == 0
     assert filled[2, 2] == 1 and filled[1:-1, 1:-1].sum() == 9  # the hole, nothing else
     # the outside reaches a hole across cell sides only: open at a corner, it stays a hole
     corner_open = ring.copy()
     corner_open[0, 2] = False
-    assert _filled(corner_open)[2, 2] == 1
+    assert fill_holes(corner_open)[2, 2] == 1
     side_open = ring.copy()
     side_open[0, 1] = False
-    assert _filled(side_open)[2, 2] == 0
+    assert fill_holes(side_open)[2, 2] == 0
 
 
 @settings(max_examples=300, deadline=None)
 @given(grids)
 def test_filled_equal_scipy(grid):
-    assert (_filled(grid)[1:-1, 1:-1].astype(bool) == ndimage.binary_fill_holes(grid)).all()
+    assert (fill_holes(grid)[1:-1, 1:-1].astype(bool) == ndimage.binary_fill_holes(grid)).all()
 
 
 @settings(max_examples=300, deadline=None)
@@ -104,8 +105,8 @@ def test_mean_index_equal_numpy(grid):
     if not grid.any():
         return
     ys, xs = np.nonzero(grid)
-    assert _mean_index(grid, 0, len(xs)) == xs.mean()
-    assert _mean_index(grid, 1, len(ys)) == ys.mean()
+    assert mean_index(grid, 0, len(xs)) == xs.mean()
+    assert mean_index(grid, 1, len(ys)) == ys.mean()
 
 
 def test_nan_medians_by_hand():
@@ -113,7 +114,7 @@ def test_nan_medians_by_hand():
     blocks = np.array([[[1, 10], [3, 30], [nan, nan], [2, 20]],      # odd: the middle
                        [[4, 1], [nan, nan], [1, 2], [nan, nan]]],    # even: the middle two
                       np.float32)
-    assert _nan_medians(blocks).tolist() == [[2.0, 20.0], [2.5, 1.5]]
+    assert nan_medians(blocks).tolist() == [[2.0, 20.0], [2.5, 1.5]]
 
 
 @settings(max_examples=300, deadline=None)
@@ -127,7 +128,7 @@ def test_nan_medians_equal_nanmedian(seed, n_blocks, n_cells, whole):
     invalid[:, 0] = False
     blocks[invalid] = np.nan
     expected = np.nanmedian(blocks, axis=1)
-    mine = _nan_medians(blocks)
+    mine = nan_medians(blocks)
     assert mine.dtype == expected.dtype and np.array_equal(mine, expected)
 
 
@@ -139,13 +140,14 @@ def test_shading_novelty_equal_numpy(seed, n_modes):
     shade = rng.gamma(1.0, 0.1, n).astype(np.float32)
     valid = rng.random(n) < 0.9
     modes = np.column_stack([rng.uniform(0, 0.2, n_modes), rng.uniform(0.05, 0.3, n_modes)])
-    out = np.zeros((6, n), np.float32)
-    out[0] = rng.gamma(1.0, 2.0, n)
-    out[1] = np.where(valid, rng.integers(0, n_modes, n), -1)
+    out = np.zeros((N_ROWS, n), np.float32)
+    out[ROW_NOVELTY] = rng.gamma(1.0, 2.0, n)
+    out[ROW_MODE] = np.where(valid, rng.integers(0, n_modes, n), -1)
     expected = out.copy()
-    best = np.maximum(expected[1].astype(np.int64), 0)
-    expected[5] = np.where(valid, np.maximum(shade - modes[best, 0], 0.0) / modes[best, 1], 0.0)
-    np.maximum(expected[0], expected[5], out=expected[0])
+    best = np.maximum(expected[ROW_MODE].astype(np.int64), 0)
+    expected[ROW_SHADING] = np.where(valid, np.maximum(shade - modes[best, 0], 0.0)
+                                     / modes[best, 1], 0.0)
+    np.maximum(expected[ROW_NOVELTY], expected[ROW_SHADING], out=expected[ROW_NOVELTY])
     shading_novelty(shade, valid, modes, out)
     assert np.array_equal(out, expected)
 
@@ -154,14 +156,14 @@ def test_valid_cells_follow_the_mask():
     grid = (9, 16)
     mask = np.ones((90, 160), np.uint8)
     mask[:30, :40] = 0
-    first = _valid_cells(mask, grid)
+    first = valid_cells(mask, grid)
     assert not first[:3, :4].any() and first[3:].all()
     first[:] = False  # the caller's copy: the kept answer is not changed by it
-    assert _valid_cells(mask, grid)[3:].all()
+    assert valid_cells(mask, grid)[3:].all()
     mask[60:, 100:] = 0  # the same array, changed in place
-    second = _valid_cells(mask, grid)
+    second = valid_cells(mask, grid)
     assert not second[6:, 10:].any() and second[:6, 4:].all()
-    assert _valid_cells(None, grid).all()
+    assert valid_cells(None, grid).all()
 
 
 @settings(max_examples=100, deadline=None)
@@ -171,12 +173,12 @@ def test_channel_max_equal_numpy(seed, shape):
     values = rng.normal(0.5, 0.3, (*shape, 3)).astype(np.float32)
     tie = rng.random(shape) < 0.2
     values[tie] = np.round(values[tie] * 4) / 4
-    assert np.array_equal(_channel_max(values), values.max(axis=-1))
+    assert np.array_equal(channel_max(values), values.max(axis=-1))
 
 
 def _common_case(seed: int, shape: tuple[int, int], level: float):
     """A grid of cells (CIELAB of a bluish ice with a second, greener stuff in patches, some
-    dark, some masked) labelled into novel regions, as :func:`_common` sees it."""
+    dark, some masked) labelled into novel regions, as :func:`common_colour` sees it."""
     rng = np.random.default_rng(seed)
     h, w = shape
     lab = np.empty((h, w, 3), np.float32)
@@ -195,8 +197,8 @@ def _common_case(seed: int, shape: tuple[int, int], level: float):
 
 
 def _common_by_numpy(lab, valid, labels, i, box, core, icov, radius, share, min_lightness):
-    """:func:`_common` as it was written before :func:`near_chroma`, on NumPy arrays (its last
-    step is :func:`_common_direct`)."""
+    """:func:`common_colour` as it was written before :func:`near_chroma`, on NumPy arrays (its last
+    step is :func:`common_colour_direct`)."""
     centre = np.median(core, axis=0)
     if centre[0] < min_lightness:
         return False
@@ -209,7 +211,7 @@ def _common_by_numpy(lab, valid, labels, i, box, core, icov, radius, share, min_
         step = np.median(lab[y0:y1, x0:x1, 1:][around], axis=0) - centre[1:]
         if step @ icov @ step < radius * radius:
             return False
-    return _common_direct(lab, valid, labels, box, centre, icov, radius, share, min_lightness)
+    return common_colour_direct(lab, valid, labels, box, centre, icov, radius, share, min_lightness)
 
 
 @settings(max_examples=300, deadline=None)
@@ -222,7 +224,7 @@ def test_common_equal_numpy(seed, shape, level, radius, share):
         box = (slice(ys.min(), ys.max() + 1), slice(xs.min(), xs.max() + 1))
         core = lab[labels == i]
         args = (lab, valid, labels, i, box, core, icov, radius, share, 20.0)
-        assert _common(*args) == _common_by_numpy(*args)
+        assert common_colour(*args) == _common_by_numpy(*args)
         # the count alone (the surround's test aside), and NumPy's direct count of it
         centre = np.median(core, axis=0)
         n_valid, cells, near, unsure = near_chroma(
@@ -231,7 +233,8 @@ def test_common_equal_numpy(seed, shape, level, radius, share):
         assert n_valid == np.count_nonzero(valid[::2, ::2])
         if not unsure:
             assert (bool(cells > 0 and near >= share * n_valid)
-                    == _common_direct(lab, valid, labels, box, centre, icov, radius, share, 20.0))
+                    == common_colour_direct(lab, valid, labels, box, centre, icov, radius,
+                                            share, 20.0))
 
 
 def test_near_chroma_by_hand():
@@ -259,7 +262,8 @@ def test_near_chroma_by_hand():
 
 def _novelty_by_numpy(lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centre, tex_below,
                       tex_above, light, mode_kind, min_lightness, step, ab_min):
-    """Rows 0-4 of :func:`cell_novelty` for every cell and mode at once, in NumPy."""
+    """Rows ROW_NOVELTY..ROW_TEXTURE (0-4) of :func:`cell_novelty` for every cell and mode at
+    once, in NumPy."""
     n_l, n_ab = lab_lut.shape[1], lab_lut.shape[2]
     ql = np.clip((lab[:, 0] / step).astype(np.int64), 0, n_l - 1)
     qa = np.clip(((lab[:, 1] - ab_min) / step).astype(np.int64), 0, n_ab - 1)
@@ -312,21 +316,21 @@ def test_cell_novelty_equal_numpy(seed, n_modes, n_kinds):
                              rng.uniform(1, 10, n_modes)])
     args = (lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centre, tex_below, tex_above,
             light, mode_kind, 30.0, step, ab_min)
-    out = np.full((6, n), 7.0, np.float32)
+    out = np.full((N_ROWS, n), 7.0, np.float32)
     cell_novelty(*args, out)
-    assert np.array_equal(out[:5], _novelty_by_numpy(*args))
-    assert (out[5] == 7.0).all()  # shading's row is left alone
+    assert np.array_equal(out[:ROW_SHADING], _novelty_by_numpy(*args))
+    assert (out[ROW_SHADING:] == 7.0).all()  # the shading's and lines' rows are left alone
 
 
 def test_order_statistics_of_counts_by_hand():
     counts = np.zeros(256, np.int64)
     counts[[3, 10]] = 1          # values 3, 10
-    assert _median_of_counts(counts) == 6.5
+    assert median_of_counts(counts) == 6.5
     counts[200] = 1              # 3, 10, 200
-    assert _median_of_counts(counts) == 10.0
-    assert _quantile_of_counts(counts, 0.5) == 10.0
-    assert _quantile_of_counts(counts, 0.75) == 105.0
-    assert _quantile_of_counts(counts, 1.0) == 200.0
+    assert median_of_counts(counts) == 10.0
+    assert quantile_of_counts(counts, 0.5) == 10.0
+    assert quantile_of_counts(counts, 0.75) == 105.0
+    assert quantile_of_counts(counts, 1.0) == 200.0
 
 
 @settings(max_examples=500, deadline=None)
@@ -338,8 +342,8 @@ def test_order_statistics_of_counts_equal_numpy(seed, n, q, levels):
     values = rng.integers(0, levels, n).astype(np.uint8) + rng.integers(0, 256 - levels + 1)
     counts = np.bincount(values, minlength=256)
     as_float = values.astype(np.float32)
-    assert _median_of_counts(counts) == float(np.median(as_float))
-    assert _quantile_of_counts(counts, q) == float(np.quantile(as_float, q))
+    assert median_of_counts(counts) == float(np.median(as_float))
+    assert quantile_of_counts(counts, q) == float(np.quantile(as_float, q))
 
 
 @settings(max_examples=300, deadline=None)
@@ -352,7 +356,7 @@ def test_area_equal_opencv(seed, k, gw, gh, channels, smooth):
     if smooth:  # neighbours alike: block sums near the halves
         image = cv2.GaussianBlur(image, (0, 0), 2.0)
     expected = cv2.resize(image, (gw, gh), interpolation=cv2.INTER_AREA)
-    mine = _area(image, (gw, gh))
+    mine = resize_area(image, (gw, gh))
     assert mine.shape == expected.shape and mine.dtype == expected.dtype
     assert np.array_equal(mine, expected)
 
@@ -379,7 +383,7 @@ def _line_direct(light: np.ndarray) -> np.ndarray:
     for i in range(gh):
         for j in range(gw):
             best = 0.0
-            for along, (fy, fx) in zip(_LINE_ALONG, _LINE_FLANKS):
+            for along, (fy, fx) in zip(LINE_ALONG, LINE_FLANKS):
                 def contrast(y, x):
                     c, f1, f2 = at(y, x), at(y + fy, x + fx), at(y - fy, x - fx)
                     return None if None in (c, f1, f2) else c - 0.5 * (f1 + f2)
@@ -405,10 +409,10 @@ def test_line_contrast_equal_its_definition(seed, gh, gw):
     if gw > 12:
         light[:, gw // 2] -= 15  # a line, so that some cells have one
     values = np.zeros(gh * gw, np.float32)
-    line_contrast(light, np.arange(gh * gw, dtype=np.int64), _LINE_ALONG, _LINE_FLANKS, values)
+    line_contrast(light, np.arange(gh * gw, dtype=np.int64), LINE_ALONG, LINE_FLANKS, values)
     assert np.allclose(values.reshape(gh, gw), _line_direct(light), atol=1e-4)
 def _gradient_energy_by_opencv(fine: np.ndarray) -> np.ndarray:
-    """What :func:`icemap.core.adaptive_model._cells` computes without the kernel."""
+    """What :func:`icemap.core.adaptive._model.frame_cells` computes without the kernel."""
     gx = cv2.Sobel(fine, cv2.CV_32F, 1, 0, ksize=3)
     gy = cv2.Sobel(fine, cv2.CV_32F, 0, 1, ksize=3)
     energy = gx * gx + gy * gy
@@ -453,13 +457,13 @@ def test_line_novelty_equal_numpy(seed, n_modes):
     line[rng.random(n) < 0.3] = 0.0
     valid = rng.random(n) < 0.9
     modes = np.column_stack([rng.uniform(0, 3, n_modes), rng.uniform(0.5, 3, n_modes)])
-    out = np.zeros((7, n), np.float32)
-    out[0] = rng.gamma(1.0, 2.0, n)
-    out[1] = np.where(valid, rng.integers(0, n_modes, n), -1)
+    out = np.zeros((N_ROWS, n), np.float32)
+    out[ROW_NOVELTY] = rng.gamma(1.0, 2.0, n)
+    out[ROW_MODE] = np.where(valid, rng.integers(0, n_modes, n), -1)
     expected = out.copy()
-    best = np.maximum(expected[1], 0).astype(np.intp)
+    best = np.maximum(expected[ROW_MODE], 0).astype(np.intp)
     d = (np.abs(line) - modes[best, 0]) / modes[best, 1]
-    expected[6] = np.where(valid, np.maximum(d, 0.0), 0.0)
-    np.maximum(expected[0], expected[6], out=expected[0])
+    expected[ROW_LINE] = np.where(valid, np.maximum(d, 0.0), 0.0)
+    np.maximum(expected[ROW_NOVELTY], expected[ROW_LINE], out=expected[ROW_NOVELTY])
     line_novelty(line, valid, modes, out)
     assert np.array_equal(out, expected)
