@@ -162,7 +162,7 @@ def test_local_positions_say_why_there_is_no_geojson(tmp_path, fast_features):
     out = make_out(tmp_path / "out", nav="local", write_source=False)
     _html, p, text = _parse(build_report(out))
     assert not (out / "anomalies.geojson").exists() and not (out / "anomalies.kml").exists()
-    assert "No anomalies.geojson or anomalies.kml" in text
+    assert "No anomalies.geojson or anomalies.kml:" in text
     assert "local metric frame" in text and "anomalies.csv" in text
     assert "anomalies.geojson" not in p.links
     assert (out / "assets" / "maps" / "texture.png").is_file()
@@ -173,7 +173,7 @@ def test_without_navigation_there_are_no_maps_but_a_time_series(tmp_path, fast_f
     html, p, text = _parse(build_report(out))
     assert not (out / "assets" / "maps" / "texture.png").exists()
     assert "assets/maps/time_series.png" in p.images
-    assert "No navigation was given" in text
+    assert "No maps: no navigation was given" in text
     assert "the run has no navigation" in text
     assert len(re.findall(r'id="frame-\d+"', html)) > 0
 

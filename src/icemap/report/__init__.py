@@ -15,6 +15,7 @@ import re
 import shutil
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 from icemap.errors import InputError, OutputError
 from icemap.io.atomic import write_text
@@ -31,6 +32,27 @@ __all__ = ["RunTables", "build_report", "load_run", "review_precision", "write_e
 log = logging.getLogger(__name__)
 
 Progress = Callable[[str, int, int], None]
+T = TypeVar("T")
+
+
+def _stage(what: str, fn: Callable[..., T], *args, notes: list[str], default: T | None = None,
+           **kwargs) -> T | None:
+    """``fn(*args, **kwargs)``, one part of the report; when it fails the report is built
+    without that part: one warning and one note name it, and ``default`` stands in.
+
+    A folder that cannot be written (:class:`OutputError`) still stops the report: nothing after
+    it could be written either.
+    """
+    try:
+        return fn(*args, **kwargs)
+    except OutputError:
+        raise
+    except Exception as exc:  # noqa: BLE001 - one part's failure must not cost the rest
+        why = (f"{type(exc).__name__}: {exc} (a bug in icemap: please report it with "
+               f"OUT/run.json; the rest of the report is written)")
+        log.warning("%s not written: %s", what, why)
+        notes.append(f"{what[0].upper()}{what[1:]} could not be drawn: {why}.")
+        return default
 
 
 def _mapframe(tables: RunTables) -> plots.MapFrame:
@@ -146,55 +168,63 @@ def _make_plots(tables: RunTables, assets: Path, notes: list[str], progress: Pro
             progress("maps and plots", done, steps)
 
     series = None
-    if len(tables.frames):
-        time_series(tables.frames, tables.detections, tables.foi,
-                    assets / "maps" / "time_series.png", methods=methods)
+    if len(tables.frames) and _stage(
+            "the time series", time_series, tables.frames, tables.detections, tables.foi,
+            assets / "maps" / "time_series.png", methods=methods, notes=notes) is not None:
         series = Figure("assets/maps/time_series.png",
                         "Texture (point cover) and non-ice colour of every analysed frame; "
                         "triangles and numbers mark the frames of interest by rank; ticks below "
                         "are detections per method (cf. paper Fig. 9 right, Fig. 16 left).")
     tick()
     if not tables.has_positions:
-        notes.append("No navigation was given, so there are no maps: the time series and the "
-                     "frames of interest below still show where in the video to look. Run "
-                     "`icemap analyze --nav NAV.csv` to map the dive.")
+        notes.append("No maps: no navigation was given (`icemap analyze --nav NAV.csv` maps "
+                     "the dive).")
         return maps, overview, series
     mf = _mapframe(tables)
     f = tables.frames
-    if len(tables.anomalies) and "world_x" in tables.anomalies:
-        plots.anomaly_map(f, tables.anomalies, assets / "maps" / "anomalies.png",
-                          methods=methods, mapframe=mf)
+    if len(tables.anomalies) and "world_x" in tables.anomalies and _stage(
+            "the anomaly map", plots.anomaly_map, f, tables.anomalies,
+            assets / "maps" / "anomalies.png", methods=methods, mapframe=mf,
+            notes=notes) is not None:
         overview = Figure("assets/maps/anomalies.png",
                           "Unique anomalies at their mean position on the ice, numbered as in "
                           "the tiles and the table; colour = method (thick edge: found by "
                           "several methods).")
     tick()
-    plots.texture_map(f, assets / "maps" / "texture.png", mapframe=mf)
-    maps.append(Figure("assets/maps/texture.png",
-                       "Texture estimate along the trajectory: bright = textured ice "
-                       "(platelet, frazil), dark = smooth (first-year); cf. paper Fig. 9."))
-    plots.colour_map(f, assets / "maps" / "colour.png", mapframe=mf)
-    maps.append(Figure("assets/maps/colour.png",
-                       "Non-ice colour along the trajectory: bright = more non-blue pixels "
-                       "(green ice, animals); cf. paper Fig. 16."))
+    if _stage("the texture map", plots.texture_map, f, assets / "maps" / "texture.png",
+              mapframe=mf, notes=notes) is not None:
+        maps.append(Figure("assets/maps/texture.png",
+                           "Texture estimate along the trajectory: bright = textured ice "
+                           "(platelet, frazil), dark = smooth (first-year); cf. paper Fig. 9."))
+    if _stage("the colour map", plots.colour_map, f, assets / "maps" / "colour.png",
+              mapframe=mf, notes=notes) is not None:
+        maps.append(Figure("assets/maps/colour.png",
+                           "Non-ice colour along the trajectory: bright = more non-blue pixels "
+                           "(green ice, animals); cf. paper Fig. 16."))
     tick()
     for m in methods:
         name = f"detections_{re.sub(r'[^A-Za-z0-9_-]+', '_', m)}.png"
-        plots.detection_map(f, tables.detections, assets / "maps" / name, method=m,
-                            frame_size=tables.frame_size, mapframe=mf)
-        maps.append(Figure(f"assets/maps/{name}",
-                           f"Detections by {method_label(m)}: green = frame with a detection, "
-                           f"red = none, blue = detections on the ice; cf. paper Fig. 10, 14."))
+        if _stage(f"the detection map of {m}", plots.detection_map, f, tables.detections,
+                  assets / "maps" / name, method=m, frame_size=tables.frame_size,
+                  mapframe=mf, notes=notes) is not None:
+            maps.append(Figure(f"assets/maps/{name}",
+                               f"Detections by {method_label(m)}: green = frame with a "
+                               f"detection, red = none, blue = detections on the ice; cf. "
+                               f"paper Fig. 10, 14."))
         tick()
     camera = (tables.run.get("config") or {}).get("camera") or {}
-    if camera.get("model", "up") == "up" and {"footprint_w_m", "footprint_h_m"} <= set(f) \
+    if camera.get("model", "up") in ("up", "down") \
+            and {"footprint_w_m", "footprint_h_m"} <= set(f) \
             and f["footprint_w_m"].notna().any():
-        plots.footprint_map(f, assets / "maps" / "footprints.png",
-                            image_top=camera.get("image_top", "forward"),
-                            image_right=camera.get("image_right", "port"), mapframe=mf)
-        maps.append(Figure("assets/maps/footprints.png",
-                           "Where the camera looked: each frame's footprint on the ice "
-                           "(from range to the ice and field of view), coloured by time."))
+        if _stage("the footprint map", plots.footprint_map, f,
+                  assets / "maps" / "footprints.png",
+                  image_top=camera.get("image_top", "forward"),
+                  image_right=camera.get("image_right", "port"), mapframe=mf,
+                  notes=notes) is not None:
+            maps.append(Figure("assets/maps/footprints.png",
+                               "Where the camera looked: each frame's footprint on the "
+                               "surface it faces (from the range and field of view), coloured "
+                               "by time."))
     else:
         notes.append("No footprint map: the camera looks forward, or the range to the ice is "
                      "unknown (no range in the navigation and no camera.default_range_m), so "
@@ -265,16 +295,18 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
         raise OutputError(f"cannot write the report into {out}: {exc.strerror}") from None
     notes: list[str] = []
     maps, overview, series = _make_plots(tables, assets, notes, progress)
-    gallery: Gallery = render_frames(tables, assets, prefix="assets", max_gallery=max_gallery,
-                                     progress=progress)
+    gallery: Gallery = _stage("the frames of interest and anomaly thumbnails", render_frames,
+                              tables, assets, prefix="assets", max_gallery=max_gallery,
+                              progress=progress, notes=notes, default=Gallery())
     evaluation, evaluation_md = load_evaluation(out)
     truth_fig = None
     tj = _truth_json(truth, out, evaluation)
     truth_an = _truth_anomalies(tj, tables) if tj is not None and tables.has_positions else None
     tm = _truth_map(truth, out, evaluation)
-    if truth_an is not None:
-        plots.truth_map(tables.frames, truth_an, assets / "maps" / "truth_map.png",
-                        anomalies=tables.anomalies, mapframe=_mapframe(tables))
+    if truth_an is not None and _stage(
+            "the truth map", plots.truth_map, tables.frames, truth_an,
+            assets / "maps" / "truth_map.png", anomalies=tables.anomalies,
+            mapframe=_mapframe(tables), notes=notes) is not None:
         truth_fig = Figure("assets/maps/truth_map.png",
                            "Ground truth of the simulated mission in the frame and extent of "
                            "the other maps (east to the right): numbers are truth ids, coloured "
@@ -290,18 +322,17 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
                      f"shown without the truth map.")
     if progress:
         progress("exports", 0, 1)
-    exported = _exports.write_exports(tables, thumbs=gallery.anomaly_thumbs)
-    rasters = _write_rasters(tables, notes)
+    skipped: dict[str, str] = {}
+    exported = _exports.write_exports(tables, thumbs=gallery.anomaly_thumbs, skipped=skipped)
+    rasters = _stage("the GeoTIFFs of maps/", _write_rasters, tables, notes, notes=notes,
+                     default={})
     if progress:
         progress("exports", 1, 1)
-    if not tables.geographic:
-        why = ("the positions are in a local metric frame only" if tables.has_positions
-               else "the run has no navigation")
-        notes.append(f"No anomalies.geojson or anomalies.kml: {why}, and GeoJSON (RFC 7946) "
-                     f"and KML need WGS84 longitude/latitude. The anomalies, with their x/y "
-                     f"in metres where known, are in anomalies.csv. Give geographic "
-                     f"navigation (lat/lon columns, or x/y with nav.crs such as EPSG:3031) to "
-                     f"get them.")
+    by_reason: dict[str, list[str]] = {}
+    for name, reason in skipped.items():
+        by_reason.setdefault(reason, []).append(name)
+    for reason, names in by_reason.items():
+        notes.append(f"No {' or '.join(names)}: {reason}.")
     primary = tables.primary or ((tables.run.get("config") or {}).get("pipeline")
                                  or {}).get("primary")
     methods = primary_first(tables.methods, primary)
@@ -312,7 +343,8 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
         summary = review_summary(tables, review_doc, methods)
     from icemap.report.svgmap import interactive_map
 
-    svg = interactive_map(tables, methods, _mapframe(tables)) if tables.has_positions else None
+    svg = _stage("the interactive map", interactive_map, tables, methods, _mapframe(tables),
+                 notes=notes) if tables.has_positions else None
     static_mask = "static_mask.png" if (out / "static_mask.png").is_file() else None
     art = Artifacts(maps=maps, overview=overview, truth_map=truth_fig, series=series,
                     gallery=gallery, exports=exported, evaluation=evaluation,

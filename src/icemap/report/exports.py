@@ -1,4 +1,4 @@
-"""Files other tools open: GeoJSON and KML of the unique anomalies, VIAME CSV of the detections.
+"""Files other tools open, one :class:`Export` each in :data:`EXPORTS`:
 
 * ``anomalies.geojson``: RFC 7946 FeatureCollection of Points, WGS84 lon/lat (RFC 7946 allows no
   other CRS, so it is written only when the run's positions are geographic).
@@ -16,18 +16,23 @@ from __future__ import annotations
 import csv
 import io
 import json
+import logging
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
+from icemap.errors import OutputError
 from icemap.io.atomic import write_text
 from icemap.report.style import method_colour
 from icemap.report.tables import RunTables, lonlat
+
+log = logging.getLogger(__name__)
 
 KML_NS = "http://www.opengis.net/kml/2.2"
 
@@ -344,29 +349,96 @@ def _frame_names(tables: RunTables) -> dict[int, str]:
     return {}
 
 
-def write_exports(tables: RunTables, *, thumbs: Mapping[int, str] | None = None
-                  ) -> dict[str, Path | None]:
-    """Write viame.csv and coco.json always, anomalies.geojson/.kml when positions are
-    geographic.
+def _needs_geographic(tables: RunTables) -> str | None:
+    """Why the GeoJSON and KML do not apply to ``tables`` (``None`` when they do)."""
+    if tables.geographic:
+        return None
+    why = ("the positions are in a local metric frame only" if tables.has_positions
+           else "the run has no navigation")
+    return (f"{why}, and GeoJSON (RFC 7946) and KML need WGS84 longitude/latitude; the "
+            f"anomalies, with their x/y in metres where known, are in anomalies.csv. Give "
+            f"geographic navigation (lat/lon columns, or x/y with nav.crs such as EPSG:3031) "
+            f"to get them")
 
-    Returns the written paths by name (``None`` for an export that does not apply; a stale one
-    from an earlier build is removed so OUT never contradicts itself).
+
+def _always(tables: RunTables) -> str | None:
+    return None
+
+
+def _json_text(doc: dict[str, Any] | None) -> str | None:
+    return None if doc is None else json.dumps(doc, indent=1, allow_nan=False) + "\n"
+
+
+@dataclass(frozen=True)
+class Export:
+    """One file other tools open, written into OUT from the tables.
+
+    ``unavailable(tables)`` says why the export does not apply to a run (and how to get it), or
+    ``None`` when it does; ``render(tables, thumbs)`` gives the file's text; ``text`` is what
+    the report's file list says about it.
+    """
+
+    file: str
+    text: str
+    render: Callable[[RunTables, Mapping[int, str]], str | None]
+    unavailable: Callable[[RunTables], str | None] = _always
+
+
+EXPORTS: tuple[Export, ...] = (
+    Export("viame.csv", "detections for VIAME / DIVE (one track per anomaly and method, the "
+           "method as class)", lambda t, _: viame_csv(t)),
+    Export("coco.json", "the same detections as COCO (kwcoco video form) for DIVE and "
+           "annotation tools", lambda t, _: _json_text(coco_document(t))),
+    Export("anomalies.geojson", "anomalies as WGS84 points for GIS tools",
+           lambda t, _: _json_text(anomalies_geojson(t)), _needs_geographic),
+    Export("anomalies.kml", "anomalies for Google Earth, with thumbnails",
+           lambda t, thumbs: anomalies_kml(t, thumbs=thumbs), _needs_geographic),
+)
+
+
+def export_text(file: str) -> str:
+    """What the report says about the export written to ``file`` ("" for an unknown name)."""
+    return next((e.text for e in EXPORTS if e.file == file), "")
+
+
+def write_exports(tables: RunTables, *, thumbs: Mapping[int, str] | None = None,
+                  skipped: dict[str, str] | None = None) -> dict[str, Path | None]:
+    """Write every export of :data:`EXPORTS` that applies to the run.
+
+    Returns the written paths by file name (``None`` for an export that does not apply or
+    could not be made; a stale one from an earlier build is removed so OUT never contradicts
+    itself).  ``skipped``, when given, receives the reason for each ``None``.  An export that
+    fails is one warning and no file; the others are still written.
+
+    Raises
+    ------
+    OutputError
+        OUT cannot be written.
     """
     out = tables.out_dir
-    written: dict[str, Path | None] = {
-        "viame.csv": _atomic_write(out / "viame.csv", viame_csv(tables)),
-        "coco.json": _atomic_write(out / "coco.json",
-                                   json.dumps(coco_document(tables), indent=1,
-                                              allow_nan=False) + "\n")}
-    gj = anomalies_geojson(tables)
-    kml = anomalies_kml(tables, thumbs=thumbs)
-    for name, text in (("anomalies.geojson", None if gj is None else
-                        json.dumps(gj, indent=1, allow_nan=False) + "\n"),
-                       ("anomalies.kml", kml)):
-        path = out / name
+    thumbs = thumbs or {}
+    written: dict[str, Path | None] = {}
+    for export in EXPORTS:
+        path = out / export.file
+        reason = export.unavailable(tables)
+        text = None
+        if reason is None:
+            try:
+                text = export.render(tables, thumbs)
+            except Exception as exc:  # noqa: BLE001 - one export's failure must not cost the rest
+                reason = (f"{type(exc).__name__}: {exc} (a bug in icemap: please report it "
+                          f"with OUT/run.json; the other files are written)")
+                log.warning("%s not written: %s", export.file, reason)
+            if text is None and reason is None:
+                reason = "nothing to write for this run"
         if text is None:
             path.unlink(missing_ok=True)
-            written[name] = None
-        else:
-            written[name] = _atomic_write(path, text)
+            written[export.file] = None
+            if skipped is not None:
+                skipped[export.file] = reason
+            continue
+        try:
+            written[export.file] = _atomic_write(path, text)
+        except OSError as exc:
+            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
     return written

@@ -24,6 +24,7 @@ import pandas as pd
 from markupsafe import Markup
 
 from icemap import __version__
+from icemap.report.exports import export_text
 from icemap.report.frames import Gallery
 from icemap.report.style import (
     GFTT_COLOUR,
@@ -472,7 +473,8 @@ def render_report(tables: RunTables, art: Artifacts) -> str:
         overview=art.overview, maps=art.maps, truth_map=art.truth_map, series=art.series,
         gallery=_gallery_rows(tables, gallery), gallery_problem=gallery.problem,
         anomalies=anomalies,
-        exports=[dict(name=k, exists=v is not None) for k, v in art.exports.items()],
+        exports=[dict(name=k, exists=v is not None, text=export_text(k))
+                 for k, v in art.exports.items()],
         evaluation=art.evaluation is not None or evaluation_body is not None,
         evaluation_body=evaluation_body,
         evaluation_md=art.evaluation_md,

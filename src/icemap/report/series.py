@@ -112,8 +112,11 @@ def time_series(frames: pd.DataFrame, detections: pd.DataFrame, foi: pd.DataFram
         ax.set_ylabel("detections")
         ax.grid(True, axis="x", color="#e6e6e6")
         ax.set_xlabel(f"time since start of video ({unit})")
-        if len(t):
-            ax.set_xlim(np.nanmin(t) / scale, np.nanmax(t) / scale)
+        if len(t) and np.isfinite(t).any():
+            lo, hi = np.nanmin(t) / scale, np.nanmax(t) / scale
+            if hi <= lo:  # one frame: a second either side of it
+                lo, hi = lo - 1 / scale, hi + 1 / scale
+            ax.set_xlim(lo, hi)
             f = frames["frame"].to_numpy(float)
             if len(t) >= 2 and t[-1] > t[0] and f[-1] > f[0]:
                 # Linear in both directions (constant frame rate); np.interp would clamp.

@@ -126,6 +126,10 @@ def _read_table(out_dir: Path, name: str, *, required: bool) -> pd.DataFrame:
     if missing:
         raise InputError(f"{path} lacks column(s) {', '.join(missing)}: it was not written by "
                          f"this icemap version; re-run `icemap analyze`")
+    # inf is no measurement (a nav row divided by zero, a hand-edited table): NaN, as a gap
+    floats = df.select_dtypes("float").columns
+    if len(floats):
+        df[floats] = df[floats].replace([np.inf, -np.inf], np.nan)
     if "static" in df:
         df["static"] = df["static"].map(
             lambda v: str(v).strip().lower() in ("true", "1", "yes"))
@@ -180,11 +184,7 @@ def lonlat(tables: RunTables, df: pd.DataFrame, *, x: str = "world_x", y: str = 
     Uses the table's own ``lon``/``lat`` columns where filled, else converts ``x``/``y`` with the
     CRS that run.json records for the local frame.
     """
-    n = len(df)
-    lon = pd.to_numeric(df["lon"], errors="coerce").to_numpy(float) if "lon" in df else \
-        np.full(n, np.nan)
-    lat = pd.to_numeric(df["lat"], errors="coerce").to_numpy(float) if "lat" in df else \
-        np.full(n, np.nan)
+    lon, lat = _column(df, "lon"), _column(df, "lat")
     todo = ~(np.isfinite(lon) & np.isfinite(lat))
     crs = tables.coordinates.get("crs")
     if todo.any() and crs and x in df and y in df and tables.geographic:
@@ -196,9 +196,24 @@ def lonlat(tables: RunTables, df: pd.DataFrame, *, x: str = "world_x", y: str = 
         except CRSError as exc:
             raise InputError(f"run.json coordinates.crs {crs!r} is not a CRS pyproj knows "
                              f"({exc})") from None
-        xs = pd.to_numeric(df[x], errors="coerce").to_numpy(float)[todo]
-        ys = pd.to_numeric(df[y], errors="coerce").to_numpy(float)[todo]
-        lon[todo], lat[todo] = to_wgs84.transform(xs, ys)
+        xs, ys = _column(df, x)[todo], _column(df, y)[todo]
+        ok = np.isfinite(xs) & np.isfinite(ys)
+        if ok.any():
+            tlon, tlat = np.full(len(xs), np.nan), np.full(len(xs), np.nan)
+            tlon[ok], tlat[ok] = to_wgs84.transform(xs[ok], ys[ok])
+            lon[todo], lat[todo] = tlon, tlat
+    # a position outside WGS84's range (a wild nav row, a failed transform's inf) is no position
+    bad = ~(np.isfinite(lon) & np.isfinite(lat) & (np.abs(lon) <= 180) & (np.abs(lat) <= 90))
+    lon[bad] = lat[bad] = np.nan
     if not tables.geographic and not np.isfinite(lon).any():
         return None
     return lon, lat
+
+
+def _column(df: pd.DataFrame, name: str) -> np.ndarray:
+    """``df[name]`` as a writable float array (NaN where missing or not a number; all NaN
+    when the column is absent). ``to_numpy`` alone can return a read-only view of the frame's
+    data under pandas' copy-on-write."""
+    if name not in df:
+        return np.full(len(df), np.nan)
+    return np.array(pd.to_numeric(df[name], errors="coerce"), dtype=float, copy=True)
