@@ -153,6 +153,7 @@ class Dashboard:
             (r"/tile/(\d+)\.jpg", _Tile, dict(board=self)),
             (r"/mark", _Mark, dict(board=self)),
             (r"/review", _Review, dict(board=self)),
+            (r"/favicon\.ico", _NoIcon, dict(board=self)),
         ])
         try:
             server = app.listen(self.port, address=self.host, xheaders=False)
@@ -191,7 +192,8 @@ class Dashboard:
             self._frame_version = self.latest["version"]
             self._last_frame_news = now
             self._send("frame", {"frame": self.latest["frame"], "time_s": self.latest["time_s"],
-                                 "version": self._frame_version})
+                                 "version": self._frame_version,
+                                 "method": self.latest.get("method")})
         if now - last_status >= 1.0:
             self._last_status = now
             self._send("status", self.status_json())
@@ -269,6 +271,7 @@ class Dashboard:
                  "x": row.get("x"), "y": row.get("y"), "lat": row.get("lat"),
                  "lon": row.get("lon"), "note": note}
         path = self.out / EVENTS_FILE
+        self.out.mkdir(parents=True, exist_ok=True)
         new = not path.exists()
         buf = io.StringIO()
         w = csv.writer(buf, lineterminator="\n")
@@ -351,6 +354,11 @@ class _Events(_Base):
             pass
         finally:
             self.board.clients.discard(q)
+
+
+class _NoIcon(_Base):
+    def get(self):
+        self.set_status(204)
 
 
 class _Frame(_Base):

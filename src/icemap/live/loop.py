@@ -345,10 +345,11 @@ class LiveRun:
         for rec, lab in zip(records, box_colours(image, records)):
             dets.append(dict(frame=job.frame, time_s=job.time_s, **rec, **lab))
         self._keep_crops(job, image, dets)
-        lead = self.config.pipeline.lead
+        shown = self.shown_method()
         self.publish("frame", dict(frame=job.frame, time_s=job.time_s, image=image,
+                                   method=shown,
                                    boxes=[(d["x0"], d["y0"], d["x1"], d["y1"], d["score"])
-                                          for d in dets if d["method"] == lead]))
+                                          for d in dets if d["method"] == shown]))
         self._resolve(job, row, dets, analysed=True)
 
     def _resolve(self, job: _Queued, row: dict, dets: list, analysed: bool = False) -> None:
@@ -389,12 +390,20 @@ class LiveRun:
                 if c in pose:
                     row[c] = float(pose[c])
 
+    def shown_method(self) -> str:
+        """The method whose anomalies the dashboard shows: the run's primary, or, while
+        ``adaptive`` waits for its model, the first other method that runs."""
+        lead = self.config.pipeline.lead
+        if lead == "adaptive" and self.model is None:
+            return next((m for m in self.methods if m != "adaptive"), lead)
+        return lead
+
     def _keep_crops(self, job: _Queued, image: np.ndarray, dets: list) -> None:
         import cv2
 
-        lead = self.config.pipeline.lead
+        shown = self.shown_method()
         for d in dets:
-            if d["method"] != lead:
+            if d["method"] != shown:
                 continue
             x0, y0 = max(int(d["x0"]), 0), max(int(d["y0"]), 0)
             x1, y1 = int(d["x1"]), int(d["y1"])
@@ -568,14 +577,18 @@ class LiveRun:
                 else "the file's frame times"}
 
     def _publish_anomalies(self, anomalies) -> None:
-        lead = self.config.pipeline.lead
-        mine = anomalies[(anomalies["method"] == lead) & ~anomalies["static"].astype(bool)] \
+        shown = self.shown_method()
+        mine = anomalies[(anomalies["method"] == shown) & ~anomalies["static"].astype(bool)] \
             if len(anomalies) else anomalies
         with self.status.lock:
             self.status.anomalies = len(mine)
         crops = dict(self._crops)
-        for r in mine.itertuples():
-            key = (int(r.first_frame), int(r.best_x0), int(r.best_y0))
+        # an anomaly's id and best box may change as it grows; its method, first frame and
+        # rank among those starting there do not
+        rank = mine.groupby("first_frame")["anomaly_id"].rank(method="first") if len(mine) \
+            else []
+        for r, k in zip(mine.itertuples(), rank):
+            key = (r.method, int(r.first_frame), int(k))
             if key in self._shown:
                 continue
             tile = crops.get((int(r.best_frame), max(int(r.best_x0), 0), max(int(r.best_y0), 0),
