@@ -3,6 +3,7 @@ the report; adding a method is one module plus one entry."""
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,14 +41,15 @@ def test_defaults_are_the_papers_methods_and_adaptive():
 
 def test_config_accepts_exactly_the_registered_names():
     AnalysisConfig.from_dict({"pipeline": {"methods": list(METHODS)}})
-    with pytest.raises(ConfigError, match="pipeline.methods contains \\['corners'\\]: choose "
-                                          "from points, hue-peaks, hue-threshold, fusion"):
+    names = ", ".join(METHODS)
+    with pytest.raises(ConfigError, match=re.escape(
+            f"pipeline.methods contains ['corners']: choose from {names}") + "$"):
         AnalysisConfig.from_dict({"pipeline": {"methods": ["points", "corners"]}})
 
 
 def test_unknown_method_names_the_valid_ones():
-    with pytest.raises(ConfigError, match="unknown anomaly method 'corners': choose from "
-                                          "points, hue-peaks, hue-threshold, fusion"):
+    with pytest.raises(ConfigError, match=re.escape(
+            f"unknown anomaly method 'corners': choose from {', '.join(METHODS)}") + "$"):
         get_method("corners")
 
 

@@ -161,7 +161,8 @@ def get_method(name: str) -> AnomalyMethod:
 
 
 def default_methods() -> tuple[str, ...]:
-    """The methods that run unless ``pipeline.methods`` says otherwise (the paper's three)."""
+    """The methods that run unless ``pipeline.methods`` says otherwise (each entry's ``default``:
+    the paper's three and ``adaptive``)."""
     return tuple(m.name for m in METHODS.values() if m.default)
 
 

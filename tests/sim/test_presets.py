@@ -19,6 +19,7 @@ from icemap.sim.config import (
     LampParams,
     SimConfig,
     preset_config,
+    presets_markdown,
     sim_defaults_markdown,
 )
 from icemap.sim.mission import MissionParams, trajectory
@@ -380,3 +381,10 @@ def test_presets_are_deterministic_per_seed():
 def test_moving_anomaly_spec_validates():
     s = AnomalySpec(1, "fish", "white", 0, 0, 0.3, 0, (0.5, 0.0))
     assert s.moving and s.color_class == "achromatic"
+
+
+def test_the_docs_preset_table_is_the_registry():
+    # docs/simulator.md's table of what each preset sets is what presets_markdown() prints
+    doc = Path(__file__).resolve().parents[2] / "docs" / "simulator.md"
+    assert presets_markdown() in doc.read_text(encoding="utf-8"), \
+        "docs/simulator.md's preset table is stale: paste icemap.sim.config.presets_markdown()"

@@ -1,4 +1,5 @@
-"""All four paper algorithms on one frame, sharing the grey and HSV planes they need."""
+"""Every method on one frame - the paper's four algorithms and icemap's own - sharing the grey
+and HSV planes they need."""
 
 from __future__ import annotations
 
@@ -61,7 +62,7 @@ class FrameContext:
 def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
                   config: AnalysisConfig = AnalysisConfig(), model: Any = None,
                   keep_keypoints: bool = False, keep_cover: bool = False) -> FrameResult:
-    """Run the texture, point-anomaly, colour and hue-anomaly algorithms on one frame.
+    """Run the texture and colour measures and the chosen anomaly methods on one frame.
 
     Parameters
     ----------

@@ -81,7 +81,7 @@ class TextureResult:
 
 @dataclass(frozen=True)
 class FrameResult:
-    """Everything the four algorithms say about one frame."""
+    """Everything the texture and colour measures and the anomaly methods say about one frame."""
 
     texture: TextureResult
     n_gftt: int
