@@ -209,24 +209,11 @@ VIAME = '''\
 
 
 def test_viame_annotations_as_truth(tmp_path):
-    frames, det = perfect_tables()
-    run = write_run(tmp_path / "run", frames, det)
+    # the colour class of each track from its class name (scoring: test_annotations.py)
     (tmp_path / "dive.csv").write_text(VIAME)
     truth = load_truth(tmp_path / "dive.csv")
     assert truth.kind == "viame"
     assert truth.anomalies["color_class"].tolist() == ["non-blue", "texture-only", "non-blue"]
-    res = evaluate_run(run, tmp_path / "dive.csv")
-    for m in METHODS:
-        s = res["methods"][m]
-        assert s["frame_accuracy_pct"] == 100.0 and s["detections"]["false"] == 0, m
-    assert res["methods"]["points"]["anomalies"]["total"] == 3
-    assert res["methods"]["hue-peaks"]["anomalies"]["total"] == 2
-    assert "texture" not in res and "colour" not in res
-    # one false frame against annotations too
-    det2 = pd.concat([det, pd.DataFrame([(4, "points", 0, 0, 5, 5)], columns=det.columns)])
-    write_run(tmp_path / "run2", frames, det2)
-    s = evaluate_run(tmp_path / "run2", tmp_path / "dive.csv")["methods"]["points"]
-    assert s["frame_accuracy_pct"] == 90.0 and s["false_frames"] == [4]
 
 
 def test_methods_come_from_the_run_and_its_detections(tmp_path):

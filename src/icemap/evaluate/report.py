@@ -15,7 +15,9 @@ def _paper(value, suffix=" %") -> str:
 
 
 def evaluation_markdown(result: dict) -> str:
-    """The evaluation as a Markdown page."""
+    """The evaluation as a Markdown page (the paper's figures beside simulator scores only)."""
+    if result["truth"]["kind"] != "sim":
+        return annotation_markdown(result)
     lines = ["# icemap evaluation", ""]
     fr = result["frames"]
     truth = result["truth"]
@@ -137,3 +139,53 @@ def matches_markdown(matches) -> list[str]:
 
 def _num(v) -> str:
     return "n/a" if v is None else f"{v:.0f}"
+
+
+def annotation_markdown(result: dict) -> str:
+    """The evaluation against box annotations: precision and recall per method and class."""
+    truth, fr, rules = result["truth"], result["frames"], result["rules"]
+    lines = ["# icemap evaluation", "",
+             f"- run: `{result.get('run', {}).get('path', '')}`",
+             f"- truth: `{truth['path']}` ({truth['kind']} annotations: {truth['boxes']} boxes "
+             f"of {truth['anomalies']} objects on the scored frames)",
+             f"- frames scored: {fr['evaluated']} annotated frames of the run "
+             f"({fr['frame_size'][0]}x{fr['frame_size'][1]})"
+             + (f"; {truth['unmatched_frames']} annotated frames are not frames of the run"
+                if truth.get("unmatched_frames") else "")
+             + ("; unlisted frames count as empty (--exhaustive)" if truth.get("exhaustive")
+                else ""),
+             f"- rules (docs/evaluation.md): a detection is a hit when its IoU with a truth box "
+             f"is >= {rules['min_iou']}, one detection per box (a second one is false); only "
+             f"annotated frames are scored; hue methods are scored on non-blue classes, the "
+             f"others on all."]
+    if truth.get("rescaled_from"):
+        lines.append(f"- boxes drawn on {', '.join(truth['rescaled_from'])} images were "
+                     f"rescaled to the run's frame size")
+    lines += ["", "The paper's figures are for its simulated mission and are not shown beside "
+              "scores on annotations.", "",
+              "## Precision and recall", "",
+              "| method | scored on | detections | true | false | precision | truth boxes | "
+              "found | recall | objects found | frames with a false detection |",
+              "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for m, s in result["methods"].items():
+        d, b, a = s["detections"], s["boxes"], s["anomalies"]
+        lines.append(f"| {m} | {', '.join(s['scored_on'])} | {d['total']} | {d['true']} | "
+                     f"{d['false']} | {_f(d['precision_pct'])} | {b['truth']} | {b['found']} | "
+                     f"{_f(b['recall_pct'])} | {a['detected']} / {a['total']} | "
+                     f"{s['frames']['with_false_detection']} |")
+    lines.append("")
+    classes = sorted({c for s in result["methods"].values() for c in s.get("per_class", {})})
+    if classes:
+        names = list(result["methods"])
+        lines += ["## Recall per class", "",
+                  "| class | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+        for c in classes:
+            cells = []
+            for m in names:
+                pc = result["methods"][m].get("per_class", {}).get(c)
+                cells.append("-" if pc is None else
+                             f"{pc['found']} / {pc['boxes']} ({_f(pc['recall_pct'])})")
+            lines.append(f"| {c} | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += matches_markdown(result.get("matches"))
+    return "\n".join(lines)

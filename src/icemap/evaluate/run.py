@@ -14,13 +14,17 @@ from icemap import __version__
 from icemap.errors import InputError, OutputError
 from icemap.evaluate.paper import PAPER
 from icemap.evaluate.scoring import (MatchRules, annotate_do_not_flag, colour_accuracy,
-                                     match_detections, score_method, straddling,
+                                     match_detections, score_boxes, score_method, straddling,
                                      texture_consistency)
 from icemap.evaluate.truth import Truth, load_truth
 from icemap.io.atomic import write_text
 from icemap.methods import METHODS, default_methods
 
 log = logging.getLogger(__name__)
+
+DEFAULT_IOU = 0.5
+"""A detection hits a truth box when their intersection over union is at least this (the
+threshold of Pascal VOC and of COCO's AP50)."""
 
 _DET_COLUMNS = ("frame", "method", "x0", "y0", "x1", "y1")
 _FRAME_COLUMNS = ("frame",)
@@ -182,7 +186,8 @@ def truth_matches(det: pd.DataFrame, truth: Truth, *, methods: list[str], frame_
 
 def evaluate_run(run_dir: str | Path, truth_path: str | Path, *, out_dir: str | Path | None = None,
                  rules: MatchRules = MatchRules(),
-                 nonblue_classes: tuple[str, ...] | None = None) -> dict:
+                 nonblue_classes: tuple[str, ...] | None = None, frame_offset: int = 0,
+                 min_iou: float = DEFAULT_IOU, exhaustive: bool = False) -> dict:
     """Score the analysis in ``run_dir`` against ``truth_path``; write evaluation.json and .md.
 
     Parameters
@@ -190,24 +195,52 @@ def evaluate_run(run_dir: str | Path, truth_path: str | Path, *, out_dir: str | 
     run_dir : path
         The OUT folder of ``icemap analyze``.
     truth_path : path
-        ``truth.json`` of ``icemap simulate``, or a VIAME CSV of annotations.
+        ``truth.json`` of ``icemap simulate``; or box annotations: a VIAME CSV, a COCO JSON, a
+        Pascal VOC XML file or a folder of them.
     out_dir : path, optional
         Where to write (default: ``run_dir``).
     rules : MatchRules
+        The simulator truth's matching rules.
     nonblue_classes : tuple of str, optional
-        VIAME truth: the annotation classes that are coloured (non-blue).
+        Annotations: the classes that are coloured (non-blue).
+    frame_offset : int
+        Annotations: added to the frame numbers they give (-1 when they count from 1).
+    min_iou : float
+        Annotations: the IoU of a detection with a truth box that makes it a hit.
+    exhaustive : bool
+        VIAME: frames the CSV does not list hold nothing (are scored as annotated-empty).
 
     Returns
     -------
     dict
         The content of ``evaluation.json``.
+
+    Raises
+    ------
+    InputError
+        The run or the truth is unreadable, or no annotated frame is a frame of the run.
     """
+    from icemap.evaluate.annotations import load_annotations, on_run, sniff
     from icemap.evaluate.report import evaluation_markdown
 
+    if not 0.0 < float(min_iou) <= 1.0:
+        raise InputError(f"--iou must lie in (0, 1], got {min_iou!r}")
     frames, det, info = load_run(run_dir)
-    truth = load_truth(truth_path, nonblue_classes=nonblue_classes)
-    size = frame_size(info, truth)
-    result = evaluate(frames, det, truth, size=size, methods=run_methods(det, info), rules=rules)
+    truth_path = Path(truth_path)
+    if not truth_path.exists():
+        raise InputError(f"truth {truth_path} does not exist: pass --truth truth.json (from "
+                         "icemap simulate), a VIAME CSV, a COCO JSON or Pascal VOC XML")
+    if sniff(truth_path) == "sim":
+        truth = load_truth(truth_path, nonblue_classes=nonblue_classes)
+        size = frame_size(info, truth)
+        result = evaluate(frames, det, truth, size=size, methods=run_methods(det, info),
+                          rules=rules)
+    else:
+        ann = load_annotations(truth_path, exhaustive=exhaustive)
+        size = _run_size(info)
+        placed = on_run(ann, frames, size, frame_offset=frame_offset)
+        result = evaluate_boxes(det, ann, placed, size=size, methods=run_methods(det, info),
+                                min_iou=min_iou, nonblue_classes=nonblue_classes)
     result["run"] = dict(path=str(run_dir), run_id=info.get("run_id"),
                          command=info.get("command"))
     out = Path(out_dir) if out_dir is not None else Path(run_dir)
@@ -220,3 +253,66 @@ def evaluate_run(run_dir: str | Path, truth_path: str | Path, *, out_dir: str | 
     log.info("evaluation written to %s", out)
     return result
 
+
+def _run_size(info: dict) -> tuple[int, int]:
+    src = info.get("inputs", {}).get("source", {})
+    if not src.get("width") or not src.get("height"):
+        raise InputError("the run's frame size is unknown (run.json has no inputs.source "
+                         "width/height): re-run icemap analyze")
+    return int(src["width"]), int(src["height"])
+
+
+def evaluate_boxes(det: pd.DataFrame, ann, placed, *, size: tuple[int, int],
+                   methods: list[str], min_iou: float = DEFAULT_IOU,
+                   nonblue_classes: tuple[str, ...] | None = None) -> dict:
+    """The evaluation against box annotations (``placed``: them on the run's frames)."""
+    from icemap.evaluate.truth import annotation_color_class
+
+    labels = sorted(set(placed.boxes["label"]) | set(ann.boxes["label"]))
+    color_class = {lab: annotation_color_class(lab, nonblue_classes) for lab in labels}
+    objects = placed.boxes.drop_duplicates("truth_id")
+    by_class = {c: int(sum(color_class.get(lab, "non-blue") == c for lab in objects["label"]))
+                for c in ("non-blue", "achromatic", "texture-only")}
+    out: dict[str, Any] = dict(
+        icemap_version=__version__,
+        truth=dict(path=ann.path, kind=ann.kind, anomalies=len(objects),
+                   anomalies_by_class=by_class, boxes=len(placed.boxes),
+                   classes={lab: color_class[lab] for lab in labels if lab},
+                   annotated_frames=placed.annotated, unmatched_frames=placed.unmatched,
+                   exhaustive=ann.exhaustive, rescaled_from=placed.rescaled_from),
+        frames=dict(evaluated=len(placed.frames), not_in_truth=None, straddling=None,
+                    frame_size=list(size)),
+        rules=dict(min_iou=min_iou, one_to_one=True, scored="annotated frames only"),
+        methods={},
+    )
+    matches: list[dict] = []
+    for m in methods:
+        scores, scored = score_boxes(det, placed, method=m, min_iou=min_iou,
+                                     color_class=color_class)
+        out["methods"][m] = scores
+        true = scored[scored["outcome"] == "true"]
+        aid = (pd.to_numeric(true["anomaly_id"], errors="coerce") if "anomaly_id" in true
+               else pd.Series(np.nan, index=true.index)).fillna(-1).astype(np.int64)
+        for (tid, a), g in true.assign(_aid=aid).groupby(["truth_id", "_aid"]):
+            first = g.sort_values("frame").iloc[0]
+            matches.append(dict(truth_id=int(tid), method=m,
+                                anomaly_id=None if a < 0 else int(a),
+                                first_frame=int(first["frame"]),
+                                first_time_s=float(first["time_s"]) if "time_s" in g
+                                and pd.notna(first["time_s"]) else None,
+                                detections=len(g), frames=int(g["frame"].nunique())))
+    found = {r["truth_id"] for r in matches}
+    label_of = dict(zip(objects["truth_id"], objects["label"]))
+    for tid in sorted(int(t) for t in objects["truth_id"]):
+        if tid not in found:
+            matches.append(dict(truth_id=tid, method=None, anomaly_id=None, first_frame=None,
+                                first_time_s=None, detections=0, frames=0))
+    for r in matches:
+        lab = label_of.get(r["truth_id"], "")
+        r["kind"] = lab or None
+        r["color_class"] = color_class.get(lab, "non-blue")
+    order = {m: i for i, m in enumerate(methods)}
+    matches.sort(key=lambda r: (r["truth_id"], r["first_frame"] is None, r["first_frame"] or 0,
+                                order.get(r["method"], len(order)), r["anomaly_id"] or 0))
+    out["matches"] = matches
+    return out

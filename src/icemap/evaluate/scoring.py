@@ -316,3 +316,96 @@ def straddling(truth_frames: pd.DataFrame, rules: MatchRules = MatchRules()) -> 
 
 def _pct(num, den) -> float | None:
     return None if not den else round(100.0 * float(num) / float(den), 2)
+
+
+# --------------------------------------------------------------------------- box annotations
+def score_boxes(detections: pd.DataFrame, truth, *, method: str, min_iou: float,
+                color_class: dict[str, str]) -> tuple[dict, pd.DataFrame]:
+    """Precision and recall of one method against box annotations (``truth``: an
+    :class:`~icemap.evaluate.annotations.OnRun`), on the annotated frames only.
+
+    A detection is true when it is the first (by score) to overlap a truth box of a class the
+    method is scored on with IoU >= ``min_iou``; false otherwise, unless its best box is of a
+    class the method is not scored on (don't care). ``color_class`` maps each label to its
+    colour class.
+
+    Returns
+    -------
+    scores : dict
+        As :func:`score_method` gives them, plus ``boxes`` and ``per_class``.
+    scored : DataFrame
+        The method's detections on annotated frames with ``outcome`` and ``truth_id``.
+    """
+    from icemap.evaluate.annotations import match_boxes
+
+    frames = truth.frames
+    classes = scored_classes(method)
+    tb = truth.boxes.assign(cls=truth.boxes["label"].map(color_class).fillna("non-blue"))
+    tb["counted"] = tb["cls"].isin(classes)
+    det = detections[(detections["method"] == method)
+                     & detections["frame"].isin(frames)].reset_index(drop=True)
+    outcome = np.full(len(det), "false", dtype=object)
+    truth_id = np.full(len(det), -1, np.int64)
+    found_rows: list[int] = []
+    by_frame = tb.groupby("frame").indices
+    for f, idx in det.groupby("frame").indices.items():
+        rows = by_frame.get(f)
+        if rows is None:
+            continue
+        sub = tb.iloc[rows]
+        o, j = match_boxes(det.iloc[idx], sub, min_iou=min_iou,
+                           counted=sub["counted"].to_numpy())
+        outcome[idx] = o
+        hit = j >= 0
+        truth_id[idx[hit]] = sub["truth_id"].to_numpy()[j[hit]]
+        found_rows += list(rows[j[hit]])
+    det = det.assign(outcome=outcome, truth_id=truth_id)
+    counted = tb[tb["counted"]]
+    found = tb.loc[found_rows]
+    n_true = int((outcome == "true").sum())
+    n_false = int((outcome == "false").sum())
+    truth_pos = pd.Series(False, index=frames)
+    truth_pos[counted["frame"].unique()] = True
+    decided = det[det["outcome"] != "dont-care"]
+    detected = pd.Series(False, index=frames)
+    detected[decided["frame"].unique()] = True
+    false_frames = pd.Series(False, index=frames)
+    false_frames[det.loc[det["outcome"] == "false", "frame"].unique()] = True
+    found_frames = pd.Series(False, index=frames)
+    found_frames[found["frame"].unique()] = True
+    missed = truth_pos & ~found_frames
+    correct = truth_pos == detected
+    all_ids = sorted(int(a) for a in counted["truth_id"].unique())
+    found_ids = sorted(int(a) for a in found["truth_id"].unique())
+    per_class = {}
+    for label, grp in counted.groupby("label", sort=True):
+        hit = int(grp.index.isin(found.index).sum())
+        per_class[str(label) or "(no class)"] = dict(boxes=len(grp), found=hit,
+                                                     recall_pct=_pct(hit, len(grp)))
+    linked = (pd.to_numeric(det["anomaly_id"], errors="coerce").dropna().nunique()
+              if "anomaly_id" in det else None)
+    scores = dict(
+        scored_on=list(classes),
+        frames=dict(total=len(frames), correct=int(correct.sum()),
+                    with_truth=int(truth_pos.sum()), with_detection=int(detected.sum()),
+                    missed=int(missed.sum()), with_false_detection=int(false_frames.sum())),
+        frame_accuracy_pct=_pct(correct.sum(), len(frames)),
+        frame_accuracy_by_ice_pct={},
+        anomalies=dict(total=len(all_ids), detected=len(found_ids),
+                       recall_pct=_pct(len(found_ids), len(all_ids)), detected_ids=found_ids,
+                       missed_ids=sorted(set(all_ids) - set(found_ids))),
+        unique_anomalies=dict(found=linked, truth=len(all_ids),
+                              excess=None if linked is None else int(linked) - len(all_ids)),
+        anomaly_frames=dict(total=len(counted), detected=len(found),
+                            recall_pct=_pct(len(found), len(counted))),
+        boxes=dict(truth=len(counted), found=len(found), missed=len(counted) - len(found),
+                   recall_pct=_pct(len(found), len(counted))),
+        detections=dict(total=len(det), true=n_true, false=n_false,
+                        dont_care=int((outcome == "dont-care").sum()),
+                        precision_pct=_pct(n_true, n_true + n_false)),
+        per_class=per_class,
+        false_by_cause={},
+        false_frames=[int(f) for f in false_frames[false_frames].index],
+        missed_frames=[int(f) for f in missed[missed].index],
+    )
+    return scores, det
