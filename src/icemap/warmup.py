@@ -29,7 +29,8 @@ from icemap.io.atomic import write_json
 
 # The modules whose kernels are cached; their sources are part of the "compiled" stamp.
 KERNEL_MODULES = ("icemap.core.fasthessian", "icemap.core.gftt", "icemap.core.color",
-                  "icemap.core.texture", "icemap.core.adaptive._kernels")
+                  "icemap.core.texture", "icemap.core.adaptive._kernels",
+                  "icemap.pipeline._linking_kernels")
 _STAMP = "icemap-warm.json"
 
 
@@ -123,12 +124,22 @@ def _whole_frame(frame: np.ndarray) -> None:
     warm_up_kernels()
 
 
+def _linking_group(frame: np.ndarray) -> None:
+    # the joins of linking detections into anomalies (run once per run, after the chunks)
+    from icemap.pipeline._linking_kernels import join_pairs, roots
+
+    one = np.zeros(1, np.int64)
+    join_pairs(np.arange(1), np.ones(1, np.int64), np.arange(1), np.zeros(1, np.int64), one,
+               one, one, one + 1, one, np.zeros((1, 4), np.int64))
+    roots(np.arange(1))
+
+
 # Kernels that compile independently, the largest first (seconds of one core to compile, on
 # the 2-core benchmark machine: SURF's search 7, GFTT 3, SURF's tiles 1.6, colour 0.8): two
 # processes warming up at once take the first and the others.
 GROUPS = {"surf-search": _surf_search_group, "gftt": _gftt_group,
           "surf-tiles": _surf_tiles_group, "colour": _colour_group,
-          "adaptive": _adaptive_group}
+          "adaptive": _adaptive_group, "linking": _linking_group}
 
 
 def cache_dir() -> Path:

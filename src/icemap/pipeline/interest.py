@@ -11,6 +11,8 @@ the dive passing from one ice type to another - is one ``transition`` frame.
 
 from __future__ import annotations
 
+import bisect
+
 import numpy as np
 import pandas as pd
 from scipy.ndimage import median_filter
@@ -74,19 +76,36 @@ def anomaly_views(anomalies: pd.DataFrame, detections: pd.DataFrame | None, *,
     """
     moving = anomalies[~anomalies["static"].astype(bool)]
     moving = moving.sort_values(["best_score", "anomaly_id"], ascending=[False, True])
-    seen = ({} if detections is None or detections.empty
-            else detections.groupby("anomaly_id")["frame"].agg(set).to_dict())
-    chosen: list[int] = []
+    if moving.empty:
+        return {}
+    if detections is None or detections.empty:
+        seen = np.zeros(0, np.int64)
+        span = 1
+    else:
+        # (anomaly, frame) pairs as one sorted key, to ask "is it seen in frame g?"
+        frame = detections["frame"].to_numpy(np.int64)
+        span = int(max(frame.max(), moving["best_frame"].max() + window)) + 1
+        seen = np.unique(detections["anomaly_id"].to_numpy(np.int64) * span + frame)
+    chosen: list[int] = []  # sorted
+    when: dict[int, int] = {}  # chosen frame -> the order it was chosen in (ties: earliest)
     view: dict[int, int] = {}
-    for row in moving.itertuples():
-        best = int(row.best_frame)
-        frames = seen.get(row.anomaly_id, set())
-        shared = [g for g in chosen if abs(g - best) <= window and g in frames]
-        if shared:
-            view[int(row.anomaly_id)] = min(shared, key=lambda g: abs(g - best))
+    for aid, best in zip(moving["anomaly_id"].to_numpy(np.int64),
+                         moving["best_frame"].to_numpy(np.int64)):
+        aid, best = int(aid), int(best)
+        near = chosen[bisect.bisect_left(chosen, best - window):
+                      bisect.bisect_right(chosen, best + window)]
+        if near:
+            keys = aid * span + np.asarray(near, np.int64)
+            at = np.searchsorted(seen, keys)
+            hit = at < len(seen)
+            hit[hit] = seen[at[hit]] == keys[hit]
+            near = [g for g, h in zip(near, hit) if h]
+        if near:
+            view[aid] = min(near, key=lambda g: (abs(g - best), when[g]))
         else:
-            chosen.append(best)
-            view[int(row.anomaly_id)] = best
+            bisect.insort(chosen, best)
+            when[best] = len(when)
+            view[aid] = best
     return view
 
 

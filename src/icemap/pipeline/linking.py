@@ -43,12 +43,86 @@ _STATIC_CELL_PX = 4
 COLOUR_COLUMNS = ("mean_l", "mean_a", "mean_b")
 
 
+# Pairs (or map cells) handled at once: bounds the memory of a step on any length of run.
+_BLOCK = 1 << 22
+
+
+def _window_pairs(keys: np.ndarray, window: float):
+    """Every pair of positions ``(p, q)``, ``q < p``, of the sorted ``keys`` with
+    ``keys[p] - keys[q] <= window``, in blocks of about ``_BLOCK`` pairs: ``(p, q)`` arrays."""
+    n = len(keys)
+    lo = np.searchsorted(keys, keys - window, side="left")
+    count = np.arange(n) - lo
+    ends = np.cumsum(count)
+    start = 0
+    while start < n:
+        before = ends[start - 1] if start else 0
+        stop = max(int(np.searchsorted(ends, before + _BLOCK, side="right")), start + 1)
+        cnt = count[start:stop]
+        p = np.repeat(np.arange(start, stop), cnt)
+        q = lo[p] + np.arange(len(p)) - np.repeat(np.cumsum(cnt) - cnt, cnt)
+        yield p, q
+        start = stop
+
+
+def _scale_classes(r: np.ndarray, pad: float) -> list[np.ndarray]:
+    """The indices of ``r`` in classes of radius, each spanning a factor of 2 (from ``pad``
+    up), so that a whole-frame box widens the search of its own class only."""
+    positive = r[r > 0]
+    scale = pad if pad > 0 else (positive.min() if len(positive) else 1.0)
+    cls = np.floor(np.log2(np.maximum(r, scale) / scale)).astype(np.int64)
+    order = np.argsort(cls, kind="stable")
+    bounds = np.flatnonzero(np.diff(cls[order])) + 1
+    return [np.sort(part) for part in np.split(order, bounds)]
+
+
+def _candidate_pairs(x: np.ndarray, y: np.ndarray, r: np.ndarray, pad: float, *,
+                     short: np.ndarray | None = None, ratio: float = np.inf):
+    """Pairs ``(a, b)``, ``a < b``, that may lie within ``r[a] + r[b] + pad`` of each other
+    (every pair that does is among them, each once), yielded in parts.
+
+    The points are searched by classes of radius (:func:`_scale_classes`), each pair of
+    classes with the largest reach between them, so the work follows each point's own radius.
+    With ``short``, two points whose ``short`` differ by more than ``ratio`` are never a pair
+    (a revisit's size rule), which keeps huge boxes from being compared with small ones.
+    """
+    classes = _scale_classes(r, pad)
+    points = np.stack([x, y], 1)
+    trees = [cKDTree(points[c]) for c in classes]
+    reach = [float(r[c].max()) for c in classes]
+    for j, cj in enumerate(classes):
+        # a hair wider than the furthest reach, so rounding never loses a pair at the limit
+        within = (2 * reach[j] + pad) * (1 + 1e-9) + 1e-12
+        pairs = trees[j].query_pairs(within, output_type="ndarray")
+        yield cj[pairs[:, 0]], cj[pairs[:, 1]]
+        for k in range(j + 1, len(classes)):
+            ck = classes[k]
+            tj, tk = trees[j], trees[k]
+            if short is not None:
+                sj, sk = short[cj], short[ck]
+                pick_k = ck[sk <= ratio * sj.max()]
+                pick_j = cj[sj >= sk.min() / ratio]
+                if not len(pick_k) or not len(pick_j):
+                    continue
+                tj, tk = cKDTree(points[pick_j]), cKDTree(points[pick_k])
+            else:
+                pick_j, pick_k = cj, ck
+            radius = (reach[j] + reach[k] + pad) * (1 + 1e-9) + 1e-12
+            found = tj.sparse_distance_matrix(tk, radius, output_type="ndarray")
+            a, b = pick_j[found["i"]], pick_k[found["j"]]
+            yield np.minimum(a, b), np.maximum(a, b)
+
+
 def _static_candidates(det: pd.DataFrame, n_frames: int, params: PipelineParams) -> np.ndarray:
     """Boolean per detection: its box centre lies where boxes sit in most analysed frames.
 
     Every frame's boxes are painted once into a coarse map of the image; cells covered in more
     than ``static_min_fraction`` of the analysed frames are static, and so is a detection whose
     centre falls in one. A moving object covers each cell briefly and never qualifies.
+
+    A frame counts once per cell however many of its boxes cover it: boxes that overlap no
+    other box of their frame are counted all together, the frames with overlapping boxes are
+    painted frame by frame.
     """
     if det.empty or n_frames == 0:
         return np.zeros(len(det), bool)
@@ -57,75 +131,84 @@ def _static_candidates(det: pd.DataFrame, n_frames: int, params: PipelineParams)
     y0 = (det["y0"].to_numpy() // c).astype(np.int64)
     x1 = (-(-det["x1"].to_numpy() // c)).astype(np.int64)
     y1 = (-(-det["y1"].to_numpy() // c)).astype(np.int64)
-    persistence = np.zeros((y1.max() + 1, x1.max() + 1), np.int32)
-    covered = np.zeros_like(persistence, bool)
+    shape = (int(y1.max()) + 1, int(x1.max()) + 1)
     frames = det["frame"].to_numpy()
     order = np.argsort(frames, kind="stable")
-    bounds = np.flatnonzero(np.diff(frames[order])) + 1
-    for rows in np.split(order, bounds):
-        covered[:] = False
-        for i in rows:
-            covered[y0[i]:y1[i], x0[i]:x1[i]] = True
-        persistence += covered
+    crowded = np.zeros(len(det), bool)
+    for p, q in _window_pairs(frames[order], 0):
+        i, j = order[p], order[q]
+        hit = (x0[i] < x1[j]) & (x0[j] < x1[i]) & (y0[i] < y1[j]) & (y0[j] < y1[i])
+        crowded[i[hit]] = True
+        crowded[j[hit]] = True
+    alone = ~crowded
+    persistence = _cover_counts(shape, np.zeros(alone.sum(), np.int64), x0[alone], y0[alone],
+                                x1[alone], y1[alone], layers=1)[0]
+    rows = np.flatnonzero(crowded)
+    rows = rows[np.argsort(frames[rows], kind="stable")]
+    layer = np.r_[0, np.cumsum(np.diff(frames[rows]) != 0)] if len(rows) else rows
+    per_batch = max(1, _BLOCK // ((shape[0] + 1) * (shape[1] + 1)))
+    for first in range(0, int(layer[-1]) + 1 if len(rows) else 0, per_batch):
+        sel = slice(np.searchsorted(layer, first), np.searchsorted(layer, first + per_batch))
+        i = rows[sel]
+        counts = _cover_counts(shape, layer[sel] - first, x0[i], y0[i], x1[i], y1[i],
+                               layers=per_batch)
+        persistence += (counts > 0).sum(0)
     cx = (det["cx"].to_numpy() // c).astype(np.int64)
     cy = (det["cy"].to_numpy() // c).astype(np.int64)
     return persistence[cy, cx] > params.static_min_fraction * n_frames
 
 
+def _cover_counts(shape: tuple[int, int], layer: np.ndarray, x0: np.ndarray, y0: np.ndarray,
+                  x1: np.ndarray, y1: np.ndarray, *, layers: int) -> np.ndarray:
+    """(layers, H, W) counts of the boxes ``[y0:y1, x0:x1]`` covering each cell, each box in
+    its ``layer``: by corner differences summed along both axes."""
+    h, w = shape[0] + 1, shape[1] + 1
+    base = layer * (h * w)
+    flat = np.concatenate([base + y0 * w + x0, base + y0 * w + x1, base + y1 * w + x0,
+                           base + y1 * w + x1])
+    sign = np.repeat(np.array([1, -1, -1, 1], np.int32), len(x0))
+    diff = np.bincount(flat, weights=sign, minlength=layers * h * w)
+    diff = diff.astype(np.int32).reshape(layers, h, w)
+    return diff.cumsum(1, dtype=np.int32).cumsum(2, dtype=np.int32)[:, :-1, :-1]
+
+
 class _Groups:
-    """Union-find over detections that keeps a group's boxes in any one frame at one place:
-    connected by overlaps."""
+    """Detections joined into groups (union-find) whose boxes in any one frame stay at one
+    place: connected by overlaps. Joins run in ``_linking_kernels.join_pairs``."""
 
     def __init__(self, frame: np.ndarray, boxes: np.ndarray):
         n = len(frame)
-        self.parent = np.arange(n)
-        self.boxes = boxes
-        # per root: {frame: [detections of that frame in the group]}
-        self.members: list[dict[int, list[int]] | None] = [
-            {int(f): [i]} for i, f in enumerate(frame)]
+        self.parent = np.arange(n, dtype=np.int64)
+        self.size = np.ones(n, np.int64)
+        self.ring = np.arange(n, dtype=np.int64)
+        self.seen = np.zeros(n, np.int64)
+        self.by_frame = np.argsort(frame, kind="stable").astype(np.int64)
+        f = frame[self.by_frame]
+        starts = np.flatnonzero(np.r_[True, f[1:] != f[:-1]])
+        ends = np.r_[starts[1:], n]
+        run = np.repeat(np.arange(len(starts)), np.diff(np.r_[starts, n]))
+        self.block_lo = np.empty(n, np.int64)
+        self.block_hi = np.empty(n, np.int64)
+        self.block_lo[self.by_frame] = starts[run]
+        self.block_hi[self.by_frame] = ends[run]
+        self.boxes = np.ascontiguousarray(boxes, np.int64)
 
-    def find(self, i: int) -> int:
-        parent = self.parent
-        root = i
-        while parent[root] != root:
-            root = parent[root]
-        while parent[i] != root:
-            parent[i], i = root, parent[i]
-        return int(root)
+    def join_in_order(self, a: np.ndarray, b: np.ndarray, cost: np.ndarray) -> None:
+        """Try the candidate links ``(a, b)`` best (lowest cost) first; ties by index."""
+        if not len(a):
+            return
+        from icemap.pipeline._linking_kernels import join_pairs
 
-    def join(self, i: int, j: int) -> bool:
-        a, b = self.find(i), self.find(j)
-        if a == b:
-            return True
-        ma, mb = self.members[a], self.members[b]
-        if len(ma) < len(mb):
-            a, b, ma, mb = b, a, mb, ma
-        # Each group's boxes in a frame are connected by overlaps already, so the union is
-        # connected when one box of one group overlaps one of the other.
-        for f, rows in mb.items():
-            if f in ma and not any(self._overlap(p, q) for p in rows for q in ma[f]):
-                return False
-        for f, rows in mb.items():
-            ma.setdefault(f, []).extend(rows)
-        self.members[b] = None
-        self.parent[b] = a
-        return True
-
-    def _overlap(self, p: int, q: int) -> bool:
-        a, b = self.boxes[p], self.boxes[q]
-        return bool(a[0] < b[2] and b[0] < a[2] and a[1] < b[3] and b[1] < a[3])
+        order = np.lexsort((b, a, cost))
+        join_pairs(self.parent, self.size, self.ring, self.seen,
+                   np.ascontiguousarray(a[order], np.int64),
+                   np.ascontiguousarray(b[order], np.int64),
+                   self.block_lo, self.block_hi, self.by_frame, self.boxes)
 
     def roots(self) -> np.ndarray:
-        return np.array([self.find(i) for i in range(len(self.parent))], np.int64)
+        from icemap.pipeline._linking_kernels import roots
 
-
-def _join_in_order(groups: _Groups, pairs: np.ndarray, cost: np.ndarray) -> None:
-    """Try the candidate links ``pairs`` best (lowest cost) first; ties by index."""
-    if not len(pairs):
-        return
-    order = np.lexsort((pairs[:, 1], pairs[:, 0], cost))
-    for a, b in pairs[order]:
-        groups.join(int(a), int(b))
+        return roots(self.parent)
 
 
 def _appearance_agrees(a: np.ndarray, b: np.ndarray, *, size: tuple[np.ndarray, np.ndarray],
@@ -153,9 +236,18 @@ def _appearance_agrees(a: np.ndarray, b: np.ndarray, *, size: tuple[np.ndarray, 
     return ok
 
 
+def _concat(parts: list[np.ndarray], dtype) -> np.ndarray:
+    return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(0, dtype)
+
+
 def _link_one(det: pd.DataFrame, *, n_frames: int, frame_step: int, params: PipelineParams,
               frame_size: tuple[int, int] | None) -> tuple[np.ndarray, np.ndarray]:
-    """Group roots and static flags for the detections of one method."""
+    """Group roots and static flags for the detections of one method.
+
+    Three steps, each trying its candidate links best first (:class:`_Groups`): static
+    detections by pixel position, moving ones a few frames apart, revisits. Candidates are
+    found around each detection by its own size, never the largest box's.
+    """
     n = len(det)
     frame = det["frame"].to_numpy()
     boxes = det[["x0", "y0", "x1", "y1"]].to_numpy(np.int64)
@@ -165,6 +257,7 @@ def _link_one(det: pd.DataFrame, *, n_frames: int, frame_step: int, params: Pipe
     bw = (boxes[:, 2] - boxes[:, 0]).astype(float)
     bh = (boxes[:, 3] - boxes[:, 1]).astype(float)
     half_diag = 0.5 * np.hypot(bw, bh)
+    pad_px, pad_m = params.link_max_distance_px, params.link_max_distance_m
     has_world = "world_x" in det and det["world_x"].notna().any()
     if has_world:
         wx, wy = det["world_x"].to_numpy(float), det["world_y"].to_numpy(float)
@@ -182,80 +275,81 @@ def _link_one(det: pd.DataFrame, *, n_frames: int, frame_step: int, params: Pipe
     # Static detections: one anomaly per region of recurring pixels (and per place in a frame).
     idx = np.flatnonzero(static)
     if len(idx) > 1:
-        tree = cKDTree(np.stack([cx[idx], cy[idx]], 1))
-        pairs = idx[tree.query_pairs(2 * half_diag[idx].max() + params.link_max_distance_px,
-                                     output_type="ndarray")]
-        if len(pairs):
-            a, b = pairs[:, 0], pairs[:, 1]
-            reach = half_diag[a] + half_diag[b] + params.link_max_distance_px
+        found_a, found_b, found_cost = [], [], []
+        for a, b in _candidate_pairs(cx[idx], cy[idx], half_diag[idx], pad_px):
+            a, b = idx[a], idx[b]
+            reach = half_diag[a] + half_diag[b] + pad_px
             dist = np.hypot(cx[a] - cx[b], cy[a] - cy[b])
             near = (dist <= reach) & (frame[a] != frame[b])
-            _join_in_order(groups, pairs[near], dist[near] / reach[near])
+            found_a.append(a[near])
+            found_b.append(b[near])
+            found_cost.append(dist[near] / reach[near])
+        groups.join_in_order(_concat(found_a, np.int64), _concat(found_b, np.int64),
+                             _concat(found_cost, float))
 
     # Moving detections, near in time: overlapping pixel boxes (grown), or near on the ice.
     moving = np.flatnonzero(~static)
     max_gap = (params.link_max_gap_frames + 1) * frame_step
     order = moving[np.argsort(frame[moving], kind="stable")]
-    f_sorted = frame[order]
-    near_a, near_b, near_cost = [], [], []
-    for pos, i in enumerate(order):
-        lo = np.searchsorted(f_sorted, frame[i] - max_gap, side="left")
-        cand = order[lo:pos]
-        if not len(cand):
-            continue
-        reach = half_diag[cand] + half_diag[i] + params.link_max_distance_px
-        cost = np.hypot(cx[cand] - cx[i], cy[cand] - cy[i]) / np.maximum(reach, 1e-9)
-        if located[i]:
-            both = located[cand]
-            reach_m = radius_m[cand] + radius_m[i] + params.link_max_distance_m
-            dist = np.hypot(wx[cand] - wx[i], wy[cand] - wy[i])
-            if unoriented[i] or unoriented[cand].any():
-                # the heading is unknown but steady over a few frames: one place on the ice
-                # moves in the image as far as the vehicle moved (rotation keeps lengths);
-                # NaN, no link, between an unoriented and an oriented detection
-                moved = np.hypot(off[cand, 0] - off[i, 0], off[cand, 1] - off[i, 1])
-                dist = np.where(unoriented[cand] | unoriented[i], np.abs(dist - moved), dist)
-            world = dist / np.maximum(reach_m, 1e-12)
-            # With positions, the world decides; pixels only where a position is missing.
-            cost = np.where(both, world, cost)
-        same = frame[cand] == frame[i]
+    found_a, found_b, found_cost = [], [], []
+    for p, q in _window_pairs(frame[order], max_gap):
+        i, c = order[p], order[q]
+        reach = half_diag[c] + half_diag[i] + pad_px
+        cost = np.hypot(cx[c] - cx[i], cy[c] - cy[i]) / np.maximum(reach, 1e-9)
+        if has_world:
+            with np.errstate(invalid="ignore"):
+                reach_m = radius_m[c] + radius_m[i] + pad_m
+                dist = np.hypot(wx[c] - wx[i], wy[c] - wy[i])
+                either = unoriented[c] | unoriented[i]
+                if either.any():
+                    # the heading is unknown but steady over a few frames: one place on the ice
+                    # moves in the image as far as the vehicle moved (rotation keeps lengths);
+                    # NaN, no link, between an unoriented and an oriented detection
+                    moved = np.hypot(off[c, 0] - off[i, 0], off[c, 1] - off[i, 1])
+                    dist = np.where(either, np.abs(dist - moved), dist)
+                # With positions, the world decides; pixels only where a position is missing.
+                cost = np.where(located[i] & located[c], dist / np.maximum(reach_m, 1e-12),
+                                cost)
+        same = frame[c] == frame[i]
         # in one frame, only boxes that overlap (the same place) link
-        overlap = ((boxes[cand, 0] < boxes[i, 2]) & (boxes[i, 0] < boxes[cand, 2])
-                   & (boxes[cand, 1] < boxes[i, 3]) & (boxes[i, 1] < boxes[cand, 3]))
+        overlap = ((boxes[c, 0] < boxes[i, 2]) & (boxes[i, 0] < boxes[c, 2])
+                   & (boxes[c, 1] < boxes[i, 3]) & (boxes[i, 1] < boxes[c, 3]))
         keep = np.where(same, overlap, cost <= 1.0)
-        gap = (frame[i] - frame[cand[keep]]) // max(frame_step, 1)
-        near_a.append(np.full(keep.sum(), i))
-        near_b.append(cand[keep])
+        gap = (frame[i[keep]] - frame[c[keep]]) // max(frame_step, 1)
+        found_a.append(i[keep])
+        found_b.append(c[keep])
         # the nearest frame first, then the nearest box
-        near_cost.append(gap + cost[keep])
-    if near_a:
-        _join_in_order(groups, np.stack([np.concatenate(near_a), np.concatenate(near_b)], 1),
-                       np.concatenate(near_cost))
+        found_cost.append(gap + cost[keep])
+    groups.join_in_order(_concat(found_a, np.int64), _concat(found_b, np.int64),
+                         _concat(found_cost, float))
 
     # Revisits: the vehicle sees the same place again later, and the two look alike.
     loc = moving[located[moving] & ~unoriented[moving]]  # unoriented: no place to compare
     if len(loc) > 1:
-        tree = cKDTree(np.stack([wx[loc], wy[loc]], 1))
-        reach = radius_m[loc].max() * 2 + params.link_max_distance_m
-        pairs = loc[tree.query_pairs(reach, output_type="ndarray")]
-        if len(pairs):
-            a, b = pairs[:, 0], pairs[:, 1]
-            reach_m = radius_m[a] + radius_m[b] + params.link_max_distance_m
+        short = np.minimum(bw, bh) * m_per_px
+        long = np.maximum(bw, bh) * m_per_px
+        truncated = _touches_edge(boxes, frame_size)
+        colour = (det[list(COLOUR_COLUMNS)].to_numpy(float)
+                  if set(COLOUR_COLUMNS) <= set(det) else None)
+        hue = det["mean_hue"].to_numpy(float) if "mean_hue" in det else None
+        found_a, found_b, found_cost = [], [], []
+        for a, b in _candidate_pairs(wx[loc], wy[loc], radius_m[loc], pad_m, short=short[loc],
+                                     ratio=params.link_revisit_size_ratio):
+            a, b = loc[a], loc[b]
+            reach_m = radius_m[a] + radius_m[b] + pad_m
             dist = np.hypot(wx[a] - wx[b], wy[a] - wy[b])
             ok = (dist <= reach_m) & (frame[a] != frame[b])
-            short = np.minimum(bw, bh) * m_per_px
-            long = np.maximum(bw, bh) * m_per_px
-            ok &= _appearance_agrees(
-                a, b, size=(short, long), truncated=_touches_edge(boxes, frame_size),
-                colour=(det[list(COLOUR_COLUMNS)].to_numpy(float)
-                        if set(COLOUR_COLUMNS) <= set(det) else None),
-                hue=det["mean_hue"].to_numpy(float) if "mean_hue" in det else None,
-                params=params)
-            _join_in_order(groups, pairs[ok], dist[ok] / reach_m[ok])
+            a, b, dist, reach_m = a[ok], b[ok], dist[ok], reach_m[ok]
+            ok = _appearance_agrees(a, b, size=(short, long), truncated=truncated,
+                                    colour=colour, hue=hue, params=params)
+            found_a.append(a[ok])
+            found_b.append(b[ok])
+            found_cost.append(dist[ok] / reach_m[ok])
+        groups.join_in_order(_concat(found_a, np.int64), _concat(found_b, np.int64),
+                             _concat(found_cost, float))
 
     roots = groups.roots()
-    static_roots = set(roots[static].tolist())
-    return roots, np.isin(roots, list(static_roots))
+    return roots, np.isin(roots, np.unique(roots[static]))
 
 
 def _touches_edge(boxes: np.ndarray, frame_size: tuple[int, int] | None) -> np.ndarray:
@@ -317,23 +411,24 @@ def link_detections(det: pd.DataFrame, *, n_frames: int, frame_step: int = 1,
     if n == 0:
         return np.zeros(0, np.int64), np.zeros(0, bool)
     det = det.reset_index(drop=True)
-    method = (det["method"].astype(str).to_numpy() if "method" in det
-              else np.full(n, "", object))
+    method = (pd.Categorical(det["method"].astype(str)) if "method" in det
+              else pd.Categorical(np.full(n, "", object)))
+    codes = np.asarray(method.codes)
     anomaly_id = np.zeros(n, np.int64)
     static = np.zeros(n, bool)
     next_id = 1
-    for m in method_order(pd.unique(method), methods or params.methods, params.primary):
-        rows = np.flatnonzero(method == m)
+    for m in method_order(list(method.categories), methods or params.methods, params.primary):
+        rows = np.flatnonzero(codes == method.categories.get_loc(m))
         sub = det.iloc[rows].reset_index(drop=True)
         roots, sub_static = _link_one(sub, n_frames=n_frames, frame_step=frame_step,
                                       params=params, frame_size=frame_size)
         # Number this method's anomalies by first appearance (frame, then table position).
-        first = pd.DataFrame({"root": roots, "frame": sub["frame"].to_numpy(),
-                              "row": np.arange(len(sub))})
-        first = first.sort_values(["frame", "row"]).drop_duplicates("root")
-        ids = dict(zip(first["root"], range(next_id, next_id + len(first))))
-        next_id += len(first)
-        anomaly_id[rows] = [ids[r] for r in roots]
+        by_time = np.lexsort((np.arange(len(sub)), sub["frame"].to_numpy()))
+        groups, first = np.unique(roots[by_time], return_index=True)
+        number = np.empty(len(groups), np.int64)
+        number[np.argsort(first, kind="stable")] = np.arange(next_id, next_id + len(groups))
+        next_id += len(groups)
+        anomaly_id[rows] = number[np.searchsorted(groups, roots)]
         static[rows] = sub_static
     return anomaly_id, static
 
@@ -345,7 +440,10 @@ def summarise_anomalies(det: pd.DataFrame, static: np.ndarray) -> pd.DataFrame:
                "best_x1", "best_y1", "best_score", "static"]
     if det.empty:
         return pd.DataFrame(columns=columns)
-    det = det.assign(_static=static, _box=(det["x1"] - det["x0"]) * (det["y1"] - det["y0"]))
+    # only the columns summarised: a long run's detections table is large
+    used = ["anomaly_id", "method", "frame", "time_s", "score", "area_px", "x0", "y0", "x1",
+            "y1", "world_x", "world_y", "m_per_px"]
+    det = det[[c for c in used if c in det]].assign(_static=static)
     best = (det.sort_values(["anomaly_id", "score", "area_px", "frame"],
                             ascending=[True, False, False, True])
             .drop_duplicates("anomaly_id").set_index("anomaly_id"))

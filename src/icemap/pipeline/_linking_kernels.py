@@ -1,0 +1,95 @@
+"""The numba kernel of linking: joining detections into groups, candidate links tried in order,
+refusing a join that would leave a group's boxes in one frame unconnected by overlaps."""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+
+@numba.njit(cache=True, nogil=True)
+def _find(parent, i):
+    root = i
+    while parent[root] != root:
+        root = parent[root]
+    while parent[i] != root:
+        nxt = parent[i]
+        parent[i] = root
+        i = nxt
+    return root
+
+
+@numba.njit(cache=True, nogil=True)
+def _frame_allows(parent, ra, rb, lo, hi, by_frame, boxes):
+    """Whether groups ``ra`` and ``rb`` may join as far as one frame (detections
+    ``by_frame[lo:hi]``) is concerned: ``ra`` has no box there, or one of its boxes there
+    overlaps one of ``rb``'s."""
+    has_a = False
+    for k in range(lo, hi):
+        if _find(parent, by_frame[k]) == ra:
+            has_a = True
+            break
+    if not has_a:
+        return True
+    for k in range(lo, hi):
+        p = by_frame[k]
+        if _find(parent, p) != rb:
+            continue
+        for k2 in range(lo, hi):
+            q = by_frame[k2]
+            if (_find(parent, q) == ra and boxes[p, 0] < boxes[q, 2] and boxes[q, 0] < boxes[p, 2]
+                    and boxes[p, 1] < boxes[q, 3] and boxes[q, 1] < boxes[p, 3]):
+                return True
+    return False
+
+
+@numba.njit(cache=True, nogil=True)
+def join_pairs(parent, size, ring, seen, a, b, block_lo, block_hi, by_frame, boxes):
+    """Try to join ``a[k]`` with ``b[k]`` for k = 0, 1, ... in turn.
+
+    ``parent``, ``size`` (detections per group, at its root) and ``ring`` (each group's members
+    as a circular list: the next member) are the groups' state, changed in place; ``seen`` is
+    scratch of one int64 per detection, all below the join counter (zeros at the start).
+    ``by_frame`` lists the detections by frame; detection i's frame holds
+    ``by_frame[block_lo[i]:block_hi[i]]``. ``boxes`` (N, 4): x0, y0, x1, y1.
+
+    A join is refused when, in a frame where both groups have boxes, no box of one overlaps a
+    box of the other (each group's boxes in a frame are connected by overlaps already, so
+    that keeps them connected). The frames checked are those of the smaller group.
+    """
+    token = 0
+    for k in range(len(a)):
+        ra = _find(parent, a[k])
+        rb = _find(parent, b[k])
+        if ra == rb:
+            continue
+        if size[ra] < size[rb]:
+            ra, rb = rb, ra
+        token += 1
+        ok = True
+        p = rb
+        while True:
+            lo = block_lo[p]
+            if seen[lo] != token:
+                seen[lo] = token
+                if not _frame_allows(parent, ra, rb, lo, block_hi[p], by_frame, boxes):
+                    ok = False
+                    break
+            p = ring[p]
+            if p == rb:
+                break
+        if ok:
+            parent[rb] = ra
+            size[ra] += size[rb]
+            ring[ra], ring[rb] = ring[rb], ring[ra]
+    # seen's values must stay below the next call's tokens: reset what this call marked
+    seen[:] = 0
+
+
+@numba.njit(cache=True, nogil=True)
+def roots(parent):
+    """Each detection's group root."""
+    out = np.empty(len(parent), np.int64)
+    for i in range(len(parent)):
+        out[i] = _find(parent, i)
+    return out
