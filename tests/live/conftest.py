@@ -86,3 +86,68 @@ class UdpSender(threading.Thread):
 def clip(tmp_path_factory):
     """A 4-s video of the scene (40 frames at 10 frames/s)."""
     return write_video(tmp_path_factory.mktemp("live") / "dive.mp4", 40)
+
+
+def rtp_sender(port: int, n: int, *, fps: int = FPS, start_delay: float = 0.3):
+    """A thread sending RTP/H.264 to 127.0.0.1:PORT (as BlueOS does on UDP 5600), and the SDP
+    text that describes it."""
+    sdp = (f"v=0\no=- 0 0 IN IP4 127.0.0.1\ns=icemap test\nc=IN IP4 127.0.0.1\nt=0 0\n"
+           f"m=video {port} RTP/AVP 96\na=rtpmap:96 H264/90000\n"
+           f"a=fmtp:96 packetization-mode=1\n")
+
+    def send():
+        time.sleep(start_delay)
+        container = av.open(f"rtp://127.0.0.1:{port}", "w", format="rtp")
+        stream = container.add_stream("libx264", rate=fps)
+        stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
+        stream.options = {"g": str(fps), "bf": "0", "tune": "zerolatency",
+                          "preset": "ultrafast", "x264-params": "repeat-headers=1"}
+        t0 = time.monotonic()
+        for i in range(n):
+            time.sleep(max(0.0, t0 + i / fps - time.monotonic()))
+            for packet in stream.encode(av.VideoFrame.from_ndarray(scene(i), format="bgr24")):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+        container.close()
+
+    return threading.Thread(target=send, daemon=True), sdp
+
+
+def mpegts_bytes(n: int, fps: int = FPS) -> bytes:
+    """``n`` frames of the scene as an MPEG-TS byte stream."""
+    import io
+
+    buf = io.BytesIO()
+    container = av.open(buf, "w", format="mpegts")
+    stream = container.add_stream("libx264", rate=fps)
+    stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
+    stream.options = {"g": str(fps), "bf": "0", "x264-params": "repeat-headers=1"}
+    for i in range(n):
+        for packet in stream.encode(av.VideoFrame.from_ndarray(scene(i), format="bgr24")):
+            container.mux(packet)
+    for packet in stream.encode():
+        container.mux(packet)
+    container.close()
+    return buf.getvalue()
+
+
+def tcp_server(data: bytes, seconds: float):
+    """A thread serving ``data`` to the first client of 127.0.0.1:PORT over ``seconds``, then
+    closing; and the port."""
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(1)
+    server.settimeout(60)
+    port = server.getsockname()[1]
+
+    def serve():
+        with server:
+            conn, _ = server.accept()
+            with conn:
+                step = max(1, len(data) // 100)
+                for k in range(0, len(data), step):
+                    conn.sendall(data[k:k + step])
+                    time.sleep(seconds / 100)
+
+    return threading.Thread(target=serve, daemon=True), port

@@ -17,7 +17,8 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import FPS, UdpSender, free_udp_port, scene
+from conftest import (UdpSender, free_udp_port, mpegts_bytes, rtp_sender, scene,
+                      tcp_server)
 
 from icemap.config import AnalysisConfig
 from icemap.live import LiveOptions, LiveRun, run_live
@@ -226,3 +227,48 @@ def _paper_toml(tmp_path: Path) -> Path:
     path = tmp_path / "paper.toml"
     path.write_text('[pipeline]\nmethods = ["points", "hue-peaks", "hue-threshold"]\n')
     return path
+
+
+@pytest.mark.slow
+def test_rtp_stream_described_by_an_sdp_file(tmp_path):
+    port = free_udp_port()
+    while port % 2:  # RTP on an even port, RTCP on the next
+        port = free_udp_port()
+    sender, sdp = rtp_sender(port, 40)
+    (tmp_path / "vehicle.sdp").write_text(sdp)
+    run = LiveRun(str(tmp_path / "vehicle.sdp"), tmp_path / "out", config=PAPER,
+                  options=LiveOptions(idle_timeout_s=3.0, checkpoint_s=1.0))
+    run.start()
+    sender.start()
+    run.wait()
+    sender.join()
+    info = run.finish()
+    assert info["live"]["frames_received"] >= 20       # all but the first second or so
+    assert info["frames"]["analysed"] == info["live"]["frames_analysed"] >= 20
+
+
+@pytest.mark.slow
+def test_tcp_mpegts_stream(tmp_path):
+    server, port = tcp_server(mpegts_bytes(40), 4.0)
+    server.start()
+    run = LiveRun(f"tcp://127.0.0.1:{port}", tmp_path / "out", config=PAPER,
+                  options=LiveOptions(idle_timeout_s=3.0, checkpoint_s=1.0))
+    run.start()
+    run.wait()
+    server.join()
+    info = run.finish()
+    assert info["live"]["frames_received"] == 40       # TCP loses nothing
+    frames = pd.read_csv(tmp_path / "out" / "frames.csv")
+    assert len(frames) == 40 and frames["time_s"].is_monotonic_increasing
+
+
+def test_a_protocol_ffmpeg_lacks_is_one_line(tmp_path):
+    from click.testing import CliRunner
+
+    from icemap.cli.main import cli
+
+    result = CliRunner().invoke(cli, ["live", "srt://127.0.0.1:9", "-o", str(tmp_path / "o"),
+                                      "--idle-timeout", "5", "-q"])
+    assert result.exit_code == 2
+    assert result.output.strip().count("\n") == 0
+    assert "cannot read srt:// streams" in result.output

@@ -235,6 +235,8 @@ class LiveRun:
             self.nav_follower.stop()
         self._flush_done(final=True)
         if self.frames_table is None:
+            if self.source.error is not None:
+                raise self.source.error
             raise InputError(f"no frame arrived from {self.spec} ({self.status.source_text}): "
                              f"check that the vehicle is sending and the address is right")
         self.frames_table.close()
@@ -277,7 +279,8 @@ class LiveRun:
         self._last_arrival = item.arrived
         if self._first is None:
             self._first = item
-            self.video_start = item.utc
+            # a replayed file that says when it was recorded keeps its own clock
+            self.video_start = self.source.start_time or item.utc
             if self.nav_follower is not None:
                 self.nav_follower.video_start = item.utc
             self._open_tables(item)
@@ -501,11 +504,14 @@ class LiveRun:
             nav = self.nav_follower.nav
         fp = fingerprint(desc, self.config, stride=1, start=0, stop=received, mask_digest=None)
         src = _SourceInfo(width=width, height=height, fps=self._fps(), kind=desc["kind"],
-                          files=None, start_time_from="arrival")
+                          files=None, start_time_from=self._utc_from())
         return MissionPlan(source_path=Path(self.spec), out=self.out, config=self.config,
                            opts=opts, source=src, source_desc=desc, source_options={}, nav=nav,
                            video_start=self.video_start, start=0, stop=received,
                            selected=received, fingerprint=fp, model=self.run_model)
+
+    def _utc_from(self) -> str:
+        return "file" if self.source.start_time is not None else "arrival"
 
     def _fps(self) -> float | None:
         if self.source.fps:
@@ -520,7 +526,7 @@ class LiveRun:
                 "width": width, "height": height, "fps": self._fps(),
                 "frame_count": self.status.received, "creation_time": None,
                 "start_time": None if self.video_start is None else self.video_start.isoformat(),
-                "start_time_from": "arrival", "live": self.source.kind}
+                "start_time_from": self._utc_from(), "live": self.source.kind}
         if self.source.kind == "replay":
             if self._desc_cache is None:
                 from icemap.io.sources import open_source
@@ -573,8 +579,10 @@ class LiveRun:
                 "frames_skipped": snap["frames_skipped"],
                 "latency_p50_s": snap["latency_p50_s"], "latency_p95_s": snap["latency_p95_s"],
                 "max_wait_s": self.opts.max_wait_s, "gaps": list(self.gaps),
-                "models": self._models, "time_from": "arrival" if self.source.kind != "replay"
-                else "the file's frame times"}
+                "models": self._models,
+                "time_from": "arrival" if self.source.kind != "replay" else "the file's frames",
+                "utc_from": "the file's start" if self.source.start_time is not None
+                else "the topside clock at the first frame"}
 
     def _publish_anomalies(self, anomalies) -> None:
         shown = self.shown_method()

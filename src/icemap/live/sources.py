@@ -91,8 +91,8 @@ def stream_options(spec: str) -> tuple[str, str | None, dict[str, str]]:
     >>> stream_options("rtsp://cam/stream")[2]["rtsp_transport"]
     'tcp'
     """
-    opts = {"probesize": str(PROBE_SIZE), "analyzeduration": str(ANALYZE_US),
-            "fflags": "nobuffer"}
+    # (not fflags=nobuffer: it drops the packets read while probing, the stream's first second)
+    opts = {"probesize": str(PROBE_SIZE), "analyzeduration": str(ANALYZE_US)}
     parts = urlsplit(spec)
     scheme = parts.scheme.lower()
     fmt = None
@@ -128,6 +128,8 @@ class SourceThread(threading.Thread):
         self.stopping = threading.Event()
         self.size: tuple[int, int] | None = None   # (width, height) of the first frame
         self.fps: float | None = None
+        self.start_time: datetime | None = None    # a replayed file's own UTC start, if any
+        self.error: InputError | None = None       # why it could not read at all
 
     def stop(self) -> None:
         self.stopping.set()
@@ -136,6 +138,10 @@ class SourceThread(threading.Thread):
         try:
             {"stream": self._stream, "device": self._stream, "folder": self._folder,
              "replay": self._replay}[self.kind]()
+        except InputError as exc:  # said as one line by the run
+            self.error = exc
+            self.on_state("ended", str(exc))
+            return
         except Exception as exc:  # the run ends with the reason, not a silent thread
             logger.exception("live source %s failed", self.spec)
             self.on_state("ended", f"{self.spec}: {exc}")
@@ -158,6 +164,11 @@ class SourceThread(threading.Thread):
             try:
                 container = av.open(url, format=fmt, options=opts,
                                     timeout=(max(self.stall_s, 5.0), self.stall_s))
+            except av.error.ProtocolNotFoundError:
+                scheme = urlsplit(self.spec).scheme
+                raise InputError(f"the FFmpeg inside PyAV cannot read {scheme}:// streams (it "
+                                 f"was built without it): relay the stream as udp:// MPEG-TS "
+                                 f"or rtsp://") from None
             except (av.error.FFmpegError, OSError) as exc:
                 self.on_state("waiting", f"{self.spec}: not reachable yet ({_reason(exc)})")
                 self.stopping.wait(self.reconnect_s)
@@ -228,7 +239,7 @@ class SourceThread(threading.Thread):
         from icemap.io.sources import open_source
 
         with open_source(self.spec, threads=2) as src:
-            self.fps = src.fps
+            self.fps, self.start_time = src.fps, src.start_time
             self.on_state("connected", f"{self.spec}: replaying at "
                                        f"{src.fps or 0:.3g} frames/s")
             t0 = time.monotonic()
