@@ -280,8 +280,9 @@ class CameraParams(_Section):
     """Camera model used to put frames and detections on the map (paper V.A-V.D)."""
 
     section = "camera"
-    model: str = _choice("up", ("up", "forward"), source="paper II (upward camera)",
-                         doc="'up': pinhole looking up at the ice; 'forward': at the vehicle")
+    model: str = _choice("up", ("up", "down", "forward"), source="paper II (upward camera)",
+                         doc="'up': pinhole looking up at the ice; 'down': looking down at the "
+                             "sea floor, range = the nav's altitude; 'forward': at the vehicle")
     hfov_deg: float = _num(80.0, 0.0, 179.0, lo_open=True,
                            source="icemap: a typical underwater camera; set yours",
                            doc="horizontal field of view, degrees")
@@ -294,12 +295,17 @@ class CameraParams(_Section):
     image_right: str = _choice("port", ("forward", "aft", "port", "starboard"),
                                source="icemap: looking up, right is port",
                                doc="vehicle direction shown at the image's right side "
-                                   "(port when looking up with top = forward)")
+                                   "(port when looking up with top = forward; with model "
+                                   "'down' this default pair reads as top forward, right "
+                                   "starboard)")
     default_range_m: float = _num(None, 0.0, None, lo_open=True, optional=True,
                                   source="icemap: no guess unless asked",
                                   doc="range to ice when the nav has none, m")
 
     def _check_relations(self):
+        if self.model == "down" and (self.image_top, self.image_right) == ("forward", "port"):
+            # a camera looking down sees the floor unmirrored: right of forward is starboard
+            object.__setattr__(self, "image_right", "starboard")
         axis = {"forward": 0, "aft": 0, "port": 1, "starboard": 1}
         if axis[self.image_top] == axis[self.image_right]:
             raise ConfigError(
@@ -327,6 +333,11 @@ class NavParams(_Section):
     depth: str = _text("depth_m", source=_COLUMN,
                        doc="vehicle depth column, m (range = depth - draft)")
     draft: str = _text("ice_draft_m", source=_COLUMN, doc="per-row ice draft column, m")
+    date: str = _text("date", source=_COLUMN,
+                      doc="date column, joined with a time column that holds times of day")
+    timezone: str = _text(None, optional=True, source="icemap: UTC unless told",
+                          doc="time zone of nav times without an offset: an IANA name "
+                              "('America/Los_Angeles') or '+HH:MM'; unset = UTC")
     ice_draft_m: float = _num(None, 0.0, None, optional=True,
                               source="icemap: no guess unless asked",
                               doc="constant ice draft when the nav has no draft column, m")

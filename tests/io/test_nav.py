@@ -107,6 +107,12 @@ def test_biigle_columns(tmp_path):
     nav = load_nav(write(tmp_path, BIIGLE), video_start="2016-12-19T12:27:00Z")
     desc = nav.describe()
     assert desc["columns"] == {"time": "taken_at", "lat": "lat", "lon": "lng", "heading": "yaw"}
+    assert np.isnan(nav.range_m).all()
+    # distance_to_ground is the altitude: a downward camera's range
+    down = load_nav(write(tmp_path, BIIGLE), altitude_as_range=True,
+                    video_start="2016-12-19T12:27:00Z")
+    np.testing.assert_allclose(down.range_m, [3.5, 3.6])
+    assert down.describe()["columns"]["altitude"] == "distance_to_ground"
     got = nav.at([0, 5, 10])
     assert list(got.columns) == ["x", "y", "range_m", "heading_deg", "lat", "lon", "utc"]
     np.testing.assert_allclose(got["heading_deg"], [90, 135, 180])
@@ -286,7 +292,7 @@ def test_altitude_is_not_a_range(tmp_path, caplog):
     with caplog.at_level(logging.INFO):
         nav = load_nav(path)
     assert np.isnan(nav.range_m).all() and "range" not in nav.describe()["columns"]
-    assert "'altitude' is taken as height above the sea floor" in caplog.text
+    assert "'altitude' is height above the sea floor" in caplog.text
     # ... unless the config says it is one
     nav = load_nav(path, params=NavParams(range="altitude"))
     np.testing.assert_allclose(nav.range_m, [3.0, 3.0])

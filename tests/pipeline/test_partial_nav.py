@@ -113,3 +113,26 @@ def test_a_run_with_no_detection(tmp_path):
     assert len(pd.read_csv(tmp_path / "out" / "detections.csv")) == 0
     _, an = check_run(tmp_path / "out", nav_times)
     assert len(an) == 0
+
+
+def test_a_benthic_rov_log_with_a_downward_camera(mission, tmp_path):
+    """docs/inputs.md's example: local Date and Time columns over midnight, the altitude as
+    the downward camera's range."""
+    t = np.arange(0.0, 5.01, 0.5)
+    stamps = pd.Timestamp("2024-07-02T06:59:58Z") + pd.to_timedelta(t, unit="s")
+    local = stamps.tz_convert("America/Los_Angeles")
+    pd.DataFrame({"Date": local.strftime("%Y-%m-%d"), "Time": local.strftime("%H:%M:%S.%f"),
+                  "Latitude": 36.8, "Longitude": -121.9 + 1e-5 * t, "Heading": 90.0,
+                  "Altitude": 2.0 + 0.1 * t}).to_csv(tmp_path / "telemetry.csv", index=False)
+    assert local[0].strftime("%H:%M:%S") == "23:59:58"  # the log crosses local midnight
+    result = run([mission["video"], "--nav", tmp_path / "telemetry.csv", "--camera", "down",
+                  "--nav-timezone", "America/Los_Angeles", "--video-start",
+                  "2024-07-02T06:59:58Z", "-o", tmp_path / "out", "-q"])
+    assert result.exit_code == 0, result.output
+    frames = pd.read_csv(tmp_path / "out" / "frames.csv")
+    np.testing.assert_allclose(frames["range_m"], 2.0 + 0.1 * frames["time_s"], atol=1e-6)
+    np.testing.assert_allclose(frames["footprint_w_m"],
+                               2 * frames["range_m"] * np.tan(np.radians(40.0)), rtol=1e-6)
+    camera = json.loads((tmp_path / "out" / "run.json").read_text())["config"]["camera"]
+    assert camera["model"] == "down" and camera["image_right"] == "starboard"
+    assert (tmp_path / "out" / "report.html").is_file()

@@ -62,7 +62,11 @@ def _choices(section, name: str) -> click.Choice:
 @click.option("--no-auto-mask", is_flag=True,
               help="Do not apply the run's static mask to any method.")
 @click.option("--camera", type=_choices(CameraParams, "model"),
-              help="Camera looking up at the ice (default) or forward.")
+              help="Camera looking up at the ice (default), down at the sea floor (range = "
+                   "the nav's altitude) or forward.")
+@click.option("--nav-timezone", metavar="ZONE",
+              help="Time zone of nav times written without an offset: an IANA name "
+                   "(America/Los_Angeles) or +HH:MM; config nav.timezone (default UTC).")
 @click.option("--hfov", type=float, help="Horizontal field of view, degrees.")
 @click.option("--vfov", type=float, help="Vertical field of view, degrees.")
 @click.option("--stride", type=click.IntRange(min=1), default=option_default("stride"),
@@ -89,8 +93,8 @@ def _choices(section, name: str) -> click.Choice:
               help="Build report.html, maps and exports at the end.")
 @verbosity_options
 @click.pass_context
-def analyze(ctx, inputs, out, manifest, config_path, auto_mask, no_auto_mask, camera, hfov, vfov,
-            report, verbose, quiet, **options):
+def analyze(ctx, inputs, out, manifest, config_path, auto_mask, no_auto_mask, camera,
+            nav_timezone, hfov, vfov, report, verbose, quiet, **options):
     """Analyse INPUT (a video, a folder of images, one image or a ROS bag) into OUT.
 
     Writes frames.csv/.parquet, detections.csv, anomalies.csv, frames_of_interest.csv and
@@ -123,6 +127,7 @@ def analyze(ctx, inputs, out, manifest, config_path, auto_mask, no_auto_mask, ca
         raise InputError("--auto-mask and --no-auto-mask contradict each other: give one")
     config = load_config(config_path).with_values(
         camera__model=camera, camera__hfov_deg=hfov, camera__vfov_deg=vfov,
+        nav__timezone=nav_timezone,
         pipeline__auto_mask="off" if no_auto_mask else auto_mask)
     command = "icemap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
     opts = AnalyzeOptions(command=command, **options)

@@ -1,4 +1,5 @@
-"""Camera geometry (paper V): the footprint of an upward pinhole camera and pixels on the ice.
+"""Camera geometry (paper V): the footprint of a pinhole camera looking up at the ice (or down at
+the sea floor, ``camera.model = "down"``: the same geometry at the altitude) and pixels on it.
 
 World frame: x east, y north, metres; heading in degrees clockwise from north. The image's top
 and right side show vehicle directions set by :class:`~icemap.config.CameraParams` (default:

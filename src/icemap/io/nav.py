@@ -29,7 +29,8 @@ _TIME_SLACK_S = 1e-6
 
 
 def load_nav(path, *, params: NavParams | None = None, video_start=None,
-             nav_offset_s: float = 0.0, video_times=None) -> Navigation:
+             nav_offset_s: float = 0.0, video_times=None,
+             altitude_as_range: bool = False) -> Navigation:
     """Read a navigation CSV and put its fixes on the video's clock.
 
     Parameters
@@ -47,6 +48,9 @@ def load_nav(path, *, params: NavParams | None = None, video_start=None,
         frame at video time ``t + nav_offset_s``.
     video_times : array of float, optional
         The frames' ``time_s``; when given, a log that does not overlap them is an error.
+    altitude_as_range : bool
+        A downward camera (``camera.model = "down"``): the log's altitude above the sea floor
+        is the camera's range, where the log has no range column.
 
     Returns
     -------
@@ -70,7 +74,8 @@ def load_nav(path, *, params: NavParams | None = None, video_start=None,
     path = Path(path)
     table = read_table(path)
     nav = Navigation._from_table(path, table, params=params, video_start=as_utc(video_start),
-                                 nav_offset_s=nav_offset_s)
+                                 nav_offset_s=nav_offset_s,
+                                 altitude_as_range=altitude_as_range)
     if video_times is not None:
         nav.check_overlap(video_times)
     return nav
@@ -115,24 +120,27 @@ class Navigation:
     # ------------------------------------------------------------------ building
     @classmethod
     def _from_table(cls, path: Path, raw: pd.DataFrame, *, params: NavParams, video_start,
-                    nav_offset_s: float) -> Navigation:
+                    nav_offset_s: float, altitude_as_range: bool = False) -> Navigation:
         if raw.empty:
             raise NavigationError(f"nav {path} has a header ({listing(raw.columns)}) but no "
                                   f"rows: give a log with one row per fix")
         cols = find_columns(raw.columns, params, path)
         table = raw.copy()
-        seconds, kind = seconds_of(table[cols["time"].name], cols["time"], path, video_start)
+        date = table[cols["date"].name] if "date" in cols else None
+        seconds, kind = seconds_of(table[cols["time"].name], cols["time"], path, video_start,
+                                   date=date, timezone=params.timezone)
         table["time_s"] = seconds + nav_offset_s
         numbers = {role: col.values(table[col.name]) for role, col in cols.items()
-                   if role != "time"}
+                   if role not in ("time", "date")}
         table, numbers, stats = clean(table, numbers, path)
         coordinates, x, y = _positions(numbers, params, path)
         return cls(path=path, time_s=table["time_s"].to_numpy(float), x=x, y=y,
-                   range_m=_range(numbers, params, path),
+                   range_m=_range(numbers, params, path, altitude_as_range),
                    heading_deg=_heading(numbers, cols.get("heading"), path), table=table,
                    coordinates=coordinates, video_start=video_start,
                    nav_offset_s=nav_offset_s, stats=stats,
-                   columns={role: col.name for role, col in cols.items()},
+                   columns={role: col.name for role, col in cols.items()
+                            if role != "altitude" or (altitude_as_range and "range" not in cols)},
                    time_kind=kind, max_gap_s=params.max_gap_s)
 
     @classmethod
@@ -374,14 +382,23 @@ def _positions(numbers: dict, params: NavParams, path: Path):
     return coords, np.asarray(x, dtype=float), np.asarray(y, dtype=float)
 
 
-def _range(numbers: dict, params: NavParams, path: Path) -> np.ndarray:
+def _range(numbers: dict, params: NavParams, path: Path, altitude_as_range: bool = False
+           ) -> np.ndarray:
     n = len(next(iter(numbers.values())))
     if "range" in numbers:
         rng = numbers["range"].copy()
+    elif altitude_as_range and "altitude" in numbers:
+        rng = numbers["altitude"].copy()
+        logger.info("nav %s: range to the floor = altitude (downward camera)", path.name)
     elif "depth" in numbers and ("draft" in numbers or params.ice_draft_m is not None):
         draft = numbers.get("draft", params.ice_draft_m)
         rng = numbers["depth"] - draft
         logger.info("nav %s: range to ice = depth - ice draft", path.name)
+    elif altitude_as_range:
+        logger.warning("nav %s has no altitude column (altitude, alt, distance_to_ground) "
+                       "for the downward camera's range: it comes from camera.default_range_m, "
+                       "if set", path.name)
+        return np.full(n, np.nan)
     else:
         logger.info("nav %s has no range column ('%s') nor depth and ice draft: the range comes "
                     "from camera.default_range_m, if set", path.name, params.range)

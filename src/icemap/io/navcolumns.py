@@ -74,12 +74,15 @@ NAMES = {
     "range": ("range", "distance_to_ice", "ice_range"),
     "depth": ("depth",),
     "draft": ("ice_draft", "draft"),
+    "altitude": ("altitude", "alt", "distance_to_ground"),
+    "date": ("date",),
 }
 _SECONDS = {None: 1.0, "s": 1.0, "ms": 1e-3, "us": 1e-6, "ns": 1e-9}
 _DEGREES = {None: 1.0, "deg": 1.0, "rad": 180.0 / np.pi}
 _METRES = {None: 1.0, "m": 1.0}
 _UNITS = {"time": _SECONDS, "lat": _DEGREES, "lon": _DEGREES, "heading": _DEGREES,
-          "x": _METRES, "y": _METRES, "range": _METRES, "depth": _METRES, "draft": _METRES}
+          "x": _METRES, "y": _METRES, "range": _METRES, "depth": _METRES, "draft": _METRES,
+          "altitude": _METRES, "date": {None: 1.0}}
 
 
 @dataclass(frozen=True)
@@ -110,7 +113,7 @@ def _split_unit(name: str, role: str) -> tuple[str, str | None]:
 
 def _candidates(found: Sequence[str], role: str, wanted: str) -> list[Column]:
     """Columns that fit ``role``, best first; only ``wanted`` itself when it is not the default."""
-    default = getattr(NavParams, role)
+    default = getattr(NavParams, role, None)
     if wanted != default:  # named in the config: that column or none
         exact = [c for c in found if c == wanted] or [
             c for c in found if c.lower() == wanted.lower()]
@@ -127,7 +130,7 @@ def _candidates(found: Sequence[str], role: str, wanted: str) -> list[Column]:
 def find_columns(found: Sequence[str], params: NavParams, path: Path) -> dict[str, Column]:
     """The column of each role present in the log; every missing required one at once."""
     found = [str(c) for c in found]
-    options = {role: _candidates(found, role, getattr(params, role)) for role in NAMES}
+    options = {role: _candidates(found, role, getattr(params, role, None)) for role in NAMES}
     for role, cands in options.items():
         if len(cands) > 1:
             logger.warning("nav %s: columns %s all fit nav.%s: '%s' is used (name another "
@@ -148,11 +151,12 @@ def find_columns(found: Sequence[str], params: NavParams, path: Path) -> dict[st
         raise NavigationError(
             f"nav {path} lacks {' and '.join(missing)}; it has {listing(found)}: name them "
             f"with nav.time, nav.lat/nav.lon or nav.x/nav.y in the config")
-    roles = ("time", *position, "range", "heading", "depth", "draft")
+    roles = ("time", *position, "range", "heading", "depth", "draft", "altitude", "date")
     cols = {role: options[role][0] for role in roles if options[role]}
-    if "range" not in cols and any(_normalised(c) in ("altitude", "alt") for c in found):
-        logger.info("nav %s: 'altitude' is taken as height above the sea floor, not as range "
-                    "to the ice (name it with nav.range if it is one)", path.name)
+    if "range" not in cols and "altitude" in cols:
+        logger.info("nav %s: '%s' is height above the sea floor: the range of a downward "
+                    "camera (camera.model = 'down'), never the range to the ice", path.name,
+                    cols["altitude"].name)
     return cols
 
 
@@ -172,12 +176,24 @@ def _expected(role: str, params: NavParams) -> str:
 _EPOCH = (("ns", 1e17), ("ms", 1e12), ("s", 1e9))
 
 
-def seconds_of(series: pd.Series, column: Column, path: Path, video_start):
+def seconds_of(series: pd.Series, column: Column, path: Path, video_start, *,
+               date: pd.Series | None = None, timezone: str | None = None):
     """Each fix's video time, s, and the kind of times the log holds.
 
     Numbers are seconds on the video's clock (in the unit the column's name gives), or Unix
-    epoch times; text is ISO 8601. Absolute times are put on the video's clock with its start.
+    epoch times; text is ISO 8601, or times of day (``11:32:30``) joined with a ``date``
+    column, or - without one - on the video's date, rolling over midnight where the time of
+    day steps back by more than 12 h. Text without an offset is in ``timezone`` (IANA name or
+    ``+HH:MM``; UTC when None). Absolute times are put on the video's clock with its start.
     """
+    tz = _zone(timezone, path)
+    if _times_of_day(series):
+        if date is not None:
+            joined = date.astype("string").str.strip() + "T" + series.astype("string").str.strip()
+            stamps, kind = _iso_stamps(joined, path, f"{date.name} + {series.name}", tz), "iso"
+        else:
+            stamps, kind = _time_of_day_stamps(series, path, video_start, tz), "time_of_day"
+        return _on_video_clock(stamps, kind, path, video_start), kind
     numbers = pd.to_numeric(series, errors="coerce")
     present = int((series.notna() & (series.astype(str).str.strip() != "")).sum())
     if numbers.notna().sum() and numbers.notna().sum() >= 0.5 * present:
@@ -187,16 +203,93 @@ def seconds_of(series: pd.Series, column: Column, path: Path, video_start):
             return values * _SECONDS[column.unit], "seconds"
         stamps, kind = pd.to_datetime(numbers, unit=unit, utc=True), f"epoch_{unit}"
     else:
-        stamps, kind = _iso_stamps(series, path, column.name), "iso"
+        stamps, kind = _iso_stamps(series, path, column.name, tz), "iso"
+    return _on_video_clock(stamps, kind, path, video_start), kind
+
+
+def _on_video_clock(stamps: pd.Series, kind: str, path: Path, video_start) -> np.ndarray:
     if video_start is None:
         raise NavigationError(
             f"nav {path} has absolute times ({_KIND_TEXT[kind]}, {_span(stamps)}) but the "
             f"video's start time is unknown: pass --video-start with the UTC time of the "
             f"video's first frame")
-    return (stamps - pd.Timestamp(video_start)).dt.total_seconds().to_numpy(float), kind
+    return (stamps - pd.Timestamp(video_start)).dt.total_seconds().to_numpy(float)
 
 
-_KIND_TEXT = {"iso": "ISO 8601", "epoch_s": "Unix epoch seconds",
+_TIME_OF_DAY = r"^\d{1,2}:\d{2}(?::\d{2}(?:[.,]\d+)?)?$"
+_OFFSET = r"(?:Z|[+-]\d{2}(?::?\d{2})?)$"
+
+
+def _times_of_day(series: pd.Series) -> bool:
+    """True when every time is a bare time of day (``11:32:30``, ``9:05:00.25``)."""
+    text = series.dropna().astype(str).str.strip()
+    text = text[text != ""]
+    return bool(len(text)) and bool(text.str.match(_TIME_OF_DAY).all())
+
+
+def _zone(timezone: str | None, path: Path):
+    """A tzinfo for ``nav.timezone`` (None: UTC)."""
+    from datetime import timedelta
+    from datetime import timezone as fixed
+    from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+
+    if timezone is None or str(timezone).strip().upper() in ("", "UTC", "Z"):
+        return UTC
+    text = str(timezone).strip()
+    m = re.fullmatch(r"(?:UTC)?([+-])(\d{1,2}):?(\d{2})?", text)
+    if m:
+        minutes = int(m.group(2)) * 60 + int(m.group(3) or 0)
+        return fixed(timedelta(minutes=minutes if m.group(1) == "+" else -minutes))
+    try:
+        return ZoneInfo(text)
+    except (ZoneInfoNotFoundError, ValueError):
+        raise NavigationError(f"nav time zone {text!r} (nav.timezone / --nav-timezone) is not a "
+                              f"time zone: give an IANA name such as 'America/Los_Angeles' or "
+                              f"an offset such as '-07:00'") from None
+
+
+def _localised(naive: pd.Series, tz) -> pd.Series:
+    """Naive stamps read in ``tz``, as UTC (a time that does not exist or is ambiguous in a
+    daylight-saving change is NaT and its row dropped, with the other unreadable ones)."""
+    if tz is UTC:
+        return naive.dt.tz_localize(UTC)
+    return naive.dt.tz_localize(tz, ambiguous="NaT", nonexistent="NaT").dt.tz_convert(UTC)
+
+
+def _time_of_day_stamps(series: pd.Series, path: Path, video_start, tz) -> pd.Series:
+    """Times of day on the video's date (in ``tz``), a day added at each step back over
+    midnight."""
+    if video_start is None:
+        raise NavigationError(
+            f"nav {path} has times of day only ({series.name}, e.g. "
+            f"{next(str(v) for v in series if pd.notna(v))!r}) and no date column: pass "
+            f"--video-start with the UTC time of the video's first frame (its date places "
+            f"them), or add a date column")
+    sod = pd.to_timedelta(series.astype("string").str.strip().str.replace(",", "."),
+                          errors="coerce")
+    s = sod.dt.total_seconds().to_numpy(float)
+    ok = np.isfinite(s)
+    steps = np.zeros(len(s))
+    if ok.sum() > 1:
+        back = np.diff(s[ok]) < -12 * 3600  # 23:59:59 -> 00:00:01
+        steps[np.flatnonzero(ok)[1:]] = np.cumsum(back)
+    start = pd.Timestamp(video_start).tz_convert(tz)
+    midnight = pd.Timestamp(start.date())
+    first = float(s[ok][0]) if ok.any() else 0.0
+
+    def distance(days: int) -> float:
+        t = (midnight + pd.Timedelta(days=days, seconds=first)).tz_localize(
+            tz, ambiguous="NaT", nonexistent="NaT")
+        return np.inf if pd.isna(t) else abs((t - start).total_seconds())
+
+    # the day that puts the first fix nearest the video's start
+    offset_days = min((-1, 0, 1), key=distance)
+    naive = pd.Series(midnight + pd.to_timedelta(offset_days + steps, unit="D")
+                      + pd.to_timedelta(s, unit="s"), index=series.index)
+    return _localised(naive, tz)
+
+
+_KIND_TEXT = {"iso": "ISO 8601", "epoch_s": "Unix epoch seconds", "time_of_day": "times of day",
               "epoch_ms": "Unix epoch milliseconds", "epoch_ns": "Unix epoch nanoseconds"}
 
 
@@ -211,12 +304,21 @@ def _epoch_unit(values: np.ndarray, unit: str | None) -> str | None:
     return next((u for u, above in _EPOCH if typical > above), None)
 
 
-def _iso_stamps(series: pd.Series, path: Path, column: str) -> pd.Series:
+def _iso_stamps(series: pd.Series, path: Path, column: str, tz=UTC) -> pd.Series:
+    """ISO 8601 text as UTC: with an offset as it says, without one in ``tz``."""
     text = series.astype("string").str.strip()
-    try:
-        stamps = pd.to_datetime(text, utc=True, format="ISO8601", errors="coerce")
-    except (ValueError, TypeError):
-        stamps = pd.Series(pd.NaT, index=series.index, dtype="datetime64[ns, UTC]")
+    has_offset = text.str.contains(_OFFSET, regex=True).fillna(False).astype(bool)
+    stamps = pd.Series(pd.NaT, index=series.index, dtype="datetime64[ns, UTC]")
+    for part, naive in ((has_offset, False), (~has_offset, True)):
+        if not part.any():
+            continue
+        try:
+            got = pd.to_datetime(text[part], utc=not naive, format="ISO8601", errors="coerce")
+        except (ValueError, TypeError):
+            continue
+        if naive:
+            got = _localised(got, tz)
+        stamps[part] = got
     if int(stamps.notna().sum()) == 0:
         example = next((str(v) for v in series if pd.notna(v)), "")
         raise NavigationError(

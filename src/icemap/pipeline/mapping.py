@@ -46,11 +46,11 @@ def add_navigation(frames: pd.DataFrame, det: pd.DataFrame, nav, camera: CameraP
             logger.warning("nav %s has no range to the ice: footprints use camera."
                            "default_range_m = %g m", nav.path.name, cam.default_range_m)
             frames["range_m"] = cam.default_range_m
-        elif cam.model == "up":
+        elif cam.model in ("up", "down"):
             logger.warning("nav %s has no range to the ice and camera.default_range_m is not "
                            "set: detections are placed at the vehicle's position and footprints "
                            "are unknown (set camera.default_range_m)", nav.path.name)
-    if cam.model == "up":
+    if cam.model in ("up", "down"):
         w, h = footprint(frames["range_m"].to_numpy(float), hfov_deg=cam.hfov_deg,
                          vfov_deg=cam.vfov_deg)
         frames["footprint_w_m"], frames["footprint_h_m"] = w, h
@@ -72,7 +72,7 @@ def add_navigation(frames: pd.DataFrame, det: pd.DataFrame, nav, camera: CameraP
         unoriented = ~np.isfinite(heading)
         det["off_x"], det["off_y"] = np.where(unoriented, ox, np.nan), np.where(unoriented, oy,
                                                                                 np.nan)
-    if cam.model == "up":
+    if cam.model in ("up", "down"):
         det["m_per_px"] = at["footprint_w_m"].to_numpy(float) / width
     else:
         det["m_per_px"] = np.nan

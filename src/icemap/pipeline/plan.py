@@ -143,7 +143,8 @@ def load_navigation(source, opts: AnalyzeOptions, config: AnalysisConfig, video_
         from icemap.io.nav import load_nav
 
         return load_nav(opts.nav, params=config.nav, video_start=video_start,
-                        nav_offset_s=opts.nav_offset_s)
+                        nav_offset_s=opts.nav_offset_s,
+                        altitude_as_range=config.camera.model == "down")
     if opts.nav_topic is not None and source.kind != "bag":
         raise InputError(f"`nav_topic` reads navigation from a ROS bag, but {source.path} is "
                          f"not one: give the navigation as `nav` (a CSV)")
