@@ -272,3 +272,24 @@ def test_a_protocol_ffmpeg_lacks_is_one_line(tmp_path):
     assert result.exit_code == 2
     assert result.output.strip().count("\n") == 0
     assert "cannot read srt:// streams" in result.output
+
+
+@pytest.mark.slow
+def test_replay_with_the_runs_model_scores_adaptive_as_analyze_does(tmp_path, clip):
+    """Every default method, adaptive too, once live uses the model analyze fitted."""
+    from icemap.pipeline.run import AnalyzeOptions, analyze_mission
+
+    ref = tmp_path / "ref"
+    analyze_mission(clip, ref, options=AnalyzeOptions(workers=1))
+    info = run_live(str(clip), tmp_path / "live", options=LiveOptions(
+        replay=True, max_wait_s=5.0, model=ref / ".icemap" / "adaptive_model.npz"))
+    assert info["live"]["frames_skipped"] == 0
+    a = pd.read_csv(ref / "frames.csv")
+    b = pd.read_csv(tmp_path / "live" / "frames.csv")
+    assert (b["model_id"] == "given").all()
+    shared = [c for c in a.columns if c != "utc"]
+    pd.testing.assert_frame_equal(a[shared], b[shared])
+    da = pd.read_csv(ref / "detections.csv")
+    db = pd.read_csv(tmp_path / "live" / "detections.csv")
+    assert (da["method"] == "adaptive").any()
+    pd.testing.assert_frame_equal(da, db)

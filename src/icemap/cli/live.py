@@ -43,6 +43,9 @@ _D = LiveOptions()
               default=_D.fit_s, show_default=True,
               help="adaptive: fit the background model on at most this many s of the stream "
                    "(the paper's methods alone until then).")
+@click.option("--model", type=click.Path(path_type=Path, dir_okay=False),
+              help="adaptive: use this background model (OUT/.icemap/adaptive_model.npz of an "
+                   "earlier run) throughout instead of fitting one on the stream.")
 @click.option("--refit-seconds", "refit_s", type=click.FloatRange(min=1), default=_D.refit_s,
               show_default=True, help="adaptive: refit the model this often, in the background.")
 @click.option("--alert-score", type=click.FloatRange(0, 1), default=0.5, show_default=True,
@@ -55,7 +58,7 @@ _D = LiveOptions()
 @verbosity_options
 @click.pass_context
 def live(ctx, source, out, nav, nav_offset_s, serve, config_path, mask, replay, duration_s,
-         idle_timeout_s, max_wait_s, fit_s, refit_s, alert_score, workers, overwrite, report,
+         idle_timeout_s, max_wait_s, fit_s, model, refit_s, alert_score, workers, overwrite, report,
          verbose, quiet):
     """Analyse the live video SOURCE into OUT as it arrives, until Ctrl-C, SIGTERM, the end of
     a replayed file, --duration or --idle-timeout; then finish the run as `icemap analyze`
@@ -81,7 +84,7 @@ def live(ctx, source, out, nav, nav_offset_s, serve, config_path, mask, replay, 
     command = "icemap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
     opts = LiveOptions(replay=replay, nav=nav, nav_offset_s=nav_offset_s, mask=mask,
                        duration_s=duration_s, idle_timeout_s=idle_timeout_s, workers=workers,
-                       max_wait_s=max_wait_s, fit_s=fit_s, refit_s=refit_s,
+                       max_wait_s=max_wait_s, fit_s=fit_s, model=model, refit_s=refit_s,
                        overwrite=overwrite, command=command)
     hub = board = None
     if serve is not None:

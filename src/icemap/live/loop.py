@@ -59,6 +59,8 @@ class LiveOptions:
     # with about 0.2 s to score a 1080p frame on a busy core, rows stay within 0.5 s).
     max_wait_s: float = 0.25
     fit_s: float = 10.0               # adaptive: fitted on at most this many s of the stream
+    model: Path | None = None         # ... or this model file (OUT/.icemap/adaptive_model.npz
+                                      # of an earlier run), used throughout, never refitted
     refit_s: float = 120.0            # ... and refitted this often on the latest frames
     checkpoint_s: float = 5.0         # the live anomaly list and run.json, at least this often
     sync_s: float = 1.0               # the growing tables reach the disk this often
@@ -178,6 +180,8 @@ class LiveRun:
         cv2.setNumThreads(1)  # one analysis thread per core instead
         tune_allocator()
         warm_up()
+        if self.opts.model is not None and self.uses_model:
+            self._use_given_model(Path(self.opts.model))
         self._last_arrival = self.status.started = time.monotonic()  # the clocks start now
         self.source.start()
         if self.nav_follower is not None:
@@ -294,7 +298,7 @@ class LiveRun:
             self._cond.notify()
         with self.status.lock:
             self.status.received += 1
-        if self.uses_model:
+        if self.uses_model and self.opts.model is None:
             self._sample_for_fit(item.image, float(time_s))
 
     # ------------------------------------------------------------------ analysis
@@ -473,7 +477,7 @@ class LiveRun:
                     self.frames_table.sync()
                     self.det_table.sync()
                 last_sync = now
-            if self.uses_model:
+            if self.uses_model and self.opts.model is None:
                 self._maybe_fit()
             if now - last_check >= self.opts.checkpoint_s and self.frames_table is not None:
                 try:
@@ -624,6 +628,25 @@ class LiveRun:
                 self._fit_sample.append(image)
                 self._fit_sample = self._fit_sample[-n:]
                 self._next_sample_s = time_s + self.opts.refit_s / n
+
+    def _use_given_model(self, path: Path) -> None:
+        from icemap.pipeline.background import RunModel, load_model
+
+        if not path.is_file():
+            raise InputError(f"--model {path} does not exist: give the adaptive_model.npz in "
+                             f"an earlier run's OUT/.icemap")
+        try:
+            model = load_model(str(path), self.config.pipeline.auto_mask)
+        except (OSError, ValueError, KeyError) as exc:
+            raise InputError(f"--model {path} is not an icemap background model ({exc})"
+                             ) from None
+        self.model, self.model_id, self._models = model, "given", 1
+        self.run_model = RunModel(
+            path=str(path), summary=model.describe() | {"id": "given"}, sample=(), fit_s=0.0,
+            reused=True, static_mask=None, masked_px=0 if model.static_mask is None
+            else int(np.count_nonzero(~model.static_mask)))
+        with self.status.lock:
+            self.status.model = "given"
 
     def _maybe_fit(self) -> None:
         if self._fit_running or self._first is None:
