@@ -114,7 +114,7 @@ def run_one(video: Path, out: Path, seconds: float, extra: list[str]) -> dict:
     return dict(sent=sent, received=live["frames_received"], analysed=live["frames_analysed"],
                 skipped=live["frames_skipped"], p50=live["latency_p50_s"],
                 p95=live["latency_p95_s"], rss_30s=later[0] if later else None,
-                rss_end=rss[-1][1] if rss else None, rss_max=max(m for _, m in rss) if rss
+                rss_end=[m for _, m in rss if m > 0][-1] if rss else None, rss_max=max(m for _, m in rss) if rss
                 else None, rss=rss, gaps=len(live["gaps"]))
 
 

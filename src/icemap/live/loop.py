@@ -178,7 +178,9 @@ class LiveRun:
             self.nav_follower = NavFollower(self.opts.nav, self.out, params=self.config.nav,
                                             nav_offset_s=self.opts.nav_offset_s)
         cv2.setNumThreads(1)  # one analysis thread per core instead
-        tune_allocator()
+        # no tune_allocator(): with threads, frames freed in another thread than the one that
+        # allocated them, its 1 GB trim threshold let the resident memory grow by 20 MB a
+        # second at 1080p (benchmarks/live.py); without it, it stays flat
         warm_up()
         if self.opts.model is not None and self.uses_model:
             self._use_given_model(Path(self.opts.model))
@@ -299,7 +301,7 @@ class LiveRun:
         with self.status.lock:
             self.status.received += 1
         if self.uses_model and self.opts.model is None:
-            self._sample_for_fit(item.image, float(time_s))
+            self._sample_for_fit(item, float(time_s))
 
     # ------------------------------------------------------------------ analysis
     def _work(self) -> None:
@@ -334,7 +336,7 @@ class LiveRun:
         from icemap.pipeline.chunks import box_colours
 
         model, model_id = self.model, self.model_id
-        image = job.item.image
+        image = job.item.pixels()
         if self.user_mask is None and self.opts.mask is not None:
             from icemap.io.masks import load_mask
 
@@ -615,17 +617,17 @@ class LiveRun:
                                          best_score=float(r.best_score), tile=tile, **pos))
 
     # ------------------------------------------------------------------ the adaptive model
-    def _sample_for_fit(self, image: np.ndarray, time_s: float) -> None:
+    def _sample_for_fit(self, item: LiveFrame, time_s: float) -> None:
         if self.model is None and not self._fit_running:
             if time_s >= self._next_sample_s:
-                self._fit_sample.append(image)
+                self._fit_sample.append(item.pixels())
                 n = self.config.adaptive.sample_frames
                 self._next_sample_s = time_s + self.opts.fit_s / n
         elif self.model is not None:
             # the refit's sample: frames spread over the last refit_s
             n = self.config.adaptive.sample_frames
             if time_s >= self._next_sample_s:
-                self._fit_sample.append(image)
+                self._fit_sample.append(item.pixels())
                 self._fit_sample = self._fit_sample[-n:]
                 self._next_sample_s = time_s + self.opts.refit_s / n
 

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 
 import numpy as np
@@ -40,18 +41,27 @@ SETTLE_S = 0.3
 POLL_S = 0.1
 
 
-@dataclass(frozen=True)
+@dataclass
 class LiveFrame:
-    """One decoded frame: the BGR pixels, when it was decoded (``time.monotonic()`` and UTC),
-    and its own time in the stream, s, when the source has one (a replayed file, a folder's
-    file name)."""
+    """One decoded frame: its pixels, when it was decoded (``time.monotonic()`` and UTC), and
+    its own time in the stream, s, when the source has one (a replayed file), or its file name
+    (a folder).
 
-    image: np.ndarray
+    A stream's frame stays as the decoder gave it until :meth:`pixels` is asked for (a frame
+    that is skipped is never converted to BGR, a third of a core at 1080p and 25 frames/s)."""
+
+    image: Any
     arrived: float
     utc: datetime
     stream_s: float | None = None
     name: str | None = None
     index: int | None = None   # a replayed file's frame number
+
+    def pixels(self) -> np.ndarray:
+        """The (H, W, 3) uint8 BGR frame."""
+        if not isinstance(self.image, np.ndarray):
+            self.image = self.image.to_ndarray(format="bgr24")
+        return self.image
 
 
 def source_kind(spec: str, *, replay: bool = False) -> str:
@@ -148,10 +158,11 @@ class SourceThread(threading.Thread):
             return
         self.on_state("ended", f"{self.spec}: ended")
 
-    def _emit(self, image: np.ndarray, *, stream_s: float | None = None,
-              name: str | None = None, index: int | None = None) -> None:
+    def _emit(self, image, *, stream_s: float | None = None, name: str | None = None,
+              index: int | None = None) -> None:
         if self.size is None:
-            self.size = (image.shape[1], image.shape[0])
+            self.size = ((image.shape[1], image.shape[0]) if isinstance(image, np.ndarray)
+                         else (image.width, image.height))
         self.on_frame(LiveFrame(image=image, arrived=time.monotonic(), utc=datetime.now(UTC),
                                 stream_s=stream_s, name=name, index=index))
 
@@ -184,7 +195,7 @@ class SourceThread(threading.Thread):
                         self.on_state("connected", f"{self.spec}: receiving "
                                                    f"{frame.width}x{frame.height}")
                         connected = True
-                    self._emit(frame.to_ndarray(format="bgr24"))
+                    self._emit(frame)
                     if self.stopping.is_set():
                         return
                 self.on_state("waiting", f"{self.spec}: the stream ended; waiting for it")
