@@ -45,7 +45,7 @@ def _frame_allows(parent, ra, rb, lo, hi, by_frame, boxes):
 
 @numba.njit(cache=True, nogil=True)
 def join_pairs(parent, size, ring, seen, a, b, block_lo, block_hi, by_frame, boxes):
-    """Try to join ``a[k]`` with ``b[k]`` for k = 0, 1, ... in turn.
+    """Try to join ``a[k]`` with ``b[k]`` for k = 0, 1, ... in turn; return (joins, refusals).
 
     ``parent``, ``size`` (detections per group, at its root) and ``ring`` (each group's members
     as a circular list: the next member) are the groups' state, changed in place; ``seen`` is
@@ -55,9 +55,15 @@ def join_pairs(parent, size, ring, seen, a, b, block_lo, block_hi, by_frame, box
 
     A join is refused when, in a frame where both groups have boxes, no box of one overlaps a
     box of the other (each group's boxes in a frame are connected by overlaps already, so
-    that keeps them connected). The frames checked are those of the smaller group.
+    that keeps them connected). The frames checked are those of the smaller group. A refusal
+    is remembered until one of the two groups grows: the same two groups are refused again
+    without checking (two static places side by side meet in every frame).
     """
     token = 0
+    joins = 0
+    refusals = 0
+    # the groups' sizes when a join of the two roots was refused
+    refused = {(np.int64(0), np.int64(0)): (np.int64(0), np.int64(0))}
     for k in range(len(a)):
         ra = _find(parent, a[k])
         rb = _find(parent, b[k])
@@ -65,6 +71,12 @@ def join_pairs(parent, size, ring, seen, a, b, block_lo, block_hi, by_frame, box
             continue
         if size[ra] < size[rb]:
             ra, rb = rb, ra
+        key = (min(ra, rb), max(ra, rb))
+        if key in refused:
+            was = refused[key]
+            if was[0] == size[key[0]] and was[1] == size[key[1]]:
+                refusals += 1
+                continue
         token += 1
         ok = True
         p = rb
@@ -82,8 +94,13 @@ def join_pairs(parent, size, ring, seen, a, b, block_lo, block_hi, by_frame, box
             parent[rb] = ra
             size[ra] += size[rb]
             ring[ra], ring[rb] = ring[rb], ring[ra]
+            joins += 1
+        else:
+            refused[key] = (size[key[0]], size[key[1]])
+            refusals += 1
     # seen's values must stay below the next call's tokens: reset what this call marked
     seen[:] = 0
+    return joins, refusals
 
 
 @numba.njit(cache=True, nogil=True)

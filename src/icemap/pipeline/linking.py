@@ -29,6 +29,7 @@ position, and flagged, so the analyst can mask them.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 
 import numpy as np
@@ -36,6 +37,8 @@ import pandas as pd
 from scipy.spatial import cKDTree
 
 from icemap.config import PipelineParams
+
+logger = logging.getLogger(__name__)
 
 # Resolution of the persistence map that finds detections recurring at the same pixels.
 _STATIC_CELL_PX = 4
@@ -86,6 +89,8 @@ def _candidate_pairs(x: np.ndarray, y: np.ndarray, r: np.ndarray, pad: float, *,
     With ``short``, two points whose ``short`` differ by more than ``ratio`` are never a pair
     (a revisit's size rule), which keeps huge boxes from being compared with small ones.
     """
+    if len(r) < 2:
+        return
     classes = _scale_classes(r, pad)
     points = np.stack([x, y], 1)
     trees = [cKDTree(points[c]) for c in classes]
@@ -193,17 +198,20 @@ class _Groups:
         self.block_hi[self.by_frame] = ends[run]
         self.boxes = np.ascontiguousarray(boxes, np.int64)
 
-    def join_in_order(self, a: np.ndarray, b: np.ndarray, cost: np.ndarray) -> None:
-        """Try the candidate links ``(a, b)`` best (lowest cost) first; ties by index."""
+    def join_in_order(self, a: np.ndarray, b: np.ndarray, cost: np.ndarray) -> tuple[int, int]:
+        """Try the candidate links ``(a, b)`` best (lowest cost) first, ties by index; return
+        how many joined and how many were refused."""
         if not len(a):
-            return
+            return 0, 0
         from icemap.pipeline._linking_kernels import join_pairs
 
         order = np.lexsort((b, a, cost))
-        join_pairs(self.parent, self.size, self.ring, self.seen,
-                   np.ascontiguousarray(a[order], np.int64),
-                   np.ascontiguousarray(b[order], np.int64),
-                   self.block_lo, self.block_hi, self.by_frame, self.boxes)
+        joins, refusals = join_pairs(self.parent, self.size, self.ring, self.seen,
+                                     np.ascontiguousarray(a[order], np.int64),
+                                     np.ascontiguousarray(b[order], np.int64),
+                                     self.block_lo, self.block_hi, self.by_frame, self.boxes)
+        logger.debug("%d candidate links: %d joined, %d refused", len(a), joins, refusals)
+        return joins, refusals
 
     def roots(self) -> np.ndarray:
         from icemap.pipeline._linking_kernels import roots
