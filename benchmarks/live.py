@@ -10,9 +10,12 @@ without re-encoding (as a topside encoder would send them; the sender costs next
 to ``udp://127.0.0.1:PORT`` at the video's own pace, looping it with continuing timestamps for
 ``--seconds``. ``icemap live`` runs as its own process with the default methods (the paper's
 three and ``adaptive``) and every core; its ``run.json`` gives the counters and the latency
-percentiles over the whole run, ``psutil`` its resident memory every few seconds. Run it on a
-quiet machine: the analysis shares the cores with whatever else runs (the load average is
-printed with the table).
+percentiles over the whole run, ``psutil`` its resident memory every few seconds and its CPU
+time (``cores used``: its CPU seconds over the stream's seconds; ``CPU ms / analysed frame``
+includes decoding every received frame, so the frames/s the cores could analyse alone is about
+``cores x 1000 / that``). Run it on a quiet machine: the analysis shares the cores with
+whatever else runs (the load average is printed with the table), and the share analysed
+falls with their load.
 """
 
 from __future__ import annotations
@@ -95,11 +98,17 @@ def run_one(video: Path, out: Path, seconds: float, extra: list[str]) -> dict:
 
     done = threading.Event()
 
+    cpu = [0.0, 0.0]   # the live process' CPU seconds at the stream's start and at its end
+
     def sample():
         t0 = time.monotonic()
+        c = me.cpu_times()
+        cpu[0] = c.user + c.system
         while not done.wait(5.0):
             try:
                 rss.append((time.monotonic() - t0, me.memory_info().rss / 2**20))
+                c = me.cpu_times()
+                cpu[1] = c.user + c.system
             except psutil.NoSuchProcess:
                 return
 
@@ -111,9 +120,11 @@ def run_one(video: Path, out: Path, seconds: float, extra: list[str]) -> dict:
     info = json.loads((out / "run.json").read_text())
     live = info["live"]
     later = [m for t, m in rss if t >= 30] or [m for _, m in rss]
+    cpu_s = cpu[1] - cpu[0]
     return dict(sent=sent, received=live["frames_received"], analysed=live["frames_analysed"],
                 skipped=live["frames_skipped"], p50=live["latency_p50_s"],
-                p95=live["latency_p95_s"], rss_30s=later[0] if later else None,
+                p95=live["latency_p95_s"], cores=cpu_s / seconds,
+                cpu_ms=1000 * cpu_s / max(live["frames_analysed"], 1), rss_30s=later[0] if later else None,
                 rss_end=[m for _, m in rss if m > 0][-1] if rss else None, rss_max=max(m for _, m in rss) if rss
                 else None, rss=rss, gaps=len(live["gaps"]))
 
@@ -141,12 +152,14 @@ def main(argv=None) -> None:
     print(f"\nicemap live, MPEG-TS over UDP loopback, {args.fps:g} frames/s, "
           f"{args.seconds:g} s streams, {os.cpu_count()} cores, default methods")
     print("| size | sent | received | analysed | share analysed | latency p50 s | p95 s "
-          "| RSS MiB at 30 s / end / max | load before |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| cores used | CPU ms / analysed frame | RSS MiB at 30 s / end / max "
+          "| load before |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
         share = 100 * r["analysed"] / max(r["received"], 1)
         print(f"| {r['size']} | {r['sent']} | {r['received']} | {r['analysed']} | "
-              f"{share:.1f} % | {r['p50']} | {r['p95']} | {r['rss_30s']:.0f} / "
+              f"{share:.1f} % | {r['p50']} | {r['p95']} | {r['cores']:.2f} | "
+              f"{r['cpu_ms']:.0f} | {r['rss_30s']:.0f} / "
               f"{r['rss_end']:.0f} / {r['rss_max']:.0f} | {r['load']:.1f} |")
 
 

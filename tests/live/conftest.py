@@ -35,16 +35,31 @@ def free_udp_port() -> int:
         return s.getsockname()[1]
 
 
-def write_video(path, n: int, fps: int = FPS):
-    container = av.open(str(path), "w")
+# what a topside encoder sends: a keyframe every second, no B-frames, the parameter sets
+# repeated (a receiver that joins late or reconnects can decode)
+LIVE_X264 = {"bf": "0", "tune": "zerolatency", "preset": "ultrafast",
+             "x264-params": "repeat-headers=1"}
+
+
+def h264_stream(container, fps: int, **options):
     stream = container.add_stream("libx264", rate=fps)
     stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
-    stream.options = {"crf": "12", "g": "10", "bf": "0"}
-    for i in range(n):
-        for packet in stream.encode(av.VideoFrame.from_ndarray(scene(i), format="bgr24")):
-            container.mux(packet)
-    for packet in stream.encode():
+    stream.options = {"g": str(fps), **options}
+    return stream
+
+
+def encode(container, stream, i: int | None) -> None:
+    """Frame ``i`` of the scene into ``container`` (None: flush the encoder)."""
+    frame = None if i is None else av.VideoFrame.from_ndarray(scene(i), format="bgr24")
+    for packet in stream.encode(frame):
         container.mux(packet)
+
+
+def write_video(path, n: int, fps: int = FPS):
+    container = av.open(str(path), "w")
+    stream = h264_stream(container, fps, crf="12", bf="0")
+    for i in [*range(n), None]:
+        encode(container, stream, i)
     container.close()
     return path
 
@@ -62,10 +77,7 @@ class UdpSender(threading.Thread):
     def run(self):
         time.sleep(self.start_delay)
         container = av.open(f"udp://127.0.0.1:{self.port}?pkt_size=1316", "w", format="mpegts")
-        stream = container.add_stream("libx264", rate=self.fps)
-        stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
-        stream.options = {"crf": "18", "g": str(self.fps), "bf": "0", "tune": "zerolatency",
-                          "preset": "ultrafast", "x264-params": "repeat-headers=1"}
+        stream = h264_stream(container, self.fps, crf="18", **LIVE_X264)
         t0 = time.monotonic()
         for i in range(self.n):
             if self.pause is not None and i == self.pause[0]:
@@ -74,11 +86,9 @@ class UdpSender(threading.Thread):
             wait = t0 + i / self.fps - time.monotonic()
             if wait > 0:
                 time.sleep(wait)
-            for packet in stream.encode(av.VideoFrame.from_ndarray(scene(i), format="bgr24")):
-                container.mux(packet)
+            encode(container, stream, i)
             self.sent += 1
-        for packet in stream.encode():
-            container.mux(packet)
+        encode(container, stream, None)
         container.close()
 
 
@@ -98,17 +108,12 @@ def rtp_sender(port: int, n: int, *, fps: int = FPS, start_delay: float = 0.3):
     def send():
         time.sleep(start_delay)
         container = av.open(f"rtp://127.0.0.1:{port}", "w", format="rtp")
-        stream = container.add_stream("libx264", rate=fps)
-        stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
-        stream.options = {"g": str(fps), "bf": "0", "tune": "zerolatency",
-                          "preset": "ultrafast", "x264-params": "repeat-headers=1"}
+        stream = h264_stream(container, fps, **LIVE_X264)
         t0 = time.monotonic()
         for i in range(n):
             time.sleep(max(0.0, t0 + i / fps - time.monotonic()))
-            for packet in stream.encode(av.VideoFrame.from_ndarray(scene(i), format="bgr24")):
-                container.mux(packet)
-        for packet in stream.encode():
-            container.mux(packet)
+            encode(container, stream, i)
+        encode(container, stream, None)
         container.close()
 
     return threading.Thread(target=send, daemon=True), sdp
@@ -120,14 +125,9 @@ def mpegts_bytes(n: int, fps: int = FPS) -> bytes:
 
     buf = io.BytesIO()
     container = av.open(buf, "w", format="mpegts")
-    stream = container.add_stream("libx264", rate=fps)
-    stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
-    stream.options = {"g": str(fps), "bf": "0", "x264-params": "repeat-headers=1"}
-    for i in range(n):
-        for packet in stream.encode(av.VideoFrame.from_ndarray(scene(i), format="bgr24")):
-            container.mux(packet)
-    for packet in stream.encode():
-        container.mux(packet)
+    stream = h264_stream(container, fps, **LIVE_X264)
+    for i in [*range(n), None]:
+        encode(container, stream, i)
     container.close()
     return buf.getvalue()
 

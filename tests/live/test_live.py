@@ -197,7 +197,8 @@ def test_kill_9_leaves_readable_tables_and_a_report(tmp_path):
 
 
 @pytest.mark.slow
-def test_ctrl_c_finishes_the_run(tmp_path):
+@pytest.mark.parametrize("sig, reason", [(signal.SIGINT, "Ctrl-C"), (signal.SIGTERM, "SIGTERM")])
+def test_ctrl_c_or_sigterm_finishes_the_run(tmp_path, sig, reason):
     incoming = tmp_path / "incoming"
     incoming.mkdir()
     out = tmp_path / "out"
@@ -208,7 +209,7 @@ def test_ctrl_c_finishes_the_run(tmp_path):
         for i in range(6):
             cv2.imwrite(str(incoming / f"img{i:03d}.png"), scene(20 + i))
         assert _wait_for(lambda: _rows(out / "frames.csv") >= 6, 90)
-        os.killpg(proc.pid, signal.SIGINT)
+        os.killpg(proc.pid, sig)
         proc.wait(timeout=120)
     finally:
         if proc.poll() is None:
@@ -216,7 +217,7 @@ def test_ctrl_c_finishes_the_run(tmp_path):
             proc.wait(30)
     assert proc.returncode == 0, log.read_text()
     info = json.loads((out / "run.json").read_text())
-    assert info["live"]["state"] == "finished" and info["live"]["stop_reason"] == "Ctrl-C"
+    assert info["live"]["state"] == "finished" and info["live"]["stop_reason"] == reason
     assert info["frames"]["analysed"] == 6
     for name in ("anomalies.csv", "frames_of_interest.csv", "frames.parquet"):
         assert (out / name).is_file()

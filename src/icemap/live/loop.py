@@ -162,11 +162,10 @@ class LiveRun:
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> LiveRun:
-        from icemap.pipeline.resume import prepare_out
-
         import cv2
 
-        from icemap.pipeline.chunks import tune_allocator, warm_up
+        from icemap.pipeline.chunks import warm_up
+        from icemap.pipeline.resume import prepare_out
 
         if self.opts.mask is not None and not Path(self.opts.mask).is_file():
             raise InputError(f"mask {self.opts.mask} does not exist: give a PNG, white = "
@@ -288,7 +287,7 @@ class LiveRun:
             # a replayed file that says when it was recorded keeps its own clock
             self.video_start = self.source.start_time or item.utc
             if self.nav_follower is not None:
-                self.nav_follower.video_start = item.utc
+                self.nav_follower.video_start = self.video_start
             self._open_tables(item)
         time_s = (item.stream_s if item.stream_s is not None
                   else item.arrived - self._first.arrived)
