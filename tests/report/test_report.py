@@ -239,3 +239,34 @@ def test_summary_counts_the_primary_methods_anomalies(tmp_path, fast_features):
     mine = int((an["method"] == "hue-peaks").sum())
     assert 0 < mine < len(an)
     assert f"{mine} unique anomalies (hue-peaks; {len(an)} over every method)" in text
+
+
+def test_frames_of_interest_show_the_primary_methods_boxes_with_the_others_a_click_away(
+        tmp_path, fast_features):
+    out = make_out(tmp_path / "out", nav="geographic")
+    run = json.loads((out / "run.json").read_text())
+    run["anomalies"] = {"primary": "hue-peaks"}
+    (out / "run.json").write_text(json.dumps(run))
+    html, _p, _text = _parse(build_report(out))
+    det = pd.read_csv(out / "detections.csv")
+    foi = pd.read_csv(out / "frames_of_interest.csv")
+    methods = det.groupby("frame")["method"].agg(set)
+    # a frame where all three methods found the green ice (object 0)
+    frame = next(int(f) for f in foi["frame"] if len(methods.get(f, ())) == 3)
+    card = html[html.index(f'id="frame-{frame}"'):]
+    card = card[:card.index("</h3>")]
+    labels = re.findall(r'class="viewbtn[^"]*"[^>]*>([^<]+)</button>', card)
+    assert labels == ["hue-peaks", "points", "hue-threshold", "all methods"]
+    foi_dir = out / "assets" / "foi"
+    default = cv2.imread(str(foi_dir / f"frame_{frame:07d}.jpg")).astype(int)
+    every = cv2.imread(str(foi_dir / f"frame_{frame:07d}_m-all.jpg")).astype(int)
+    points = cv2.imread(str(foi_dir / f"frame_{frame:07d}_m-points.jpg")).astype(int)
+    clean = cv2.imread(str(foi_dir / f"frame_{frame:07d}_clean.jpg")).astype(int)
+    # the points box (drawn in its green, #009E73) is in 'all' and 'points', not the default
+    green = np.array([0x73, 0x9E, 0x00])
+
+    def greens(img):
+        return int((np.abs(img - green).sum(axis=2) < 60).sum())
+
+    assert greens(default) <= greens(clean) + 5
+    assert greens(points) > greens(clean) + 100 and greens(every) > greens(clean) + 30

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import shlex
 import sys
+import time
 from datetime import datetime
 from pathlib import Path
 
@@ -132,15 +133,21 @@ def analyze(ctx, inputs, out, manifest, config_path, auto_mask, no_auto_mask, ca
     command = "icemap " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv else ""
     opts = AnalyzeOptions(command=command, **options)
 
+    started = time.perf_counter()
+
     def finished(folder: Path, info: dict) -> None:
+        t_report = time.perf_counter()
         if report:
             _build_report(folder, quiet)
         if not quiet:
-            f = info["frames"]
+            now = time.perf_counter()
+            f, t = info["frames"], info["timings"]
             unique = plural(info["anomalies"]["unique"], "unique anomaly", "unique anomalies")
-            click.echo(f"analysed {plural(f['analysed'], 'frame')} ({f['skipped']} skipped) in "
-                       f"{info['timings']['analysis_s']:.1f} s, start-up included; {unique} "
-                       f"({info['anomalies']['primary']}); results in {folder}", err=True)
+            click.echo(f"analysed {plural(f['analysed'], 'frame')} ({f['skipped']} skipped); "
+                       f"{unique} ({info['anomalies']['primary']}); results in {folder}",
+                       err=True)
+            click.echo(_timing_line(now - started, t, now - t_report if report else None),
+                       err=True)
 
     try:
         analyze_inputs(inputs, out, manifest=manifest, config=config, options=opts,
@@ -150,6 +157,19 @@ def analyze(ctx, inputs, out, manifest, config_path, auto_mask, no_auto_mask, ca
         click.echo(f"icemap: interrupted, {stop.done} of {stop.total} chunks are saved in "
                    f"{out}. Resume with:\n  {resume_cmd}", err=True)
         sys.exit(130)
+
+
+def _timing_line(total_s: float, timings: dict, report_s: float | None) -> str:
+    """``took 24.2 s: analysis 9.2 s, linking and tables 0.4 s, report 14.6 s (60 %) ...``"""
+    analysis = float(timings.get("analysis_s") or 0.0)
+    tables = max(float(timings.get("wall_s") or analysis) - analysis, 0.0)
+    parts = [f"analysis {analysis:.1f} s", f"linking and tables {tables:.1f} s"]
+    if report_s is not None:
+        parts.append(f"report {report_s:.1f} s ({100 * report_s / max(total_s, 1e-9):.0f} %)")
+    rest = total_s - analysis - tables - (report_s or 0.0)
+    if rest >= 0.05:
+        parts.append(f"start-up and waiting {rest:.1f} s")
+    return f"took {total_s:.1f} s: " + ", ".join(parts)
 
 
 def _resume_command(argv: list[str], inputs: tuple[Path, ...], manifest: Path | None,

@@ -9,6 +9,7 @@ here re-analyses the run: if the source is gone the report is built without thes
 from __future__ import annotations
 
 import logging
+import re
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +41,9 @@ class FrameImages:
     clean: str = ""        # full size, nothing drawn
     clean_thumb: str = ""  # thumbnail of it
     keypoints: str | None = None  # full size with keypoints, where ``full`` has none
+    # (label, full, thumb) of each way to draw the boxes, the one of ``full``/``thumb`` first:
+    # the primary method's, then each other method's, then every method's
+    views: tuple[tuple[str, str, str], ...] = ()
 
 
 @dataclass
@@ -353,7 +357,8 @@ def render_frames(tables: RunTables, assets: Path, *, prefix: str = "assets",
                                 index, exc)
                     features_ok = False
             gallery.frames[int(index)] = _write_foi(frame, int(index), boxes, feats, mask,
-                                                    methods, assets, prefix)
+                                                    methods, assets, prefix,
+                                                    primary=tables.primary)
         for aid, bf in best.items():
             if bf != int(index):
                 continue
@@ -392,21 +397,44 @@ def _frames_or_problem(src, wanted, tables: RunTables, gallery: Gallery):
         yield item
 
 
-def _write_foi(frame, index, boxes, feats, mask, methods, assets: Path, prefix: str
-               ) -> FrameImages:
+def _write_foi(frame, index, boxes, feats, mask, methods, assets: Path, prefix: str, *,
+               primary: str | None = None) -> FrameImages:
     """The pictures of one frame of interest.
 
     A frame with detections is drawn with its boxes only (keypoints would bury a small
     animal); its keypoints go to a separate full-size picture.  A frame without detections (a
-    texture or colour peak) shows its keypoints, which are what made it interesting.
+    texture or colour peak) shows its keypoints, which are what made it interesting.  The
+    boxes drawn by default are the primary method's where it found something in the frame
+    (else every method's); each other method's, and every method's together, are drawn too
+    (``views``), so the report shows them a click away.
     """
     stem = f"foi/frame_{index:07d}"
     has_boxes = len(boxes) > 0
     shown = None if has_boxes else feats
+    present = [m for m in methods if has_boxes and (boxes["method"] == m).any()]
+    present += sorted(set(boxes["method"].astype(str)) - set(present)) if has_boxes else []
+    lead = primary if primary in present else None
+    default = boxes[boxes["method"] == lead] if lead is not None else boxes
     _write(assets / f"{stem}.jpg",
-           annotate(frame, boxes, features=shown, mask=mask, methods=methods), quality=90)
+           annotate(frame, default, features=shown, mask=mask, methods=methods), quality=90)
     _write(assets / f"{stem}_thumb.jpg",
-           annotate(frame, boxes, features=shown, mask=mask, width=THUMB_WIDTH, methods=methods))
+           annotate(frame, default, features=shown, mask=mask, width=THUMB_WIDTH,
+                    methods=methods))
+    views = [(lead or "all methods", f"{prefix}/{stem}.jpg", f"{prefix}/{stem}_thumb.jpg")]
+    others = [m for m in present if m != lead]
+    if lead is not None and others:
+        others.append(None)  # every method's boxes together
+    elif lead is None and len(present) == 1:
+        others = []  # one method only: its boxes are the default picture
+    for m in others:
+        mine = boxes if m is None else boxes[boxes["method"] == m]
+        tag = "all" if m is None else re.sub(r"[^A-Za-z0-9_-]+", "_", m)
+        _write(assets / f"{stem}_m-{tag}.jpg",
+               annotate(frame, mine, mask=mask, methods=methods), quality=90)
+        _write(assets / f"{stem}_m-{tag}_thumb.jpg",
+               annotate(frame, mine, mask=mask, width=THUMB_WIDTH, methods=methods))
+        views.append((m or "all methods", f"{prefix}/{stem}_m-{tag}.jpg",
+                      f"{prefix}/{stem}_m-{tag}_thumb.jpg"))
     _write(assets / f"{stem}_clean.jpg", frame, quality=92)
     small, _ = _scaled(frame, THUMB_WIDTH)
     _write(assets / f"{stem}_clean_thumb.jpg", small)
@@ -423,4 +451,5 @@ def _write_foi(frame, index, boxes, feats, mask, methods, assets: Path, prefix: 
     return FrameImages(frame=index, full=f"{prefix}/{stem}.jpg",
                        thumb=f"{prefix}/{stem}_thumb.jpg", cover=cover,
                        clean=f"{prefix}/{stem}_clean.jpg",
-                       clean_thumb=f"{prefix}/{stem}_clean_thumb.jpg", keypoints=keypoints)
+                       clean_thumb=f"{prefix}/{stem}_clean_thumb.jpg", keypoints=keypoints,
+                       views=tuple(views))

@@ -270,6 +270,19 @@
     link.href = b.getAttribute(clean ? "data-clean-full" : "data-annotated-full");
     b.textContent = clean ? "annotated" : "clean";
   }
+  document.querySelectorAll(".viewbtn").forEach(function (b) {
+    b.addEventListener("click", function () {
+      var card = b.closest(".card"), clean = card.querySelector(".cleanbtn");
+      card.querySelectorAll(".viewbtn").forEach(function (o) { o.classList.toggle("on", o === b); });
+      if (clean) {
+        clean.setAttribute("data-annotated", b.getAttribute("data-thumb"));
+        clean.setAttribute("data-annotated-full", b.getAttribute("data-full"));
+        if (clean.classList.contains("on")) toggleClean(card);
+      }
+      card.querySelector(".frameimg").src = b.getAttribute("data-thumb");
+      card.querySelector(".framelink").href = b.getAttribute("data-full");
+    });
+  });
   document.querySelectorAll(".cleanbtn").forEach(function (b) {
     b.addEventListener("click", function () { toggleClean(b.closest(".card")); });
   });
