@@ -214,7 +214,7 @@ def decode_share(path: Path, frames: int = 90, analysed: int = 15) -> float:
     from icemap.core.frame import analyze_frame
     from icemap.pipeline.background import needs_model
     from icemap.pipeline.chunks import tune_allocator
-    from icemap.warmup import warm_up
+    from icemap.pipeline.warmup import warm_up
 
     cv2.setNumThreads(1)
     tune_allocator()

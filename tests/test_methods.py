@@ -3,19 +3,21 @@ the report; adding a method is one module plus one entry."""
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
-from icemap.config import AnalysisConfig
+from icemap.config import AnalysisConfig, FusionParams, PipelineParams
 from icemap.core.frame import analyze_frame
 from icemap.core.results import Detection
 from icemap.errors import ConfigError
 from icemap.evaluate.scoring import scored_classes
 from icemap.evaluate.truth import COLOR_CLASSES
-from icemap.methods import METHODS, AnomalyMethod, default_methods, get_method
+from icemap.methods import (METHODS, AnomalyMethod, default_methods, get_method, hue_methods,
+                            kernel_modules, model_methods, primary_default)
 from icemap.report.style import method_colour, method_label
 from icemap.schema import Column, count_column, output_columns, table_columns
 
@@ -109,3 +111,63 @@ def test_a_new_method_is_one_function_and_one_entry(monkeypatch):
     assert names.index("corner") == names.index("reason") + 1  # after the other methods'
     assert method_colour("quarter") == "#123456" and method_label("quarter") == "top-left quarter"
     assert scored_classes("quarter") == ("non-blue",)
+
+
+_WARMED = []
+
+
+def toy_warm_up(frame, *, full):
+    """The test method's warm-up: it only records how it was called."""
+    _WARMED.append((frame.shape, full))
+
+
+def test_a_method_with_a_run_model_is_wired_by_its_entry(monkeypatch):
+    # Everything the pipeline does for `adaptive` comes from the entry, for any method: fitting
+    # a run model, the auto-mask's applied methods, the frame-of-interest colour series, the
+    # warm-up group and the kernel stamp.
+    import pandas as pd
+
+    from icemap.pipeline.background import RunModel, needs_model
+    from icemap.pipeline.interest import frames_of_interest
+    from icemap.pipeline.warmup import groups, sample_frame
+
+    entry = AnomalyMethod(
+        name="toy", source="icemap", label="toy", colour="#654321", scored_on="all",
+        target=f"{__name__}:quarter_method", run_model=True, colour_series="corners",
+        warm_up=f"{__name__}:toy_warm_up", kernels=("icemap.core.texture",),
+        frame_columns=(Column("corners", "int", "", "GFTT corners"),))
+    monkeypatch.setitem(METHODS, "toy", entry)
+    assert model_methods(["points", "toy", "adaptive"]) == ("toy", "adaptive")
+    assert needs_model(AnalysisConfig.from_dict({"pipeline": {"methods": ["points", "toy"]}}))
+    assert not needs_model(AnalysisConfig.from_dict({"pipeline": {"methods": ["points"]}}))
+    run_model = RunModel(path="m.npz", summary={}, sample=(0,), fit_s=0.0, reused=False,
+                         static_mask="static_mask.png", masked_px=10)
+    assert run_model.describe("toy", ["points", "toy"])["static_mask"]["applied_to"] == ["toy"]
+    assert run_model.describe("all", ["points", "toy"])["static_mask"]["applied_to"] == [
+        "points", "toy"]
+    # its warm-up is one group among the others, called on the sample frame
+    _WARMED.clear()
+    groups()["toy"](sample_frame())
+    assert _WARMED == [((240, 320, 3), True)]
+    assert "icemap.core.texture" in kernel_modules()
+    # as the primary method, its own colour series brings the colour peaks
+    frames = pd.DataFrame({"frame": np.arange(100), "time_s": np.arange(100) / 10.0,
+                           "texture_pct": np.ones(100), "nonice_pct": np.zeros(100),
+                           "corners": np.zeros(100), "n_toy_anomalies": 0})
+    frames.loc[60, "corners"] = 50.0
+    none = pd.DataFrame({"anomaly_id": [], "method": [], "best_frame": [], "best_score": [],
+                         "static": []})
+    foi = frames_of_interest(frames, none, fps=10, primary="toy")
+    assert list(foi["frame"]) == [60] and foi.loc[0, "reason"] == "colour-peak"
+    assert frames_of_interest(frames, none, fps=10, primary="points").empty
+
+
+def test_the_registry_names_the_defaults_and_sections():
+    assert primary_default() == PipelineParams().primary
+    assert PipelineParams().auto_mask in model_methods()
+    assert set(hue_methods()) == {m for m in METHODS if get_method(m).family == "hue"}
+    assert FusionParams().hue_method in hue_methods()
+    sections = {f.name for f in dataclasses.fields(AnalysisConfig)}
+    for m in METHODS.values():
+        assert m.section is None or m.section in sections, m.name
+    assert sum(m.primary for m in METHODS.values()) <= 1

@@ -1,9 +1,9 @@
 """Every tunable of icemap, with the paper's defaults, in one place.
 
 Each algorithm has a frozen parameter dataclass; :class:`AnalysisConfig` groups them and loads
-from TOML (one table per section: ``[gftt]``, ``[surf]``, ``[texture]``, ``[points]``,
-``[color]``, ``[hue]``, ``[fusion]``, ``[adaptive]``, ``[camera]``, ``[nav]``, ``[pipeline]``,
-``[match]``, ``[report]``). Every field names where its default comes from: a paper
+from TOML, one table per field of it (``icemap config`` prints them all; a method's section is
+the ``section`` of its :data:`~icemap.methods.METHODS` entry). Every field names where its
+default comes from: a paper
 section/figure/equation, or "icemap" (icemap's choice, with its reason) where the paper leaves it
 open ("tuned": measured for icemap's own methods).
 An unknown key or an out-of-range value raises :class:`~icemap.errors.ConfigError` naming the key
@@ -27,7 +27,7 @@ from icemap.fields import replace_sections
 from icemap.fields import text as _text
 from icemap.fields import texts as _texts
 from icemap.fields import toml_value as _toml_value
-from icemap.methods import METHODS, default_methods
+from icemap.methods import METHODS, default_methods, hue_methods, model_methods, primary_default
 
 
 # --------------------------------------------------------------------------- point features
@@ -163,7 +163,7 @@ class FusionParams(_Section):
     future work). Not one of the paper's methods: they stay unchanged beside it."""
 
     section = "fusion"
-    hue_method: str = _choice("hue-peaks", ("hue-peaks", "hue-threshold"),
+    hue_method: str = _choice(hue_methods()[0], hue_methods(),
                               source="icemap: fewer false detections in the paper (Fig. 14)",
                               doc="hue method whose detections are always kept")
     max_texture_pct: float = _num(
@@ -350,8 +350,8 @@ class NavParams(_Section):
 
 
 # --------------------------------------------------------------------------- pipeline
-# The method the outputs lead with unless pipeline.primary says otherwise.
-PRIMARY_DEFAULT = "adaptive"
+# The method the outputs lead with unless pipeline.primary says otherwise (its registry entry).
+PRIMARY_DEFAULT = primary_default()
 
 
 @dataclass(frozen=True)
@@ -417,11 +417,12 @@ class PipelineParams(_Section):
         "lamp, shorter than a patch of another ice type",
         doc="a change of scene kind is a 'transition' frame of interest once the new kind "
             "lasts this long, s (shorter flickers do not count)")
-    auto_mask: str = _choice("adaptive", ("adaptive", "all", "off"),
+    auto_mask: str = _choice(model_methods()[0], model_methods() + ("all", "off"),
                              source="icemap's choice: the paper's methods stay the paper's",
                              doc="the methods the run's static mask (OUT/static_mask.png) is "
-                                 "applied to, with --mask: 'adaptive' only, 'all' methods (and "
-                                 "the texture and colour columns), or 'off'")
+                                 "applied to, with --mask: one method with a run model only "
+                                 "(the default), 'all' methods (and the texture and colour "
+                                 "columns), or 'off'")
 
     def _check_relations(self) -> None:
         if self.primary != PRIMARY_DEFAULT and self.primary not in self.methods:
@@ -474,23 +475,6 @@ class ReportParams(_Section):
 
 
 # --------------------------------------------------------------------------- all of it
-_SECTIONS = {
-    "gftt": GFTTParams,
-    "surf": SURFParams,
-    "texture": TextureParams,
-    "points": PointAnomalyParams,
-    "color": ColorParams,
-    "hue": HueAnomalyParams,
-    "fusion": FusionParams,
-    "adaptive": AdaptiveParams,
-    "camera": CameraParams,
-    "nav": NavParams,
-    "pipeline": PipelineParams,
-    "match": MatchRules,
-    "report": ReportParams,
-}
-
-
 @dataclass(frozen=True)
 class AnalysisConfig:
     """All parameters of an icemap run; the defaults are the paper's (or icemap's, where
@@ -550,6 +534,10 @@ class AnalysisConfig:
                     lines.append(f"{key} = {_toml_value(value)}")
             lines.append("")
         return "\n".join(lines)
+
+
+# Every section by its TOML table name: the fields of AnalysisConfig, each of its own class.
+_SECTIONS = {f.name: f.default_factory for f in fields(AnalysisConfig)}
 
 
 def load_config(source: str | Path | Mapping[str, Any] | None = None) -> AnalysisConfig:

@@ -51,7 +51,7 @@ NOTHING_MORE = """
 import sys
 import numpy as np
 from numba.core import event
-from icemap.warmup import warm_up
+from icemap.pipeline.warmup import warm_up
 from icemap.core.frame import analyze_frame
 from icemap.io.sources import open_source
 warm_up()

@@ -17,7 +17,7 @@ import click
 
 from icemap.cli.options import (config_option, mask_option, option_default, plural,
                                 setup_logging, verbosity_options, workers_option)
-from icemap.config import CameraParams
+from icemap.config import CameraParams, PipelineParams
 from icemap.pipeline.engines import ENGINES
 
 
@@ -56,10 +56,12 @@ def _choices(section, name: str) -> click.Choice:
               help="UTC start of the video (ISO 8601), for ISO nav times.")
 @config_option
 @mask_option
-@click.option("--auto-mask", "auto_mask", type=click.Choice(["adaptive", "all"]),
+@click.option("--auto-mask", "auto_mask",
+              type=click.Choice([c for c in _choices(PipelineParams, "auto_mask").choices
+                                 if c != "off"]),
               help="Apply the run's static mask (burned-in text, vehicle parts; written to "
-                   "OUT/static_mask.png) to the adaptive method only (default) or to all "
-                   "methods; config pipeline.auto_mask.")
+                   f"OUT/static_mask.png) to the {PipelineParams().auto_mask} method only "
+                   "(default) or to all methods; config pipeline.auto_mask.")
 @click.option("--no-auto-mask", is_flag=True,
               help="Do not apply the run's static mask to any method.")
 @click.option("--camera", type=_choices(CameraParams, "model"),

@@ -13,7 +13,7 @@ def warm_up():
     ahead (`make install` does) makes that first analysis as fast as the later ones. Nothing
     to do when the kernels are already compiled for this icemap and machine.
     """
-    from icemap.warmup import cache_dir, is_warm, timed_warm_up
+    from icemap.pipeline.warmup import cache_dir, is_warm, timed_warm_up
 
     if is_warm():
         click.echo(f"icemap: the analysis kernels are already compiled ({cache_dir()}); "

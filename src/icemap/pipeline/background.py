@@ -28,9 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from icemap.config import AnalysisConfig
+from icemap.config import AnalysisConfig, PipelineParams
 from icemap.errors import OutputError
 from icemap.io.atomic import atomic_path
+from icemap.methods import model_methods
 
 logger = logging.getLogger(__name__)
 
@@ -55,7 +56,7 @@ class RunModel:
         """``run.json``'s ``adaptive_model`` entry."""
         applied = ([] if self.static_mask is None or auto_mask == "off"
                    else list(methods) if auto_mask == "all"
-                   else [m for m in methods if m == "adaptive"])
+                   else [m for m in methods if m == auto_mask])
         return {"model": self.summary, "file": f".icemap/{MODEL_FILE}",
                 "sample_frames": list(self.sample), "fit_s": round(self.fit_s, 3),
                 "reused": self.reused,
@@ -65,9 +66,9 @@ class RunModel:
 
 
 def needs_model(config: AnalysisConfig) -> bool:
-    """Whether the run fits a background model: ``adaptive`` runs, or the static mask is to be
-    given to every method."""
-    return "adaptive" in config.pipeline.methods or config.pipeline.auto_mask == "all"
+    """Whether the run fits a background model: a method that scores against one runs (its
+    registry entry's ``run_model``), or the static mask is to be given to every method."""
+    return bool(model_methods(config.pipeline.methods)) or config.pipeline.auto_mask == "all"
 
 
 # Reading a frame between keyframes decodes the frames before it in its group of pictures. Where
@@ -229,7 +230,7 @@ def _cached(path: str, mtime_ns: int, size: int, auto_mask: str):
     return model
 
 
-def load_model(path: str | None, auto_mask: str = "adaptive"):
+def load_model(path: str | None, auto_mask: str = PipelineParams().auto_mask):
     """The model a chunk task names, loaded once per process, or None.
 
     With ``auto_mask="off"`` it comes without its static mask, so the adaptive method does not

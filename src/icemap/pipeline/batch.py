@@ -228,7 +228,7 @@ def _first_run(pool, opts: AnalyzeOptions, progress: Progress) -> float | None:
     compiled, or the engine is not local (Dask workers compile their own)."""
     if opts.engine != "local":
         return None
-    from icemap.warmup import is_warm, timed_warm_up
+    from icemap.pipeline.warmup import is_warm, timed_warm_up
 
     if is_warm():
         return None

@@ -25,6 +25,7 @@ import numpy as np
 
 from icemap.config import AnalysisConfig
 from icemap.io.atomic import atomic_path, write_json
+from icemap.methods import model_methods
 from icemap.pipeline.planner import DEFAULT_DECODE_SHARE, Chunk, plan
 from icemap.schema import chunk_columns
 
@@ -81,14 +82,14 @@ def init_worker(warm: bool = True) -> None:
 
 def warm_up() -> bool:
     """Import what a chunk needs and load the numba kernels from their cache (about 1 s in
-    all), compiling them first when this is the first run (:mod:`icemap.warmup`): a worker
+    all), compiling them first when this is the first run (:mod:`icemap.pipeline.warmup`): a worker
     started early does this while the parent still reads its inputs, instead of on its first
     chunk. Returns whether it compiled."""
     import pandas  # noqa: F401
     import pyarrow.parquet  # noqa: F401
 
     import icemap.io.sources  # noqa: F401
-    from icemap.warmup import warm_up as compile_or_load
+    from icemap.pipeline.warmup import warm_up as compile_or_load
 
     return compile_or_load()
 
@@ -153,8 +154,9 @@ def run_chunk(task: ChunkTask, on_frames: Callable[[int], Any] | None = None
         model = load_model(task.model, task.config.pipeline.auto_mask)
         mask = frame_mask(model, _load_mask(task.mask, (src.height, src.width)),
                           task.config.pipeline.auto_mask)
-        # the model goes to the adaptive method; the others only see its mask (auto_mask all)
-        with_model = ({"model": model} if "adaptive" in task.config.pipeline.methods
+        # the model goes to the methods that score against it; the others only see its mask
+        # (auto_mask all)
+        with_model = ({"model": model} if model_methods(task.config.pipeline.methods)
                       and model is not None else {})
         for index, time_s, frame in src.read_range(chunk.start, chunk.stop, task.stride):
             result = analyze_frame(frame, mask=mask, config=task.config, **with_model)

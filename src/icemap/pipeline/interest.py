@@ -19,11 +19,10 @@ from scipy.ndimage import median_filter
 from scipy.signal import find_peaks
 
 from icemap.config import PipelineParams
+from icemap.methods import get_method
 from icemap.schema import count_column
 
 _SERIES = {"texture-peak": "texture_pct", "colour-peak": "nonice_pct"}
-# The colour series of a primary method that has its own (else ``nonice_pct``).
-_COLOUR_SERIES = {"adaptive": "colour_novelty_pct"}
 
 
 def robust_sigma(values: np.ndarray) -> float:
@@ -160,8 +159,9 @@ def frames_of_interest(frames: pd.DataFrame, anomalies: pd.DataFrame, *, fps: fl
     per_s = fps / max(frame_step, 1)
     window = int(round(params.foi_min_separation_s * fps))
     series = dict(_SERIES)
-    if _COLOUR_SERIES.get(primary) in frames:
-        series["colour-peak"] = _COLOUR_SERIES[primary]
+    own = get_method(primary).colour_series  # a primary method's own colour series, if any
+    if own is not None and own in frames:
+        series["colour-peak"] = own
     if len(frames):
         distance = int(round(params.foi_min_separation_s * per_s))
         baseline = int(round(params.foi_baseline_s * per_s))

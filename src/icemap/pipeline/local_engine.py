@@ -120,7 +120,7 @@ class LocalPool:
 
     def wait_ready(self) -> float:
         """Wait until a worker is set up; return the seconds since the pool started. A worker
-        is set up once every kernel is compiled or loaded (:func:`icemap.warmup.warm_up`)."""
+        is set up once every kernel is compiled or loaded (:func:`icemap.pipeline.warmup.warm_up`)."""
         wait(self._ready, return_when=FIRST_COMPLETED)
         return time.perf_counter() - self.started
 

@@ -11,7 +11,7 @@ in colour, brightness or texture, are detections. docs/algorithms.md describes i
 The names below are the package's interface; its modules are private to it: ``_fit`` (the
 model's fit), ``_model`` (the model and the per-cell features the fit and the scoring share),
 ``_score`` (one frame against the model), ``_regions`` (the novelty grid's regions that are
-detections), ``_kernels`` (their numba kernels).
+detections), ``_kernels`` (their numba kernels), ``_warm`` (compiling them ahead of a run).
 """
 
 from icemap.core.adaptive._fit import fit_background
@@ -19,7 +19,8 @@ from icemap.core.adaptive._kernels import warm_up_kernels
 from icemap.core.adaptive._model import METHOD, BackgroundModel
 from icemap.core.adaptive._score import (AdaptiveResult, adaptive_anomalies, adaptive_method,
                                          colour_novelty_pct, scene_kind, texture_novelty)
+from icemap.core.adaptive._warm import warm_up
 
 __all__ = ["METHOD", "AdaptiveResult", "BackgroundModel", "adaptive_anomalies",
            "adaptive_method", "colour_novelty_pct", "fit_background", "scene_kind",
-           "texture_novelty", "warm_up_kernels"]
+           "texture_novelty", "warm_up", "warm_up_kernels"]

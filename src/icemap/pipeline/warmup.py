@@ -26,11 +26,12 @@ import numpy as np
 
 from icemap import __version__
 from icemap.io.atomic import write_json
+from icemap.methods import METHODS, hue_methods, kernel_modules, model_methods
 
-# The modules whose kernels are cached; their sources are part of the "compiled" stamp.
+# The modules whose kernels are cached; their sources are part of the "compiled" stamp, with
+# the anomaly methods' own (each entry's ``kernels``, read from the registry).
 KERNEL_MODULES = ("icemap.core.fasthessian", "icemap.core.gftt", "icemap.core.color",
-                  "icemap.core.texture", "icemap.core.adaptive._kernels",
-                  "icemap.pipeline._linking_kernels")
+                  "icemap.core.texture", "icemap.pipeline._linking_kernels")
 _STAMP = "icemap-warm.json"
 
 
@@ -83,45 +84,36 @@ def _gftt_group(frame: np.ndarray) -> None:
 
 
 def _colour_group(frame: np.ndarray) -> None:
-    from icemap.config import AnalysisConfig
-    from icemap.core.color import _hue_anomalies, hue_planes
+    from icemap.core.color import hue_anomalies
     from icemap.core.texture import cover_mask
 
-    config = AnalysisConfig()
-    planes = hue_planes(frame, None, config.color)
-    for method in ("hue-peaks", "hue-threshold"):
-        _hue_anomalies(planes, method, config.hue)
+    for method in hue_methods():
+        hue_anomalies(frame, method=method)
     cover_mask(np.array([[10.0, 10.0]], np.float32), frame.shape[:2], 5)
 
 
-def _adaptive_group(frame: np.ndarray) -> None:
-    from icemap.core.adaptive import adaptive_anomalies, fit_background, warm_up_kernels
-
-    model = fit_background([frame])
-    adaptive_anomalies(frame, model=model)
-    adaptive_anomalies(frame, model=model, mask=np.ones(frame.shape[:2], np.uint8))
-    warm_up_kernels()
+def _method_group(name: str):
+    """The warm-up group of a method that declares its own (its entry's ``warm_up``)."""
+    def run(frame: np.ndarray) -> None:
+        METHODS[name].warm_up_function(frame, full=True)
+    return run
 
 
 def _whole_frame(frame: np.ndarray) -> None:
-    # Everything a chunk runs, with and without a mask. A chunk's adaptive method gets the
-    # run's model; fitting one here on the whole frame (its flat field's least squares) would
-    # cost a worker 0.35 s at every start, so the adaptive part runs on a corner of the frame
-    # with a model of that corner (the same kernels, typed by dtype and layout, not by size).
+    # Everything a chunk runs, with and without a mask. A method with a run model is handed the
+    # run's model in a chunk; its own warm-up (full=False) loads what scoring needs cheaply.
     from icemap.config import AnalysisConfig
-    from icemap.core.adaptive import adaptive_anomalies, fit_background, warm_up_kernels
     from icemap.core.frame import analyze_frame
     from icemap.methods import default_methods
 
+    with_model = model_methods(default_methods())
     config = AnalysisConfig().with_values(
-        pipeline__methods=tuple(m for m in default_methods() if m != "adaptive"))
+        pipeline__methods=tuple(m for m in default_methods() if m not in with_model))
     for mask in (None, np.ones(frame.shape[:2], np.uint8)):
         analyze_frame(frame, mask=mask, config=config)
-    corner = np.ascontiguousarray(frame[:48, :64])
-    model = fit_background([corner])
-    for mask in (None, np.ones(corner.shape[:2], np.uint8)):
-        adaptive_anomalies(corner, model=model, mask=mask)
-    warm_up_kernels()
+    for name in with_model:
+        if METHODS[name].warm_up:
+            METHODS[name].warm_up_function(frame, full=False)
 
 
 def _linking_group(frame: np.ndarray) -> None:
@@ -137,9 +129,16 @@ def _linking_group(frame: np.ndarray) -> None:
 # Kernels that compile independently, the largest first (seconds of one core to compile, on
 # the 2-core benchmark machine: SURF's search 7, GFTT 3, SURF's tiles 1.6, colour 0.8): two
 # processes warming up at once take the first and the others.
-GROUPS = {"surf-search": _surf_search_group, "gftt": _gftt_group,
-          "surf-tiles": _surf_tiles_group, "colour": _colour_group,
-          "adaptive": _adaptive_group, "linking": _linking_group}
+_CORE_GROUPS = {"surf-search": _surf_search_group, "gftt": _gftt_group,
+                "surf-tiles": _surf_tiles_group, "colour": _colour_group,
+                "linking": _linking_group}
+
+
+def groups() -> dict:
+    """Every warm-up group by name: the core's and the linking's, then each method's own (its
+    entry's ``warm_up``), as the registry holds them now."""
+    return {**_CORE_GROUPS,
+            **{m.name: _method_group(m.name) for m in METHODS.values() if m.warm_up}}
 
 
 def cache_dir() -> Path:
@@ -157,9 +156,14 @@ def _stamp() -> dict:
     from numba.core import config
 
     digest = hashlib.sha256()
-    for name in KERNEL_MODULES:
+    for name in KERNEL_MODULES + kernel_modules():
         spec = importlib.util.find_spec(name)
-        digest.update(Path(spec.origin).read_bytes())
+        if spec.submodule_search_locations:  # a package: every module of it
+            for folder in spec.submodule_search_locations:
+                for path in sorted(Path(folder).glob("*.py")):
+                    digest.update(path.read_bytes())
+        else:
+            digest.update(Path(spec.origin).read_bytes())
     cpu = config.CPU_NAME or _host_cpu()
     return {"icemap": __version__, "numba": numba.__version__,
             "python": sys.version.split()[0], "cpu": cpu, "sources": digest.hexdigest()}
@@ -216,7 +220,7 @@ def warm_up() -> bool:
         return False
     folder = cache_dir()
     pending = []
-    for name, run in GROUPS.items():
+    for name, run in groups().items():
         with _group_lock(folder, name, blocking=False) as mine:
             if mine:
                 run(frame)
