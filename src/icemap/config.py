@@ -12,7 +12,6 @@ and what is allowed.
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -21,9 +20,12 @@ from typing import Any
 from icemap.errors import ConfigError
 from icemap.fields import Section as _Section
 from icemap.fields import choice as _choice
+from icemap.fields import load_toml as _load_toml
 from icemap.fields import num as _num
 from icemap.fields import plain as _plain
 from icemap.fields import replace_sections
+from icemap.fields import sections_markdown as _sections_markdown
+from icemap.fields import sections_toml as _sections_toml
 from icemap.fields import text as _text
 from icemap.fields import texts as _texts
 from icemap.fields import toml_value as _toml_value
@@ -546,21 +548,7 @@ def load_config(source: str | Path | Mapping[str, Any] | None = None) -> Analysi
         return AnalysisConfig()
     if isinstance(source, Mapping):
         return AnalysisConfig.from_dict(source)
-    path = Path(source)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError(f"config file {path} does not exist: check the --config path") from None
-    except OSError as exc:
-        raise ConfigError(f"config file {path} cannot be read: {exc.strerror}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
-    try:
-        return AnalysisConfig.from_dict(data)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
+    return _load_toml(source, AnalysisConfig.from_dict)
 
 
 def describe_defaults() -> list[dict[str, Any]]:
@@ -575,25 +563,11 @@ def describe_defaults() -> list[dict[str, Any]]:
 
 def defaults_toml() -> str:
     """The default configuration as commented TOML: a starting point for ``--config``."""
-    lines = ["# icemap configuration: every key, its default, and where the default comes from.",
-             "# Keep only the keys you change; unknown keys are an error.", ""]
-    for name, cls in _SECTIONS.items():
-        lines.append(f"[{name}]")
-        for f in fields(cls):
-            lines.append(f"# {f.metadata['doc']} ({f.metadata['source']})")
-            default = _plain(f.default)
-            text = f"{f.name} = {_toml_value(default)}" if default is not None else \
-                f"# {f.name} = (unset)"
-            lines.append(text)
-        lines.append("")
-    return "\n".join(lines)
+    return _sections_toml("icemap configuration: every key, its default, and where the default "
+                          "comes from.\nKeep only the keys you change; unknown keys are an error.",
+                          _SECTIONS, lambda name, f: f.default)
 
 
 def defaults_markdown() -> str:
     """The table of ``docs/configuration.md`` (a test keeps the two identical)."""
-    lines = ["| key | default | source | meaning |", "|---|---|---|---|"]
-    for row in describe_defaults():
-        default = "unset" if row["default"] is None else f"`{_toml_value(row['default'])}`"
-        lines.append(f"| `{row['section']}.{row['key']}` | {default} | {row['source']} | "
-                     f"{row['doc']} |")
-    return "\n".join(lines) + "\n"
+    return _sections_markdown(_SECTIONS)

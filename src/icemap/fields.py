@@ -3,21 +3,24 @@
 Each parameter is a dataclass field made by :func:`num`, :func:`choice`, :func:`text`,
 :func:`texts` or :func:`flag`, whose metadata holds its range or choices, where its default
 comes from and what it means; a :class:`Section` checks every field on construction and knows
-its TOML table.
+its TOML table. :func:`load_toml`, :func:`sections_toml` and :func:`sections_markdown` read and
+write any configuration made of sections (the analysis's and the simulator's).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import KeysView, Mapping
+import tomllib
+from collections.abc import Callable, KeysView, Mapping
 from dataclasses import field, fields
+from pathlib import Path
 from typing import Any
 
 from icemap.errors import ConfigError
 
-__all__ = ["Section", "check_field", "choice", "flag", "num", "plain", "replace_sections", "text",
-           "texts", "toml_value"]
+__all__ = ["Section", "check_field", "choice", "flag", "load_toml", "num", "plain",
+           "replace_sections", "sections_markdown", "sections_toml", "text", "texts", "toml_value"]
 
 
 def num(default, lo=None, hi=None, *, source, doc, integer=False, lo_open=False, optional=False):
@@ -182,3 +185,52 @@ def replace_sections(base, data, sections, *, what: str = "configuration", keys=
                                   f"{', '.join(sorted(known))}")
         replaced[name] = dataclasses.replace(getattr(base, name), **values)
     return dataclasses.replace(base, **replaced)
+
+
+def load_toml(path: str | Path, build: Callable[[dict[str, Any]], Any]) -> Any:
+    """``build`` applied to the tables of the TOML file ``path``; every failure is a
+    :class:`ConfigError` naming the file (missing, unreadable, not TOML, or a bad value)."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError(f"config file {path} does not exist: check the --config path") from None
+    except OSError as exc:
+        raise ConfigError(f"config file {path} cannot be read: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
+    try:
+        return build(data)
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc}") from None
+
+
+def sections_toml(header: str, sections: Mapping[str, Any],
+                  value: Callable[[str, dataclasses.Field], Any]) -> str:
+    """Commented TOML of every field of ``sections`` (``{table: Section class}``): each key
+    after a comment with its meaning and the source of its default, its value ``value(table,
+    field)`` (an unset one commented out). ``header`` opens the file."""
+    lines = [*(f"# {line}" for line in header.splitlines()), ""]
+    for name, cls in sections.items():
+        lines.append(f"[{name}]")
+        for f in fields(cls):
+            lines.append(f"# {f.metadata['doc']} ({f.metadata['source']})")
+            shown = plain(value(name, f))
+            lines.append(f"{f.name} = {toml_value(shown)}" if shown is not None else
+                         f"# {f.name} = (unset)")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def sections_markdown(sections: Mapping[str, Any]) -> str:
+    """The Markdown table of every field of ``sections``: key, default, source, meaning."""
+    lines = ["| key | default | source | meaning |", "|---|---|---|---|"]
+    for name, cls in sections.items():
+        for f in fields(cls):
+            default = plain(f.default)
+            shown = "unset" if default is None else f"`{toml_value(default)}`"
+            lines.append(f"| `{name}.{f.name}` | {shown} | {f.metadata['source']} | "
+                         f"{f.metadata['doc']} |")
+    return "\n".join(lines) + "\n"

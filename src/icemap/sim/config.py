@@ -12,7 +12,6 @@ choice.
 
 from __future__ import annotations
 
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -22,9 +21,12 @@ from icemap.errors import ConfigError
 from icemap.fields import Section as _Section
 from icemap.fields import choice as _choice
 from icemap.fields import flag as _flag
+from icemap.fields import load_toml as _load_toml
 from icemap.fields import num as _num
 from icemap.fields import plain as _plain
 from icemap.fields import replace_sections
+from icemap.fields import sections_markdown as _sections_markdown
+from icemap.fields import sections_toml as _sections_toml
 from icemap.fields import text as _text
 from icemap.fields import toml_value as _toml_value
 from icemap.sim.mission import MissionParams
@@ -287,43 +289,22 @@ def preset_config(name: str = "paper", *, overrides: Mapping[str, Any] | None = 
 
 def load_sim_config(path: str | Path) -> dict[str, Any]:
     """The nested table of a simulation TOML file (validated when applied)."""
-    path = Path(path)
-    try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise ConfigError(f"config file {path} does not exist: check the --config path") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"config file {path} is not valid TOML: {exc}") from None
-    try:
+    def checked(data: dict[str, Any]) -> dict[str, Any]:
         SimConfig.from_dict(data)
-    except ConfigError as exc:
-        raise ConfigError(f"{path}: {exc}") from None
-    return data
+        return data
+    return _load_toml(path, checked)
 
 
 def sim_config_toml(cfg: SimConfig) -> str:
     """A configuration as commented TOML that ``icemap simulate --config`` reads back."""
-    lines = ["# icemap simulate configuration: every key, with where its default comes from.",
-             "# Keep only the keys you change; unknown keys are an error.", ""]
-    for name, cls in _SIM_SECTIONS.items():
-        lines.append(f"[{name}]")
-        for f in _documented(cls):
-            lines.append(f"# {f.metadata['doc']} ({f.metadata['source']})")
-            lines.append(f"{f.name} = {_toml_value(_plain(getattr(getattr(cfg, name), f.name)))}")
-        lines.append("")
-    return "\n".join(lines)
+    return _sections_toml("icemap simulate configuration: every key, with where its default "
+                          "comes from.\nKeep only the keys you change; unknown keys are an error.",
+                          _SIM_SECTIONS, lambda name, f: getattr(getattr(cfg, name), f.name))
 
 
 def sim_defaults_markdown() -> str:
     """The parameter table of docs/simulator.md (a test keeps the two identical)."""
-    lines = ["| key | default | source | meaning |", "|---|---|---|---|"]
-    for name, cls in _SIM_SECTIONS.items():
-        for f in _documented(cls):
-            default = _plain(f.default)
-            shown = "unset" if default is None else f"`{_toml_value(default)}`"
-            lines.append(f"| `{name}.{f.name}` | {shown} | {f.metadata['source']} | "
-                         f"{f.metadata['doc']} |")
-    return "\n".join(lines) + "\n"
+    return _sections_markdown(_SIM_SECTIONS)
 
 
 def presets_markdown() -> str:
