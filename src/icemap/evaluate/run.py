@@ -18,6 +18,7 @@ from icemap.evaluate.scoring import (MatchRules, annotate_do_not_flag, colour_ac
                                      texture_consistency)
 from icemap.evaluate.truth import Truth, load_truth
 from icemap.io.atomic import write_text
+from icemap.io.tables import parquet_beside, read_output_table
 from icemap.methods import METHODS, default_methods
 
 log = logging.getLogger(__name__)
@@ -39,11 +40,11 @@ def load_run(run_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
     tables = []
     for name, needed in (("frames.csv", _FRAME_COLUMNS), ("detections.csv", _DET_COLUMNS)):
         path = run_dir / name
-        if not path.is_file():
+        if not path.is_file() and parquet_beside(path) is None:
             raise InputError(f"{path} is missing: is {run_dir} the OUT folder of a finished "
                              "icemap analyze?")
         try:
-            df = pd.read_csv(path)
+            df = read_output_table(path)
         except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
             raise InputError(f"{path} is not a readable CSV: {exc}") from None
         missing = [c for c in needed if c not in df.columns]

@@ -72,22 +72,32 @@ def in_schema(tables: RunTables, methods, source=None) -> RunTables:
         foi=tables.foi[output_columns("frames_of_interest", tables.foi, methods)])
 
 
+TABLE_FILES = ("frames", "detections", "anomalies", "frames_of_interest")
+
+
 def write_tables(out: Path, tables: RunTables) -> None:
-    """``frames.csv`` (and ``.parquet``), ``detections.csv``, ``anomalies.csv`` and
-    ``frames_of_interest.csv``, each written atomically."""
-    write_csv(tables.frames, out / "frames.csv")
-    with atomic_path(out / "frames.parquet") as tmp:
-        tables.frames.to_parquet(tmp, index=False)
-    write_csv(tables.detections, out / "detections.csv")
-    write_csv(tables.anomalies, out / "anomalies.csv")
-    write_csv(tables.foi, out / "frames_of_interest.csv")
+    """``frames``, ``detections``, ``anomalies`` and ``frames_of_interest``, each as ``.csv``
+    and then ``.parquet`` (so the Parquet copy is the newer: readers take it), atomically."""
+    for name, df in zip(TABLE_FILES, (tables.frames, tables.detections, tables.anomalies,
+                                      tables.foi)):
+        write_csv(df, out / f"{name}.csv")
+        write_parquet(df, out / f"{name}.parquet")
+
+
+def write_parquet(df: pd.DataFrame, path: Path) -> None:
+    """The table as the CSV holds it (the same rounding), with its types kept."""
+    with atomic_path(path) as tmp:
+        df.round(_digits(df)).to_parquet(tmp, index=False)
+
+
+def _digits(df: pd.DataFrame) -> dict[str, int]:
+    # Six decimals everywhere (micro-units: um, 1e-6 %), eight for degrees (~1 mm).
+    return {c: 8 if c in ("lat", "lon") else 6 for c in df.select_dtypes("float").columns}
 
 
 def write_csv(df: pd.DataFrame, path: Path) -> None:
-    # Six decimals everywhere (micro-units: um, 1e-6 %), eight for degrees (~1 mm).
-    digits = {c: 8 if c in ("lat", "lon") else 6 for c in df.select_dtypes("float").columns}
     with atomic_path(path) as tmp:
-        df.round(digits).to_csv(tmp, index=False)
+        df.round(_digits(df)).to_csv(tmp, index=False)
 
 
 def run_info(plan, tables: RunTables, skipped: list, *, wall_s: float, analysis_s: float

@@ -21,8 +21,9 @@ __all__ = ["FINISHED", "OUTPUT_FILES", "STATE_DIR", "check_out", "fingerprint", 
 
 STATE_DIR = ".icemap"
 FINISHED = "finished"   # in STATE_DIR: the run finished and its chunks were removed
-OUTPUT_FILES = ("frames.csv", "frames.parquet", "detections.csv", "anomalies.csv",
-                "frames_of_interest.csv", "run.json")
+OUTPUT_FILES = ("frames.csv", "frames.parquet", "detections.csv", "detections.parquet",
+                "anomalies.csv", "anomalies.parquet", "frames_of_interest.csv",
+                "frames_of_interest.parquet", "run.json")
 
 
 def check_out(out: Path, *, resume: bool, overwrite: bool) -> None:

@@ -489,8 +489,9 @@ def render_report(tables: RunTables, art: Artifacts) -> str:
         texture_label=TEXTURE_LABEL, nonice_label=NONICE_LABEL,
         gftt_colour=GFTT_COLOUR, surf_colour=SURF_COLOUR,
         tables_present=[n for n in ("frames.csv", "frames.parquet", "detections.csv",
-                                    "anomalies.csv", "frames_of_interest.csv", "run.json",
-                                    "evaluation.json", "evaluation.md")
+                                    "detections.parquet", "anomalies.csv", "anomalies.parquet",
+                                    "frames_of_interest.csv", "frames_of_interest.parquet",
+                                    "run.json", "evaluation.json", "evaluation.md")
                         if (tables.out_dir / n).exists()],
     )
     return _env().get_template("report.html").render(**context)

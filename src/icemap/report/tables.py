@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from icemap.errors import InputError
+from icemap.io.tables import parquet_beside, read_output_table
 from icemap.methods import default_methods
 from icemap.schema import text_columns
 
@@ -109,14 +110,14 @@ def _has_xy(df: pd.DataFrame, xcol: str, ycol: str) -> bool:
 def _read_table(out_dir: Path, name: str, *, required: bool) -> pd.DataFrame:
     path = out_dir / name
     columns = _REQUIRED[name]
-    if not path.is_file():
+    if not path.is_file() and parquet_beside(path) is None:
         if required:
             raise InputError(f"{path} is missing: {out_dir} is not an icemap output folder "
                              f"(run `icemap analyze INPUT -o {out_dir}` first)")
         log.warning("%s is missing; the report treats it as empty", path)
         return pd.DataFrame({c: pd.Series(dtype=float) for c in columns})
     try:
-        df = pd.read_csv(path, dtype=text_columns(), keep_default_na=True)
+        df = read_output_table(path, dtype=text_columns())
     except pd.errors.EmptyDataError:
         return pd.DataFrame({c: pd.Series(dtype=float) for c in columns})
     except (pd.errors.ParserError, UnicodeDecodeError) as exc:
