@@ -270,3 +270,21 @@ def test_frames_of_interest_show_the_primary_methods_boxes_with_the_others_a_cli
 
     assert greens(default) <= greens(clean) + 5
     assert greens(points) > greens(clean) + 100 and greens(every) > greens(clean) + 30
+
+
+def test_tiles_are_drawn_for_the_budget_and_the_rest_on_demand(tmp_path, fast_features):
+    from icemap.report.frames import tile_budget
+
+    an = pd.DataFrame({"anomaly_id": [1, 2, 3, 4, 5], "method": ["a", "a", "a", "b", "b"],
+                       "best_score": [0.2, 0.9, 0.5, 0.1, np.nan]})
+    drawn, counts = tile_budget(an, max_tiles=2)
+    assert drawn == {2, 3, 4, 5} and counts == {"a": (2, 1), "b": (2, 0)}
+    drawn, counts = tile_budget(an, max_tiles=1, tiles_for=("a",))
+    assert drawn == {1, 2, 3, 4} and counts == {"a": (3, 0), "b": (1, 1)}
+    out = make_out(tmp_path / "out", nav="geographic")
+    _html, _p, text = _parse(build_report(out, max_tiles=1))
+    chips = sorted((out / "assets" / "anomalies").glob("anomaly_*_chip.jpg"))
+    assert len(chips) == 1  # make_out's anomalies have no method column: one group of 3
+    assert "2 more of" in text and "--tiles-for METHOD" in text
+    with pytest.raises(InputError, match="no method of that name"):
+        build_report(out, tiles_for=("nonesuch",))

@@ -18,9 +18,15 @@ from icemap.cli.options import setup_logging, truth_option, verbosity_options
 @click.option("--review", type=click.Path(path_type=Path, dir_okay=False),
               help="decisions.json exported from the report's review: show each method's "
                    "precision against the analyst's decisions (the page starts from them).")
+@click.option("--tiles-for", "tiles_for", multiple=True, metavar="METHOD",
+              help="Draw the thumbnail and chip of every anomaly of METHOD, beyond "
+                   "report.max_tiles (repeatable).")
+@click.option("--max-tiles", type=click.IntRange(min=0),
+              help="Anomaly tiles drawn per method, best score first (default: the run's "
+                   "report.max_tiles, 300).")
 @verbosity_options
 @click.pass_context
-def report(ctx, out, truth_path, max_gallery, review, verbose, quiet):
+def report(ctx, out, truth_path, max_gallery, review, tiles_for, max_tiles, verbose, quiet):
     """Rebuild OUT/report.html, its assets/ and the exports (viame.csv, coco.json,
     anomalies.geojson, anomalies.kml, maps/*.tif) from the tables `icemap analyze` wrote,
     without re-analysing.
@@ -38,7 +44,7 @@ def report(ctx, out, truth_path, max_gallery, review, verbose, quiet):
                 click.echo(f"  {stage}: done", err=True)
 
     page = build_report(out, truth=truth_path, max_gallery=max_gallery, progress=progress,
-                        review=review)
+                        review=review, max_tiles=max_tiles, tiles_for=tuple(tiles_for))
     if not quiet:
         click.echo(f"report: {page}")
         if review is not None:

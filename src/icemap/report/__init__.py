@@ -246,7 +246,8 @@ def _replace_dir(new: Path, dest: Path) -> None:
 
 def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
                  max_gallery: int = 24, progress: Progress | None = None,
-                 review: str | Path | None = None) -> Path:
+                 review: str | Path | None = None, max_tiles: int | None = None,
+                 tiles_for: tuple[str, ...] = ()) -> Path:
     """Build ``report.html``, its ``assets/`` and the exports in ``out_dir``; return the page.
 
     Parameters
@@ -264,6 +265,11 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
     review : path, optional
         A ``decisions.json`` exported from the report's review: the report shows each method's
         precision against it, and the page starts from these decisions.
+    max_tiles : int, optional
+        Anomaly thumbnails and chips drawn per method, best score first (default: the run's
+        ``report.max_tiles``); the others are listed without a picture.
+    tiles_for : tuple of str
+        Methods whose every anomaly gets its thumbnail and chip.
 
     Returns
     -------
@@ -279,6 +285,10 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
     if not isinstance(max_gallery, int) or max_gallery < 0:
         raise InputError(f"max_gallery must be a non-negative integer, got {max_gallery!r}")
     tables = load_run(out_dir)
+    unknown = [m for m in tiles_for if m not in tables.methods]
+    if unknown:
+        raise InputError(f"--tiles-for {unknown[0]}: the run has no method of that name; it "
+                         f"ran {', '.join(tables.methods)}")
     out = tables.out_dir
     review_doc = None
     if review is not None:
@@ -297,7 +307,16 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
     maps, overview, series = _make_plots(tables, assets, notes, progress)
     gallery: Gallery = _stage("the frames of interest and anomaly thumbnails", render_frames,
                               tables, assets, prefix="assets", max_gallery=max_gallery,
-                              progress=progress, notes=notes, default=Gallery())
+                              progress=progress, max_tiles=max_tiles,
+                              tiles_for=tuple(tiles_for), notes=notes, default=Gallery())
+    left = {m: n for m, (_drawn, n) in gallery.tiles.items() if n}
+    if left:
+        budget = max(d for d, _n in gallery.tiles.values())
+        notes.append(
+            f"Anomaly tiles are drawn for the {budget} best of each method by score "
+            f"(report.max_tiles); " + ", ".join(f"{n} more of {m or 'the anomalies'}" for m, n in left.items())
+            + f" are listed in the table without a picture. `icemap report {out.name} "
+            f"--tiles-for METHOD` draws every one of a method's.")
     evaluation, evaluation_md = load_evaluation(out)
     truth_fig = None
     tj = _truth_json(truth, out, evaluation)

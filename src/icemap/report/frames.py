@@ -54,6 +54,8 @@ class Gallery:
     anomaly_thumbs: dict[int, str] = field(default_factory=dict)
     anomaly_chips: dict[int, str] = field(default_factory=dict)
     problem: str | None = None
+    # per method: (anomalies whose tile is drawn, anomalies listed without one)
+    tiles: dict[str, tuple[int, int]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, eq=False)
@@ -295,22 +297,52 @@ def _run_mask(tables: RunTables) -> np.ndarray | None:
     return None
 
 
+def tile_budget(anomalies: pd.DataFrame, *, max_tiles: int, tiles_for: tuple[str, ...] = ()
+                ) -> tuple[set[int], dict[str, tuple[int, int]]]:
+    """The anomalies whose thumbnail and chip are drawn: the ``max_tiles`` best by score of
+    each method (all of the methods in ``tiles_for``); and per method (drawn, not drawn)."""
+    if not len(anomalies) or "anomaly_id" not in anomalies:
+        return set(), {}
+    an = anomalies.assign(
+        _m=anomalies["method"].astype(str) if "method" in anomalies else "",
+        _s=pd.to_numeric(anomalies.get("best_score"), errors="coerce").fillna(-np.inf)
+        if "best_score" in anomalies else 0.0)
+    chosen: set[int] = set()
+    counts: dict[str, tuple[int, int]] = {}
+    for m, g in an.groupby("_m", sort=False):
+        keep = g if m in tiles_for else g.sort_values(["_s", "anomaly_id"],
+                                                      ascending=[False, True]).head(max_tiles)
+        chosen |= {int(a) for a in keep["anomaly_id"]}
+        counts[str(m)] = (len(keep), len(g) - len(keep))
+    return chosen, counts
+
+
 def render_frames(tables: RunTables, assets: Path, *, prefix: str = "assets",
                   max_gallery: int = 24,
-                  progress: Callable[[str, int, int], None] | None = None) -> Gallery:
+                  progress: Callable[[str, int, int], None] | None = None,
+                  max_tiles: int | None = None, tiles_for: tuple[str, ...] = ()) -> Gallery:
     """Write the gallery of frames of interest and the anomaly thumbnails/chips into ``assets``.
 
     Per frame of interest (the first ``max_gallery`` by rank): one full-size annotated JPEG,
-    a thumbnail of it and a thumbnail of the point-cover mask.  Per anomaly: a thumbnail of its
-    best frame with its box, and a chip (zoomed crop).  The returned paths start with ``prefix``
-    (where ``assets`` will sit relative to the report).
+    a thumbnail of it and a thumbnail of the point-cover mask.  Per anomaly, for the
+    ``max_tiles`` best of each method by score (default: the run's ``report.max_tiles``; every
+    one of the methods in ``tiles_for``): a thumbnail of its best frame with its box, and a
+    chip (zoomed crop).  The returned paths start with ``prefix`` (where ``assets`` will sit
+    relative to the report).
     """
     gallery = Gallery()
     foi_frames = [int(f) for f in tables.foi["frame"].head(max_gallery)]
+    if max_tiles is None:
+        from icemap.config import ReportParams
+
+        max_tiles = int(((tables.run.get("config") or {}).get("report") or {}).get(
+            "max_tiles", ReportParams().max_tiles))
+    drawn, gallery.tiles = tile_budget(tables.anomalies, max_tiles=max_tiles,
+                                       tiles_for=tiles_for)
     best = {}
     if len(tables.anomalies) and "best_frame" in tables.anomalies:
         for row in tables.anomalies.itertuples(index=False):
-            if pd.notna(row.best_frame):
+            if pd.notna(row.best_frame) and int(row.anomaly_id) in drawn:
                 best[int(row.anomaly_id)] = int(row.best_frame)
     wanted = sorted(set(foi_frames) | set(best.values()))
     if not wanted:
