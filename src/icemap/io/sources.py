@@ -2,8 +2,8 @@
 
 Each kind of source lives in its own module behind one reader interface
 (:class:`~icemap.io.base.FrameSource`): :mod:`icemap.io.video`, :mod:`icemap.io.images` and
-:mod:`icemap.io.bag`.
-:func:`open_source` picks the kind from the path.
+:mod:`icemap.io.bag`, each with an entry in :data:`icemap.io.readers.READERS`.
+:func:`open_source` opens a path with the first entry that takes it.
 """
 
 from __future__ import annotations
@@ -13,10 +13,11 @@ import math
 from pathlib import Path
 
 from icemap.errors import InputError
-from icemap.io.bag import BagIndex, BagSource, bag_path
+from icemap.io.bag import BagIndex, BagSource
 from icemap.io.base import FrameSource
 from icemap.io.hashing import sha256_file
 from icemap.io.images import IMAGE_SUFFIXES, ImageIndex, ImageSource, list_images
+from icemap.io.readers import READERS, reader_for
 from icemap.io.video import VideoIndex, VideoSource, build_video_index
 
 logger = logging.getLogger(__name__)
@@ -64,24 +65,18 @@ def open_source(path, *, fps: float | None = None, times=None, index=None,
     if not path.exists():
         raise InputError(f"input {path} does not exist: check the path (a video file, a folder "
                          f"of images or one image)")
-    bag = bag_path(path)
-    if bag is not None:
-        if fps is not None or times is not None:
-            logger.warning("--fps and --times apply to image folders only; %s is read with its "
-                           "own timestamps", path.name)
-        return BagSource(bag, image_topic=image_topic, index=index)
-    if image_topic is not None:
+    reader = reader_for(path)
+    given = {"fps": fps, "times": times, "image_topic": image_topic,
+             "exif_utc_offset": exif_utc_offset}
+    taken = {k: v for k, v in given.items() if v is not None and k in reader.options}
+    left = [k for k, v in given.items() if v is not None and k not in reader.options]
+    if "image_topic" in left:
         raise InputError(f"--image-topic reads a ROS bag, but {path} is not one (a .bag file, or "
                          f"a folder with metadata.yaml)")
-    if path.is_dir():
-        return ImageSource._open_folder(path, fps=fps, times=times, index=index,
-                                        exif_utc_offset=exif_utc_offset)
-    if path.suffix.lower() in IMAGE_SUFFIXES:
-        return ImageSource._open_single(path, index=index)
-    if fps is not None or times is not None:
+    if {"fps", "times"} & set(left):
         logger.warning("--fps and --times apply to image folders only; %s is read with its own "
                        "timestamps", path.name)
-    return VideoSource(path, index=index, threads=threads)
+    return reader.open(path, index=index, threads=threads, **taken)
 
 
 
@@ -93,6 +88,7 @@ __all__ = [
     "ImageIndex",
     "ImageSource",
     "VideoIndex",
+    "READERS",
     "VideoSource",
     "build_video_index",
     "list_images",

@@ -14,6 +14,7 @@ import numpy as np
 
 from icemap.config import AnalysisConfig
 from icemap.errors import InputError
+from icemap.io.readers import READERS
 from icemap.pipeline.chunks import Chunk, ChunkTask, chunk_done
 from icemap.pipeline.options import AnalyzeOptions
 from icemap.pipeline.planner import decode_share_of, stored_or_new
@@ -110,7 +111,7 @@ def open_mission(source_path: str | Path, out: str | Path, *, config: AnalysisCo
     # the parent decodes only the background model's sample, while the workers wait for the
     # chunks: with every core (decoded frames are the same with any number of threads)
     source = open_source(source_path, threads=min(os.cpu_count() or 1, 4), **source_options)
-    if source.kind in ("video", "bag"):  # their index holds all a worker needs
+    if READERS[source.kind].index_is_enough:  # its index holds all a worker needs
         source_options = {}
     mask_digest = None
     if opts.mask is not None:
@@ -145,28 +146,14 @@ def load_navigation(source, opts: AnalyzeOptions, config: AnalysisConfig, video_
         return load_nav(opts.nav, params=config.nav, video_start=video_start,
                         nav_offset_s=opts.nav_offset_s,
                         altitude_as_range=config.camera.model == "down")
-    if opts.nav_topic is not None and source.kind != "bag":
+    reader = READERS[source.kind]
+    if opts.nav_topic is not None and "nav_topic" not in reader.nav_options:
         raise InputError(f"`nav_topic` reads navigation from a ROS bag, but {source.path} is "
                          f"not one: give the navigation as `nav` (a CSV)")
-    if source.kind == "images":
-        from icemap.io.exif import exif_navigation
-
-        return exif_navigation(source, params=config.nav, video_start=video_start,
-                               nav_offset_s=opts.nav_offset_s)
-    if source.kind != "bag":
+    if reader.navigation is None:
         return None
-    from icemap.io.bag import load_bag_nav, nav_topics
-
-    if opts.nav_topic is None:
-        found = nav_topics(source.path)
-        if found:
-            logger.warning("bag %s has navigation (%s): add --nav-topic to map the frames",
-                           source.path.name, ", ".join(f"{t} {k}" for t, k, _ in found))
-        return None
-    desc = source.describe(hash=True)
-    return load_bag_nav(source.path, opts.nav_topic, params=config.nav, video_start=video_start,
-                        nav_offset_s=opts.nav_offset_s,
-                        digest=(desc["size_bytes"], desc["sha256"]))
+    return reader.navigation(source, nav_topic=opts.nav_topic, params=config.nav,
+                             video_start=video_start, nav_offset_s=opts.nav_offset_s)
 
 
 def plan_mission(plan: MissionPlan, progress=None) -> MissionPlan:
