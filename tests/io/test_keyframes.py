@@ -6,7 +6,7 @@ import pytest
 from conftest import decode_pattern, write_video
 
 from icemap.io.sources import open_source
-from icemap.pipeline.chunks import plan_chunks
+from icemap.pipeline.planner import plan
 
 
 def test_keyframe_indices_are_where_gops_start(tmp_path):
@@ -21,44 +21,44 @@ def test_keyframe_indices_are_where_gops_start(tmp_path):
 
 
 def test_plan_without_keyframes_is_unchanged():
-    assert [(c.start, c.stop) for c in plan_chunks(5, 103, stride=2, chunk_frames=10)] == [
+    assert [(c.start, c.stop) for c in plan(5, 103, stride=2, chunk_frames=10).chunks] == [
         (5, 20), (20, 40), (40, 60), (60, 80), (80, 100), (100, 103)]
 
 
 def test_boundaries_move_to_the_next_keyframe():
     kf = [0, 8, 23, 37, 45, 60, 75]
-    chunks = plan_chunks(0, 82, stride=1, chunk_frames=30, keyframes=kf)
+    chunks = plan(0, 82, stride=1, chunk_frames=30, keyframes=kf).chunks
     assert [(c.id, c.start, c.stop) for c in chunks] == [(0, 0, 37), (1, 37, 60), (2, 60, 82)]
 
 
 def test_boundary_without_keyframe_before_the_next_one_is_dropped_for_one_worker():
     # no keyframe in [25, 50) nor after 75: those boundaries go; 50 moves to 62. One worker
     # gains nothing from chunks between keyframes, so every chunk starts on one.
-    chunks = plan_chunks(0, 100, stride=1, chunk_frames=25, keyframes=[0, 62, 65])
+    chunks = plan(0, 100, stride=1, chunk_frames=25, keyframes=[0, 62, 65]).chunks
     assert [(c.start, c.stop) for c in chunks] == [(0, 62), (62, 100)]
 
 
 def test_the_last_two_spans_are_cut_four_times_finer():
-    chunks = plan_chunks(0, 1000, stride=1, chunk_frames=120)
+    chunks = plan(0, 1000, stride=1, chunk_frames=120).chunks
     assert [(c.start, c.stop) for c in chunks] == (
         [(k, k + 120) for k in range(0, 840, 120)]
         + [(840, 870), (870, 900), (900, 930), (930, 960), (960, 990), (990, 1000)])
     # with a stride, in selected frames: 40 a chunk, 10 at the end
-    chunks = plan_chunks(0, 800, stride=2, chunk_frames=40)
+    chunks = plan(0, 800, stride=2, chunk_frames=40).chunks
     assert [(c.start, c.stop) for c in chunks][-9:] == [
         (560, 640)] + [(k, k + 20) for k in range(640, 800, 20)]
     # a run of at most two spans, or with fine chunks under 10 frames, is not cut finer
-    assert len(plan_chunks(0, 240, stride=1, chunk_frames=120)) == 2
-    assert len(plan_chunks(0, 1000, stride=1, chunk_frames=36)) == 28
+    assert len(plan(0, 240, stride=1, chunk_frames=120).chunks) == 2
+    assert len(plan(0, 1000, stride=1, chunk_frames=36).chunks) == 28
 
 
 def test_fine_tail_boundaries_move_onto_keyframes():
     kf = list(range(0, 1000, 60))  # a 2 s GOP at 30 frames/s
-    chunks = plan_chunks(0, 1000, stride=1, chunk_frames=120, keyframes=kf)
+    chunks = plan(0, 1000, stride=1, chunk_frames=120, keyframes=kf).chunks
     # 870 and 930 have no keyframe before the next boundary; 900 and 960 are keyframes
     assert [(c.start, c.stop) for c in chunks][-3:] == [(840, 900), (900, 960), (960, 1000)]
     kf = [0, 845, 880, 899, 931, 995]
-    chunks = plan_chunks(0, 1000, stride=1, chunk_frames=120, keyframes=kf)
+    chunks = plan(0, 1000, stride=1, chunk_frames=120, keyframes=kf).chunks
     # 840 -> 845, 870 -> 880; 900 has no keyframe before 930 (899 is behind it): dropped
     assert [(c.start, c.stop) for c in chunks] == [
         (0, 845), (845, 880), (880, 931), (931, 995), (995, 1000)]
@@ -67,7 +67,7 @@ def test_fine_tail_boundaries_move_onto_keyframes():
 def test_aligned_chunks_cover_every_frame_once():
     kf = np.arange(0, 1000, 37) + 5
     for start, stride in ((0, 1), (13, 3), (400, 7)):
-        chunks = plan_chunks(start, 997, stride=stride, chunk_frames=20, keyframes=kf)
+        chunks = plan(start, 997, stride=stride, chunk_frames=20, keyframes=kf).chunks
         covered = np.concatenate([np.arange(c.start, c.stop) for c in chunks])
         np.testing.assert_array_equal(covered, np.arange(start, 997))
         assert [c.id for c in chunks] == list(range(len(chunks)))

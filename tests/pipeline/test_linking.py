@@ -4,7 +4,7 @@ import numpy as np
 import pandas as pd
 
 from icemap.config import PipelineParams
-from icemap.pipeline.chunks import plan_chunks
+from icemap.pipeline.planner import plan
 from icemap.pipeline.interest import frames_of_interest, series_peaks
 from icemap.pipeline.linking import link_detections, summarise_anomalies
 
@@ -92,7 +92,7 @@ def test_a_detection_at_the_same_pixels_all_run_is_static():
 
 
 def test_chunk_plan_is_aligned_and_covers_the_range():
-    chunks = plan_chunks(5, 103, stride=2, chunk_frames=10)
+    chunks = plan(5, 103, stride=2, chunk_frames=10).chunks
     assert [(c.start, c.stop) for c in chunks] == [(5, 20), (20, 40), (40, 60), (60, 80),
                                                     (80, 100), (100, 103)]
     assert [c.id for c in chunks] == list(range(6))

@@ -26,7 +26,7 @@ import numpy as np
 from icemap.config import AnalysisConfig
 from icemap.io.atomic import atomic_path, write_json
 from icemap.methods import model_methods
-from icemap.pipeline.planner import DEFAULT_DECODE_SHARE, Chunk, plan
+from icemap.pipeline.planner import Chunk
 from icemap.schema import chunk_columns
 
 if TYPE_CHECKING:
@@ -51,20 +51,6 @@ class ChunkTask:
     mask: str | None
     work_dir: str
     model: str | None = None  # the run's background model file (OUT/.icemap), when fitted
-
-
-def plan_chunks(start: int, stop: int, *, stride: int, chunk_frames: int, keyframes=None,
-                workers: int = 1, decode_share: float = DEFAULT_DECODE_SHARE) -> list[Chunk]:
-    """Cut ``[start, stop)`` into chunks of about ``chunk_frames`` selected frames.
-
-    Without ``keyframes`` the edges are multiples of ``chunk_frames * stride``, the last two
-    spans cut four times finer. With them (sorted source indices where decoding can start,
-    ``VideoSource.keyframe_indices()``), chunks start on keyframes, and between keyframes where
-    that keeps ``workers`` processes busy for less time in all than the leading frames cost to
-    decode (:mod:`icemap.pipeline.planner`, which also gives how the plan was chosen).
-    """
-    return plan(start, stop, stride=stride, chunk_frames=chunk_frames, keyframes=keyframes,
-                workers=workers, decode_share=decode_share).chunks
 
 
 def init_worker(warm: bool = True) -> None:

@@ -9,7 +9,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pandas as pd
 
 from icemap import __version__
@@ -103,8 +102,6 @@ def write_csv(df: pd.DataFrame, path: Path) -> None:
 def run_info(plan, tables: RunTables, skipped: list, *, wall_s: float, analysis_s: float
              ) -> dict[str, Any]:
     """The content of ``run.json`` (docs/outputs.md) for a finished ``plan``."""
-    from icemap.pipeline.plan import file_digest
-
     opts, config, nav = plan.opts, plan.config, plan.nav
     frames, det, anomalies = tables.frames, tables.detections, tables.anomalies
     source_desc = plan.source_desc
@@ -112,11 +109,10 @@ def run_info(plan, tables: RunTables, skipped: list, *, wall_s: float, analysis_
     if nav is not None:
         inputs["nav"] = nav.describe()
     if opts.mask is not None:
-        from icemap.io.masks import load_mask
+        from icemap.io.masks import describe_mask, load_mask
 
         valid = load_mask(opts.mask, (plan.source.height, plan.source.width))
-        inputs["mask"] = dict(path=str(opts.mask), sha256=file_digest(Path(opts.mask)),
-                              valid_px=int(np.count_nonzero(valid)))
+        inputs["mask"] = describe_mask(opts.mask, valid)
     positioned = int(frames["x"].notna().sum()) if "x" in frames else 0
     return {
         "icemap_version": __version__,
