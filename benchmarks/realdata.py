@@ -6,10 +6,11 @@
   Spearman correlation of `colour_novelty_pct` (and of the paper's `nonice_pct`) with `chl` per
   buoy; ROC AUC of each score for visibly green frames (chl >= 1) against clean ones
   (chl < 0.2) over both buoys; the share of the frame in the static mask (the instrument string
-  hanging below the camera should be in it).
+  hanging below the camera should be in it) and in the optics mask.
 - MBARI clips: detections per frame; on the two clips with boxes (a detector's output, not
   hand-drawn), the share of detections that meet a box and of boxes met.
-`--pictures DIR` writes the static masks and annotated frames as PNGs to look at; `--only`
+`--pictures DIR` writes the static masks and annotated frames as PNGs to look at (static mask
+red on the buoys, darkened on the clips; optics mask blue); `--only`
 measures one of the two parts (the buoys take about 10 s, the clips about 20 s of one core).
 The footage is not part of icemap: without the folder this prints where it is expected and
 exits 0.
@@ -50,7 +51,7 @@ def auc(pos: np.ndarray, neg: np.ndarray) -> float:
 def buoys(root: Path, params: AdaptiveParams, pictures: Path | None) -> None:
     print("WARM buoys: colour_novelty_pct vs measured chlorophyll")
     print(f"{'buoy':<7}{'images':>7}{'Spearman cnov':>15}{'Spearman nonice':>17}"
-          f"{'static %':>10}{'fit s':>7}")
+          f"{'static %':>10}{'optics %':>10}{'fit s':>7}")
     pooled = {"cnov": [], "nonice": [], "chl": []}
     for name in ("buoy3", "buoy8"):
         rows = list(csv.DictReader(open(root / "warm-buoys" / f"{name}.csv")))
@@ -70,8 +71,10 @@ def buoys(root: Path, params: AdaptiveParams, pictures: Path | None) -> None:
                 for img in images]
         nonice = [nonice_fraction(img, params=ColorParams()) for img in images]
         static = 100.0 * (1.0 - model.static_mask.mean())
+        optics = 100.0 * (1.0 - model.optics_mask.mean())
         print(f"{name:<7}{len(images):>7}{spearmanr(cnov, chl).statistic:>15.3f}"
-              f"{spearmanr(nonice, chl).statistic:>17.3f}{static:>10.2f}{fit_s:>7.2f}")
+              f"{spearmanr(nonice, chl).statistic:>17.3f}{static:>10.2f}{optics:>10.2f}"
+              f"{fit_s:>7.2f}")
         pooled["cnov"] += cnov
         pooled["nonice"] += nonice
         pooled["chl"] += chl
@@ -80,6 +83,7 @@ def buoys(root: Path, params: AdaptiveParams, pictures: Path | None) -> None:
                         model.static_mask.astype(np.uint8) * 255)
             mid = images[len(images) // 2].copy()
             mid[~model.static_mask] = (0, 0, 255)
+            mid[~model.optics_mask] = (255, 0, 0)
             cv2.imwrite(str(pictures / f"{name}_static_overlay.png"), mid)
     chl = np.array(pooled["chl"])
     green, clean = chl >= 1.0, chl < 0.2
@@ -122,7 +126,7 @@ def meets(d, box, grow=15) -> bool:
 def mbari(root: Path, params: AdaptiveParams, pictures: Path | None) -> None:
     print("\nMBARI clips: adaptive detections")
     print(f"{'clip':<34}{'frames':>7}{'det/frame':>10}{'on a box':>10}{'boxes met':>10}"
-          f"{'static %':>10}")
+          f"{'static %':>10}{'optics %':>10}")
     clips = sorted((root / "mbari-deepsea-ai").glob("*.mp4"))
     clips += [root / "mbari-deepsea-track" / n / "video.mp4" for n in ("benthic", "midwater")]
     for clip in clips:
@@ -144,12 +148,14 @@ def mbari(root: Path, params: AdaptiveParams, pictures: Path | None) -> None:
         share_on = f"{100 * on / total:.0f} %" if boxes and total else "-"
         share_met = f"{met}/{n_boxes}" if boxes else "-"
         static = 100.0 * (1.0 - model.static_mask.mean())
+        optics = 100.0 * (1.0 - model.optics_mask.mean())
         print(f"{label[:33]:<34}{len(frames):>7}{total / len(frames):>10.2f}{share_on:>10}"
-              f"{share_met:>10}{static:>10.2f}")
+              f"{share_met:>10}{static:>10.2f}{optics:>10.2f}")
         if pictures:
             i = len(frames) // 2
             img = frames[i].copy()
             img[~model.static_mask] //= 3
+            img[~model.optics_mask] = img[~model.optics_mask] // 2 + np.uint8([100, 0, 0])
             for b in boxes.get(i, []):
                 cv2.rectangle(img, b[:2], b[2:], (0, 255, 0), 2)
             for d in results[i].detections:

@@ -273,7 +273,28 @@ class AdaptiveParams(_Section):
     static_min_share: float = _num(
         0.3, 0.0, 1.0, source="icemap: a caption shown for a third of the run is masked",
         doc="a pixel is static when it is steady and distinct in at least this share of the "
-            "informative sampled pairs")
+            "informative sampled pairs in which the scene round it moved")
+    static_min_run: int = _num(
+        5, 2, 1000, integer=True,
+        source="icemap: an eighth of a 40-frame sample; a moving animal is never steady so long",
+        doc="a pixel is also static when it is steady and distinct in this many informative "
+            "sampled pairs in a row (text shown for a stretch of the run)")
+    static_max_share: float = _num(
+        0.1, 0.0, 1.0,
+        source="icemap: text, a tether or a vehicle part cover a few per cent of a view",
+        doc="a static mask larger than this share of the frame must be steady in twice "
+            "static_min_share of its pairs (or twice static_min_run in a row), and the run "
+            "warns")
+    optics_dark: float = _num(
+        16.0, 0.0, 255.0,
+        source="icemap: video black (16 of limited range, decoded to 0) and its noise",
+        doc="pixels darker than this (grey, DN) in all but one in fifty sampled frames, in "
+            "regions holding three or four corners of the frame, are the optics' (vignetted "
+            "corners, a fisheye's outside): left out, written apart (optics_mask.png)")
+    optics_saturated: float = _num(
+        250.0, 0.0, 255.0, source="icemap: within 2 % of the sensor's top",
+        doc="pixels at least this bright (grey, DN) in nine of ten sampled frames are the "
+            "optics' (a blown-out lamp glare)")
 
 
 # --------------------------------------------------------------------------- mapping

@@ -75,6 +75,14 @@ def test_the_model_is_fitted_once_stored_and_its_static_mask_written(reference):
     assert entry["static_mask"] == dict(path="static_mask.png",
                                         masked_px=int((png == 0).sum()), auto_mask="adaptive",
                                         applied_to=["adaptive"])
+    # optics_mask.png apart: this clip's dark vehicle part holds one corner only, so it is an
+    # object in view (static), not the optics; the mask covers 5 % of the frame: no warning
+    optics = cv2.imread(str(out / "optics_mask.png"), cv2.IMREAD_UNCHANGED)
+    assert optics.shape == (H, W) and (optics == 255).all()
+    assert entry["optics_mask"] == dict(path="optics_mask.png", masked_px=0,
+                                        applied_to=["adaptive"])
+    assert (png[H - 20:, :36] == 0).all() and entry["model"]["optics_mask_pct"] == 0.0
+    assert entry["warnings"] == []
     frames = tables(out)["frames.csv"]
     for column in ADAPTIVE_FRAME_COLUMNS:
         assert column in frames, column

@@ -52,7 +52,7 @@ def test_a_long_selection_with_few_keyframes_is_sampled_soon_after_them():
 
 class _Model:
     def __init__(self, static_mask):
-        self.static_mask = static_mask
+        self.static_mask = self.analysed = static_mask
 
 
 def test_auto_mask_gives_the_static_mask_to_every_method_only_when_asked():
@@ -73,8 +73,11 @@ def test_auto_mask_gives_the_static_mask_to_every_method_only_when_asked():
 # A stand-in for icemap.core.adaptive with the interface's signatures: the static mask is the
 # pixels that never change over the sample (a single frame: none), so the answers are known.
 class FakeModel:
+    optics_mask = None
+
     def __init__(self, shape, static_mask, n_sample):
         self.shape, self.static_mask, self.n_sample = shape, static_mask, n_sample
+        self.analysed = static_mask
 
     def to_arrays(self):
         out = dict(shape=np.array(self.shape), n_sample=np.array(self.n_sample))
@@ -124,7 +127,8 @@ def fake_core(monkeypatch):
     module = types.ModuleType("icemap.core.adaptive")
     module.BackgroundModel, module.fit_background = FakeModel, fake_fit
     monkeypatch.setitem(sys.modules, "icemap.core.adaptive", module)
-    params = types.SimpleNamespace(sample_frames=6, as_dict=lambda: {"sample_frames": 6})
+    params = types.SimpleNamespace(sample_frames=6, static_max_share=0.5,
+                                   as_dict=lambda: {"sample_frames": 6})
     return types.SimpleNamespace(adaptive=params)
 
 
@@ -162,6 +166,16 @@ def test_the_model_is_stored_its_static_mask_written_and_reused_on_resume(tmp_pa
     # a fresh run refits and overwrites
     fit(tmp_path, fake_core, source, sha="other")
     assert len(source.reads) == 2
+
+
+def test_a_static_mask_over_the_set_share_is_a_warning(tmp_path, fake_core, caplog):
+    assert fit(tmp_path, fake_core, FakeSource(100)).warnings == ()  # 6 of 80 px: 7.5 %
+    fake_core.adaptive.static_max_share = 0.05
+    with caplog.at_level("WARNING", logger="icemap.pipeline.background"):
+        model = fit(tmp_path, fake_core, FakeSource(100))
+    assert len(model.warnings) == 1 and "7.5 % of the frame" in model.warnings[0]
+    assert "--no-auto-mask" in model.warnings[0] and model.warnings[0] in caplog.text
+    assert model.describe("adaptive", ["adaptive"])["warnings"] == list(model.warnings)
 
 
 def test_a_single_image_gets_no_static_mask(tmp_path, fake_core):

@@ -7,7 +7,9 @@ decodes alone, while any other frame costs the decoding of its group of pictures
 are too few, frames soon after them (:func:`sample_indices`); a folder's images; the one
 image - stores it in ``OUT/.icemap/adaptive_model.npz`` (so ``--resume`` reuses
 it) and writes its static mask to ``OUT/static_mask.png``, white = analysed (the ``--mask``
-convention), so it can be inspected, edited and given back as ``--mask``.
+convention), so it can be inspected, edited and given back as ``--mask``, and the optics' mask
+(vignetted corners, a blown-out glare: too dark or bright to analyse) apart, to
+``OUT/optics_mask.png``.
 
 Chunk tasks carry the model file's path; every worker (local process or Dask) loads it once
 (:func:`load_model`), so any number of workers and either engine see the same model.
@@ -37,6 +39,7 @@ logger = logging.getLogger(__name__)
 
 MODEL_FILE = "adaptive_model.npz"        # in OUT/.icemap
 STATIC_MASK_FILE = "static_mask.png"     # in OUT
+OPTICS_MASK_FILE = "optics_mask.png"     # in OUT
 _KEY = "icemap_fit_key"                  # the fit's settings, stored beside the model's arrays
 
 
@@ -51,6 +54,9 @@ class RunModel:
     reused: bool
     static_mask: str | None     # OUT/static_mask.png, when the model has a static mask
     masked_px: int              # pixels the static mask takes out
+    optics_mask: str | None = None  # OUT/optics_mask.png, when the model has an optics mask
+    optics_px: int = 0          # pixels the optics mask takes out
+    warnings: tuple[str, ...] = ()  # what the run should be told about its masks
 
     def describe(self, auto_mask: str, methods) -> dict[str, Any]:
         """``run.json``'s ``adaptive_model`` entry."""
@@ -62,7 +68,11 @@ class RunModel:
                 "reused": self.reused,
                 "static_mask": None if self.static_mask is None else {
                     "path": STATIC_MASK_FILE, "masked_px": self.masked_px,
-                    "auto_mask": auto_mask, "applied_to": applied}}
+                    "auto_mask": auto_mask, "applied_to": applied},
+                "optics_mask": None if self.optics_mask is None else {
+                    "path": OPTICS_MASK_FILE, "masked_px": self.optics_px,
+                    "applied_to": applied},
+                "warnings": list(self.warnings)}
 
 
 def needs_model(config: AnalysisConfig) -> bool:
@@ -168,7 +178,7 @@ def fit_run_model(source, out: str | Path, *, config: AnalysisConfig, start: int
                               f"start again")
         _tell(progress, f"{Path(str(getattr(source, 'path', ''))).name}: reusing the stored "
                         f"background model")
-        return _finish(out, model, sample, 0.0, reused=True)
+        return _finish(out, model, sample, 0.0, reused=True, params=config.adaptive)
     t0 = time.perf_counter()
     name = Path(str(getattr(source, "path", ""))).name
     _tell(progress, f"{name}: fitting the background model on {len(sample)} frames ...")
@@ -180,21 +190,36 @@ def fit_run_model(source, out: str | Path, *, config: AnalysisConfig, start: int
     _write(path, model, key)
     fit_s = time.perf_counter() - t0
     _tell(progress, f"{name}: background model fitted in {fit_s:.1f} s")
-    return _finish(out, model, sample, fit_s, reused=False)
+    return _finish(out, model, sample, fit_s, reused=False, params=config.adaptive)
 
 
-def _finish(out: Path, model, sample: list[int], fit_s: float, *, reused: bool) -> RunModel:
-    png = out / STATIC_MASK_FILE
-    masked = 0
-    if model.static_mask is None:
-        png.unlink(missing_ok=True)
-    else:
-        write_mask_png(model.static_mask, png)
-        masked = int(np.count_nonzero(~model.static_mask))
+def _finish(out: Path, model, sample: list[int], fit_s: float, *, reused: bool,
+            params) -> RunModel:
+    written = {}
+    for name, valid in ((STATIC_MASK_FILE, model.static_mask),
+                        (OPTICS_MASK_FILE, model.optics_mask)):
+        png = out / name
+        if valid is None:
+            png.unlink(missing_ok=True)
+            written[name] = (None, 0)
+        else:
+            write_mask_png(valid, png)
+            written[name] = (str(png), int(np.count_nonzero(~valid)))
+    warnings = []
+    masked = written[STATIC_MASK_FILE][1]
+    if model.static_mask is not None and masked > params.static_max_share * model.static_mask.size:
+        warnings.append(
+            f"the static mask leaves out {100.0 * masked / model.static_mask.size:.1f} % of the "
+            f"frame (more than adaptive.static_max_share, {100.0 * params.static_max_share:g} "
+            f"%): look at {STATIC_MASK_FILE}; if it hides the scene, run with --no-auto-mask "
+            f"or give your own --mask")
+    for text in warnings:
+        logger.warning("%s", text)
     return RunModel(path=str(out / ".icemap" / MODEL_FILE), summary=model.describe(),
                     sample=tuple(int(i) for i in sample), fit_s=fit_s, reused=reused,
-                    static_mask=None if model.static_mask is None else str(png),
-                    masked_px=masked)
+                    static_mask=written[STATIC_MASK_FILE][0], masked_px=masked,
+                    optics_mask=written[OPTICS_MASK_FILE][0],
+                    optics_px=written[OPTICS_MASK_FILE][1], warnings=tuple(warnings))
 
 
 def write_mask_png(valid: np.ndarray, path: Path) -> None:
@@ -225,16 +250,16 @@ def _cached(path: str, mtime_ns: int, size: int, auto_mask: str):
     from icemap.core.adaptive import BackgroundModel
 
     model = _read(Path(path), BackgroundModel)[0]
-    if auto_mask == "off" and model.static_mask is not None:
-        model = replace(model, static_mask=None)
+    if auto_mask == "off" and model.analysed is not None:
+        model = replace(model, static_mask=None, optics_mask=None)
     return model
 
 
 def load_model(path: str | None, auto_mask: str = PipelineParams().auto_mask):
     """The model a chunk task names, loaded once per process, or None.
 
-    With ``auto_mask="off"`` it comes without its static mask, so the adaptive method does not
-    apply it either.
+    With ``auto_mask="off"`` it comes without its static and optics masks, so the adaptive
+    method does not apply them either.
     """
     if path is None:
         return None
@@ -246,14 +271,15 @@ def frame_mask(model, user_mask: np.ndarray | None, auto_mask: str) -> np.ndarra
     """The mask the frames are analysed with, as ``pipeline.auto_mask`` says.
 
     ``adaptive`` and ``off``: the user's mask (the adaptive method applies the model's static
-    mask itself, when the model has one); ``all``: the user's mask and the static mask, for
+    and optics masks itself, when the model has them); ``all``: the user's mask and both, for
     every method.
     """
-    if auto_mask != "all" or model is None or model.static_mask is None:
+    analysed = None if model is None else model.analysed
+    if auto_mask != "all" or analysed is None:
         return user_mask
     if user_mask is None:
-        return model.static_mask
-    return model.static_mask & (np.asarray(user_mask) != 0)
+        return analysed
+    return analysed & (np.asarray(user_mask) != 0)
 
 
 def _tell(progress, text: str) -> None:

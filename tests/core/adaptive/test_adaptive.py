@@ -654,3 +654,89 @@ def test_a_lamp_lit_bubble_whose_middle_passes_light_is_a_ring():
     cv2.circle(frame, (200, 90), 10, tuple(float(v) for v in rim), 3)
     found = adaptive_anomalies(frame, model=model, params=coarse).detections
     assert len(found) == 1 and found[0].x0 <= 200 <= found[0].x1
+
+
+def _half_still(n=30, animal=True):
+    """A camera whose left 60 % sees ice drifting past and whose right 40 % sees a still
+    scene (ice the camera and it hold still over), with an orange animal lying still in it."""
+    world = _ice_world(seed=5)
+    still = _view(_ice_world(seed=6), 0)
+    frames = []
+    for i in range(n):
+        f = _view(world, 12 * i)
+        f[:, 192:] = still[:, 192:]
+        if animal:
+            cv2.circle(f, (255, 90), 12, (30, 110, 230), -1)
+        frames.append(f)
+    return frames
+
+
+def test_a_still_animal_under_a_still_camera_is_not_masked_and_is_found():
+    # The scene moves elsewhere in the frame (so the sample is informative), but not round the
+    # animal: nothing says it is in front of the scene rather than of it.
+    frames = _half_still()
+    model = fit_background(frames)
+    static = ~model.static_mask
+    assert not static[70:111, 235:276].any()
+    for i in range(0, 30, 3):
+        found = adaptive_anomalies(frames[i], model=model).detections
+        assert any(d.x0 <= 255 <= d.x1 and d.y0 <= 90 <= d.y1 for d in found), i
+
+
+def test_text_over_the_moving_part_of_the_same_view_is_still_masked():
+    frames = _half_still()
+    for f in frames:
+        cv2.putText(f, "DIVE 7", (20, 170), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1,
+                    cv2.LINE_AA)
+    static = ~fit_background(frames).static_mask
+    text = np.zeros((H, W), np.uint8)
+    cv2.putText(text, "DIVE 7", (20, 170), cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1, 1, cv2.LINE_AA)
+    assert static[text != 0].mean() > 0.9
+    assert not static[70:111, 235:276].any()
+
+
+def _vignetted(frames, radius=0.9):
+    """Frames black outside a centred circle (the lens's vignette; radius in half-diagonals),
+    and that circle as a (H, W) bool."""
+    yy, xx = np.mgrid[0:H, 0:W]
+    r = np.hypot((xx - W / 2) / (W / 2), (yy - H / 2) / (W / 2))
+    inside = r < radius
+    return [np.where(inside[..., None], f, 0).astype(np.uint8) for f in frames], inside
+
+
+def test_vignetted_corners_go_to_the_optics_mask_not_the_static_mask():
+    frames, inside = _vignetted(_clip(n=30))
+    model = fit_background(frames)
+    optics = ~model.optics_mask
+    assert optics[~inside].mean() > 0.99                   # the black corners
+    lit = cv2.erode(inside.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    assert not optics[lit].any()                           # never the lit scene
+    assert (~model.static_mask).mean() < 0.001             # the corners are not static
+    assert model.describe()["optics_mask_pct"] == pytest.approx(100 * optics.mean(), abs=1e-3)
+    for i in (4, 16, 27):
+        assert not adaptive_anomalies(frames[i], model=model).detections
+    # written apart in the model's arrays
+    again = BackgroundModel.from_arrays(model.to_arrays())
+    assert np.array_equal(again.optics_mask, model.optics_mask)
+
+
+def test_a_dark_thing_in_the_middle_of_the_view_is_not_optics():
+    frames = _clip(n=30)
+    for f in frames:
+        f[80:100, 150:170] = 3                              # a black box held in the middle
+    model = fit_background(frames)
+    assert model.optics_mask is None or model.optics_mask[80:100, 150:170].all()
+
+
+def test_a_caption_in_view_for_the_last_third_only_is_masked_and_a_moving_animal_is_not():
+    # Steady in 8 of the 29 pairs (fewer than static_min_share): masked for its stretch.
+    frames = _with_overlays(_clip(n=30), animal=True)
+    for f in frames[21:]:
+        cv2.putText(f, "SAMPLE 7", (150, 170), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255),
+                    1, cv2.LINE_AA)
+    static = ~fit_background(frames).static_mask
+    caption = np.zeros((H, W), np.uint8)
+    cv2.putText(caption, "SAMPLE 7", (150, 170), cv2.FONT_HERSHEY_SIMPLEX, 0.5, 1, 1,
+                cv2.LINE_AA)
+    assert static[caption != 0].mean() > 0.9
+    assert not static[85:116, 20:280].any()               # the animal's path

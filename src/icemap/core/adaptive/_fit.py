@@ -85,17 +85,19 @@ def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None =
                             interpolation=cv2.INTER_AREA) > 0.999)
     median = np.median(smalls, axis=0) if len(frames) > 1 else smalls[0]
     flat = _flat_field(median, user_grid, params.flat_degree)
-    static_mask = None
+    static_mask = optics_mask = None
     if len(frames) > 1:
-        static = _static_pixels(frames, user, flat, params)
-        static_mask = ~static
-        if static.any():
-            # Refit the illumination without the static pixels.
-            static_grid = cv2.resize(static.astype(np.float32), (grid[1], grid[0]),
+        static, optics = _static_pixels(frames, user, flat, params)
+        static_mask, optics_mask = ~static, ~optics
+        hidden = static | optics
+        if hidden.any():
+            # Refit the illumination without the static and the optics' pixels.
+            hidden_grid = cv2.resize(hidden.astype(np.float32), (grid[1], grid[0]),
                                      interpolation=cv2.INTER_AREA) > 0.0
-            flat = _flat_field(median, user_grid & ~static_grid, params.flat_degree)
+            flat = _flat_field(median, user_grid & ~hidden_grid, params.flat_degree)
     model_valid = user if static_mask is None else (
-        static_mask.astype(np.uint8) if user is None else static_mask.astype(np.uint8) & user)
+        (static_mask & optics_mask).astype(np.uint8) if user is None
+        else (static_mask & optics_mask).astype(np.uint8) & user)
     exposure = None
     if params.exposure_gain_max > 1.0:
         # The run's exposure level: the median of the sampled frames' levels.
@@ -112,7 +114,8 @@ def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None =
             modes.append((k, *mode))
     counts = np.bincount(labels, minlength=len(centres)).astype(np.int64)
     return BackgroundModel(
-        shape=shape, static_mask=static_mask, flat_field=flat, n_sample=len(frames), grid=grid,
+        shape=shape, static_mask=static_mask, optics_mask=optics_mask, flat_field=flat,
+        n_sample=len(frames), grid=grid,
         kind_centres=centres, kind_frames=counts,
         reference_kind=_reference_kind(centres, counts, params.min_lightness),
         mode_kind=np.array([m[0] for m in modes], np.int64),
@@ -185,15 +188,25 @@ def _flat_field(median: np.ndarray, valid: np.ndarray, degree: int) -> np.ndarra
 
 
 def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
-                   flat: np.ndarray | None, params: AdaptiveParams) -> np.ndarray:
-    """(H, W) bool: pixels that keep one colour, unlike the scene, while the scene changes.
+                   flat: np.ndarray | None, params: AdaptiveParams
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) bool twice: the static pixels (in view and fixed: text, a vehicle part, a
+    tether) and the optics' (too dark or saturated to analyse in every sampled frame: a
+    vignetted corner, the black outside of a fisheye's circle, a blown-out lamp glare).
 
-    Between two sampled frames in which the scene changed (mean absolute change above
-    ``static_scene_change``) a pixel is *steady* when it changed by at most
+    Between two sampled frames in which the scene changed (a tenth of the pixels changed by
+    more than ``static_scene_change``) a pixel is *steady* when it changed by at most
     ``static_tolerance`` and differs from both frames' median colour by more than
     ``static_contrast`` (after the flat field): smooth ice is steady too, but looks like the
-    scene. A pixel steady in at least ``static_min_share`` of those pairs is static. A moving
-    animal is never steady for long at one place; a caption shown for part of the run is.
+    scene. A pixel steady in at least ``static_min_share`` of those pairs, or in a stretch of
+    them (:func:`_steady_share`: a caption in view for part of the run), is static - but only
+    where the scene moved behind it: each object is kept only when the scene round it changed
+    while it held still (:func:`_moved_behind`), so a still animal under a still camera,
+    whatever else changes in the frame, is no overlay. A moving animal is never steady for
+    long at one place. A static mask larger than ``static_max_share`` of the frame must be
+    steady in twice ``static_min_share`` of its pairs, or in a stretch twice as long (more
+    evidence before that much of the scene is left out). The optics' pixels are
+    found first (:func:`_optics_pixels`) and are never static.
     """
     h, w = frames[0].shape[:2]
     sh, sw = grid_size((h, w), params.static_width)
@@ -201,46 +214,165 @@ def _static_pixels(frames: list[np.ndarray], user: np.ndarray | None,
     stack = stack.astype(np.float32)
     valid = (np.ones((sh, sw), bool) if user is None else
              cv2.resize(user, (sw, sh), interpolation=cv2.INTER_NEAREST) != 0)
+    gray = stack @ GREY
+    optics = _optics_pixels(gray, valid, params)
+    analysed = valid & ~optics
     corrected = stack
     if flat is not None:
         corrected = stack / cv2.resize(flat, (sw, sh), interpolation=cv2.INTER_LINEAR)
-    modes = np.stack([np.median(c[valid], axis=0) for c in corrected])
+    modes = np.stack([np.median(c[analysed if analysed.any() else valid], axis=0)
+                      for c in corrected])
     distinct = channel_max(np.abs(corrected - modes[:, None, None, :])) > params.static_contrast
     change = channel_max(np.abs(np.diff(stack, axis=0)))
     # How much the scene changed between two sampled frames, smoothed first: sensor and
     # compression noise and a pixel of jitter are no change of the scene.
-    smooth = [cv2.GaussianBlur(g, (0, 0), 2.0) for g in stack @ GREY]
-    scene = np.array([np.quantile(np.abs(b - a)[valid], 0.9)
-                      for a, b in zip(smooth, smooth[1:])])
+    smooth = np.stack([cv2.GaussianBlur(g, (0, 0), 2.0) for g in gray])
+    moved = np.abs(np.diff(smooth, axis=0))
+    scene = np.array([np.quantile(m[analysed if analysed.any() else valid], 0.9)
+                      for m in moved])
     informative = scene > params.static_scene_change
     steady = (change <= params.static_tolerance) & distinct[1:] & distinct[:-1]
-    static = _steady_share(steady, informative, params)
+    static = _steady_share(steady, informative, params.static_min_share, params.static_min_run)
     if informative.sum() >= 2:
-        static |= _fixed_offset(corrected, params)
-    static &= valid
+        # A fixed offset from the neighbourhood is its own evidence in every pair (such a
+        # pixel follows the scene's brightness, so it is never steady itself).
+        offset = _fixed_offset(corrected, params)
+        static |= offset
+        steady |= offset[None]
+    static &= analysed
     edges = None
     if static.any() and informative.sum() >= 2:
-        edges = _fixed_edges(static, corrected, valid, params)
+        # A blurred edge is a mix of the object and the scene behind it: it changes when the
+        # scene moves (in two informative pairs at least), if only a little where the object
+        # is nearly opaque; a still scene's own slopes do not change at all.
+        mixed = analysed & ((moved[informative] > _MIXED_CHANGE).sum(axis=0) >= 2)
+        edges = _fixed_edges(static, corrected, mixed, params)
+        static = _moved_behind(static, edges, steady, informative, moved, analysed, params)
+        if static.mean() > params.static_max_share:  # more evidence before that much is lost
+            static &= _steady_share(steady, informative, min(1.0, 2.0 * params.static_min_share),
+                                    2 * params.static_min_run)
+        edges = _fixed_edges(static, corrected, mixed, params) if static.any() else None
+    else:
+        static[:] = False
     if static.any():
         # Did the scene change at all during the sample (the view moved by 2 % of its width,
         # or the scene itself changed)? While the camera only jitters over a still scene, its
         # objects keep still too and nothing tells them from an overlay (a 1-s ROV clip).
-        gray = stack @ GREY
-        hidden = static | ~valid if edges is None else static | edges | ~valid
+        hidden = static | ~analysed if edges is None else static | edges | ~analysed
         hidden = cv2.dilate(hidden.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
         rng = np.random.default_rng(0)
         if not any(_view_changed(gray[0], gray[i], hidden, rng, 0.02 * sw,
                                  params.static_scene_change) for i in range(1, len(gray))):
             static[:] = False
+    optics_full = (cv2.resize(optics.astype(np.uint8), (w, h), interpolation=cv2.INTER_NEAREST)
+                   .astype(bool))
     if not static.any():
-        return np.zeros((h, w), bool)
+        return np.zeros((h, w), bool), optics_full
     if edges is not None:
         static |= edges
     # A margin of 2 px: a sharp edge's antialiasing, a blurred edge's faint outer part (its
     # slope below static_edge_slope, but still the object blended into the scene). A sharp
     # edge's slope reaches a pixel beyond it, so its margin is 3 px.
-    static = cv2.dilate(static.astype(np.uint8), np.ones((5, 5), np.uint8))
-    return cv2.resize(static, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool)
+    static = cv2.dilate(static.astype(np.uint8), np.ones((5, 5), np.uint8)) & ~optics
+    return cv2.resize(static, (w, h), interpolation=cv2.INTER_NEAREST).astype(bool), optics_full
+
+
+def _optics_pixels(gray: np.ndarray, valid: np.ndarray, params: AdaptiveParams) -> np.ndarray:
+    """(h, w) bool: the camera's own pixels with nothing to analyse, whatever the scene does -
+    dark (grey below ``optics_dark`` DN) in all but one in fifty sampled frames, in regions
+    that hold a corner of the frame, when three or four corners are dark (a vignette is
+    symmetric about the lens's axis: its corners, the outside of a fisheye's circle) and the
+    region stays out of the middle of the frame, or saturated (grey at least
+    ``optics_saturated``) in nine of ten, in a blob at least 5 px across (a lamp's glare blown
+    out; white text is strokes). A dark region in the middle of the frame is of the scene (a
+    hole in the ice, a shadow); one from an edge, or in one or two corners, is an object in
+    view (a rod, a vehicle part: the static mask's, when the scene moves behind it). Grown by
+    2 px only over pixels whose median grey is itself dim (below twice
+    ``optics_dark``) or bright (above ``optics_saturated`` less its distance from 255): the
+    soft edge of a vignette, never the lit scene beside it. Needs two sampled frames."""
+    if len(gray) < 2:
+        return np.zeros(gray.shape[1:], bool)
+    dark = (np.quantile(gray, 0.98, axis=0) < params.optics_dark) & valid
+    if dark.any():
+        n, labels = cv2.connectedComponents(dark.astype(np.uint8), connectivity=8)
+        corners = np.array([labels[0, 0], labels[0, -1], labels[-1, 0], labels[-1, -1]])
+        corner = np.zeros(n, bool)
+        if np.count_nonzero(corners) >= 3:
+            corner[corners] = True
+            # Vignetting falls off from the lens's axis: it never reaches the middle of the
+            # frame (the ellipse of half its width and height), black water or a shadow may.
+            h, w = dark.shape
+            yy, xx = np.ogrid[0:h, 0:w]
+            middle = ((xx + 0.5 - w / 2) / (w / 4)) ** 2 + ((yy + 0.5 - h / 2) / (h / 4)) ** 2 < 1
+            corner[labels[middle]] = False
+            corner[0] = False
+        dark = corner[labels]
+    saturated = (np.quantile(gray, 0.1, axis=0) >= params.optics_saturated) & valid
+    if saturated.any():
+        # A glare is a blob; burned-in white text is strokes (a few px wide at static_width),
+        # in view and fixed: the static mask's.
+        n, labels = cv2.connectedComponents(saturated.astype(np.uint8), connectivity=8)
+        blob = np.zeros(n, bool)
+        blob[labels[cv2.erode(saturated.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0]] = True
+        blob[0] = False
+        saturated = blob[labels]
+    optics = dark | saturated
+    if not optics.any():
+        return optics
+    median = np.median(gray, axis=0)
+    near = (median < 2.0 * params.optics_dark) | (
+        median > params.optics_saturated - (255.0 - params.optics_saturated))
+    grown = cv2.dilate(optics.astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+    return optics | (grown & near & valid)
+
+
+# A stretch of 2 x static_min_run informative pairs in a row shows a pixel static when it is
+# steady in this share of them (a moving animal is steady in one or two pairs at one place).
+_STRETCH_SHARE = 0.6
+# A pixel changed between two sampled frames when its grey, smoothed over 2 px, changed by more
+# than this, DN: smoothed, compression and sensor noise stay well below it; the blurred edge of
+# an object the scene moves behind changes by its transparency times the scene's change.
+_MIXED_CHANGE = 2.0
+# The scene moved round a static object when a tenth of its ring changed (as the whole frame
+# is judged), by half static_scene_change: a ring is a few hundred pixels, and smooth water
+# moving past changes little at most of them.
+_RING_QUANTILE = 0.9
+
+
+def _moved_behind(static: np.ndarray, edges: np.ndarray, steady: np.ndarray,
+                  informative: np.ndarray, moved: np.ndarray, analysed: np.ndarray,
+                  params: AdaptiveParams) -> np.ndarray:
+    """The pixels of ``static`` whose object - a connected region of ``static`` and its
+    blurred ``edges`` - was steady while the scene round it moved: in at least half of the
+    informative pairs in which most of the object was steady, and in two or more, its ring
+    (the analysed pixels within 4 px, neither static nor edge) changed, smoothed, by more than
+    half ``static_scene_change`` at a tenth of its pixels (``moved``: each pair's smoothed
+    absolute change). Something that
+    stays at one place because the camera and it are both still has a still ring, so nothing
+    tells it from the scene; text over a moving scene has a moving one."""
+    objects = static | edges
+    n, labels, stats, _ = cv2.connectedComponentsWithStats(objects.astype(np.uint8), 8)
+    h, w = static.shape
+    kept = np.zeros_like(static)
+    reach = 4
+    kernel = np.ones((2 * reach + 1, 2 * reach + 1), np.uint8)
+    for i in range(1, n):
+        x, y, bw, bh, _ = stats[i]
+        y0, x0 = max(0, y - reach), max(0, x - reach)
+        y1, x1 = min(h, y + bh + reach), min(w, x + bw + reach)
+        own = labels[y0:y1, x0:x1] == i
+        mine = own & static[y0:y1, x0:x1]
+        ring = ((cv2.dilate(own.astype(np.uint8), kernel) > 0) & ~objects[y0:y1, x0:x1]
+                & analysed[y0:y1, x0:x1])
+        if not ring.any() or not mine.any():
+            continue
+        around = moved[:, y0:y1, x0:x1][:, ring]
+        ring_moved = np.quantile(around, _RING_QUANTILE, axis=1) > 0.5 * params.static_scene_change
+        held = informative & (steady[:, y0:y1, x0:x1][:, mine].mean(axis=1) >= 0.5)
+        behind = np.count_nonzero(held & ring_moved)
+        if behind >= 2 and 2 * behind >= np.count_nonzero(held):
+            kept[y0:y1, x0:x1] |= mine
+    return kept
 
 
 def _fixed_offset(corrected: np.ndarray, params: AdaptiveParams) -> np.ndarray:
@@ -287,11 +419,24 @@ def _fixed_edges(static: np.ndarray, corrected: np.ndarray, valid: np.ndarray,
     return joined[labels] & edge
 
 
-def _steady_share(steady: np.ndarray, informative: np.ndarray, params: AdaptiveParams
-                  ) -> np.ndarray:
+def _steady_share(steady: np.ndarray, informative: np.ndarray, min_share: float,
+                  min_run: int) -> np.ndarray:
+    """(h, w) bool: pixels steady in at least ``min_share`` of the ``informative`` pairs, or
+    in a stretch of them: in ``_STRETCH_SHARE`` of some 2 x ``min_run`` informative pairs in a
+    row (a caption shown for part of the run, in view for several sampled pairs on end while
+    the scene moves behind it; its anti-aliased strokes blend with the scene, so they are not
+    steady in every pair); needs two such pairs."""
     if informative.sum() < 2:
         return np.zeros(steady.shape[1:], bool)
-    return steady[informative].mean(axis=0) >= params.static_min_share
+    used = steady[informative]
+    enough = used.mean(axis=0) >= min_share
+    window = 2 * min_run
+    if len(used) > window:
+        counts = np.cumsum(used, axis=0, dtype=np.int16)
+        counts = np.concatenate([np.zeros((1, *used.shape[1:]), np.int16), counts])
+        best = (counts[window:] - counts[:-window]).max(axis=0)
+        enough |= best >= np.ceil(_STRETCH_SHARE * window)
+    return enough
 
 
 def _view_changed(a: np.ndarray, b: np.ndarray, hidden: np.ndarray,

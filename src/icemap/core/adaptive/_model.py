@@ -40,7 +40,8 @@ class BackgroundModel:
     shape : (H, W)
         Frame size the model was fitted on.
     static_mask : (H, W) bool array or None
-        True = analysed; False = static (overlays, vehicle parts). None for a single image.
+        True = analysed; False = static: in view and fixed while the scene moves behind it
+        (burned-in text, vehicle parts). None for a single image.
     flat_field : (gh, gw, 3) float32 array or None
         Illumination gain per grid cell and BGR channel (mean 1); frames are divided by it.
     n_sample : int
@@ -74,6 +75,10 @@ class BackgroundModel:
     mode_line : (M, 2) float64 or None
         Each mode's contrast of thin lines (absolute, L*) centre and spread above it (with the
         floor); None: no line cue.
+    optics_mask : (H, W) bool array or None
+        True = analysed; False = the camera's own pixels, too dark or saturated to analyse in
+        every sampled frame (vignetted corners, a fisheye's outside, a blown-out glare). Left
+        out like the static mask, kept apart from it. None for a single image.
     """
 
     shape: tuple[int, int]
@@ -94,6 +99,7 @@ class BackgroundModel:
     mode_shading: np.ndarray | None = None
     mode_lightness: np.ndarray | None = None
     mode_line: np.ndarray | None = None
+    optics_mask: np.ndarray | None = None
 
     @property
     def n_kinds(self) -> int:
@@ -118,6 +124,8 @@ class BackgroundModel:
             out["mode_line"] = self.mode_line
         if self.static_mask is not None:
             out["static_mask"] = self.static_mask
+        if self.optics_mask is not None:
+            out["optics_mask"] = self.optics_mask
         if self.flat_field is not None:
             out["flat_field"] = self.flat_field
         return out
@@ -148,7 +156,9 @@ class BackgroundModel:
                 mode_lightness=(get["mode_lightness"].astype(np.float64)
                                 if "mode_lightness" in get else None),
                 mode_line=(get["mode_line"].astype(np.float64) if "mode_line" in get
-                           else None))
+                           else None),
+                optics_mask=(get["optics_mask"].astype(bool) if "optics_mask" in get
+                             else None))
         except KeyError as exc:
             raise InputError(f"adaptive background model lacks {exc.args[0]!r}: it was not "
                              "written by BackgroundModel.to_arrays; fit it again") from None
@@ -157,6 +167,8 @@ class BackgroundModel:
         """A JSON-able summary (run.json, the report)."""
         masked = (0.0 if self.static_mask is None
                   else round(100.0 * float(1.0 - self.static_mask.mean()), 3))
+        optics = (0.0 if self.optics_mask is None
+                  else round(100.0 * float(1.0 - self.optics_mask.mean()), 3))
         gain = (None if self.flat_field is None else
                 [round(float(self.flat_field.min()), 3), round(float(self.flat_field.max()), 3)])
         kinds = []
@@ -168,7 +180,7 @@ class BackgroundModel:
                 modes=int(np.count_nonzero(self.mode_kind == k))))
         return dict(method=METHOD, frame_size=[self.shape[1], self.shape[0]],
                     n_sample=self.n_sample, grid=[self.grid[1], self.grid[0]],
-                    static_mask_pct=masked, flat_field_gain=gain,
+                    static_mask_pct=masked, optics_mask_pct=optics, flat_field_gain=gain,
                     reference_kind=self.reference_kind, kinds=kinds)
 
     @functools.cached_property
@@ -200,12 +212,25 @@ class BackgroundModel:
             return dl
         return dl * lightness_factor(dl, np.sqrt(self.mode_cov[m, 0, 0]), self.mode_lightness[m])
 
+    @property
+    def analysed(self) -> np.ndarray | None:
+        """(H, W) bool: the pixels neither mask leaves out (True = analysed), or None when
+        neither leaves out any."""
+        masks = [m for m in (self.static_mask, self.optics_mask)
+                 if m is not None and not m.all()]
+        if not masks:
+            return None
+        return masks[0] if len(masks) == 1 else masks[0] & masks[1]
+
     @functools.cached_property
-    def _static_u8(self) -> np.ndarray:
-        """The static mask as analysed pixels (uint8 0/1, read-only), made once per model."""
-        static = self.static_mask.astype(np.uint8)
-        static.flags.writeable = False
-        return static
+    def _analysed_u8(self) -> np.ndarray | None:
+        """:attr:`analysed` as uint8 0/1 (read-only), made once per model."""
+        analysed = self.analysed
+        if analysed is None:
+            return None
+        out = analysed.astype(np.uint8)
+        out.flags.writeable = False
+        return out
 
     def _distance_tables(self) -> tuple[np.ndarray, np.ndarray]:
         """Colour distance of every quantised CIELAB colour to every mode: (M, L, a, b) for the
@@ -500,11 +525,11 @@ def _cells_of(values: np.ndarray, valid: np.ndarray) -> np.ndarray:
 
 
 def combined_valid(model: BackgroundModel, mask: np.ndarray | None) -> np.ndarray | None:
-    """Analysed pixels (uint8 0/1): the user's mask and the model's static mask."""
-    if model.static_mask is None or model.static_mask.all():
+    """Analysed pixels (uint8 0/1): the user's mask and the model's static and optics masks."""
+    analysed = model._analysed_u8
+    if analysed is None:
         return mask
-    static = model._static_u8
-    return static if mask is None else static & mask
+    return analysed if mask is None else analysed & mask
 
 
 def frame_descriptor(cells: CellGrid) -> np.ndarray:
