@@ -254,6 +254,7 @@ def _fmt(v, digits=1, suffix=""):
 
 
 NOTES = ROOT / "benchmarks" / "quality_notes.md"
+MASKS = ROOT / "benchmarks" / "quality_masks.md"  # the masks' table (benchmarks/masks.py)
 
 
 def read_notes(path: Path = NOTES) -> dict[str, str]:
@@ -380,6 +381,8 @@ def document(results: list[dict], methods: list[str], wall_s: float, jobs: int, 
         note = notes.get(f"{c.preset}-{c.size[0]}x{c.size[1]}") or (
             notes.get(c.preset) if c.size == (1280, 720) else None)
         lines.append(preset_markdown(c, r["summary"], ice, timing, note))
+    if MASKS.exists():  # the masks' own measurement (benchmarks/masks.py), kept beside the notes
+        lines += ["", MASKS.read_text().strip(), ""]
     return "\n".join(lines)
 
 
