@@ -1,5 +1,6 @@
 """Tables of an output folder read back from Parquet when it is at least as new as the CSV."""
 
+import logging
 import os
 
 import numpy as np
@@ -34,5 +35,7 @@ def test_an_unreadable_parquet_falls_back_to_the_csv(tmp_path, caplog):
     csv = write_both(tmp_path, 3, 5, parquet_newer=True)
     (tmp_path / "frames.parquet").write_bytes(b"PAR1 truncated")
     os.utime(tmp_path / "frames.parquet", ns=(os.stat(csv).st_mtime_ns + 10**9,) * 2)
-    assert len(read_output_table(csv)) == 3
+    # the level is set here: an earlier test's CLI run leaves the root logger at its -q level
+    with caplog.at_level(logging.WARNING, logger="icemap"):
+        assert len(read_output_table(csv)) == 3
     assert "unreadable" in caplog.text
