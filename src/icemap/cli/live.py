@@ -64,8 +64,8 @@ def live(ctx, source, out, nav, nav_offset_s, serve, config_path, mask, replay, 
     a replayed file, --duration or --idle-timeout; then finish the run as `icemap analyze`
     does (anomalies, frames of interest, run.json, report).
 
-    SOURCE: udp://HOST:PORT (MPEG-TS), rtsp://... (over TCP), srt://, tcp://, http://, an
-    .sdp file (RTP, e.g. BlueOS on UDP 5600), a V4L2 device (/dev/video0), a folder that
+    SOURCE: udp://HOST:PORT (MPEG-TS), rtsp://... (over TCP), tcp://, http://, srt://
+    (where FFmpeg has SRT), an .sdp file (RTP, e.g. BlueOS on UDP 5600), a V4L2 device (/dev/video0), a folder that
     images are written into, or a video file with --replay. frames.csv and detections.csv
     grow as frames are scored.
 
