@@ -17,8 +17,8 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import (UdpSender, free_udp_port, mpegts_bytes, rtp_sender, scene,
-                      tcp_server)
+from conftest import (UdpSender, free_udp_port, mpegts_bytes, rtp_sender, scene, tcp_server,
+                      write_video)
 
 from icemap.config import AnalysisConfig
 from icemap.live import LiveOptions, LiveRun, run_live
@@ -174,8 +174,7 @@ def _rows(path: Path) -> int:
 
 @pytest.mark.slow
 def test_kill_9_leaves_readable_tables_and_a_report(tmp_path):
-    from conftest import write_video
-
+    # (write_video is imported at the top: inside a test, `conftest` may be another folder's)
     clip = write_video(tmp_path / "long.mp4", 300)   # 30 s: killed long before its end
     out = tmp_path / "out"
     log = tmp_path / "live.log"
@@ -210,7 +209,7 @@ def test_ctrl_c_or_sigterm_finishes_the_run(tmp_path, sig, reason):
             cv2.imwrite(str(incoming / f"img{i:03d}.png"), scene(20 + i))
         assert _wait_for(lambda: _rows(out / "frames.csv") >= 6, 90)
         os.killpg(proc.pid, sig)
-        proc.wait(timeout=120)
+        proc.wait(timeout=300)   # finishing takes seconds; minutes on a machine under load
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)

@@ -104,6 +104,9 @@ def live(ctx, source, out, nav, nav_offset_s, serve, config_path, mask, replay, 
     import signal
 
     signal.signal(signal.SIGTERM, lambda signum, frame: run.stop("SIGTERM"))
+    # a process started with SIGINT ignored (a script's `cmd &`, a parent that ignores it)
+    # would otherwise never hear Ctrl-C
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
         run.start()
         if not quiet:
