@@ -33,6 +33,7 @@ from typing import Any
 import tornado.web
 from tornado.iostream import StreamClosedError
 
+from icemap.config import PRIMARY_DEFAULT
 from icemap.errors import InputError
 from icemap.io.atomic import write_json
 
@@ -101,7 +102,7 @@ class Dashboard:
     thread. ``status()`` gives the counters of ``/status.json``."""
 
     def __init__(self, hub: Hub, status, out: Path, *, host: str = "127.0.0.1", port: int = 0,
-                 alert_score: float = 0.5, lead: str = "adaptive"):
+                 alert_score: float = 0.5, lead: str = PRIMARY_DEFAULT):
         self.hub, self.status, self.out = hub, status, Path(out)
         self.host, self.port = host, port
         self.alert_score, self.lead = alert_score, lead

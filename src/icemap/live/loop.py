@@ -34,6 +34,7 @@ from icemap.config import AnalysisConfig
 from icemap.errors import InputError
 from icemap.live.sources import LiveFrame, open_live_source
 from icemap.live.tables import AppendTable, read_table
+from icemap.methods import get_method, model_methods
 
 __all__ = ["LiveOptions", "LiveRun", "run_live"]
 
@@ -120,9 +121,10 @@ class LiveRun:
         self.publish = publish or (lambda kind, payload: None)
         self.status = _Status()
         self.methods = tuple(config.pipeline.methods)
-        self.uses_model = "adaptive" in self.methods
+        with_model = model_methods(self.methods)  # scored once a model is fitted
+        self.uses_model = bool(with_model)
         self.paper_config = (config.with_values(pipeline__methods=tuple(
-            m for m in self.methods if m != "adaptive")) if self.uses_model else config)
+            m for m in self.methods if m not in with_model)) if self.uses_model else config)
         if self.opts.workers < 1:
             raise InputError(f"`workers` must be >= 1, got {self.opts.workers}")
         check_out(self.out, resume=False, overwrite=self.opts.overwrite)
@@ -402,8 +404,8 @@ class LiveRun:
         """The method whose anomalies the dashboard shows: the run's primary, or, while
         ``adaptive`` waits for its model, the first other method that runs."""
         lead = self.config.pipeline.lead
-        if lead == "adaptive" and self.model is None:
-            return next((m for m in self.methods if m != "adaptive"), lead)
+        if get_method(lead).run_model and self.model is None:
+            return next((m for m in self.methods if not get_method(m).run_model), lead)
         return lead
 
     def _keep_crops(self, job: _Queued, image: np.ndarray, dets: list) -> None:
