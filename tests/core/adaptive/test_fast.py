@@ -265,9 +265,12 @@ def _novelty_by_numpy(lab, tex, valid, cues, allowed, lab_lut, ab_lut, tex_centr
     """Rows ROW_NOVELTY..ROW_TEXTURE (0-4) of :func:`cell_novelty` for every cell and mode at
     once, in NumPy."""
     n_l, n_ab = lab_lut.shape[1], lab_lut.shape[2]
-    ql = np.clip((lab[:, 0] / step).astype(np.int64), 0, n_l - 1)
-    qa = np.clip(((lab[:, 1] - ab_min) / step).astype(np.int64), 0, n_ab - 1)
-    qb = np.clip(((lab[:, 2] - ab_min) / step).astype(np.int64), 0, n_ab - 1)
+    # the kernel bins in float64 (its step and ab_min are float64): in float32 a value a hair
+    # below a bin's edge rounds onto it (a* = -20.000002 + 64 -> 44.0, bin 22 instead of 21)
+    lab64 = lab.astype(np.float64)
+    ql = np.clip((lab64[:, 0] / step).astype(np.int64), 0, n_l - 1)
+    qa = np.clip(((lab64[:, 1] - ab_min) / step).astype(np.int64), 0, n_ab - 1)
+    qb = np.clip(((lab64[:, 2] - ab_min) / step).astype(np.int64), 0, n_ab - 1)
     dark = lab[:, 0] < min_lightness
     cue = np.where(dark & (cues == 2), 0, cues)
     no_colour = dark | (cue == 1)
