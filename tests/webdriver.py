@@ -75,7 +75,8 @@ def _free_port() -> int:
 class WebDriver:
     """One headless Chromium session driven through chromedriver."""
 
-    def __init__(self, driver, chromium, profile, downloads=None, *, size=(1280, 900)):
+    def __init__(self, driver, chromium, profile, downloads=None, *, size=(1280, 900),
+                 extra_args=()):
         self.port = _free_port()
         self.proc = subprocess.Popen([driver, f"--port={self.port}"],
                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -96,7 +97,7 @@ class WebDriver:
         args = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
                 "--disable-background-networking", "--disable-component-update",
                 "--disable-sync", "--no-first-run", f"--window-size={size[0]},{size[1]}",
-                f"--user-data-dir={profile}"]
+                f"--user-data-dir={profile}", *extra_args]
         options = {"binary": chromium, "args": args}
         if downloads is not None:
             options["prefs"] = {"download.default_directory": str(downloads),

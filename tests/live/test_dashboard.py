@@ -4,9 +4,6 @@ operator's marks and reviews; and the page in a headless Chromium while a replay
 from __future__ import annotations
 
 import json
-import shutil
-import socket
-import subprocess
 import threading
 import time
 import urllib.error
@@ -15,6 +12,7 @@ import urllib.request
 import pandas as pd
 import pytest
 from conftest import write_video
+from webdriver import WebDriver, find_browser
 
 from icemap.config import AnalysisConfig
 from icemap.live import LiveOptions, LiveRun
@@ -96,62 +94,6 @@ def _wait(predicate, timeout):
 
 
 # ---------------------------------------------------------------------- the page in Chromium
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class _Chromium:
-    """W3C WebDriver over HTTP to chromedriver (as tests/report/test_browser.py does)."""
-
-    def __init__(self, profile):
-        chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-        driver = shutil.which("chromedriver")
-        if chromium is None or driver is None:
-            pytest.skip("chromium or chromedriver not installed: apt-get install chromium "
-                        "chromium-driver")
-        self.port = _free_port()
-        self.proc = subprocess.Popen([driver, f"--port={self.port}"], stdout=subprocess.DEVNULL,
-                                     stderr=subprocess.DEVNULL)
-        self.base = f"http://127.0.0.1:{self.port}"
-        if not _wait(self._ready, 30):
-            self.proc.kill()
-            pytest.fail("chromedriver did not start within 30 s")
-        args = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                "--no-first-run", "--autoplay-policy=no-user-gesture-required",
-                f"--user-data-dir={profile}"]
-        caps = {"capabilities": {"alwaysMatch": {"browserName": "chrome", "goog:chromeOptions": {
-            "binary": chromium, "args": args}}}}
-        self.session = self._call("POST", "/session", caps)["value"]["sessionId"]
-
-    def _ready(self):
-        try:
-            return self._call("GET", "/status")["value"].get("ready")
-        except (urllib.error.URLError, ConnectionError):
-            return False
-
-    def _call(self, method, path, body=None):
-        data = None if body is None else json.dumps(body).encode()
-        req = urllib.request.Request(self.base + path, data=data, method=method,
-                                     headers={"Content-Type": "application/json"})
-        with urllib.request.urlopen(req, timeout=120) as resp:
-            return json.loads(resp.read() or b"{}")
-
-    def cmd(self, method, path, body=None):
-        return self._call(method, f"/session/{self.session}{path}", body)["value"]
-
-    def js(self, script):
-        return self.cmd("POST", "/execute/sync", {"script": script, "args": []})
-
-    def close(self):
-        try:
-            self._call("DELETE", f"/session/{self.session}")
-        finally:
-            self.proc.terminate()
-            self.proc.wait(10)
-
-
 @pytest.mark.slow
 @pytest.mark.chromium
 def test_dashboard_in_chromium_while_a_stream_runs(tmp_path):
@@ -162,7 +104,10 @@ def test_dashboard_in_chromium_while_a_stream_runs(tmp_path):
                   options=LiveOptions(replay=True, checkpoint_s=1.0, max_wait_s=2.0))
     board = Dashboard(hub, run.status, out, port=0, alert_score=0.3,
                       lead=PAPER.pipeline.lead).start()
-    browser = _Chromium(tmp_path / "profile")
+    chromium, driver = find_browser()
+    # the alert's tone may play without a click first
+    browser = WebDriver(driver, chromium, tmp_path / "profile",
+                        extra_args=("--autoplay-policy=no-user-gesture-required",))
     try:
         browser.cmd("POST", "/url", {"url": board.url})
         run.start()
