@@ -8,6 +8,7 @@ on another Chromium says why at once.
 
 from __future__ import annotations
 
+import functools
 import json
 import shutil
 import socket
@@ -45,8 +46,9 @@ def find_browser() -> tuple[str, str]:
     return chromium, driver
 
 
+@functools.cache
 def versions() -> str:
-    """One line naming the Chromium and chromedriver the browser tests run with."""
+    """One line naming the Chromium and chromedriver the browser tests run with (asked once)."""
     found = []
     for name in ("chromium", "chromedriver"):
         program = shutil.which(name)

@@ -93,6 +93,11 @@ def _wait(predicate, timeout):
     return False
 
 
+def _rows(path):
+    """Rows of a CSV another thread writes, 0 until it exists."""
+    return len(pd.read_csv(path)) if path.exists() else 0
+
+
 # ---------------------------------------------------------------------- the page in Chromium
 @pytest.mark.slow
 @pytest.mark.chromium
@@ -127,7 +132,7 @@ def test_dashboard_in_chromium_while_a_stream_runs(tmp_path):
         assert browser.js("return document.querySelectorAll('#tiles .tile img').length") >= 1
         browser.js("document.getElementById('note').value = 'sponge on the left';"
                    "document.getElementById('markbtn').click();")
-        assert _wait(lambda: (out / "events.csv").exists(), 10)
+        assert _wait(lambda: _rows(out / "events.csv") == 1, 10)
         events = pd.read_csv(out / "events.csv")
         assert events["note"].tolist() == ["sponge on the left"] and events["frame"].iloc[0] >= 0
         waiter.join(60)

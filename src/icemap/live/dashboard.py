@@ -35,7 +35,7 @@ from tornado.iostream import StreamClosedError
 
 from icemap.config import PRIMARY_DEFAULT
 from icemap.errors import InputError
-from icemap.io.atomic import write_json
+from icemap.io.atomic import write_json, write_text
 
 __all__ = ["DECISIONS_FILE", "EVENTS_FILE", "Dashboard", "Hub", "parse_address"]
 
@@ -279,8 +279,11 @@ class Dashboard:
         if new:
             w.writerow(EVENT_COLUMNS)
         w.writerow(["" if entry[c] is None else entry[c] for c in EVENT_COLUMNS])
-        with open(path, "a") as f:
-            f.write(buf.getvalue())
+        if new:   # the file appears whole, header and first row, for a reader at any moment
+            write_text(path, buf.getvalue())
+        else:
+            with open(path, "a") as f:
+                f.write(buf.getvalue())
         self._send("marked", entry)
         return entry
 
