@@ -91,6 +91,45 @@ def test_a_detection_at_the_same_pixels_all_run_is_static():
     assert len(set(ids[:-1])) == 1 and static[:-1].all() and not static[-1]
 
 
+def test_static_places_link_through_their_latest_sighting():
+    # two places fixed in the frame, 30 px apart (within reach: 2 x 14.1 + 10), seen in all
+    # 200 frames, boxes never overlapping: two anomalies; a third place seen in frames 0-9
+    # and again in 190-199 is one anomaly across the gap
+    rows = [(f, "points", 100, 100, 10, 0.9) for f in range(200)]
+    rows += [(f, "points", 130, 100, 10, 0.9) for f in range(200)]
+    rows += [(f, "points", 400, 300, 10, 0.9) for f in (*range(10), *range(190, 200))]
+    d = dets(rows)
+    ids, static = link_detections(d, n_frames=200, params=PipelineParams(
+        static_min_fraction=0.05))
+    assert static.all()
+    assert [len(set(ids[k:k + 200])) for k in (0, 200)] == [1, 1]
+    assert len(set(ids[400:])) == 1 and len({ids[0], ids[200], ids[400]}) == 3
+
+
+def test_a_static_detection_is_compared_with_the_latest_sightings_only():
+    # each detection is a candidate link of the sightings before it, not of every earlier
+    # detection (300 x 299 / 2 links for one place in 300 frames)
+    from icemap.pipeline import linking
+    from icemap.pipeline._linking_kernels import join_latest_sightings
+
+    def links(rows):
+        d = dets(rows)
+        li = linking.link_inputs(d)
+        g = linking._Groups(li.frame, li.boxes)
+        order = np.argsort(li.frame, kind="stable").astype(np.int64)
+        return join_latest_sightings(g.parent, g.size, g.ring, g.seen, order, li.cx, li.cy,
+                                     li.half_diag, 10.0, g.frame, g.block_lo, g.block_hi,
+                                     g.by_frame, g.boxes)
+
+    # one place: 299 links, all joined
+    assert links([(f, "points", 100, 100, 10, 0.9) for f in range(300)]) == (299, 299, 0)
+    # two places 30 px apart (reach 38.3 px), boxes apart: from the second frame on, each
+    # detection reaches both sightings of the frame before; its own is joined (distance 0
+    # first), the other's refused (the two meet in that frame without overlapping)
+    two = [(f, "points", x, 100, 10, 0.9) for f in range(200) for x in (100, 130)]
+    assert links(two) == (4 * 199, 2 * 199, 2 * 199)
+
+
 def test_chunk_plan_is_aligned_and_covers_the_range():
     chunks = plan(5, 103, stride=2, chunk_frames=10).chunks
     assert [(c.start, c.stop) for c in chunks] == [(5, 20), (20, 40), (40, 60), (60, 80),

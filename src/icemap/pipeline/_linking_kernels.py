@@ -44,6 +44,26 @@ def _frame_allows(parent, ra, rb, lo, hi, by_frame, boxes):
 
 
 @numba.njit(cache=True, nogil=True)
+def _try_join(parent, size, ring, seen, token, ra, rb, block_lo, block_hi, by_frame, boxes):
+    """Join root ``rb`` into root ``ra`` unless one of ``rb``'s frames refuses it (see
+    :func:`join_pairs`); whether they joined. ``token``: above every mark in ``seen``."""
+    p = rb
+    while True:
+        lo = block_lo[p]
+        if seen[lo] != token:
+            seen[lo] = token
+            if not _frame_allows(parent, ra, rb, lo, block_hi[p], by_frame, boxes):
+                return False
+        p = ring[p]
+        if p == rb:
+            break
+    parent[rb] = ra
+    size[ra] += size[rb]
+    ring[ra], ring[rb] = ring[rb], ring[ra]
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
 def join_pairs(parent, size, ring, seen, a, b, block_lo, block_hi, by_frame, boxes):
     """Try to join ``a[k]`` with ``b[k]`` for k = 0, 1, ... in turn; return (joins, refusals).
 
@@ -78,22 +98,8 @@ def join_pairs(parent, size, ring, seen, a, b, block_lo, block_hi, by_frame, box
                 refusals += 1
                 continue
         token += 1
-        ok = True
-        p = rb
-        while True:
-            lo = block_lo[p]
-            if seen[lo] != token:
-                seen[lo] = token
-                if not _frame_allows(parent, ra, rb, lo, block_hi[p], by_frame, boxes):
-                    ok = False
-                    break
-            p = ring[p]
-            if p == rb:
-                break
-        if ok:
-            parent[rb] = ra
-            size[ra] += size[rb]
-            ring[ra], ring[rb] = ring[rb], ring[ra]
+        if _try_join(parent, size, ring, seen, token, ra, rb, block_lo, block_hi, by_frame,
+                     boxes):
             joins += 1
         else:
             refused[key] = (size[key[0]], size[key[1]])
@@ -104,9 +110,100 @@ def join_pairs(parent, size, ring, seen, a, b, block_lo, block_hi, by_frame, box
 
 
 @numba.njit(cache=True, nogil=True)
+def join_latest_sightings(parent, size, ring, seen, order, x, y, r, pad, frame, block_lo,
+                          block_hi, by_frame, boxes):
+    """The static step: detections ``order`` (frame by frame) joined with the latest sightings
+    within reach of them; return (candidate links, joins, refusals).
+
+    A detection ``d`` and a sighting ``q`` are within reach when ``hypot(dx, dy) <= r[d] + r[q]
+    + pad``; a frame's candidate links are tried best (lowest distance / reach) first, ties by
+    the lower index, then the higher, as :func:`join_pairs` tries them. The sightings are the
+    detections of earlier frames not yet joined by a detection of a later frame: after each
+    frame, every sighting a detection of that frame joined (or was in one group with already)
+    is retired, and the frame's detections become sightings. ``parent``, ``size``, ``ring``,
+    ``seen``, ``block_lo``, ``block_hi``, ``by_frame`` and ``boxes`` are as in
+    :func:`join_pairs`.
+    """
+    n = len(order)
+    live = np.empty(n, np.int64)
+    keep = np.zeros(n, np.bool_)
+    m = 0
+    cap = 64
+    la = np.empty(cap, np.int64)
+    lb = np.empty(cap, np.int64)
+    lc = np.empty(cap, np.float64)
+    lt = np.empty(cap, np.int64)
+    token = 0
+    links = 0
+    joins = 0
+    refusals = 0
+    s = 0
+    while s < n:
+        f = frame[order[s]]
+        e = s
+        while e < n and frame[order[e]] == f:
+            e += 1
+        k = 0
+        for u in range(s, e):
+            d = order[u]
+            for t in range(m):
+                q = live[t]
+                reach = r[d] + r[q] + pad
+                dist = np.hypot(x[d] - x[q], y[d] - y[q])
+                if dist <= reach:
+                    if k == cap:
+                        cap *= 2
+                        la = np.concatenate((la, np.empty(cap - k, np.int64)))
+                        lb = np.concatenate((lb, np.empty(cap - k, np.int64)))
+                        lc = np.concatenate((lc, np.empty(cap - k, np.float64)))
+                        lt = np.concatenate((lt, np.empty(cap - k, np.int64)))
+                    la[k] = min(d, q)
+                    lb[k] = max(d, q)
+                    lc[k] = dist / reach if reach > 0 else 0.0
+                    lt[k] = t
+                    k += 1
+        links += k
+        # best first, ties by (a, b): stable sorts from the last key to the first
+        by = np.argsort(lb[:k], kind="mergesort")
+        by = by[np.argsort(la[:k][by], kind="mergesort")]
+        by = by[np.argsort(lc[:k][by], kind="mergesort")]
+        for j in by:
+            ra = _find(parent, la[j])
+            rb = _find(parent, lb[j])
+            if ra == rb:
+                continue
+            if size[ra] < size[rb]:
+                ra, rb = rb, ra
+            token += 1
+            if _try_join(parent, size, ring, seen, token, ra, rb, block_lo, block_hi, by_frame,
+                         boxes):
+                joins += 1
+            else:
+                refusals += 1
+        for t in range(m):
+            keep[t] = True
+        for j in range(k):
+            if _find(parent, la[j]) == _find(parent, lb[j]):
+                keep[lt[j]] = False
+        kept = 0
+        for t in range(m):
+            if keep[t]:
+                live[kept] = live[t]
+                kept += 1
+        for u in range(s, e):
+            live[kept] = order[u]
+            kept += 1
+        m = kept
+        s = e
+    seen[:] = 0
+    return links, joins, refusals
+
+
+@numba.njit(cache=True, nogil=True)
 def roots(parent):
     """Each detection's group root."""
     out = np.empty(len(parent), np.int64)
     for i in range(len(parent)):
         out[i] = _find(parent, i)
     return out
+

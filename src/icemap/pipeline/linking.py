@@ -24,13 +24,17 @@ stays one anomaly.
 
 A detection that keeps returning at the same pixels through most of the run - burned-in text, a
 vehicle part, a tether - is *static*: those are linked by pixel position whatever the world
-position, and flagged, so the analyst can mask them.
+position, and flagged, so the analyst can mask them. Static detections are taken frame by frame,
+each tried with the *latest sightings* within its reach (the detections of earlier frames that no
+later detection has joined yet), not with every earlier detection: a place in view all run is
+compared once a frame, so the step is linear in the run's length.
 """
 
 from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -197,6 +201,7 @@ class _Groups:
         self.block_lo[self.by_frame] = starts[run]
         self.block_hi[self.by_frame] = ends[run]
         self.boxes = np.ascontiguousarray(boxes, np.int64)
+        self.frame = np.ascontiguousarray(frame, np.int64)
 
     def join_in_order(self, a: np.ndarray, b: np.ndarray, cost: np.ndarray) -> tuple[int, int]:
         """Try the candidate links ``(a, b)`` best (lowest cost) first, ties by index; return
@@ -211,6 +216,24 @@ class _Groups:
                                      np.ascontiguousarray(b[order], np.int64),
                                      self.block_lo, self.block_hi, self.by_frame, self.boxes)
         logger.debug("%d candidate links: %d joined, %d refused", len(a), joins, refusals)
+        return joins, refusals
+
+    def join_latest_sightings(self, rows: np.ndarray, x: np.ndarray, y: np.ndarray,
+                              r: np.ndarray, pad: float) -> tuple[int, int]:
+        """Join the detections ``rows`` frame by frame with the latest sightings within reach
+        (``_linking_kernels.join_latest_sightings``); return how many joined and how many
+        were refused."""
+        if len(rows) < 2:
+            return 0, 0
+        from icemap.pipeline._linking_kernels import join_latest_sightings
+
+        order = rows[np.argsort(self.frame[rows], kind="stable")].astype(np.int64)
+        links, joins, refusals = join_latest_sightings(
+            self.parent, self.size, self.ring, self.seen, order,
+            np.ascontiguousarray(x, float), np.ascontiguousarray(y, float),
+            np.ascontiguousarray(r, float), float(pad), self.frame, self.block_lo,
+            self.block_hi, self.by_frame, self.boxes)
+        logger.debug("%d candidate links: %d joined, %d refused", links, joins, refusals)
         return joins, refusals
 
     def roots(self) -> np.ndarray:
@@ -248,25 +271,38 @@ def _concat(parts: list[np.ndarray], dtype) -> np.ndarray:
     return np.concatenate(parts).astype(dtype, copy=False) if parts else np.zeros(0, dtype)
 
 
-def _link_one(det: pd.DataFrame, *, n_frames: int, frame_step: int, params: PipelineParams,
-              frame_size: tuple[int, int] | None) -> tuple[np.ndarray, np.ndarray]:
-    """Group roots and static flags for the detections of one method.
+@dataclass(frozen=True)
+class LinkInputs:
+    """What every step of linking reads from one method's detections (:func:`link_inputs`)."""
 
-    Three steps, each trying its candidate links best first (:class:`_Groups`): static
-    detections by pixel position, moving ones a few frames apart, revisits. Candidates are
-    found around each detection by its own size, never the largest box's.
-    """
+    frame: np.ndarray
+    boxes: np.ndarray  # (N, 4) int64: x0, y0, x1, y1
+    cx: np.ndarray
+    cy: np.ndarray
+    bw: np.ndarray
+    bh: np.ndarray
+    half_diag: np.ndarray
+    has_world: bool
+    wx: np.ndarray | None
+    wy: np.ndarray | None
+    m_per_px: np.ndarray | None
+    radius_m: np.ndarray | None
+    located: np.ndarray
+    off: np.ndarray
+    unoriented: np.ndarray
+
+
+def link_inputs(det: pd.DataFrame) -> LinkInputs:
+    """Positions, sizes and search radii of one method's detections, for linking (the fast
+    steps here and the plain ones of :mod:`icemap.pipeline.linking_reference` alike)."""
     n = len(det)
     frame = det["frame"].to_numpy()
     boxes = det[["x0", "y0", "x1", "y1"]].to_numpy(np.int64)
-    groups = _Groups(frame, boxes)
-    static = _static_candidates(det, n_frames, params)
-    cx, cy = det["cx"].to_numpy(float), det["cy"].to_numpy(float)
     bw = (boxes[:, 2] - boxes[:, 0]).astype(float)
     bh = (boxes[:, 3] - boxes[:, 1]).astype(float)
     half_diag = 0.5 * np.hypot(bw, bh)
-    pad_px, pad_m = params.link_max_distance_px, params.link_max_distance_m
-    has_world = "world_x" in det and det["world_x"].notna().any()
+    has_world = "world_x" in det and bool(det["world_x"].notna().any())
+    wx = wy = m_per_px = radius_m = None
     if has_world:
         wx, wy = det["world_x"].to_numpy(float), det["world_y"].to_numpy(float)
         m_per_px = det["m_per_px"].to_numpy(float)
@@ -278,22 +314,33 @@ def _link_one(det: pd.DataFrame, *, n_frames: int, frame_step: int, params: Pipe
     # the vehicle with the heading taken as 0 (off_x, off_y, m) is known.
     off = (det[["off_x", "off_y"]].to_numpy(float) if {"off_x", "off_y"} <= set(det)
            else np.full((n, 2), np.nan))
-    unoriented = located & np.isfinite(off).all(axis=1)
+    return LinkInputs(frame=frame, boxes=boxes, cx=det["cx"].to_numpy(float),
+                      cy=det["cy"].to_numpy(float), bw=bw, bh=bh, half_diag=half_diag,
+                      has_world=has_world, wx=wx, wy=wy, m_per_px=m_per_px,
+                      radius_m=radius_m, located=located, off=off,
+                      unoriented=located & np.isfinite(off).all(axis=1))
 
-    # Static detections: one anomaly per region of recurring pixels (and per place in a frame).
-    idx = np.flatnonzero(static)
-    if len(idx) > 1:
-        found_a, found_b, found_cost = [], [], []
-        for a, b in _candidate_pairs(cx[idx], cy[idx], half_diag[idx], pad_px):
-            a, b = idx[a], idx[b]
-            reach = half_diag[a] + half_diag[b] + pad_px
-            dist = np.hypot(cx[a] - cx[b], cy[a] - cy[b])
-            near = (dist <= reach) & (frame[a] != frame[b])
-            found_a.append(a[near])
-            found_b.append(b[near])
-            found_cost.append(dist[near] / reach[near])
-        groups.join_in_order(_concat(found_a, np.int64), _concat(found_b, np.int64),
-                             _concat(found_cost, float))
+
+def _link_one(det: pd.DataFrame, *, n_frames: int, frame_step: int, params: PipelineParams,
+              frame_size: tuple[int, int] | None) -> tuple[np.ndarray, np.ndarray]:
+    """Group roots and static flags for the detections of one method.
+
+    Three steps, each trying its candidate links best first (:class:`_Groups`): static
+    detections by pixel position with the latest sightings within reach, frame by frame;
+    moving ones a few frames apart; revisits. Candidates are
+    found around each detection by its own size, never the largest box's.
+    """
+    li = link_inputs(det)
+    frame, boxes, cx, cy = li.frame, li.boxes, li.cx, li.cy
+    bw, bh, half_diag = li.bw, li.bh, li.half_diag
+    has_world, located, off, unoriented = li.has_world, li.located, li.off, li.unoriented
+    wx, wy, m_per_px, radius_m = li.wx, li.wy, li.m_per_px, li.radius_m
+    groups = _Groups(frame, boxes)
+    static = _static_candidates(det, n_frames, params)
+    pad_px, pad_m = params.link_max_distance_px, params.link_max_distance_m
+
+    # Static detections: each joins the latest sightings of the places within its reach.
+    groups.join_latest_sightings(np.flatnonzero(static), cx, cy, half_diag, pad_px)
 
     # Moving detections, near in time: overlapping pixel boxes (grown), or near on the ice.
     moving = np.flatnonzero(~static)

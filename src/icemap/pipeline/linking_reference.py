@@ -1,8 +1,8 @@
-"""The plain definition of linking that :mod:`icemap.pipeline.linking` computes fast: every
-candidate pair of a step found by one radius (twice the largest box's), each join checked box by
-box in Python. Kept for the tests, which check that the fast linking gives the same anomalies on
-small random tables; too slow for long runs (the pairs grow as the square of the detections when
-one box is large).
+"""The plain definition of linking that :mod:`icemap.pipeline.linking` computes fast: the moving
+and revisit steps' candidate pairs found by one radius (twice the largest box's), the static
+step's sightings in plain lists, each join checked box by box in Python. Kept for the tests,
+which check that the fast linking gives the same anomalies on small random tables; too slow for
+long runs (the pairs grow as the square of the detections when one box is large).
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from icemap.config import PipelineParams
 from icemap.pipeline.linking import (_STATIC_CELL_PX, COLOUR_COLUMNS, _appearance_agrees,
-                                     _touches_edge)
+                                     _touches_edge, link_inputs)
 
 
 def _static_candidates(det: pd.DataFrame, n_frames: int, params: PipelineParams) -> np.ndarray:
@@ -104,41 +104,34 @@ def _join_in_order(groups: _Groups, pairs: np.ndarray, cost: np.ndarray) -> None
 def link_one(det: pd.DataFrame, *, n_frames: int, frame_step: int, params: PipelineParams,
               frame_size: tuple[int, int] | None) -> tuple[np.ndarray, np.ndarray]:
     """Group roots and static flags for the detections of one method."""
-    n = len(det)
-    frame = det["frame"].to_numpy()
-    boxes = det[["x0", "y0", "x1", "y1"]].to_numpy(np.int64)
+    li = link_inputs(det)
+    frame, boxes, cx, cy = li.frame, li.boxes, li.cx, li.cy
+    bw, bh, half_diag = li.bw, li.bh, li.half_diag
+    located, off, unoriented = li.located, li.off, li.unoriented
+    wx, wy, m_per_px, radius_m = li.wx, li.wy, li.m_per_px, li.radius_m
     groups = _Groups(frame, boxes)
     static = _static_candidates(det, n_frames, params)
-    cx, cy = det["cx"].to_numpy(float), det["cy"].to_numpy(float)
-    bw = (boxes[:, 2] - boxes[:, 0]).astype(float)
-    bh = (boxes[:, 3] - boxes[:, 1]).astype(float)
-    half_diag = 0.5 * np.hypot(bw, bh)
-    has_world = "world_x" in det and det["world_x"].notna().any()
-    if has_world:
-        wx, wy = det["world_x"].to_numpy(float), det["world_y"].to_numpy(float)
-        m_per_px = det["m_per_px"].to_numpy(float)
-        radius_m = half_diag * m_per_px
-        located = np.isfinite(wx) & np.isfinite(wy) & np.isfinite(radius_m)
-    else:
-        located = np.zeros(n, bool)
-    # Without a heading a detection sits at the vehicle's position, and only its offset from
-    # the vehicle with the heading taken as 0 (off_x, off_y, m) is known.
-    off = (det[["off_x", "off_y"]].to_numpy(float) if {"off_x", "off_y"} <= set(det)
-           else np.full((n, 2), np.nan))
-    unoriented = located & np.isfinite(off).all(axis=1)
 
-    # Static detections: one anomaly per region of recurring pixels (and per place in a frame).
-    idx = np.flatnonzero(static)
-    if len(idx) > 1:
-        tree = cKDTree(np.stack([cx[idx], cy[idx]], 1))
-        pairs = idx[tree.query_pairs(2 * half_diag[idx].max() + params.link_max_distance_px,
-                                     output_type="ndarray")]
-        if len(pairs):
-            a, b = pairs[:, 0], pairs[:, 1]
-            reach = half_diag[a] + half_diag[b] + params.link_max_distance_px
-            dist = np.hypot(cx[a] - cx[b], cy[a] - cy[b])
-            near = (dist <= reach) & (frame[a] != frame[b])
-            _join_in_order(groups, pairs[near], dist[near] / reach[near])
+    # Static detections, frame by frame: each is tried with every sighting within its reach,
+    # best first; a sighting is a detection of an earlier frame that no detection of a later
+    # frame has joined yet (or been in one group with).
+    rows = np.flatnonzero(static)
+    rows = rows[np.argsort(frame[rows], kind="stable")]
+    sightings: list[int] = []
+    for f in np.unique(frame[rows]):
+        now = rows[frame[rows] == f]
+        links = []
+        for d in now:
+            for q in sightings:
+                reach = half_diag[d] + half_diag[q] + params.link_max_distance_px
+                dist = np.hypot(cx[d] - cx[q], cy[d] - cy[q])
+                if dist <= reach:
+                    links.append((dist / reach if reach > 0 else 0.0, min(d, q), max(d, q)))
+        for _, a, b in sorted(links):
+            groups.join(int(a), int(b))
+        joined = {q for _, a, b in links for q in (a, b)
+                  if q not in now and groups.find(int(a)) == groups.find(int(b))}
+        sightings = [q for q in sightings if q not in joined] + now.tolist()
 
     # Moving detections, near in time: overlapping pixel boxes (grown), or near on the ice.
     moving = np.flatnonzero(~static)

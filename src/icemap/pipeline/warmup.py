@@ -118,11 +118,14 @@ def _whole_frame(frame: np.ndarray) -> None:
 
 def _linking_group(frame: np.ndarray) -> None:
     # the joins of linking detections into anomalies (run once per run, after the chunks)
-    from icemap.pipeline._linking_kernels import join_pairs, roots
+    from icemap.pipeline._linking_kernels import join_latest_sightings, join_pairs, roots
 
     one = np.zeros(1, np.int64)
     join_pairs(np.arange(1), np.ones(1, np.int64), np.arange(1), np.zeros(1, np.int64), one,
                one, one, one + 1, one, np.zeros((1, 4), np.int64))
+    join_latest_sightings(np.arange(1), np.ones(1, np.int64), np.arange(1),
+                          np.zeros(1, np.int64), one, np.zeros(1), np.zeros(1), np.zeros(1),
+                          10.0, one, one, one + 1, one, np.zeros((1, 4), np.int64))
     roots(np.arange(1))
 
 
