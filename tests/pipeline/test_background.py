@@ -78,6 +78,7 @@ class FakeModel:
     def __init__(self, shape, static_mask, n_sample):
         self.shape, self.static_mask, self.n_sample = shape, static_mask, n_sample
         self.analysed = static_mask
+        self.kind_frames = np.array([n_sample])  # one scene kind
 
     def to_arrays(self):
         out = dict(shape=np.array(self.shape), n_sample=np.array(self.n_sample))
@@ -126,6 +127,7 @@ def fake_core(monkeypatch):
 
     module = types.ModuleType("icemap.core.adaptive")
     module.BackgroundModel, module.fit_background = FakeModel, fake_fit
+    module.FEW_FRAMES = 5
     monkeypatch.setitem(sys.modules, "icemap.core.adaptive", module)
     params = types.SimpleNamespace(sample_frames=6, static_max_share=0.5,
                                    as_dict=lambda: {"sample_frames": 6})
@@ -184,6 +186,21 @@ def test_a_single_image_gets_no_static_mask(tmp_path, fake_core):
     assert model.static_mask is None and model.sample == (0,)
     assert not (tmp_path / "static_mask.png").exists()
     assert model.describe("adaptive", ["adaptive"])["static_mask"] is None
+
+
+def test_a_sample_too_small_to_learn_from_says_so_once_and_what_was_done(tmp_path, fake_core,
+                                                                          caplog):
+    with caplog.at_level("WARNING", logger="icemap.pipeline.background"):
+        model = fit(tmp_path, fake_core, FakeSource(1))
+    assert len(model.warnings) == 1 and "only 1 frame" in model.warnings[0]
+    assert "border" in model.warnings[0] and caplog.text.count("only 1 frame") == 1
+    assert model.describe("adaptive", ["adaptive"])["warnings"] == list(model.warnings)
+    # 6 sampled frames of one kind are enough; 2 of 8 in kinds of their own are not
+    assert fit(tmp_path, fake_core, FakeSource(100)).warnings == ()
+    from icemap.pipeline.background import few_frames_warning
+
+    assert few_frames_warning([6, 1, 1]).startswith("adaptive: 2 of the 8 sampled frames")
+    assert few_frames_warning([5, 5]) is None
 
 
 # --------------------------------------------------------------------------- whole runs

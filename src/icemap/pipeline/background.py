@@ -213,6 +213,9 @@ def _finish(out: Path, model, sample: list[int], fit_s: float, *, reused: bool,
             f"frame (more than adaptive.static_max_share, {100.0 * params.static_max_share:g} "
             f"%): look at {STATIC_MASK_FILE}; if it hides the scene, run with --no-auto-mask "
             f"or give your own --mask")
+    few = few_frames_warning(model.kind_frames)
+    if few:
+        warnings.append(few)
     for text in warnings:
         logger.warning("%s", text)
     return RunModel(path=str(out / ".icemap" / MODEL_FILE), summary=model.describe(),
@@ -220,6 +223,25 @@ def _finish(out: Path, model, sample: list[int], fit_s: float, *, reused: bool,
                     static_mask=written[STATIC_MASK_FILE][0], masked_px=masked,
                     optics_mask=written[OPTICS_MASK_FILE][0],
                     optics_px=written[OPTICS_MASK_FILE][1], warnings=tuple(warnings))
+
+
+def few_frames_warning(kind_frames) -> str | None:
+    """What the run is told when some of its scene kinds hold too few sampled frames to learn
+    a background from (``adaptive`` learnt those from the frames' border instead)."""
+    from icemap.core.adaptive import FEW_FRAMES
+
+    counts = np.asarray(kind_frames, np.int64)
+    few = int(counts[counts < FEW_FRAMES].sum())
+    if few == 0:
+        return None
+    total = int(counts.sum())
+    what = (f"{few} of the {total} sampled frames are" if few < total else
+            "the sample holds only " + (f"{total} frame" if total == 1 else f"{total} frames")
+            + ", all")
+    return (f"adaptive: {what} in scene kinds of fewer than {FEW_FRAMES} frames (a still, a "
+            f"few frames, or images unlike each other): too few to learn a background from, so "
+            f"those kinds' background was learnt from their frames' border instead (an object "
+            f"in the middle of the view stays novel)")
 
 
 def write_mask_png(valid: np.ndarray, path: Path) -> None:

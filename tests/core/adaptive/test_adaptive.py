@@ -364,6 +364,74 @@ def test_a_single_image_is_its_own_background():
     assert result.colour_novelty_pct > 0 and result.scene_kind == 0
 
 
+def _water(seed, colour=(150, 110, 30)):
+    """A still of open water (or ``colour``: sand): darker with depth, soft blotches of light."""
+    rng = np.random.default_rng(seed)
+    yy, xx = np.mgrid[0:H, 0:W].astype(np.float32)
+    gain = 1.0 - 0.35 * yy / H + 0.1 * np.sin(3 * xx / W)
+    img = np.array(colour, np.float32) * gain[..., None]
+    blotch = cv2.GaussianBlur(rng.normal(0, 12, (H, W)).astype(np.float32), (0, 0), 6)
+    return img + blotch[..., None] + rng.normal(0, 3, (H, W, 3))
+
+
+def _salient(img, share, colour, centre, seed):
+    """A textured elliptic animal of ``share`` of the still; returns the still and its box."""
+    rng = np.random.default_rng(seed)
+    a = np.sqrt(share * H * W / np.pi * 1.8)
+    m = np.zeros((H, W), np.uint8)
+    cv2.ellipse(m, centre, (int(a), int(a / 1.8)), 10, 0, 360, 1, -1)
+    tex = cv2.GaussianBlur(rng.normal(0, 25, (H, W)).astype(np.float32), (0, 0), 1)
+    soft = cv2.GaussianBlur(m.astype(np.float32), (0, 0), 1)[..., None]
+    img = img * (1 - soft) + (np.float32(colour) + tex[..., None]) * soft
+    ys, xs = np.nonzero(m)
+    return np.clip(img, 0, 255).astype(np.uint8), (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+
+
+def _inside(d, box):
+    """Share of the detection's box inside ``box``."""
+    ix = max(0, min(d.x1, box[2]) - max(d.x0, box[0]))
+    iy = max(0, min(d.y1, box[3]) - max(d.y0, box[1]))
+    return ix * iy / ((d.x1 - d.x0) * (d.y1 - d.y0))
+
+
+STILL_ANIMALS = [((60, 120, 200), 0.25), ((90, 90, 95), 0.2), ((220, 225, 230), 0.15),
+                 ((30, 35, 40), 0.25), ((60, 120, 200), 0.03)]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_a_still_finds_an_animal_up_to_a_quarter_of_it_and_an_empty_still_nothing(seed):
+    # An orange fish, a grey robot, a white diver, a dark one, a small fish: each analysed
+    # alone is its own background; learnt from the whole still, a quarter of it was background.
+    rng = np.random.default_rng(seed)
+    for i, (colour, share) in enumerate(STILL_ANIMALS):
+        centre = (int(W * rng.uniform(0.4, 0.6)), int(H * rng.uniform(0.4, 0.6)))
+        still, box = _salient(_water(10 * seed + i), share, colour, centre, i)
+        result = adaptive_anomalies(still, model=fit_background([still]))
+        on = [_inside(d, box) >= 0.3 for d in result.detections]
+        assert on and all(on), (colour, share, box, result.detections)
+    empty = np.clip(_water(seed + 100), 0, 255).astype(np.uint8)
+    assert adaptive_anomalies(empty, model=fit_background([empty])).detections == ()
+    ice = _clip(n=1, seed=seed)[0]
+    assert adaptive_anomalies(ice, model=fit_background([ice])).detections == ()
+
+
+@pytest.mark.slow
+def test_a_folder_of_unlike_stills_learns_each_from_its_border():
+    # Water, sand and green ice (a kind each): each animal is found in its own still.
+    stills, boxes = [], []
+    backs = [_water(0), _water(1, colour=(90, 140, 170)), _water(2, colour=(70, 150, 100))]
+    for i, ((colour, share), back) in enumerate(zip(STILL_ANIMALS[:3], backs)):
+        still, box = _salient(back, share, colour, (W // 2, H // 2), i)
+        stills.append(still)
+        boxes.append(box)
+    model = fit_background(stills)
+    assert model.n_kinds == 3
+    for still, box in zip(stills, boxes):
+        on = [_inside(d, box) >= 0.3 for d in adaptive_anomalies(still, model=model).detections]
+        assert on and all(on)
+
+
 def test_sensitivity_trades_recall_for_precision():
     frame = _clip(n=1)[0]
     cv2.circle(frame, (120, 60), 10, (150, 140, 70), -1)           # faintly greener ice

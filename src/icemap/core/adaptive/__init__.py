@@ -14,13 +14,13 @@ model's fit), ``_model`` (the model and the per-cell features the fit and the sc
 detections), ``_kernels`` (their numba kernels), ``_warm`` (compiling them ahead of a run).
 """
 
-from icemap.core.adaptive._fit import fit_background
+from icemap.core.adaptive._fit import FEW_FRAMES, fit_background
 from icemap.core.adaptive._kernels import warm_up_kernels
 from icemap.core.adaptive._model import METHOD, BackgroundModel
 from icemap.core.adaptive._score import (AdaptiveResult, adaptive_anomalies, adaptive_method,
                                          colour_novelty_pct, scene_kind, texture_novelty)
 from icemap.core.adaptive._warm import warm_up
 
-__all__ = ["METHOD", "AdaptiveResult", "BackgroundModel", "adaptive_anomalies",
+__all__ = ["FEW_FRAMES", "METHOD", "AdaptiveResult", "BackgroundModel", "adaptive_anomalies",
            "adaptive_method", "colour_novelty_pct", "fit_background", "scene_kind",
            "texture_novelty", "warm_up", "warm_up_kernels"]

@@ -40,6 +40,14 @@ _KMEANS_ROUNDS, _KMEANS_EPS = 50, 0.01
 # of every mode's core: a Gaussian leaves 0.3-3 % of its cells beyond 3 sd (in 1-4 dimensions),
 # so more than 5 % is a second cloud, not a tail.
 _MODE_OUTLIER_SD, _MODE_OUTLIER_SHARE = 3.0, 0.05
+# A scene kind of fewer sampled frames than this is too few to learn from: an object in all of
+# them (a still, a handful of stills of one view) is as common in the sample as the background
+# and would be fitted as background. Its modes are learnt from its frames' border instead.
+FEW_FRAMES = 5
+# The border: the cells within this share of the grid's height (top, bottom) or width (left,
+# right) of the frame's edge. A quarter of the image, centred, leaves a quarter of each side
+# free; an eighth is 44 % of the frame's cells.
+_BORDER_SHARE = 0.125
 
 
 def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None = None,
@@ -84,6 +92,10 @@ def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None =
                  cv2.resize(user.astype(np.float32), (grid[1], grid[0]),
                             interpolation=cv2.INTER_AREA) > 0.999)
     median = np.median(smalls, axis=0) if len(frames) > 1 else smalls[0]
+    if len(frames) < FEW_FRAMES:
+        # Nothing averages out over a few frames: an object in the middle of them is in their
+        # median, and the illumination is fitted on their border alone.
+        user_grid = user_grid & (_border_sides(grid) >= 0)
     flat = _flat_field(median, user_grid, params.flat_degree)
     static_mask = optics_mask = None
     if len(frames) > 1:
@@ -110,7 +122,7 @@ def fit_background(frames: Sequence[np.ndarray], /, *, mask: np.ndarray | None =
     modes = []
     for k in range(len(centres)):
         members = [c for c, lab in zip(cells, labels) if lab == k]
-        for mode in _background_modes(members, params):
+        for mode in _background_modes(members, params, border=len(members) < FEW_FRAMES):
             modes.append((k, *mode))
     counts = np.bincount(labels, minlength=len(centres)).astype(np.int64)
     return BackgroundModel(
@@ -492,7 +504,17 @@ def _scene_kinds(desc: np.ndarray, radius: float, max_kinds: int
     return centres[order], np.array([remap[v] for v in labels.tolist()], np.int64)
 
 
-def _background_modes(cells: list[CellGrid], params: AdaptiveParams):
+def _border_sides(grid: tuple[int, int]) -> np.ndarray:
+    """(gh, gw) int: the side of the frame (0 top, 1 bottom, 2 left, 3 right) whose border a
+    cell is in (the nearest edge, relative to the grid's height or width), -1 inside."""
+    gh, gw = grid
+    y, x = np.mgrid[0:gh, 0:gw]
+    rel = np.stack([(y + 0.5) / gh, (gh - y - 0.5) / gh, (x + 0.5) / gw, (gw - x - 0.5) / gw])
+    side = rel.argmin(axis=0)
+    return np.where(rel.min(axis=0) < _BORDER_SHARE, side, -1)
+
+
+def _background_modes(cells: list[CellGrid], params: AdaptiveParams, *, border: bool = False):
     """The background modes of one scene kind: (mean, cov, texture (centre, below, above),
     share, shading (centre, above), lightness spreads (below, above), thin lines' contrast
     (centre, above)).
@@ -503,12 +525,28 @@ def _background_modes(cells: list[CellGrid], params: AdaptiveParams):
     fewer cells than ``min_mode_share`` - a coral the camera stays on for the whole clip - is
     no tail of the background). Splitting a unimodal cloud would leave its tails to narrow
     modes, and make the ordinary extremes of the background novel.
+
+    ``border``: too few frames to learn from (fewer than ``FEW_FRAMES``); the modes are fitted
+    on the cells of the frames' border (:func:`_border_sides`), each side of each frame taken
+    as a frame of its own - a salient object (up to a quarter of the view) is mostly inside,
+    and one that reaches an edge fills one or two sides' tails, not the typical side's - and a
+    mode must hold ``min_mode_share`` of two sides or more.
     """
-    lab = np.concatenate([c.lab[c.valid] for c in cells]).astype(np.float64)
-    tex = np.concatenate([c.tex[c.valid] for c in cells]).astype(np.float64)
-    shade = np.concatenate([c.steepness[c.valid] for c in cells]).astype(np.float64)
-    line = np.concatenate([np.abs(cell_lines(c)[c.valid]) for c in cells]).astype(np.float64)
-    frame = np.concatenate([np.full(np.count_nonzero(c.valid), i) for i, c in enumerate(cells)])
+    use = [c.valid for c in cells]
+    group = [np.zeros(c.valid.shape, np.int64) for c in cells]
+    if border:
+        edge = _border_sides(cells[0].valid.shape)
+        if all(np.count_nonzero(c.valid & (edge >= 0)) >= 200 for c in cells):
+            use = [c.valid & (edge >= 0) for c in cells]
+            group = [edge] * len(cells)
+        else:
+            border = False  # too little of the border is analysed: the whole frames
+    lab = np.concatenate([c.lab[u] for c, u in zip(cells, use)]).astype(np.float64)
+    tex = np.concatenate([c.tex[u] for c, u in zip(cells, use)]).astype(np.float64)
+    shade = np.concatenate([c.steepness[u] for c, u in zip(cells, use)]).astype(np.float64)
+    line = np.concatenate([np.abs(cell_lines(c)[u]) for c, u in zip(cells, use)]
+                          ).astype(np.float64)
+    frame = np.concatenate([4 * i + g[u] for i, (g, u) in enumerate(zip(group, use))])
     if len(lab) > 60000:  # an even subsample: deterministic, and enough for a few modes
         keep = np.linspace(0, len(lab) - 1, 60000).astype(np.int64)
         lab, tex, shade, line, frame = lab[keep], tex[keep], shade[keep], line[keep], frame[keep]
@@ -523,7 +561,8 @@ def _background_modes(cells: list[CellGrid], params: AdaptiveParams):
             labels = labels.ravel()
         else:
             labels = np.zeros(len(feats), np.int64)
-        modes, dist = _fit_modes(lab, tex, shade, line, frame, labels, k, params)
+        modes, dist = _fit_modes(lab, tex, shade, line, frame, labels, k, params,
+                                 sides=border)
         best = modes
         if np.mean(dist > _MODE_OUTLIER_SD) < _MODE_OUTLIER_SHARE:
             break
@@ -546,7 +585,14 @@ def _typical_quantiles(values: np.ndarray, frame: np.ndarray, q: list[float]) ->
     return np.median(per, axis=0) if per else np.quantile(values, q)
 
 
-def _fit_modes(lab, tex, shade, line, frame, labels, k, params: AdaptiveParams):
+def _sides_held(frame: np.ndarray, member: np.ndarray, min_share: float) -> int:
+    """How many of the groups ``frame`` (the frames' sides) hold ``min_share`` of ``member``."""
+    ids = np.unique(frame)
+    return int(sum(member[frame == f].mean() >= min_share for f in ids))
+
+
+def _fit_modes(lab, tex, shade, line, frame, labels, k, params: AdaptiveParams, *,
+               sides: bool = False):
     floor = params.colour_floor ** 2 * np.eye(3)
     # A line's contrast is a difference of the means of LINE_HALF cells and of twice as
     # many: with the colour floor's noise in each cell, its spread is at least this.
@@ -557,6 +603,8 @@ def _fit_modes(lab, tex, shade, line, frame, labels, k, params: AdaptiveParams):
     for m in np.argsort(-shares, kind="stable"):
         if shares[m] < params.min_mode_share and modes:
             continue
+        if sides and modes and _sides_held(frame, labels == m, params.min_mode_share) < 2:
+            continue  # an object reaching into one side of the border
         x, t, sh, li = lab[labels == m], tex[labels == m], shade[labels == m], line[labels == m]
         keep = np.ones(len(x), bool)
         for _ in range(3):  # trimmed estimate: the anomalies in the sample do not widen it
