@@ -495,8 +495,9 @@ class ReportParams(_Section):
                                 source="icemap: about the detections' size",
                                 doc="cell size of the GeoTIFFs in OUT/maps, m (unset = a quarter "
                                     "of the median footprint's short side)")
-    max_tiles: int = _num(300, 0, None, integer=True,
-                          source="icemap: a page that opens fast on a long dive",
+    max_tiles: int = _num(200, 0, None, integer=True,
+                          source="icemap: a page that opens fast on a long dive, and a 5-minute "
+                                 "busy run's folder under 1,500 pictures",
                           doc="anomaly thumbnails and chips drawn per method, best score "
                               "first; the rest are listed (icemap report --tiles-for METHOD "
                               "draws them all)")

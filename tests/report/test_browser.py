@@ -244,3 +244,74 @@ def test_map_labels_at_one_place_do_not_cover_each_other(tmp_path, browser, fast
                        ".filter(t => t.style.display !== 'none').map(t => t.textContent);")
     assert sorted(shown) == ["1", "3"]  # 2 sits under 1: its label waits for a closer zoom
     assert browser.console_errors() == []
+
+
+def _many_anomalies(out, n):
+    """``out`` with ``n`` anomalies: the fixture's three, then copies of them (new ids, one
+    detection each, methods cycling as the fixture's), so the tiles and the table need pages."""
+    import pandas as pd
+
+    an = pd.read_csv(out / "anomalies.csv")
+    det = pd.read_csv(out / "detections.csv")
+    rows, dets = [an], [det]
+    for k in range(4, n + 1):
+        src = an.iloc[(k - 1) % 3].copy()
+        src["anomaly_id"] = k
+        rows.append(src.to_frame().T)
+        d = det[det["anomaly_id"] == src["anomaly_id"] - 3 * ((k - 1) // 3)].head(1).copy()
+        d["anomaly_id"] = k
+        dets.append(d)
+    pd.concat(rows).to_csv(out / "anomalies.csv", index=False)
+    pd.concat(dets).sort_values("frame", kind="stable").to_csv(out / "detections.csv",
+                                                                 index=False)
+    for name in ("anomalies.parquet", "detections.parquet"):
+        (out / name).unlink(missing_ok=True)
+    return pd.read_csv(out / "anomalies.csv"), pd.read_csv(out / "detections.csv")
+
+
+def test_tiles_and_table_are_paged_and_the_review_reaches_every_page(tmp_path, browser,
+                                                                     fast_features):
+    out = make_out(tmp_path / "out", nav="geographic")
+    an, det = _many_anomalies(out, 250)
+    browser.open(build_report(out).resolve().as_uri(), ready=REVIEW_READY)
+    tiles = "return Array.from(document.querySelectorAll('#tiles .chip')).map(e => e.dataset.rv);"
+    rows = "return Array.from(document.querySelectorAll('#anomaly-body tr')).map(e => e.id);"
+    assert browser.js(tiles) == [f"a:{i}" for i in range(1, 61)]       # 60 tiles a page
+    assert browser.js(rows) == [f"anomaly-{i}" for i in range(1, 101)]  # 100 rows a page
+    assert "1–60 of 250" in browser.js("return document.getElementById('tiles-pager').textContent;")
+    # j from the last tile of a page draws the next page and moves there
+    browser.keys("#tile-60", "j")
+    browser.wait_until(lambda: browser.js("return !!document.getElementById('tile-61');"),
+                       "the second page of tiles")
+    assert browser.focused("#tile-61") and browser.js(tiles)[0] == "a:61"
+    browser.keys("#tile-61", "a")
+    # a filter counts and pages what it keeps: points found the fixture's anomalies 1 and 2,
+    # so 2 of every 3 copies
+    browser.js("var s = document.getElementById('rv-method'); s.value = 'points';"
+               "s.dispatchEvent(new Event('change'));")
+    points = [int(i) for i, m in zip(an["anomaly_id"], an["methods"]) if "points" in m.split(";")]
+    assert f"of {len(points)} shown" in browser.js(
+        "return document.getElementById('tiles-pager').textContent;")
+    assert browser.js(tiles) == [f"a:{i}" for i in points[:60]]
+    browser.js("document.getElementById('table-pager').querySelector('.next').click();")
+    assert browser.js(rows) == [f"anomaly-{i}" for i in points[100:200]]
+    # a link to an anomaly on another page draws that page of the table (clearing a filter
+    # that hides it)
+    browser.js("var s = document.getElementById('rv-method'); s.value = 'hue-peaks';"
+               "s.dispatchEvent(new Event('change'));")
+    browser.js("var a = document.createElement('a'); a.href = '#anomaly-248'; a.textContent = 'x';"
+               "document.body.appendChild(a); a.click();")
+    browser.wait_until(lambda: browser.js(
+        "var r = document.getElementById('anomaly-248'); return !!r && r.classList.contains('target');"),
+        "the row of anomaly 248")
+    assert browser.js("return document.getElementById('rv-method').value;") == ""
+    # the export holds the decision taken on page 2, with its box
+    browser.click("#rv-export-csv")
+    import pandas as pd
+
+    csv = _wait_for(tmp_path / "downloads" / "out_reviewed.csv",
+                    lambda p: pd.read_csv(p, comment="#", header=None))
+    mine = det[det["anomaly_id"] == 61]
+    assert len(mine) == 1 and list(csv[0]) == [61]
+    assert csv.iloc[0, 2:7].tolist() == mine[["frame", "x0", "y0", "x1", "y1"]].iloc[0].tolist()
+    assert browser.console_errors() == []

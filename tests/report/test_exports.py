@@ -164,3 +164,24 @@ def test_viame_without_detections_is_just_the_header(tmp_path):
     write_exports(out)
     text, df = _read_viame(out / "viame.csv")
     assert len(df) == 0 and "fps: 1" in text
+
+
+def test_streamed_exports_do_not_depend_on_the_chunk_size(tmp_path, monkeypatch):
+    # viame.csv and coco.json are written a chunk of rows at a time; the files must be the
+    # same whatever the chunk, and the COCO file one valid document (commas between chunks)
+    import kwcoco
+
+    from icemap.report import exports
+
+    out = make_out(tmp_path / "out", nav="geographic", write_source=False)
+    write_exports(out)
+    whole = {n: (out / n).read_text(encoding="utf-8") for n in ("viame.csv", "coco.json")}
+    det = pd.read_csv(out / "detections.csv")
+    assert len(det) > 7  # several chunks of 3 below, and one that is not full
+    monkeypatch.setattr(exports, "CHUNK_ROWS", 3)
+    write_exports(out)
+    assert (out / "viame.csv").read_text(encoding="utf-8") == whole["viame.csv"]
+    chunked = (out / "coco.json").read_text(encoding="utf-8")
+    assert chunked == whole["coco.json"]
+    ds = kwcoco.CocoDataset(str(out / "coco.json"))
+    assert ds.n_annots == len(det) and ds.n_images == det["frame"].nunique()

@@ -81,8 +81,9 @@ def test_build_report_writes_everything(tmp_path, fast_features):
     data = json.loads(re.search(r'<script type="application/json" id="icemap-data">(.*?)</script>',
                                 html, re.S).group(1))
     an = pd.read_csv(out / "anomalies.csv")
-    assert [i["key"] for i in data["items"] if i["kind"] == "anomaly"] == \
-        [f"a:{i}" for i in an["anomaly_id"]]
+    assert data["anomalies"]["id"] == list(an["anomaly_id"])
+    assert [i["key"] for i in data["foi"]] == [f"f:{f}" for f in
+                                               pd.read_csv(out / "frames_of_interest.csv")["frame"]]
     assert data["classes"][:3] == ["animal", "algae", "crack"]
     # the gallery in rank order, with full-size images behind the thumbnails
     foi = pd.read_csv(out / "frames_of_interest.csv")
@@ -91,11 +92,15 @@ def test_build_report_writes_everything(tmp_path, fast_features):
     for f in cards:
         assert (out / "assets" / "foi" / f"frame_{f:07d}.jpg").is_file()
         assert (out / "assets" / "foi" / f"frame_{f:07d}_cover.png").is_file()
-    # the table of unique anomalies with their world coordinates
+    # the table of unique anomalies (drawn by the page's script from these columns, a page at
+    # a time) with their world coordinates and their methods as a bit mask
     an = pd.read_csv(out / "anomalies.csv")
-    assert {f"anomaly-{i}" for i in an["anomaly_id"]} <= p.ids
-    assert "Unique anomalies" in text
-    assert f"{an['lat'][0]:.6f}" in html and f"{an['world_x'][1]:.2f}" in html
+    cols = data["anomalies"]
+    assert "anomaly-rows" in p.ids and "Unique anomalies" in text
+    assert cols["lat"] == pytest.approx(list(an["lat"]), abs=1e-7)
+    assert cols["x"] == pytest.approx(list(an["world_x"]), abs=1e-3)
+    assert [[m for b, m in enumerate(data["methods"]) if mask >> b & 1] for mask in cols["m"]] \
+        == [sorted(s.split(";"), key=data["methods"].index) for s in an["methods"]]
     # summary: inputs, frames, settings that differ from the defaults
     assert "gftt.min_distance" in text and "frames analysed" in text
     # links to the exports and tables

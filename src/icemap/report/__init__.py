@@ -23,7 +23,15 @@ from icemap.report import exports as _exports
 from icemap.report import plots
 from icemap.report.series import time_series
 from icemap.report.frames import Gallery, render_frames
-from icemap.report.html import Artifacts, Figure, load_evaluation, primary_first, render_report
+from icemap.report.html import (
+    BOXES_SCRIPT,
+    Artifacts,
+    Figure,
+    boxes_script,
+    load_evaluation,
+    primary_first,
+    render_report,
+)
 from icemap.report.style import method_label
 from icemap.report.tables import RunTables, load_run
 
@@ -363,6 +371,7 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
     from icemap.report.svgmap import interactive_map
 
     svg = _stage("the interactive map", interactive_map, tables, methods, _mapframe(tables),
+                 marked=_tiled(tables, max_tiles, tiles_for),
                  notes=notes) if tables.has_positions else None
     static_mask = "static_mask.png" if (out / "static_mask.png").is_file() else None
     art = Artifacts(maps=maps, overview=overview, truth_map=truth_fig, series=series,
@@ -372,6 +381,7 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
                     static_mask=static_mask)
     text = render_report(tables, art)
     page = out / "report.html"
+    write_text(work / BOXES_SCRIPT, boxes_script(tables))
     try:
         _replace_dir(assets, out / "assets")
         write_text(page, text)
@@ -382,6 +392,15 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
         progress("report", 1, 1)
     log.info("report written to %s", page)
     return page
+
+
+def _tiled(tables: RunTables, max_tiles: int | None, tiles_for) -> set[int]:
+    """The anomalies the tile budget draws (whether or not the source's pixels are there)."""
+    from icemap.report.frames import run_max_tiles, tile_budget
+
+    chosen, _counts = tile_budget(tables.anomalies, max_tiles=run_max_tiles(tables, max_tiles),
+                                  tiles_for=tuple(tiles_for))
+    return chosen
 
 
 def _write_rasters(tables: RunTables, notes: list[str]) -> dict[str, Path]:

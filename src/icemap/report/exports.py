@@ -19,7 +19,7 @@ import json
 import logging
 import math
 import xml.etree.ElementTree as ET
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -211,39 +211,47 @@ def viame_tracks(detections: pd.DataFrame, methods: Sequence[str] = ()) -> pd.Se
 
     Ids are 0, 1, ... method by method in the order of ``methods`` (the primary first; methods
     not named there after them, by name), and within a method in order of each track's first
-    frame, so that an export leads with the primary's tracks as the tables do.
+    frame, so that an export leads with the primary's tracks as the tables do.  Vectorised
+    (sorts, no Python loop over rows): a 2-hour dive has 10^6 detections.
     """
     n = len(detections)
     if n == 0:
         return pd.Series([], dtype=int, index=detections.index)
-    d = detections.copy()
-    aid = pd.to_numeric(d["anomaly_id"], errors="coerce") if "anomaly_id" in d else \
-        pd.Series(np.nan, index=d.index)
+    aid = pd.to_numeric(detections["anomaly_id"], errors="coerce").to_numpy(float) \
+        if "anomaly_id" in detections else np.full(n, np.nan)
     # Unlinked detections: a unique negative key each, so they never share a track.
-    d["_aid"] = aid.where(aid.notna(), -1 - np.arange(n)).astype(float)
-    score = pd.to_numeric(d.get("score"), errors="coerce").fillna(0.0) if "score" in d else 0.0
-    d["_score"] = score
-    d = d.sort_values(["_aid", "method", "frame", "_score"], ascending=[True, True, True, False],
-                      kind="stable")
-    # The k-th box of a (anomaly, method) in one frame goes to that group's k-th sub-track.
-    d["_sub"] = d.groupby(["_aid", "method", "frame"], sort=False).cumcount()
-    keys = d[["_aid", "method", "_sub"]].apply(tuple, axis=1)
-    first = d.assign(_key=keys).groupby("_key", sort=False)[["frame", "method"]].first()
+    aid = np.where(np.isfinite(aid), aid, -1.0 - np.arange(n))
+    score = pd.to_numeric(detections["score"], errors="coerce").fillna(0.0).to_numpy(float) \
+        if "score" in detections else np.zeros(n)
+    codes, names = pd.factorize(detections["method"].astype(str), sort=True)
+    frame = detections["frame"].to_numpy(np.int64)
+    # by anomaly, method, frame, best score first (stable: ties keep the table's order)
+    order = np.lexsort((-score, frame, codes, aid))
+    a_s, c_s, f_s = aid[order], codes[order], frame[order]
+    new = np.r_[True, (a_s[1:] != a_s[:-1]) | (c_s[1:] != c_s[:-1]) | (f_s[1:] != f_s[:-1])]
+    start = np.flatnonzero(new)
+    # the k-th box of an (anomaly, method) in one frame goes to that pair's k-th sub-track
+    sub = np.arange(n) - np.repeat(start, np.diff(np.r_[start, n]))
+    pair = np.r_[True, (a_s[1:] != a_s[:-1]) | (c_s[1:] != c_s[:-1])]
+    pair_id = np.cumsum(pair) - 1
+    key = pair_id * (int(sub.max()) + 1) + sub  # (anomaly, method, sub) in sorted order
+    uniq, first_row, inverse = np.unique(key, return_index=True, return_inverse=True)
     rank = {m: k for k, m in enumerate(methods)}
-    first["_rank"] = [rank.get(m, len(rank)) for m in first["method"]]
-    order = first.sort_values(["_rank", "method", "frame"], kind="stable").index
-    ids = {k: i for i, k in enumerate(order)}
-    return keys.map(ids).reindex(detections.index).astype(int)
+    m_rank = np.array([rank.get(m, len(rank)) for m in names])
+    k_code, k_frame = c_s[first_row], f_s[first_row]
+    key_order = np.lexsort((k_frame, k_code, m_rank[k_code]))
+    track_of_key = np.empty(len(uniq), np.int64)
+    track_of_key[key_order] = np.arange(len(uniq))
+    tracks = np.empty(n, np.int64)
+    tracks[order] = track_of_key[inverse]
+    return pd.Series(tracks, index=detections.index)
 
 
-def viame_csv(tables: RunTables, *, fps: float | None = None) -> str:
-    """The detections as VIAME CSV text (DIVE's header and ``# metadata,fps: N`` line first).
+#: Rows formatted and written at a time by the streaming exports: memory stays flat with length.
+CHUNK_ROWS = 50_000
 
-    Columns: track id, video or image name, frame, TL-x, TL-y, BR-x, BR-y (the half-open box's
-    corners), confidence (= score), target length (-1), class (= method), score.
-    """
-    d = tables.detections
-    fps = fps if fps is not None else tables.fps
+
+def _viame_header(fps: float | None) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(_VIAME_HEADER)
@@ -253,31 +261,79 @@ def viame_csv(tables: RunTables, *, fps: float | None = None) -> str:
         meta.append(f"fps: {int(f) if f.is_integer() else f}")
     meta.append("exported_by: icemap")
     w.writerow(meta)
-    if not len(d):
-        return buf.getvalue()
-    tracks = viame_tracks(d, tables.methods)
+    return buf.getvalue()
+
+
+def _sorted_detections(tables: RunTables) -> pd.DataFrame:
+    """The detections with their track (``_track``) and anomaly (``_aid``), by frame, track."""
+    d = tables.detections
+    aid = pd.to_numeric(d["anomaly_id"], errors="coerce") if "anomaly_id" in d else \
+        pd.Series(np.nan, index=d.index)
+    score = pd.to_numeric(d["score"], errors="coerce") if "score" in d else \
+        pd.Series(np.nan, index=d.index)
+    d = pd.DataFrame({"frame": d["frame"].astype(np.int64), "method": d["method"].astype(str),
+                      "x0": d["x0"], "y0": d["y0"], "x1": d["x1"], "y1": d["y1"],
+                      "_score": score, "_aid": aid, "_track": viame_tracks(d, tables.methods)})
+    return d.sort_values(["frame", "_track"], kind="stable")
+
+
+def viame_chunks(tables: RunTables, *, fps: float | None = None) -> Iterator[str]:
+    """The detections as VIAME CSV text, a chunk of rows at a time (DIVE's header and
+    ``# metadata,fps: N`` line first).
+
+    Columns: track id, video or image name, frame, TL-x, TL-y, BR-x, BR-y (the half-open box's
+    corners), confidence (= score), target length (-1), class (= method), score.
+    """
+    yield _viame_header(fps if fps is not None else tables.fps)
+    if not len(tables.detections):
+        return
+    d = _sorted_detections(tables)
     names = _frame_names(tables)
     default = Path(str(tables.source.get("path") or "")).name
-    d = d.assign(_track=tracks).sort_values(["frame", "_track"], kind="stable")
-    for row in d.to_dict("records"):
-        score = _clean(row.get("score"))
-        score = 1.0 if score is None else float(score)
-        w.writerow([int(row["_track"]), names.get(int(row["frame"]), default), int(row["frame"]),
-                    int(row["x0"]), int(row["y0"]), int(row["x1"]), int(row["y1"]),
-                    f"{score:.6g}", -1, row["method"], f"{score:.6g}"])
-    return buf.getvalue()
+    for lo in range(0, len(d), CHUNK_ROWS):
+        c = d.iloc[lo:lo + CHUNK_ROWS]
+        buf = io.StringIO()
+        w = csv.writer(buf, lineterminator="\n")
+        score = c["_score"].fillna(1.0).to_numpy(float).tolist()
+        box = c[["x0", "y0", "x1", "y1"]].to_numpy(np.int64).tolist()
+        for t, f, (x0, y0, x1, y1), m, s in zip(c["_track"].tolist(), c["frame"].tolist(), box,
+                                                 c["method"].tolist(), score):
+            w.writerow([t, names.get(f, default), f, x0, y0, x1, y1, f"{s:.6g}", -1, m,
+                        f"{s:.6g}"])
+        yield buf.getvalue()
+
+
+def viame_csv(tables: RunTables, *, fps: float | None = None) -> str:
+    """:func:`viame_chunks` as one text."""
+    return "".join(viame_chunks(tables, fps=fps))
 
 
 COCO_INFO_VERSION = 1
 
 
-def coco_document(tables: RunTables) -> dict[str, Any]:
-    """The detections as a kwcoco-style COCO dictionary (video form).
+def _coco_list(key: str, rows: Iterator[list[dict[str, Any]]], *, last: bool = False
+               ) -> Iterator[str]:
+    """``"key": [...]`` of a COCO document, one compact JSON object per line."""
+    yield f' "{key}": ['
+    first = True
+    for chunk in rows:
+        if not chunk:
+            continue
+        text = ",\n  ".join(json.dumps(r, allow_nan=False) for r in chunk)
+        yield ("\n  " if first else ",\n  ") + text
+        first = False
+    yield ("]" if first else "\n ]") + ("\n" if last else ",\n")
+
+
+def coco_chunks(tables: RunTables) -> Iterator[str]:
+    """The detections as a kwcoco-style COCO document (video form), a chunk at a time.
 
     One image per frame that has a detection (``frame_index`` = the source's frame index;
     ``file_name`` = the image's file for image folders, ``None`` for a video, whose frames are
     not files); categories = the methods; one track per (anomaly, method) as in ``viame.csv``;
-    ``bbox`` = ``[x0, y0, x1 - x0, y1 - y0]`` of the half-open box.
+    ``bbox`` = ``[x0, y0, x1 - x0, y1 - y0]`` of the half-open box.  Images, tracks and
+    annotations are one JSON object per line (icemap's choice: a 2-hour dive has 10^6
+    annotations, which are then written a chunk at a time, and the file stays greppable).
     """
     d = tables.detections
     src = tables.source
@@ -294,50 +350,78 @@ def coco_document(tables: RunTables) -> dict[str, Any]:
         if len(d) else list(tables.methods)
     categories = [{"id": i + 1, "name": m} for i, m in enumerate(methods)]
     cat = {m: i + 1 for i, m in enumerate(methods)}
-    doc: dict[str, Any] = {
-        "info": [{"type": "icemap", "version": COCO_INFO_VERSION,
-                  "description": "icemap detections (detections.csv) in kwcoco's video form"}],
-        "videos": [video], "images": [], "categories": categories, "tracks": [],
-        "annotations": [],
-    }
-    if not len(d):
-        return doc
+    info = [{"type": "icemap", "version": COCO_INFO_VERSION,
+             "description": "icemap detections (detections.csv) in kwcoco's video form"}]
+    yield "{\n"
+    yield from _coco_list("info", iter([info]))
+    yield from _coco_list("videos", iter([[video]]))
+    s = _sorted_detections(tables) if len(d) else None
+    frames = np.unique(s["frame"].to_numpy()) if s is not None else np.zeros(0, np.int64)
     names = _frame_names(tables)
     is_video = src.get("kind", "video") == "video"
-    times = dict(zip(tables.frames["frame"].astype(int), tables.frames["time_s"].astype(float)))
-    frames = sorted({int(f) for f in d["frame"]})
-    image_id = {f: i + 1 for i, f in enumerate(frames)}
-    for f in frames:
-        img: dict[str, Any] = {"id": image_id[f], "video_id": 1, "frame_index": f,
-                               "name": f"{video_name}:{f:07d}",
-                               "file_name": None if is_video else names.get(f)}
-        if size:
-            img.update(width=size[0], height=size[1])
-        if f in times and math.isfinite(times[f]):
-            img["timestamp"] = round(times[f], 6)
-        doc["images"].append(img)
-    tracks = viame_tracks(d, tables.methods)
-    aid = pd.to_numeric(d["anomaly_id"], errors="coerce") if "anomaly_id" in d else \
-        pd.Series(np.nan, index=d.index)
-    seen: dict[int, dict[str, Any]] = {}
-    d = d.assign(_track=tracks, _aid=aid).sort_values(["frame", "_track"], kind="stable")
-    for n, row in enumerate(d.to_dict("records"), 1):
-        t = int(row["_track"])
-        if t not in seen:
-            a = row["_aid"]
-            label = f"anomaly {int(a)}" if pd.notna(a) else "unlinked detection"
-            seen[t] = {"id": t + 1, "name": f"{label}, {row['method']} (track {t})"}
-        x0, y0, x1, y1 = (int(row[c]) for c in ("x0", "y0", "x1", "y1"))
-        score = _clean(row.get("score"))
-        ann = {"id": n, "image_id": image_id[int(row["frame"])],
-               "category_id": cat[str(row["method"])], "track_id": t + 1,
-               "bbox": [x0, y0, x1 - x0, y1 - y0], "area": (x1 - x0) * (y1 - y0),
-               "score": 1.0 if score is None else float(score)}
-        if pd.notna(row["_aid"]):
-            ann["anomaly_id"] = int(row["_aid"])
-        doc["annotations"].append(ann)
-    doc["tracks"] = sorted(seen.values(), key=lambda t: t["id"])
-    return doc
+    times = pd.Series(pd.to_numeric(tables.frames["time_s"], errors="coerce").to_numpy(float),
+                      index=tables.frames["frame"].astype(np.int64).to_numpy())
+    times = times[~times.index.duplicated()].reindex(frames).to_numpy(float)
+
+    def images():
+        for lo in range(0, len(frames), CHUNK_ROWS):
+            chunk = []
+            for k, f in enumerate(frames[lo:lo + CHUNK_ROWS].tolist(), lo):
+                img: dict[str, Any] = {"id": k + 1, "video_id": 1, "frame_index": f,
+                                       "name": f"{video_name}:{f:07d}",
+                                       "file_name": None if is_video else names.get(f)}
+                if size:
+                    img.update(width=size[0], height=size[1])
+                if math.isfinite(times[k]):
+                    img["timestamp"] = round(float(times[k]), 6)
+                chunk.append(img)
+            yield chunk
+
+    yield from _coco_list("images", images())
+    yield from _coco_list("categories", iter([categories]))
+
+    def tracks():
+        if s is None:
+            return
+        t = s.drop_duplicates("_track").sort_values("_track")
+        chunk = []
+        for tr, a, m in zip(t["_track"].tolist(), t["_aid"].tolist(), t["method"].tolist()):
+            label = f"anomaly {int(a)}" if math.isfinite(a) else "unlinked detection"
+            chunk.append({"id": tr + 1, "name": f"{label}, {m} (track {tr})"})
+            if len(chunk) == CHUNK_ROWS:
+                yield chunk
+                chunk = []
+        yield chunk
+
+    yield from _coco_list("tracks", tracks())
+
+    def annotations():
+        if s is None:
+            return
+        for lo in range(0, len(s), CHUNK_ROWS):
+            c = s.iloc[lo:lo + CHUNK_ROWS]
+            image = (np.searchsorted(frames, c["frame"].to_numpy()) + 1).tolist()
+            box = c[["x0", "y0", "x1", "y1"]].to_numpy(np.int64).tolist()
+            chunk = []
+            for n, (im, m, t, (x0, y0, x1, y1), sc, a) in enumerate(zip(
+                    image, c["method"].tolist(), c["_track"].tolist(), box,
+                    c["_score"].fillna(1.0).to_numpy(float).tolist(), c["_aid"].tolist()),
+                    lo + 1):
+                ann = {"id": n, "image_id": im, "category_id": cat[m], "track_id": t + 1,
+                       "bbox": [x0, y0, x1 - x0, y1 - y0], "area": (x1 - x0) * (y1 - y0),
+                       "score": sc}
+                if math.isfinite(a):
+                    ann["anomaly_id"] = int(a)
+                chunk.append(ann)
+            yield chunk
+
+    yield from _coco_list("annotations", annotations(), last=True)
+    yield "}\n"
+
+
+def coco_document(tables: RunTables) -> dict[str, Any]:
+    """:func:`coco_chunks` read back as one dictionary (for code that wants the document)."""
+    return json.loads("".join(coco_chunks(tables)))
 
 
 def _frame_names(tables: RunTables) -> dict[int, str]:
@@ -374,26 +458,36 @@ class Export:
     """One file other tools open, written into OUT from the tables.
 
     ``unavailable(tables)`` says why the export does not apply to a run (and how to get it), or
-    ``None`` when it does; ``render(tables, thumbs)`` gives the file's text; ``text`` is what
-    the report's file list says about it.
+    ``None`` when it does; ``render(tables, thumbs)`` gives the file's text, whole or as an
+    iterable of pieces that are written as they come (the big exports stream, so a 2-hour dive
+    never holds a whole file in memory); ``text`` is what the report's file list says about it.
     """
 
     file: str
     text: str
-    render: Callable[[RunTables, Mapping[int, str]], str | None]
+    render: Callable[[RunTables, Mapping[int, str]], str | Iterable[str] | None]
     unavailable: Callable[[RunTables], str | None] = _always
 
 
 EXPORTS: tuple[Export, ...] = (
     Export("viame.csv", "detections for VIAME / DIVE (one track per anomaly and method, the "
-           "method as class)", lambda t, _: viame_csv(t)),
+           "method as class)", lambda t, _: viame_chunks(t)),
     Export("coco.json", "the same detections as COCO (kwcoco video form) for DIVE and "
-           "annotation tools", lambda t, _: _json_text(coco_document(t))),
+           "annotation tools", lambda t, _: coco_chunks(t)),
     Export("anomalies.geojson", "anomalies as WGS84 points for GIS tools",
            lambda t, _: _json_text(anomalies_geojson(t)), _needs_geographic),
     Export("anomalies.kml", "anomalies for Google Earth, with thumbnails",
            lambda t, thumbs: anomalies_kml(t, thumbs=thumbs), _needs_geographic),
 )
+
+
+def _write_pieces(path: Path, pieces: str | Iterable[str]) -> Path:
+    from icemap.io.atomic import atomic_path
+
+    with atomic_path(path) as tmp, open(tmp, "w", encoding="utf-8", newline="") as fh:
+        for piece in [pieces] if isinstance(pieces, str) else pieces:
+            fh.write(piece)
+    return path
 
 
 def export_text(file: str) -> str:
@@ -421,24 +515,23 @@ def write_exports(tables: RunTables, *, thumbs: Mapping[int, str] | None = None,
     for export in EXPORTS:
         path = out / export.file
         reason = export.unavailable(tables)
-        text = None
+        done = None
         if reason is None:
             try:
-                text = export.render(tables, thumbs)
+                body = export.render(tables, thumbs)
+                if body is None:
+                    reason = "nothing to write for this run"
+                else:
+                    done = _write_pieces(path, body)
+            except OSError as exc:
+                raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
             except Exception as exc:  # noqa: BLE001 - one export's failure must not cost the rest
                 reason = (f"{type(exc).__name__}: {exc} (a bug in icemap: please report it "
                           f"with OUT/run.json; the other files are written)")
                 log.warning("%s not written: %s", export.file, reason)
-            if text is None and reason is None:
-                reason = "nothing to write for this run"
-        if text is None:
+        if done is None:
             path.unlink(missing_ok=True)
-            written[export.file] = None
             if skipped is not None:
                 skipped[export.file] = reason
-            continue
-        try:
-            written[export.file] = _atomic_write(path, text)
-        except OSError as exc:
-            raise OutputError(f"cannot write {path}: {exc.strerror or exc}") from None
+        written[export.file] = done
     return written

@@ -297,6 +297,16 @@ def _run_mask(tables: RunTables) -> np.ndarray | None:
     return None
 
 
+def run_max_tiles(tables: RunTables, max_tiles: int | None = None) -> int:
+    """``max_tiles`` if given, else the run's ``report.max_tiles``."""
+    if max_tiles is not None:
+        return int(max_tiles)
+    from icemap.config import ReportParams
+
+    return int(((tables.run.get("config") or {}).get("report") or {}).get(
+        "max_tiles", ReportParams().max_tiles))
+
+
 def tile_budget(anomalies: pd.DataFrame, *, max_tiles: int, tiles_for: tuple[str, ...] = ()
                 ) -> tuple[set[int], dict[str, tuple[int, int]]]:
     """The anomalies whose thumbnail and chip are drawn: the ``max_tiles`` best by score of
@@ -332,11 +342,7 @@ def render_frames(tables: RunTables, assets: Path, *, prefix: str = "assets",
     """
     gallery = Gallery()
     foi_frames = [int(f) for f in tables.foi["frame"].head(max_gallery)]
-    if max_tiles is None:
-        from icemap.config import ReportParams
-
-        max_tiles = int(((tables.run.get("config") or {}).get("report") or {}).get(
-            "max_tiles", ReportParams().max_tiles))
+    max_tiles = run_max_tiles(tables, max_tiles)
     drawn, gallery.tiles = tile_budget(tables.anomalies, max_tiles=max_tiles,
                                        tiles_for=tiles_for)
     best = {}

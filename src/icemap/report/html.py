@@ -260,31 +260,50 @@ def _counts(tables: RunTables, methods: list[str]) -> list[dict[str, Any]]:
     return rows
 
 
-def _anomaly_rows(tables: RunTables, gallery: Gallery) -> list[dict[str, Any]]:
+def _rounded(values: np.ndarray, digits: int) -> list:
+    """A float column for the page's JSON: rounded, ``None`` for NaN/inf (JSON has neither)."""
+    v = np.round(np.asarray(values, float), digits)
+    return [None if not math.isfinite(x) else (int(x) if x.is_integer() else x)
+            for x in v.tolist()]
+
+
+def anomaly_columns(tables: RunTables, gallery: Gallery, methods: list[str]
+                    ) -> dict[str, Any]:
+    """Every unique anomaly as compact columns for the page's script, which draws the tiles
+    and the table a page at a time (a long dive has 10^5 anomalies: as HTML elements they would
+    make the page too slow to open).
+
+    ``m`` is a bit mask over ``methods`` (bit i: ``methods[i]`` found it); times and positions are
+    rounded to mm / ms, lat/lon to 1e-7 degrees (1 cm); ``pics`` holds the thumbnail and chip of
+    each anomaly that has them, by id.
+    """
     a = tables.anomalies
-    if not len(a):
-        return []
-    ll = lonlat(tables, a)
-    rank = {m: i for i, m in enumerate(tables.methods)}
-    rows = []
-    for i, r in enumerate(a.to_dict("records")):
-        aid = int(r["anomaly_id"])
-        best = r.get("best_frame")
-        found = [m for m in str(r.get("methods") or "").split(";") if m and m != "nan"]
-        rows.append(dict(
-            id=aid,
-            methods=sorted(found, key=lambda m: rank.get(m, len(rank))),
-            n_detections=r.get("n_detections"), n_frames=r.get("n_frames"),
-            first_frame=r.get("first_frame"), last_frame=r.get("last_frame"),
-            best_frame=best, best_time_s=r.get("best_time_s"),
-            first_time_s=r.get("first_time_s"), last_time_s=r.get("last_time_s"),
-            world_x=r.get("world_x"), world_y=r.get("world_y"), size_m=r.get("size_m"),
-            lat=None if ll is None else ll[1][i], lon=None if ll is None else ll[0][i],
-            static=bool(r.get("static")) if pd.notna(r.get("static")) else False,
-            chip=gallery.anomaly_chips.get(aid), thumb=gallery.anomaly_thumbs.get(aid),
-            in_gallery=pd.notna(best) and int(best) in gallery.frames,
-        ))
-    return rows
+    n = len(a)
+
+    def col(name):
+        return pd.to_numeric(a[name], errors="coerce").to_numpy(float) if name in a \
+            else np.full(n, np.nan)
+
+    bit = {m: 1 << i for i, m in enumerate(methods)}
+    found = a["methods"].fillna("").astype(str) if "methods" in a else pd.Series([""] * n)
+    masks = [sum(bit.get(m, 0) for m in set(s.split(";"))) for s in found]
+    ll = lonlat(tables, a) if n else None
+    static = a["static"].fillna(False).astype(bool).to_numpy() if "static" in a \
+        else np.zeros(n, bool)
+    ids = a["anomaly_id"].astype(np.int64).tolist() if n else []
+    out = dict(
+        id=ids, m=masks,
+        frame=_rounded(col("best_frame"), 0), time_s=_rounded(col("best_time_s"), 3),
+        t0=_rounded(col("first_time_s"), 3), t1=_rounded(col("last_time_s"), 3),
+        first=_rounded(col("first_frame"), 0), last=_rounded(col("last_frame"), 0),
+        n=_rounded(col("n_detections"), 0),
+        x=_rounded(col("world_x"), 3), y=_rounded(col("world_y"), 3),
+        size_m=_rounded(col("size_m"), 3), static=[int(v) for v in static],
+        pics={str(i): [gallery.anomaly_thumbs.get(i), gallery.anomaly_chips.get(i)]
+              for i in ids if i in gallery.anomaly_chips or i in gallery.anomaly_thumbs})
+    if ll is not None:
+        out.update(lon=_rounded(ll[0], 7), lat=_rounded(ll[1], 7))
+    return out
 
 
 def _gallery_rows(tables: RunTables, gallery: Gallery) -> list[dict[str, Any]]:
@@ -375,6 +394,12 @@ def _match_rows(evaluation: Mapping[str, Any] | None, gallery: Gallery, methods:
     return dict(methods=used, rows=[rows[k] for k in sorted(rows)])
 
 
+def _anomaly_ids(tables: RunTables) -> set[int]:
+    ids = pd.to_numeric(tables.anomalies.get("anomaly_id", pd.Series(dtype=float)),
+                        errors="coerce")
+    return set(ids.dropna().astype(int).tolist())
+
+
 def _primary_count(tables: RunTables, primary: str | None) -> int | None:
     """Unique anomalies of the primary method (anomalies are linked per method), or None when
     the table does not say whose they are."""
@@ -403,19 +428,21 @@ def primary_first(methods: Sequence[str], primary: str | None) -> list[str]:
 def review_data(tables: RunTables, gallery: Gallery, *, methods: list[str],
                 doc: Mapping[str, Any] | None = None,
                 matched: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """What the page's review script needs: the run's key, classes, candidates and boxes."""
+    """What the page's script needs: the run's key, classes, the anomalies as columns
+    (:func:`anomaly_columns`), the frames of interest as candidates.  The anomalies' boxes,
+    which only the export of accepted anomalies needs, are in :data:`BOXES_SCRIPT`
+    (:func:`boxes_script`), which the page loads when that export is asked for: a long dive's
+    boxes are 10^6 numbers that every opening of the page would otherwise parse."""
     from icemap.report.exports import _frame_names
-    from icemap.report.review import anomaly_boxes, candidates, run_key
+    from icemap.report.review import foi_candidates, run_key
 
     src = tables.source
     classes = list(((tables.run.get("config") or {}).get("report") or {}).get("review_classes")
                    or _default_classes())
     size = tables.frame_size
-    boxes = anomaly_boxes(tables)
-    items = candidates(tables)
-    for it in items:
-        if it["kind"] == "anomaly":
-            it["boxes"] = boxes.get(it["id"], [])
+    found = {m for s in tables.anomalies.get("methods", pd.Series(dtype=object)).dropna()
+             for m in str(s).split(";") if m and m != "nan"}
+    methods = list(methods) + sorted(found - set(methods))  # every bit of the mask named
     imported = None
     if doc is not None and matched is not None:
         imported = {k: {f: d.get(f) for f in ("status", "class", "note")}
@@ -425,11 +452,29 @@ def review_data(tables: RunTables, gallery: Gallery, *, methods: list[str],
         run=dict(key=run_key(tables), source=str(src.get("path") or ""),
                  sha256=str(src.get("sha256") or ""), out=tables.out_dir.name),
         classes=classes, methods=methods,
+        colours={m: method_colour(m) for m in methods},
         video=Path(str(src.get("path") or "")).name,
         frame_names={str(k): v for k, v in _frame_names(tables).items()},
         fps=tables.fps, width=size[0] if size else None, height=size[1] if size else None,
-        items=items, imported=imported,
+        has_positions=tables.has_positions, geographic=tables.geographic,
+        gallery=sorted(gallery.frames),
+        anomalies=anomaly_columns(tables, gallery, methods), boxes_src=BOXES_SCRIPT,
+        foi=foi_candidates(tables), imported=imported,
     )
+
+
+#: The anomalies' boxes for the page's VIAME export, relative to report.html.
+BOXES_SCRIPT = "assets/review_boxes.js"
+
+
+def boxes_script(tables: RunTables) -> str:
+    """The text of :data:`BOXES_SCRIPT`: :func:`icemap.report.review.anomaly_boxes` as a
+    script that sets ``window.icemapReviewBoxes`` (a script, not JSON: a page opened from disk
+    may load a script beside it, but not read a file)."""
+    from icemap.report.review import anomaly_boxes
+
+    return ("window.icemapReviewBoxes = " + json.dumps(anomaly_boxes(tables),
+                                                       separators=(",", ":")) + ";\n")
 
 
 def _default_classes() -> tuple[str, ...]:
@@ -445,7 +490,6 @@ def render_report(tables: RunTables, art: Artifacts) -> str:
     primary = tables.primary or ((tables.run.get("config") or {}).get("pipeline")
                                  or {}).get("primary")
     methods = primary_first(tables.methods, primary)
-    anomalies = _anomaly_rows(tables, gallery)
     evaluation_body = None
     if art.evaluation_md:
         from icemap.evaluate.report import MATCHES_HEADING
@@ -472,13 +516,13 @@ def render_report(tables: RunTables, art: Artifacts) -> str:
         geographic=tables.geographic,
         overview=art.overview, maps=art.maps, truth_map=art.truth_map, series=art.series,
         gallery=_gallery_rows(tables, gallery), gallery_problem=gallery.problem,
-        anomalies=anomalies,
+        anomalies=len(tables.anomalies) > 0,
         exports=[dict(name=k, exists=v is not None, text=export_text(k))
                  for k, v in art.exports.items()],
         evaluation=art.evaluation is not None or evaluation_body is not None,
         evaluation_body=evaluation_body,
         evaluation_md=art.evaluation_md,
-        matches=_match_rows(art.evaluation, gallery, methods, {a["id"] for a in anomalies}),
+        matches=_match_rows(art.evaluation, gallery, methods, _anomaly_ids(tables)),
         review=review,
         review_json=review_data(tables, gallery, methods=methods, doc=art.review_doc,
                                 matched=(review or {}).get("matched")),

@@ -71,6 +71,11 @@ def run_key(tables: RunTables) -> str:
 
 def candidates(tables: RunTables) -> list[dict[str, Any]]:
     """Every reviewable candidate: the unique anomalies, then the frames of interest."""
+    return anomaly_candidates(tables) + foi_candidates(tables)
+
+
+def anomaly_candidates(tables: RunTables) -> list[dict[str, Any]]:
+    """The unique anomalies as review candidates, in the order of ``anomalies.csv``."""
     items: list[dict[str, Any]] = []
     a = tables.anomalies
     for r in a.to_dict("records"):
@@ -81,6 +86,12 @@ def candidates(tables: RunTables) -> list[dict[str, Any]]:
             frame=_i(r.get("best_frame")), time_s=_f(r.get("best_time_s")),
             t0=_f(r.get("first_time_s")), t1=_f(r.get("last_time_s")),
             x=_f(r.get("world_x")), y=_f(r.get("world_y")), size_m=_f(r.get("size_m"))))
+    return items
+
+
+def foi_candidates(tables: RunTables) -> list[dict[str, Any]]:
+    """The frames of interest as review candidates, in rank order."""
+    items: list[dict[str, Any]] = []
     for r in tables.foi.to_dict("records"):
         frame = int(r["frame"])
         reasons = [s for s in str(r.get("reason") or "").split(";") if s and s != "nan"]
@@ -169,7 +180,7 @@ def method_precision(tables: RunTables, matched: Mapping[str, Mapping[str, Any]]
     """Per method: its anomalies, how many the analyst decided, accepted, rejected, and the
     precision accepted / (accepted + rejected) in %."""
     rows = []
-    items = [it for it in candidates(tables) if it["kind"] == "anomaly"]
+    items = anomaly_candidates(tables)
     for m in methods:
         mine = [it for it in items if m in it["methods"]]
         status = [matched.get(it["key"], {}).get("status") for it in mine]
@@ -207,18 +218,28 @@ def review_summary(tables: RunTables, doc: Mapping[str, Any], methods: list[str]
     )
 
 
-def anomaly_boxes(tables: RunTables) -> dict[int, list[list]]:
-    """Per anomaly, one box per frame (the union of its detections there): ``[frame, x0, y0,
-    x1, y1]``, for the page's VIAME export of accepted anomalies."""
+def anomaly_boxes(tables: RunTables) -> dict[str, list[int]]:
+    """Per anomaly of ``anomalies.csv`` (in its order), one box per frame (the union of its
+    detections there), for the page's VIAME export of accepted anomalies, as two flat lists:
+    ``v`` = ``[frame, x0, y0, x1, y1, frame, ...]`` and ``start``, so that anomaly row ``i``'s
+    boxes are ``v[5 * start[i]:5 * start[i + 1]]`` in frame order (compact for 10^5 anomalies).
+    """
+    ids = pd.to_numeric(tables.anomalies.get("anomaly_id"), errors="coerce")
+    n = len(tables.anomalies)
     d = tables.detections
-    if not len(d) or "anomaly_id" not in d:
-        return {}
+    if not n or not len(d) or "anomaly_id" not in d:
+        return dict(start=[0] * (n + 1), v=[])
     aid = pd.to_numeric(d["anomaly_id"], errors="coerce")
     d = d[aid.notna()].assign(_aid=aid[aid.notna()].astype(np.int64))
     g = d.groupby(["_aid", "frame"], sort=True).agg(x0=("x0", "min"), y0=("y0", "min"),
                                                     x1=("x1", "max"), y1=("y1", "max"))
-    out: dict[int, list[list]] = {}
-    for (a, frame), r in g.iterrows():
-        out.setdefault(int(a), []).append([int(frame), int(r.x0), int(r.y0), int(r.x1),
-                                           int(r.y1)])
-    return out
+    g = g.reset_index()
+    row = pd.Series(np.arange(n), index=ids.to_numpy())
+    row = row[~row.index.duplicated()]
+    where = row.reindex(g["_aid"].to_numpy()).to_numpy()
+    keep = ~np.isnan(where)
+    g, where = g[keep], where[keep].astype(np.int64)
+    order = np.lexsort((g["frame"].to_numpy(), where))
+    v = g[["frame", "x0", "y0", "x1", "y1"]].to_numpy(np.int64)[order]
+    start = np.r_[0, np.cumsum(np.bincount(where, minlength=n))]
+    return dict(start=start.tolist(), v=v.ravel().tolist())

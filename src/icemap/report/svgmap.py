@@ -25,9 +25,14 @@ def _fmt(v: float) -> str:
     return f"{v:.3f}".rstrip("0").rstrip(".")
 
 
-def interactive_map(tables: RunTables, methods: list[str], mapframe: MapFrame = MapFrame()
-                    ) -> dict[str, Any] | None:
-    """Template data for the SVG map, or None without positions."""
+def interactive_map(tables: RunTables, methods: list[str], mapframe: MapFrame = MapFrame(),
+                    *, marked: set[int] | None = None) -> dict[str, Any] | None:
+    """Template data for the SVG map, or None without positions.
+
+    ``marked``: the anomaly ids to draw as markers (default: every one). The report passes the
+    anomalies with a tile (the tile budget), so a dive of 10^5 anomalies keeps a map the browser
+    can pan; ``anomalies.png`` shows every one.
+    """
     f = tables.frames
     if not tables.has_positions:
         return None
@@ -76,6 +81,8 @@ def interactive_map(tables: RunTables, methods: list[str], mapframe: MapFrame = 
     for i, r in enumerate(a.to_dict("records")):
         if not (np.isfinite(ax[i]) and np.isfinite(ay[i])):
             continue
+        if marked is not None and int(r["anomaly_id"]) not in marked:
+            continue
         ms = [m for m in str(r.get("methods") or "").split(";") if m and m != "nan"]
         ms.sort(key=lambda m: rank.get(m, len(rank)))
         marks.append(dict(key=f"a:{int(r['anomaly_id'])}", id=int(r["anomaly_id"]),
@@ -102,4 +109,5 @@ def interactive_map(tables: RunTables, methods: list[str], mapframe: MapFrame = 
     return dict(width=_fmt(x1 - x0), height=_fmt(y1 - y0), track=track,
                 footprints=footprints, anomalies=marks, foi=foi, start=start, end=end,
                 north_deg=round(mapframe.north_deg, 2), xlabel=mapframe.xlabel,
-                legend=[dict(method=m, colour=method_colour(m)) for m in methods])
+                legend=[dict(method=m, colour=method_colour(m)) for m in methods],
+                n_marked=len(marks), n_anomalies=int((np.isfinite(ax) & np.isfinite(ay)).sum()))

@@ -9,8 +9,20 @@
   var PREFIX = "icemap-review:v1:";
   var KEY = PREFIX + D.run.key;
   var TIME_SLACK_S = 1.0, DISTANCE_M = 1.0;
-  var items = {};
-  D.items.forEach(function (it) { items[it.key] = it; });
+  // Tiles and table rows are drawn a page at a time from the data: a long dive has 10^5
+  // anomalies, too many elements for a page that must open in a second or two.
+  var TILE_PAGE = 60, ROW_PAGE = 100;
+  var A = D.anomalies, items = {}, all = [], anomalyKeys = [], foiKeys = [];
+  A.id.forEach(function (id, i) {
+    var ms = [];
+    D.methods.forEach(function (m, b) { if ((A.m[i] >> b) & 1) ms.push(m); });
+    var it = {kind: "anomaly", key: "a:" + id, id: id, row: i, methods: ms, frame: A.frame[i],
+              time_s: A.time_s[i], t0: A.t0[i], t1: A.t1[i], x: A.x[i], y: A.y[i],
+              size_m: A.size_m[i]};
+    items[it.key] = it; all.push(it); anomalyKeys.push(it.key);
+  });
+  D.foi.forEach(function (it) { items[it.key] = it; all.push(it); foiKeys.push(it.key); });
+  D.items = all;
   var state = {run: D.run, decisions: {}, updated: null};
   var storageOk = true;
 
@@ -117,8 +129,8 @@
   }
 
   // ------------------------------------------------------------------ controls
-  var els = Array.prototype.slice.call(document.querySelectorAll("[data-rv]"));
-  var current = -1;
+  var current = null;  // the key of the selected candidate
+  function elOf(key) { return document.querySelector('[data-rv="' + key + '"]'); }
   function decision(key) { return state.decisions[key] || {status: null, "class": null, note: ""}; }
   function setDecision(key, change) {
     var d = Object.assign({}, decision(key), change, {updated: nowIso()});
@@ -136,11 +148,11 @@
     acc.className = "acc"; acc.textContent = "✓ accept"; acc.title = "accept (a)";
     rej.className = "rej"; rej.textContent = "✗ reject"; rej.title = "reject (x)";
     acc.addEventListener("click", function () {
-      select(els.indexOf(el), false);
+      select(key, false);
       setDecision(key, {status: decision(key).status === "accepted" ? null : "accepted"});
     });
     rej.addEventListener("click", function () {
-      select(els.indexOf(el), false);
+      select(key, false);
       setDecision(key, {status: decision(key).status === "rejected" ? null : "rejected"});
     });
     var sel = document.createElement("select");
@@ -160,56 +172,60 @@
     box.appendChild(acc); box.appendChild(rej); box.appendChild(sel); box.appendChild(txt);
     el.addEventListener("click", function (ev) {
       if (ev.target.closest("a,button,select,input")) return;
-      select(els.indexOf(el), false);
+      select(key, false);
     });
     el.addEventListener("focusin", function (ev) {
       // Focus that lands on one of the tile's own controls (the note field reached by a click,
       // Tab or assistive input) stays there: the tile becomes current without taking it.
-      if (els[current] !== el) select(els.indexOf(el), false, ev.target === el);
+      if (current !== key) select(key, false, ev.target === el);
     });
+    paintEl(el, decision(key));
+  }
+  function paintEl(el, d) {
+    el.classList.toggle("rv-accepted", d.status === "accepted");
+    el.classList.toggle("rv-rejected", d.status === "rejected");
+    el.classList.toggle("current", el.getAttribute("data-rv") === current);
+    var b = el.querySelector(".rv-ctl");
+    if (!b || !b.querySelector(".acc")) return;
+    b.querySelector(".acc").classList.toggle("on", d.status === "accepted");
+    b.querySelector(".rej").classList.toggle("on", d.status === "rejected");
+    b.querySelector("select").value = d["class"] || "";
+    var t = b.querySelector("input");
+    if (document.activeElement !== t) t.value = d.note || "";
+  }
+  function paintStatus(td, d) {
+    td.textContent = (d.status || "") + (d["class"] ? " · " + d["class"] : "");
+    td.className = "nowrap" + (d.status ? " st-" + d.status : "");
+  }
+  function paintMark(g, d) {
+    g.classList.toggle("rv-accepted", d.status === "accepted");
+    g.classList.toggle("rv-rejected", d.status === "rejected");
   }
   function paint(key) {
     var d = decision(key);
-    els.forEach(function (el) {
-      if (el.getAttribute("data-rv") !== key) return;
-      el.classList.toggle("rv-accepted", d.status === "accepted");
-      el.classList.toggle("rv-rejected", d.status === "rejected");
-      var b = el.querySelector(".rv-ctl");
-      if (!b) return;
-      b.querySelector(".acc").classList.toggle("on", d.status === "accepted");
-      b.querySelector(".rej").classList.toggle("on", d.status === "rejected");
-      b.querySelector("select").value = d["class"] || "";
-      var t = b.querySelector("input");
-      if (document.activeElement !== t) t.value = d.note || "";
-    });
-    document.querySelectorAll('[data-rv-status="' + key + '"]').forEach(function (td) {
-      td.textContent = (d.status || "") + (d["class"] ? " · " + d["class"] : "");
-      td.className = "nowrap" + (d.status ? " st-" + d.status : "");
-    });
+    document.querySelectorAll('[data-rv="' + key + '"]').forEach(function (el) { paintEl(el, d); });
+    document.querySelectorAll('[data-rv-status="' + key + '"]').forEach(function (td) { paintStatus(td, d); });
     var g = document.querySelector('#map-svg .an[data-key="' + key + '"]');
-    if (g) {
-      g.classList.toggle("rv-accepted", d.status === "accepted");
-      g.classList.toggle("rv-rejected", d.status === "rejected");
-    }
+    if (g) paintMark(g, d);
   }
   function summarise() {
-    var acc = 0, rej = 0, total = D.items.length;
-    D.items.forEach(function (it) {
+    var acc = 0, rej = 0, total = all.length, per = {};
+    D.methods.forEach(function (m) { per[m] = [0, 0, 0]; });
+    all.forEach(function (it) {
       var s = decision(it.key).status;
       if (s === "accepted") acc++; else if (s === "rejected") rej++;
+      if (it.kind !== "anomaly") return;
+      it.methods.forEach(function (m) {
+        var c = per[m]; c[0]++;
+        if (s === "accepted") c[1]++; else if (s === "rejected") c[2]++;
+      });
     });
     $("rv-counts").textContent = acc + " accepted · " + rej + " rejected · " +
       (total - acc - rej) + " undecided";
     document.querySelectorAll("#rv-live tr[data-method]").forEach(function (tr) {
-      var m = tr.getAttribute("data-method"), n = 0, a = 0, r = 0;
-      D.items.forEach(function (it) {
-        if (it.kind !== "anomaly" || it.methods.indexOf(m) < 0) return;
-        n++;
-        var s = decision(it.key).status;
-        if (s === "accepted") a++; else if (s === "rejected") r++;
-      });
+      var c = per[tr.getAttribute("data-method")] || [0, 0, 0], a = c[1], r = c[2];
       var td = tr.querySelectorAll("td");
-      td[1].textContent = n; td[2].textContent = a + r; td[3].textContent = a; td[4].textContent = r;
+      td[1].textContent = c[0]; td[2].textContent = a + r; td[3].textContent = a; td[4].textContent = r;
       td[5].textContent = a + r ? (100 * a / (a + r)).toFixed(1) + " %" : "n/a";
     });
     var cls = $("rv-class"), have = {};
@@ -220,46 +236,216 @@
     });
   }
 
-  // ------------------------------------------------------------------ filters and moving
-  function visible(el) {
-    var key = el.getAttribute("data-rv"), it = items[key] || {}, d = decision(key);
-    var kind = $("rv-kind").value, m = $("rv-method").value, c = $("rv-class").value, s = $("rv-status").value;
-    if (kind && it.kind !== kind) return false;
-    if (m && (it.methods || []).indexOf(m) < 0) return false;
-    if (c === "-" && d["class"]) return false;
-    if (c && c !== "-" && d["class"] !== c) return false;
-    if (s === "undecided" && d.status) return false;
-    if (s && s !== "undecided" && d.status !== s) return false;
+  // ------------------------------------------------------------------ drawing the pages
+  function fixed(v, digits) { return v == null || !isFinite(v) ? "" : (+v).toFixed(digits); }
+  function num(v) {
+    if (v == null || !isFinite(v)) return "";
+    return String(Math.round(v)).replace(/\B(?=(\d{3})+(?!\d))/g, "\u2009");
+  }
+  function make(tag, cls, text) {
+    var e = document.createElement(tag);
+    if (cls) e.className = cls;
+    if (text != null) e.textContent = text;
+    return e;
+  }
+  function badge(m) {
+    var b = make("span", "badge", m); b.style.background = D.colours[m] || "#999999"; return b;
+  }
+  function swatch(m) {
+    var s = make("span", "swatch"); s.style.background = D.colours[m] || "#999999"; s.title = m;
+    return s;
+  }
+  function pics(it) { return A.pics[String(it.id)] || [null, null]; }
+  var inGallery = {};
+  D.gallery.forEach(function (f) { inGallery[f] = true; });
+  function tile(it) {
+    var el = make("div", "chip rv"), p = pics(it), i = it.row;
+    el.id = "tile-" + it.id; el.setAttribute("data-rv", it.key);
+    el.setAttribute("data-methods", it.methods.join(";")); el.tabIndex = -1;
+    var a = make("a");
+    if (p[1]) {
+      a.href = p[0] || p[1];
+      var img = make("img"); img.src = p[1]; img.alt = "anomaly " + it.id; a.appendChild(img);
+    } else {
+      a.appendChild(make("span", "nopic", "no picture (report.max_tiles): icemap report --tiles-for " + (it.methods[0] || "METHOD")));
+    }
+    el.appendChild(a);
+    var id = make("a"); id.href = "#anomaly-" + it.id; id.appendChild(make("b", null, "#" + it.id));
+    el.appendChild(id);
+    if (A.static[i]) el.appendChild(make("span", "muted", " (static)"));
+    el.appendChild(document.createTextNode(" "));
+    it.methods.forEach(function (m) { el.appendChild(swatch(m)); el.appendChild(document.createTextNode(" ")); });
+    el.appendChild(document.createTextNode("t = " + fixed(it.time_s, 1) + " s"));
+    el.appendChild(make("div", "rv-ctl"));
+    build(el);
+    return el;
+  }
+  function cell(tr, text, cls) { var td = make("td", cls, text); tr.appendChild(td); return td; }
+  function row(it) {
+    var tr = make("tr"), i = it.row, p = pics(it);
+    tr.id = "anomaly-" + it.id;
+    cell(tr, null, "n").appendChild(make("b", null, String(it.id)));
+    var pic = cell(tr);
+    if (p[1]) {
+      var a = make("a"); a.href = p[0] || p[1];
+      var img = make("img", "chipimg"); img.src = p[1]; img.alt = "anomaly " + it.id;
+      a.appendChild(img); pic.appendChild(a);
+    }
+    var ms = cell(tr, null, "nowrap");
+    it.methods.forEach(function (m) { ms.appendChild(badge(m)); });
+    cell(tr, num(A.n[i]), "n");
+    cell(tr, num(A.first[i]) + "–" + num(A.last[i]), "n");
+    var bf = cell(tr, null, "n");
+    if (it.frame != null && inGallery[it.frame]) {
+      var l = make("a", null, num(it.frame)); l.href = "#frame-" + it.frame; bf.appendChild(l);
+    } else bf.textContent = num(it.frame);
+    cell(tr, fixed(it.time_s, 2), "n");
+    if (D.has_positions) { cell(tr, fixed(it.x, 2), "n"); cell(tr, fixed(it.y, 2), "n"); cell(tr, fixed(it.size_m, 2), "n"); }
+    if (D.geographic) { cell(tr, fixed(A.lat ? A.lat[i] : null, 6), "n"); cell(tr, fixed(A.lon ? A.lon[i] : null, 6), "n"); }
+    cell(tr, A.static[i] ? "yes" : "");
+    var st = cell(tr, null, "nowrap"); st.setAttribute("data-rv-status", it.key);
+    paintStatus(st, decision(it.key));
+    return tr;
+  }
+  var shown = anomalyKeys.slice(), shownAt = null, tilePage = 0, rowPage = 0;
+  function position(key) {  // where key is in the filtered anomalies
+    if (!shownAt) { shownAt = {}; shown.forEach(function (k, i) { shownAt[k] = i; }); }
+    return shownAt[key];
+  }
+  function pager(id, page, size, draw) {
+    var box = $(id);
+    if (!box) return;
+    box.textContent = "";
+    var pages = Math.max(1, Math.ceil(shown.length / size));
+    if (shown.length <= size && shown.length === anomalyKeys.length) { box.hidden = true; return; }
+    box.hidden = false;
+    var prev = make("button", "prev", "‹"), next = make("button", "next", "›");
+    prev.type = next.type = "button";
+    prev.title = "previous page"; next.title = "next page";
+    prev.disabled = page <= 0; next.disabled = page >= pages - 1;
+    prev.addEventListener("click", function () { draw(page - 1); });
+    next.addEventListener("click", function () { draw(page + 1); });
+    var first = page * size;
+    var label = shown.length ? (first + 1) + "–" + Math.min(first + size, shown.length) : "0";
+    box.appendChild(prev);
+    box.appendChild(make("span", "range", label + " of " + num(shown.length) +
+      (shown.length < anomalyKeys.length ? " shown (" + num(anomalyKeys.length) + " in all)" : "")));
+    box.appendChild(next);
+  }
+  function drawTiles(page) {
+    var box = $("tiles");
+    if (!box) return;
+    var pages = Math.max(1, Math.ceil(shown.length / TILE_PAGE));
+    tilePage = Math.max(0, Math.min(page, pages - 1));
+    Array.prototype.slice.call(box.querySelectorAll(".chip")).forEach(function (e) { e.remove(); });
+    var frag = document.createDocumentFragment();
+    shown.slice(tilePage * TILE_PAGE, (tilePage + 1) * TILE_PAGE).forEach(function (k) {
+      frag.appendChild(tile(items[k]));
+    });
+    box.appendChild(frag);
+    pager("tiles-pager", tilePage, TILE_PAGE, drawTiles);
+  }
+  function drawRows(page) {
+    var body = $("anomaly-body");
+    if (!body) return;
+    var pages = Math.max(1, Math.ceil(shown.length / ROW_PAGE));
+    rowPage = Math.max(0, Math.min(page, pages - 1));
+    body.textContent = "";
+    var frag = document.createDocumentFragment();
+    shown.slice(rowPage * ROW_PAGE, (rowPage + 1) * ROW_PAGE).forEach(function (k) {
+      frag.appendChild(row(items[k]));
+    });
+    body.appendChild(frag);
+    pager("table-pager", rowPage, ROW_PAGE, drawRows);
+  }
+  function showRow(id) {  // an #anomaly-N link: the table page that holds it, then scroll there
+    var key = "a:" + id;
+    if (!items[key]) return false;
+    if (position(key) === undefined) { clearFilters(); }
+    drawRows(Math.floor(position(key) / ROW_PAGE));
+    var tr = $("anomaly-" + id);
+    if (!tr) return false;
+    document.querySelectorAll("#anomaly-body tr.target").forEach(function (t) { t.classList.remove("target"); });
+    tr.classList.add("target");
+    tr.scrollIntoView({block: "center"});
     return true;
+  }
+  document.addEventListener("click", function (ev) {
+    var a = ev.target.closest && ev.target.closest('a[href^="#anomaly-"]');
+    if (!a) return;
+    var id = +a.getAttribute("href").slice(9);
+    if (showRow(id)) { ev.preventDefault(); history.replaceState(null, "", "#anomaly-" + id); }
+  });
+  function fromHash() {
+    var m = /^#anomaly-(\d+)$/.exec(location.hash);
+    if (m) showRow(+m[1]);
+  }
+  window.addEventListener("hashchange", fromHash);
+
+  // ------------------------------------------------------------------ filters and moving
+  var FILTERS = ["rv-kind", "rv-method", "rv-class", "rv-status"];
+  function visibleTest() {
+    var kind = $("rv-kind").value, m = $("rv-method").value, c = $("rv-class").value, s = $("rv-status").value;
+    return function (key) {
+      var it = items[key] || {}, d = decision(key);
+      if (kind && it.kind !== kind) return false;
+      if (m && (it.methods || []).indexOf(m) < 0) return false;
+      if (c === "-" && d["class"]) return false;
+      if (c && c !== "-" && d["class"] !== c) return false;
+      if (s === "undecided" && d.status) return false;
+      if (s && s !== "undecided" && d.status !== s) return false;
+      return true;
+    };
   }
   var redrawMap = function () {};
   function filter() {
-    els.forEach(function (el) { el.classList.toggle("filtered", !visible(el)); });
+    var ok = visibleTest();
+    shown = anomalyKeys.filter(ok);
+    shownAt = null;
+    document.querySelectorAll(".card[data-rv]").forEach(function (el) {
+      el.classList.toggle("filtered", !ok(el.getAttribute("data-rv")));
+    });
+    var at = current && position(current) !== undefined ? position(current) : 0;
+    drawTiles(Math.floor(at / TILE_PAGE));
+    drawRows(0);
     document.querySelectorAll("#map-svg .an").forEach(function (g) {
-      var el = document.querySelector('[data-rv="' + g.getAttribute("data-key") + '"]');
-      g.classList.toggle("hidden", !!el && el.classList.contains("filtered"));
+      g.classList.toggle("hidden", !ok(g.getAttribute("data-key")));
     });
     redrawMap();
   }
-  function select(i, scroll, focus) {
-    if (current >= 0 && els[current]) els[current].classList.remove("current");
-    document.querySelectorAll("#map-svg .an.current").forEach(function (g) { g.classList.remove("current"); });
-    current = i;
-    var el = els[i];
+  function clearFilters() {
+    FILTERS.forEach(function (id) { $(id).value = ""; });
+    filter();
+  }
+  function select(key, scroll, focus) {
+    if (!items[key]) return;
+    var it = items[key];
+    if (it.kind === "anomaly") {
+      var at = position(key);
+      if (at === undefined) return;  // filtered out
+      if (Math.floor(at / TILE_PAGE) !== tilePage) drawTiles(Math.floor(at / TILE_PAGE));
+    }
+    document.querySelectorAll(".rv.current, #map-svg .an.current").forEach(function (e) { e.classList.remove("current"); });
+    current = key;
+    var el = elOf(key);
     if (!el) return;
     el.classList.add("current");
-    var g = document.querySelector('#map-svg .an[data-key="' + el.getAttribute("data-rv") + '"]');
+    var g = document.querySelector('#map-svg .an[data-key="' + key + '"]');
     if (g) g.classList.add("current");
     if (scroll !== false) el.scrollIntoView({block: "nearest"});
     if (focus !== false) el.focus({preventScroll: true});
   }
   function step(delta) {
-    var n = els.length, i = current;
-    for (var k = 0; k < n; k++) {
-      i = (i + delta + n) % n;
-      if (i < 0) i = 0;
-      if (!els[i].classList.contains("filtered")) { select(i); return; }
+    var cards = foiKeys.filter(function (k) { var e = elOf(k); return e && !e.classList.contains("filtered"); });
+    var n = shown.length + cards.length;
+    if (!n) return;
+    var i = -1;
+    if (current !== null) {
+      var at = position(current);
+      i = at !== undefined ? at : cards.indexOf(current) >= 0 ? shown.length + cards.indexOf(current) : -1;
     }
+    i = i < 0 ? (delta > 0 ? 0 : n - 1) : (i + delta + n) % n;
+    select(i < shown.length ? shown[i] : cards[i - shown.length]);
   }
   function toggleClean(card) {
     var b = card && card.querySelector(".cleanbtn");
@@ -290,13 +476,13 @@
     var t = ev.target;
     if (ev.ctrlKey || ev.metaKey || ev.altKey) return;
     if (t && (t.tagName === "INPUT" || t.tagName === "SELECT" || t.tagName === "TEXTAREA")) return;
-    var el = els[current], key = el && el.getAttribute("data-rv");
+    var key = current, el = key && elOf(key);
     var k = ev.key;
-    if (k === "j" || k === "ArrowDown" && current >= 0) { step(1); }
-    else if (k === "k" || k === "ArrowUp" && current >= 0) { step(-1); }
+    if (k === "j" || k === "ArrowDown" && current !== null) { step(1); }
+    else if (k === "k" || k === "ArrowUp" && current !== null) { step(-1); }
     else if (k === "?") { $("rv-help").hidden = !$("rv-help").hidden; }
     else if (k === "Escape") { $("rv-help").hidden = true; }
-    else if (!key) { return; }
+    else if (!key || !el) { return; }
     else if (k === "a") { setDecision(key, {status: "accepted"}); }
     else if (k === "x" || k === "r") { setDecision(key, {status: "rejected"}); }
     else if (k === "u") { setDecision(key, {status: null}); }
@@ -333,7 +519,18 @@
     v = String(v);
     return /[",\n]/.test(v) ? '"' + v.replace(/"/g, '""') + '"' : v;
   }
-  function exportCsv() {
+  function withBoxes(then) {  // the boxes are a script of their own, loaded when needed
+    if (window.icemapReviewBoxes) { then(window.icemapReviewBoxes); return; }
+    var s = document.createElement("script");
+    s.src = D.boxes_src;
+    s.onload = function () { then(window.icemapReviewBoxes); };
+    s.onerror = function () {
+      note("The boxes of the accepted anomalies (" + D.boxes_src + ") could not be read: keep the assets folder beside report.html.");
+    };
+    document.head.appendChild(s);
+  }
+  function exportCsv() { withBoxes(writeCsv); }
+  function writeCsv(B) {
     var lines = ["# 1: Detection or Track-id,2: Video or Image Identifier,3: Unique Frame Identifier," +
                  "4-7: Img-bbox(TL_x,TL_y,BR_x,BR_y),8: Detection or Length Confidence," +
                  "9: Target Length (0 or -1 if invalid),10-11+: Repeated Species,Confidence Pairs or Attributes"];
@@ -342,13 +539,13 @@
     meta.push("exported_by: icemap review");
     lines.push(meta.join(","));
     var rows = [];
-    D.items.forEach(function (it) {
-      var d = decision(it.key);
-      if (it.kind !== "anomaly" || d.status !== "accepted") return;
-      (it.boxes || []).forEach(function (b) {
-        rows.push([b[0], it.id, b]);
-        rows[rows.length - 1].push(d["class"] || "unclassified");
-      });
+    Object.keys(state.decisions).forEach(function (key) {
+      var it = items[key], d = decision(key);
+      if (!it || it.kind !== "anomaly" || d.status !== "accepted") return;
+      for (var j = B.start[it.row]; j < B.start[it.row + 1]; j++) {
+        var b = B.v.slice(5 * j, 5 * j + 5);
+        rows.push([b[0], it.id, b, d["class"] || "unclassified"]);
+      }
     });
     rows.sort(function (a, b) { return a[0] - b[0] || a[1] - b[1]; });
     rows.forEach(function (r) {
@@ -440,8 +637,7 @@
     svg.addEventListener("pointerup", end); svg.addEventListener("pointercancel", end);
     svg.querySelectorAll(".an").forEach(function (g) {
       g.addEventListener("click", function () {
-        var i = els.findIndex(function (el) { return el.getAttribute("data-rv") === g.getAttribute("data-key"); });
-        if (i >= 0) select(i);
+        select(g.getAttribute("data-key"));
       });
     });
     $("map-in").addEventListener("click", function () { zoom(0.67); });
@@ -454,15 +650,20 @@
 
   // ------------------------------------------------------------------ start
   load();
-  els.forEach(build);
-  Object.keys(items).forEach(paint);
+  document.querySelectorAll(".card[data-rv]").forEach(build);
+  drawTiles(0);
+  drawRows(0);
+  document.querySelectorAll("#map-svg .an").forEach(function (g) {
+    paintMark(g, decision(g.getAttribute("data-key")));
+  });
   summarise();
-  ["rv-kind", "rv-method", "rv-class", "rv-status"].forEach(function (id) { $(id).addEventListener("change", filter); });
+  FILTERS.forEach(function (id) { $(id).addEventListener("change", filter); });
   $("rv-export-json").addEventListener("click", exportJson);
   $("rv-export-csv").addEventListener("click", exportCsv);
   $("rv-help-btn").addEventListener("click", function () { $("rv-help").hidden = !$("rv-help").hidden; });
   $("rv-bar").hidden = false;
   initMap();
+  fromHash();
   window.icemapReview = {state: function () { return state; }, exportJson: exportJson, exportCsv: exportCsv,
-                         select: select, key: KEY};
+                         select: select, key: KEY, page: function () { return tilePage; }};
 })();
