@@ -293,3 +293,23 @@ def test_tiles_are_drawn_for_the_budget_and_the_rest_on_demand(tmp_path, fast_fe
     assert "2 more of" in text and "--tiles-for METHOD" in text
     with pytest.raises(InputError, match="no method of that name"):
         build_report(out, tiles_for=("nonesuch",))
+
+
+def test_frame_features_are_analyze_frames_keypoints_and_cover_without_the_methods():
+    # The report draws keypoints and cover without running the anomaly methods again; they
+    # must be exactly what the analysis measured the texture with (mask and config included).
+    from icemap.config import AnalysisConfig
+    from icemap.core.frame import analyze_frame
+    from icemap.report.frames import frame_features
+
+    rng = np.random.default_rng(3)
+    frame = cv2.GaussianBlur(rng.integers(0, 255, (120, 200, 3), dtype=np.uint8), (5, 5), 0)
+    mask = np.ones((120, 200), np.uint8)
+    mask[:, :30] = 0
+    config = AnalysisConfig().with_values(texture__radius_px=9)
+    full = analyze_frame(frame, mask=mask, config=config, keep_keypoints=True, keep_cover=True)
+    mine = frame_features(frame, mask=mask, config=config)
+    assert len(full.gftt) > 20 and len(full.surf) > 5
+    np.testing.assert_array_equal(mine.gftt, np.asarray(full.gftt.xy))
+    np.testing.assert_array_equal(mine.surf, np.asarray(full.surf.xy))
+    np.testing.assert_array_equal(mine.cover, full.texture.cover)

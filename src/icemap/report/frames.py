@@ -95,15 +95,22 @@ def load_mask(path: Path, shape: tuple[int, int]) -> np.ndarray:
 
 
 def frame_features(frame: np.ndarray, *, mask: np.ndarray | None, config: Any) -> FrameFeatures:
-    """Re-run the frame algorithms for their keypoints and point-cover mask."""
-    from icemap.core.frame import analyze_frame
+    """The frame's GFTT and SURF keypoints and its point-cover mask, recomputed for the picture
+    with the run's parameters: the texture measure's own steps, as ``analyze_frame`` runs them,
+    and nothing else (the anomaly methods do not run: their boxes are in detections.csv)."""
+    from icemap.core.features import gftt_keypoints, surf_keypoints, to_gray
+    from icemap.core.texture import cover_of_keypoints
+    from icemap.core.validate import check_frame, check_mask
 
-    result = analyze_frame(frame, mask=mask, config=config, keep_keypoints=True,
-                           keep_cover=True)
-    return FrameFeatures(
-        gftt=None if result.gftt is None else np.asarray(result.gftt.xy),
-        surf=None if result.surf is None else np.asarray(result.surf.xy),
-        cover=result.texture.cover)
+    check_frame(frame)
+    shape = frame.shape[:2]
+    valid = check_mask(mask, shape)
+    gray = to_gray(frame)
+    gftt = gftt_keypoints(gray, valid, config.gftt)
+    surf = surf_keypoints(gray, valid, config.surf)
+    texture = cover_of_keypoints(gftt, surf, shape, valid, config.texture, True)
+    return FrameFeatures(gftt=np.asarray(gftt.xy), surf=np.asarray(surf.xy),
+                         cover=texture.cover)
 
 
 # ------------------------------------------------------------------ drawing
@@ -391,7 +398,7 @@ def render_frames(tables: RunTables, assets: Path, *, prefix: str = "assets",
                 try:
                     feats = frame_features(frame, mask=mask, config=config)
                 except IcemapError as exc:  # pictures without keypoints
-                    log.warning("keypoints not drawn: re-analysing frame %d failed: %s",
+                    log.warning("keypoints not drawn: recomputing them on frame %d failed: %s",
                                 index, exc)
                     features_ok = False
             gallery.frames[int(index)] = _write_foi(frame, int(index), boxes, feats, mask,
