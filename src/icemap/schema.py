@@ -153,7 +153,9 @@ _ANOMALIES = tuple(replace(c, stage="run") for c in (
     Column("best_y1", "int", "px", "the best detection's box, bottom (exclusive)"),
     Column("best_score", "float", "", "the best detection's score"),
     Column("static", "bool", "", "`True` when it sits at the same pixels through most of the "
-                                 "run (burned-in text, vehicle part)"),
+                                 "run and is in view and fixed (burned-in text, vehicle part): "
+                                 "the vehicle moved while it held its place, or it touches the "
+                                 "frame's edge, or it is a line of text"),
     Column("world_x", "float", "m", "mean world position of its detections",
            "with navigation that has a heading"),
     Column("world_y", "float", "m", "mean world position of its detections",

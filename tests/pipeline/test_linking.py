@@ -99,6 +99,8 @@ def test_static_places_link_through_their_latest_sighting():
     rows += [(f, "points", 130, 100, 10, 0.9) for f in range(200)]
     rows += [(f, "points", 400, 300, 10, 0.9) for f in (*range(10), *range(190, 200))]
     d = dets(rows)
+    # the vehicle moves (0.25 m a frame): places that hold still in the picture are in view
+    d["world_x"], d["world_y"], d["m_per_px"] = d["frame"] * 0.25, 0.0, 0.005
     ids, static = link_detections(d, n_frames=200, params=PipelineParams(
         static_min_fraction=0.05))
     assert static.all()
@@ -368,3 +370,37 @@ def test_without_heading_a_revisit_is_not_linked():
     again = unoriented_dets([(0.5, 0.5)], frames=2).assign(frame=lambda t: t.frame + 50)
     ids, _ = link_detections(pd.concat([d, again], ignore_index=True), n_frames=100)
     assert list(ids) == [1, 1, 2, 2]
+
+
+def test_a_thing_at_the_same_pixels_is_static_only_on_evidence():
+    # A sole lying still in the middle of the view of a still camera: the same pixels all run,
+    # but nothing says it is in view and fixed.
+    sole = dets([(f, "adaptive", 600, 300, 60, 0.9) for f in range(80)])
+    ids, static = link_detections(sole, n_frames=100, frame_size=(1280, 720))
+    assert len(set(ids)) == 1 and not static.any()
+    # ... the same while the vehicle moves (the world moved behind it): static
+    moving = sole.assign(world_x=np.linspace(0, 20, 80), world_y=0.0, m_per_px=0.005)
+    assert link_detections(moving, n_frames=100, frame_size=(1280, 720))[1].all()
+    # ... a vehicle part cut by the frame's edge, and a line of text: static
+    part = dets([(f, "adaptive", 1260, 600, 40, 0.9) for f in range(80)])
+    assert link_detections(part, n_frames=100, frame_size=(1280, 720))[1].all()
+    text = sole.assign(x0=400, x1=800, y0=290, y1=310)
+    assert link_detections(text, n_frames=100, frame_size=(1280, 720))[1].all()
+
+
+def test_detections_and_transitions_rank_above_colour_peaks_of_blank_ice():
+    # Three sharp colour peaks on blank ice (0 detections), a faint detection and a change of
+    # scene: the detection and the transition are the frames worth a look first.
+    n = 300
+    frames = pd.DataFrame({"frame": np.arange(n), "time_s": np.arange(n) / 10.0,
+                           "texture_pct": 1.0, "nonice_pct": 0.0, "colour_novelty_pct": 0.0,
+                           "scene_kind": [0] * 150 + [1] * 150, "n_adaptive_anomalies": 0})
+    blank = [40, 90, 230]
+    frames.loc[blank, "colour_novelty_pct"] = 30.0
+    frames.loc[200, "n_adaptive_anomalies"] = 1
+    anomalies = pd.DataFrame({"anomaly_id": [1], "method": ["adaptive"], "best_frame": [200],
+                              "best_score": [0.3], "static": [False]})
+    foi = frames_of_interest(frames, anomalies, fps=10, primary="adaptive")
+    assert list(foi["frame"][:2]) == [150, 200]  # the transition (0.5..1), the detection (0.3)
+    assert sorted(foi["frame"][2:]) == blank and list(foi["rank"]) == [1, 2, 3, 4, 5]
+    assert set(foi["reason"][2:]) == {"colour-peak"} and (foi["n_detections"][2:] == 0).all()

@@ -148,7 +148,9 @@ def frames_of_interest(frames: pd.DataFrame, anomalies: pd.DataFrame, *, fps: fl
     """Rank the frames worth a look (docs/outputs.md, ``frames_of_interest.csv``).
 
     ``score`` is the strongest reason's strength (a peak's or a transition's 0.5..1, an
-    anomaly's best detection score) plus 0.1 for every further reason the frame has. Only the
+    anomaly's best detection score) plus 0.1 for every further reason the frame has. Frames
+    with a detection of ``primary`` or a transition rank first, then the peaks alone, each by
+    score. Only the
     anomalies of ``primary`` (default: ``params.lead``) bring frames; with ``detections``
     (their ``frame`` and ``anomaly_id``), anomalies seen together share one frame
     (:func:`anomaly_views`). ``n_detections`` counts the primary method's detections.
@@ -194,8 +196,7 @@ def frames_of_interest(frames: pd.DataFrame, anomalies: pd.DataFrame, *, fps: fl
         score = max(s for _, s in found) + 0.1 * (len(names) - 1)
         rows.append(dict(frame=frame, score=round(score, 6), reason=";".join(names),
                          anomaly_ids=";".join(str(i) for i in sorted(ids.get(frame, [])))))
-    foi = pd.DataFrame(rows).sort_values(["score", "frame"], ascending=[False, True])
-    foi.insert(0, "rank", np.arange(1, len(foi) + 1))
+    foi = pd.DataFrame(rows)
     keep = [c for c in ("frame", "time_s", "texture_pct", "nonice_pct", "colour_novelty_pct",
                         "scene_kind", "x", "y", "lat", "lon") if c in frames]
     count = count_column(primary)
@@ -203,5 +204,12 @@ def frames_of_interest(frames: pd.DataFrame, anomalies: pd.DataFrame, *, fps: fl
              else pd.Series(0, index=frames["frame"]))
     foi = foi.merge(frames[keep], on="frame", how="left")
     foi["n_detections"] = n_det.reindex(foi["frame"]).fillna(0).astype(int).to_numpy()
+    # A frame with something in it - a detection of the primary method, or a change of scene -
+    # ranks above a peak of a series alone (a colour peak of blank ice, 0 detections).
+    seen = (foi["n_detections"] > 0) | foi["reason"].str.contains("detection:|transition")
+    foi = (foi.assign(_seen=seen).sort_values(["_seen", "score", "frame"],
+                                              ascending=[False, False, True])
+           .drop(columns="_seen").reset_index(drop=True))
+    foi.insert(0, "rank", np.arange(1, len(foi) + 1))
     first = ["rank", "frame", "time_s", "score", "reason", "n_detections", "anomaly_ids"]
     return foi[first + [c for c in foi if c not in first]].reset_index(drop=True)

@@ -23,8 +23,10 @@ revisit compares only the boxes' short sides when a box touches the frame edge, 
 stays one anomaly.
 
 A detection that keeps returning at the same pixels through most of the run - burned-in text, a
-vehicle part, a tether - is *static*: those are linked by pixel position whatever the world
-position, and flagged, so the analyst can mask them. Static detections are taken frame by frame,
+vehicle part, a tether - is linked by pixel position whatever the world position, and flagged
+*static*, so the analyst can mask it, when there is evidence it is in view and fixed
+(:func:`static_on_evidence`): a thing that stays at one place because the camera and it are
+both still is no overlay. Static detections are taken frame by frame,
 each tried with the *latest sightings* within its reach (the detections of earlier frames that no
 later detection has joined yet), not with every earlier detection: a place in view all run is
 compared once a frame, so the step is linear in the run's length.
@@ -417,6 +419,43 @@ def _touches_edge(boxes: np.ndarray, frame_size: tuple[int, int] | None) -> np.n
             | (boxes[:, 3] >= height))
 
 
+def static_on_evidence(det: pd.DataFrame, roots: np.ndarray, recurring: np.ndarray,
+                       frame_size: tuple[int, int] | None) -> np.ndarray:
+    """The anomalies of ``recurring`` detections (at the same pixels through most of the run)
+    that are static on evidence: in view and fixed - burned-in text, a vehicle part, a
+    tether - not a thing that stays at one place because the camera and it are both still (a
+    sole on the sea floor under a hovering ROV, an animal in front of a buoy's camera).
+
+    An anomaly is static when, over its recurring detections, the world moved behind it (the
+    world positions of its detections spread farther than its own size: the vehicle moved
+    while it held its place in the picture), or its boxes touch the frame's edge in most of
+    them (a vehicle part, a tether, a rod), or they are text-like (a line: the median box at
+    least 3 times as wide as it is tall).
+    """
+    flagged = np.zeros(len(roots), bool)
+    if not recurring.any():
+        return flagged
+    boxes = det[["x0", "y0", "x1", "y1"]].to_numpy(np.int64)
+    edge = _touches_edge(boxes, frame_size)
+    width, height = boxes[:, 2] - boxes[:, 0], boxes[:, 3] - boxes[:, 1]
+    if {"world_x", "world_y", "m_per_px"} <= set(det):
+        world = det[["world_x", "world_y"]].to_numpy(float)
+        size_m = np.hypot(width, height) * det["m_per_px"].to_numpy(float)
+        located = np.isfinite(world).all(axis=1) & np.isfinite(size_m)
+    else:
+        located = np.zeros(len(det), bool)
+    for root in np.unique(roots[recurring]).tolist():
+        mine = recurring & (roots == root)
+        text = np.median(width[mine]) >= 3 * np.median(height[mine])
+        moved = False
+        here = mine & located
+        if np.count_nonzero(here) >= 2:
+            moved = bool(np.hypot(*np.ptp(world[here], axis=0)) > np.median(size_m[here]))
+        if moved or text or 2 * np.count_nonzero(edge[mine]) > np.count_nonzero(mine):
+            flagged |= roots == root
+    return flagged
+
+
 def method_order(present: Sequence[str], ran: Sequence[str] = (), primary: str | None = None
                  ) -> list[str]:
     """The methods in the order the outputs list them: the primary, the others as configured,
@@ -477,6 +516,7 @@ def link_detections(det: pd.DataFrame, *, n_frames: int, frame_step: int = 1,
         sub = det.iloc[rows].reset_index(drop=True)
         roots, sub_static = _link_one(sub, n_frames=n_frames, frame_step=frame_step,
                                       params=params, frame_size=frame_size)
+        sub_static = static_on_evidence(sub, roots, sub_static, frame_size)
         # Number this method's anomalies by first appearance (frame, then table position).
         by_time = np.lexsort((np.arange(len(sub)), sub["frame"].to_numpy()))
         groups, first = np.unique(roots[by_time], return_index=True)
