@@ -313,3 +313,26 @@ def test_frame_features_are_analyze_frames_keypoints_and_cover_without_the_metho
     np.testing.assert_array_equal(mine.gftt, np.asarray(full.gftt.xy))
     np.testing.assert_array_equal(mine.surf, np.asarray(full.surf.xy))
     np.testing.assert_array_equal(mine.cover, full.texture.cover)
+
+
+def test_masks_side_by_side_and_a_live_runs_skipped_rows_not_counted(tmp_path, fast_features):
+    out = make_out(tmp_path / "out", nav="local", write_source=False)
+    frames = pd.read_csv(out / "frames.csv")
+    frames["skipped"] = False
+    frames.loc[frames.index[-5:], "skipped"] = True  # received, never analysed
+    frames.to_csv(out / "frames.csv", index=False)
+    (out / "frames.parquet").unlink(missing_ok=True)
+    run = json.loads((out / "run.json").read_text())
+    run["frames"].pop("analysed", None)
+    run["adaptive_model"] = {"model": {"static_mask_pct": 2.5, "optics_mask_pct": 7.25},
+                             "optics_mask": {"path": "optics_mask.png", "masked_px": 10}}
+    (out / "run.json").write_text(json.dumps(run))
+    for name in ("static_mask.png", "optics_mask.png"):
+        cv2.imwrite(str(out / name), np.full((108, 192), 255, np.uint8))
+    html, p, text = _parse(build_report(out))
+    assert {"static_mask.png", "optics_mask.png"} <= set(p.images)
+    assert "Static mask" in text and "Optics mask" in text
+    assert "2.5 % of the frame is static" in text and "7.2 % of the frame" in text
+    n = len(frames) - 5
+    assert f"{n} frames analysed (5 more received but skipped)" in text
+    assert f"analysed {n} " in text

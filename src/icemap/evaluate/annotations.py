@@ -8,7 +8,6 @@ docs/evaluation.md states the rules.
 
 from __future__ import annotations
 
-import csv
 import json
 import logging
 import math
@@ -115,32 +114,13 @@ def _keys(rows: list[dict]) -> pd.DataFrame:
 
 
 def _load_viame(path: Path, exhaustive: bool) -> Annotations:
-    rows = []
+    from icemap.evaluate.viame import viame_rows
+
     try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            for lineno, rec in enumerate(csv.reader(fh), 1):
-                if not rec or not rec[0].strip() or rec[0].lstrip().startswith("#"):
-                    continue
-                if len(rec) < 7:
-                    raise InputError(f"{path} line {lineno}: a VIAME row has at least 7 "
-                                     f"columns (track id, video or image, frame, TL-x, TL-y, "
-                                     f"BR-x, BR-y), got {len(rec)}")
-                try:
-                    track = int(float(rec[0]))
-                    tlx, tly, brx, bry = (float(v) for v in rec[3:7])
-                except ValueError:
-                    raise InputError(f"{path} line {lineno}: track id and box must be numbers, "
-                                     f"got {rec[:7]}") from None
-                frame = pd.to_numeric(rec[2], errors="coerce")
-                label = rec[9].strip() if len(rec) > 9 and not rec[9].startswith("(") else ""
-                rows.append(dict(frame=frame, image=rec[1].strip() or None, truth_id=track,
-                                 label=label, x0=min(tlx, brx), y0=min(tly, bry),
-                                 x1=max(tlx, brx), y1=max(tly, bry)))
+        rows = [dict(frame=r.frame, image=r.image, truth_id=r.track, label=r.label, x0=r.x0,
+                     y0=r.y0, x1=r.x1, y1=r.y1) for r in viame_rows(path, min_columns=7)]
     except UnicodeDecodeError:
         raise InputError(f"truth file {path} is neither JSON, XML nor a text VIAME CSV") from None
-    if not rows:
-        raise InputError(f"truth file {path} has no annotation rows: is it a VIAME CSV "
-                         "(track id, video or image name, frame, TL-x, TL-y, BR-x, BR-y, ...)?")
     boxes = _boxes(rows)
     # a track's label is its first row's that has one (DIVE writes it on every row)
     labels = boxes[boxes["label"] != ""].groupby("truth_id")["label"].first()

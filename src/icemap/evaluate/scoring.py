@@ -184,16 +184,8 @@ def score_method(detections: pd.DataFrame, truth: Truth, frames: pd.Series, *, m
     vis = vis[vis["frame"].isin(frames)]
     counted = vis[vis["counted"]]
 
-    truth_pos = pd.Series(False, index=frames)
-    truth_pos[counted["frame"].unique()] = True
-    decided = scored[scored["outcome"] != "dont-care"]
-    detected = pd.Series(False, index=frames)
-    detected[decided["frame"].unique()] = True
-    true_frames = pd.Series(False, index=frames)
-    true_frames[scored.loc[scored["outcome"] == "true", "frame"].unique()] = True
-    false_frames = pd.Series(False, index=frames)
-    false_frames[scored.loc[scored["outcome"] == "false", "frame"].unique()] = True
-    correct = truth_pos == detected
+    truth_pos, detected, false_frames, correct = _frame_flags(frames, counted, scored)
+    true_frames = _frames_with(frames, scored.loc[scored["outcome"] == "true", "frame"])
 
     hit_pairs = hits[hits["counted"]][["frame", "anomaly_id"]].drop_duplicates()
     found_ids = sorted(int(a) for a in hit_pairs["anomaly_id"].unique())
@@ -314,6 +306,23 @@ def straddling(truth_frames: pd.DataFrame, rules: MatchRules = MatchRules()) -> 
     return truth_frames["second_share"] >= rules.straddle_min_share
 
 
+def _frames_with(frames, hit: pd.Series) -> pd.Series:
+    """True for each of ``frames`` that is among the frame numbers ``hit``."""
+    flags = pd.Series(False, index=frames)
+    flags[hit.unique()] = True
+    return flags
+
+
+def _frame_flags(frames, counted: pd.DataFrame, scored: pd.DataFrame
+                 ) -> tuple[pd.Series, pd.Series, pd.Series, pd.Series]:
+    """Per frame: it holds a counted truth; a detection decided true or false; a false one;
+    and the frame is right (detected exactly when it holds a truth: the paper's accuracy)."""
+    truth_pos = _frames_with(frames, counted["frame"])
+    detected = _frames_with(frames, scored.loc[scored["outcome"] != "dont-care", "frame"])
+    false_frames = _frames_with(frames, scored.loc[scored["outcome"] == "false", "frame"])
+    return truth_pos, detected, false_frames, truth_pos == detected
+
+
 def _pct(num, den) -> float | None:
     return None if not den else round(100.0 * float(num) / float(den), 2)
 
@@ -364,17 +373,8 @@ def score_boxes(detections: pd.DataFrame, truth, *, method: str, min_iou: float,
     found = tb.loc[found_rows]
     n_true = int((outcome == "true").sum())
     n_false = int((outcome == "false").sum())
-    truth_pos = pd.Series(False, index=frames)
-    truth_pos[counted["frame"].unique()] = True
-    decided = det[det["outcome"] != "dont-care"]
-    detected = pd.Series(False, index=frames)
-    detected[decided["frame"].unique()] = True
-    false_frames = pd.Series(False, index=frames)
-    false_frames[det.loc[det["outcome"] == "false", "frame"].unique()] = True
-    found_frames = pd.Series(False, index=frames)
-    found_frames[found["frame"].unique()] = True
-    missed = truth_pos & ~found_frames
-    correct = truth_pos == detected
+    truth_pos, detected, false_frames, correct = _frame_flags(frames, counted, det)
+    missed = truth_pos & ~_frames_with(frames, found["frame"])
     all_ids = sorted(int(a) for a in counted["truth_id"].unique())
     found_ids = sorted(int(a) for a in found["truth_id"].unique())
     per_class = {}

@@ -13,7 +13,6 @@ algal background) and one row per anomaly with its colour class.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 from dataclasses import dataclass, field
@@ -280,36 +279,21 @@ def _visible_frame(rows) -> pd.DataFrame:
 
 
 def _load_viame(path: Path, nonblue_classes) -> Truth:
-    rows, classes = [], {}
+    from icemap.evaluate.viame import viame_rows
+
     try:
-        with open(path, newline="", encoding="utf-8-sig") as fh:
-            for lineno, rec in enumerate(csv.reader(fh), 1):
-                if not rec or not rec[0].strip() or rec[0].lstrip().startswith("#"):
-                    continue
-                if len(rec) < 9:
-                    raise InputError(f"{path} line {lineno}: a VIAME row has at least 9 "
-                                     f"columns (track id, video or image, frame, TL-x, TL-y, "
-                                     f"BR-x, BR-y, confidence, length), got {len(rec)}")
-                try:
-                    track = int(float(rec[0]))
-                    frame = int(float(rec[2]))
-                    tlx, tly, brx, bry = (float(v) for v in rec[3:7])
-                except ValueError:
-                    raise InputError(f"{path} line {lineno}: track id, frame and box must be "
-                                     f"numbers, got {rec[:7]}") from None
-                label = rec[9].strip() if len(rec) > 9 and not rec[9].startswith("(") else ""
-                if label:
-                    classes.setdefault(track, label)
-                x0, y0 = int(math.floor(min(tlx, brx))), int(math.floor(min(tly, bry)))
-                x1, y1 = int(math.ceil(max(tlx, brx))), int(math.ceil(max(tly, bry)))
-                x1, y1 = max(x1, x0 + 1), max(y1, y0 + 1)
-                rows.append(dict(frame=frame, anomaly_id=track, visible_px=(x1 - x0) * (y1 - y0),
-                                 x0=x0, y0=y0, x1=x1, y1=y1, rle=None))
+        found = viame_rows(path, min_columns=9, need_frame=True)
     except UnicodeDecodeError:
         raise InputError(f"truth file {path} is neither JSON nor a text VIAME CSV") from None
-    if not rows:
-        raise InputError(f"truth file {path} has no annotation rows: is it a VIAME CSV "
-                         "(track id, video or image name, frame, TL-x, TL-y, BR-x, BR-y, ...)?")
+    rows, classes = [], {}
+    for r in found:
+        if r.label:
+            classes.setdefault(r.track, r.label)
+        x0, y0 = int(math.floor(r.x0)), int(math.floor(r.y0))
+        x1, y1 = int(math.ceil(r.x1)), int(math.ceil(r.y1))
+        x1, y1 = max(x1, x0 + 1), max(y1, y0 + 1)
+        rows.append(dict(frame=int(r.frame), anomaly_id=r.track, visible_px=(x1 - x0) * (y1 - y0),
+                         x0=x0, y0=y0, x1=x1, y1=y1, rle=None))
     visible = _visible_frame(rows)
     # a track holds one box per frame; should an export repeat one, keep the union's box
     visible = (visible.groupby(["frame", "anomaly_id"], as_index=False)

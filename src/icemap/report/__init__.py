@@ -374,11 +374,13 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
                  marked=_tiled(tables, max_tiles, tiles_for),
                  notes=notes) if tables.has_positions else None
     static_mask = "static_mask.png" if (out / "static_mask.png").is_file() else None
+    optics = ((tables.run.get("adaptive_model") or {}).get("optics_mask") or {}).get("path")
+    optics_mask = optics if optics and (out / optics).is_file() else None
     art = Artifacts(maps=maps, overview=overview, truth_map=truth_fig, series=series,
                     gallery=gallery, exports=exported, evaluation=evaluation,
                     evaluation_md=evaluation_md, notes=notes, review=summary,
                     review_doc=review_doc, rasters=rasters, svg_map=svg,
-                    static_mask=static_mask)
+                    static_mask=static_mask, optics_mask=optics_mask)
     text = render_report(tables, art)
     page = out / "report.html"
     write_text(work / BOXES_SCRIPT, boxes_script(tables))

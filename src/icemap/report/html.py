@@ -64,6 +64,7 @@ class Artifacts:
     rasters: dict[str, Path] = field(default_factory=dict)
     svg_map: dict[str, Any] | None = None
     static_mask: str | None = None
+    optics_mask: str | None = None
 
 
 # ------------------------------------------------------------------ formatting
@@ -210,7 +211,7 @@ def _summary(tables: RunTables) -> dict[str, list[tuple[str, str]]]:
         nav_rows.append(("coordinates", desc))
     t = f["time_s"].to_numpy(float) if len(f) else np.array([])
     frame_rows = [
-        ("analysed", _num(fr.get("analysed", len(f)))),
+        ("analysed", _num(fr.get("analysed", n_analysed(f)))),
         ("skipped (unreadable)", _num(fr.get("skipped", 0))),
     ]
     if fr.get("in_source") is not None:
@@ -409,11 +410,21 @@ def _primary_count(tables: RunTables, primary: str | None) -> int | None:
     return int((an["method"] == primary).sum())
 
 
-def _static_share(tables: RunTables) -> float | None:
-    """Share of the frame the run's static mask left out, %, as run.json records it."""
+def _mask_share(tables: RunTables, key: str) -> float | None:
+    """Share of the frame a mask of the run's model left out, %, as run.json records it
+    (``static_mask_pct``, ``optics_mask_pct``)."""
     model = (tables.run.get("adaptive_model") or {}).get("model") or {}
-    share = model.get("static_mask_pct")
+    share = model.get(key)
     return None if share is None else float(share)
+
+
+def n_analysed(frames: pd.DataFrame) -> int:
+    """Rows of frames.csv that were analysed: a live run also writes a row (``skipped`` True)
+    for each frame it received but had no time to analyse."""
+    if "skipped" not in frames or not len(frames):
+        return len(frames)
+    skipped = frames["skipped"].map(lambda v: str(v).strip().lower() in ("true", "1"))
+    return int((~skipped).sum())
 
 
 def primary_first(methods: Sequence[str], primary: str | None) -> list[str]:
@@ -506,10 +517,12 @@ def render_report(tables: RunTables, art: Artifacts) -> str:
         summary=_summary(tables),
         differences=_config_differences(tables.run),
         counts=_counts(tables, methods),
-        n_frames=len(tables.frames),
+        n_frames=n_analysed(tables.frames),
+        n_frames_skipped=len(tables.frames) - n_analysed(tables.frames),
         n_anomalies=len(tables.anomalies),
         n_primary_anomalies=_primary_count(tables, primary),
-        static_masked=_static_share(tables),
+        static_masked=_mask_share(tables, "static_mask_pct"),
+        optics_masked=_mask_share(tables, "optics_mask_pct"),
         n_foi=len(tables.foi),
         methods=methods, primary=primary if primary in methods else None,
         has_positions=tables.has_positions,
@@ -527,7 +540,7 @@ def render_report(tables: RunTables, art: Artifacts) -> str:
         review_json=review_data(tables, gallery, methods=methods, doc=art.review_doc,
                                 matched=(review or {}).get("matched")),
         rasters=[dict(name=k, path=f"maps/{v.name}") for k, v in art.rasters.items()],
-        svg=art.svg_map, static_mask=art.static_mask,
+        svg=art.svg_map, static_mask=art.static_mask, optics_mask=art.optics_mask,
         notes=art.notes,
         cover_radius=((tables.run.get("config") or {}).get("texture") or {}).get("radius_px", 20),
         texture_label=TEXTURE_LABEL, nonice_label=NONICE_LABEL,
