@@ -63,6 +63,22 @@ def test_trajectory_is_a_closed_rectangle_at_constant_heading():
     np.testing.assert_allclose(tr.footprint_h_m, 2 * tr.range_m * np.tan(np.radians(25)))
 
 
+def test_a_hover_holds_the_pose_and_range_where_asked_and_flies_the_path_in_the_rest():
+    plain = trajectory(MissionParams(frames=61, rect_w_m=10, rect_h_m=5))
+    tr = trajectory(MissionParams(frames=61, rect_w_m=10, rect_h_m=5, hover_s=2.0,
+                                  hover_at=0.41))
+    moved = np.hypot(np.diff(tr.a), np.diff(tr.b)) > 0
+    still = np.flatnonzero(~moved)
+    # 2 s at 10 fps: 20 frames at one pose (19 steps of none), all in a row
+    assert len(still) == 19 and np.ptp(still) == 18
+    at = still[0]
+    # 0.41 of the way round the 10 x 5 m rectangle (12.3 m of 30): 2.3 m down its right side
+    assert (tr.a[at], tr.b[at]) == (pytest.approx(10.0), pytest.approx(-2.3))
+    assert np.ptp(tr.range_m[at:at + 20]) == 0.0 and np.ptp(tr.range_m) > 0
+    assert (tr.x[-1], tr.y[-1]) == (pytest.approx(0.0, abs=1e-9), pytest.approx(0.0, abs=1e-9))
+    assert len(tr) == len(plain) == 61
+
+
 @pytest.mark.parametrize("heading", [0.0, 37.0, 270.0])
 def test_pixel_mapping_is_spec2_as_the_analysis_computes_it(heading):
     u = np.array([0, 640, 1279, 17, 333])

@@ -19,7 +19,8 @@ _M = MissionParams()
 @click.option("--preset", type=click.Choice(PRESET_NAMES), default="paper", show_default=True,
               help="Which effects: 'paper' is the paper's evenly lit mission; lit, sediment, "
                    "algae, murky, overlay and artefacts each add a group of real-footage "
-                   "effects (and more anomalies); 'hard' is all of them (docs/simulator.md).")
+                   "effects (and more anomalies); 'hard' is all of them; 'hover' stops the "
+                   "vehicle 5 s over a still animal (docs/simulator.md).")
 @click.option("--config", "config_path", type=click.Path(path_type=Path),
               help="TOML with [mission], [lamps], [sediment], [algae], [water], [overlay], "
                    "[artefacts], [anomalies] keys that override the preset "

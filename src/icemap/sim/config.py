@@ -261,7 +261,8 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
                   "mission": {"crf": 33}},
 }
 """Each preset's values on top of the defaults; every preset but ``paper`` adds the extra
-anomalies, and ``hard`` is all of them at once with x264's default keyframe interval."""
+anomalies, ``hard`` is all of them at once (but ``hover``) with x264's default keyframe
+interval, and ``hover`` stops the vehicle over a still animal."""
 for _name in list(PRESETS):
     if _name != "paper":
         PRESETS[_name]["anomalies"] = {"extra": True}
@@ -271,6 +272,9 @@ for _name, _values in list(PRESETS.items()):
         for _section, _kv in _values.items():
             PRESETS["hard"].setdefault(_section, {}).update(_kv)
 PRESETS["hard"]["mission"]["keyint"] = 250
+# A hovering ROV (or a buoy's fixed view) over a still animal - the purple sponge of the bottom
+# leg - for 5 s: not in `hard`, whose figures stay comparable with earlier runs.
+PRESETS["hover"] = {"mission": {"hover_s": 5.0, "hover_at": 0.75}, "anomalies": {"extra": True}}
 PRESET_NAMES = tuple(PRESETS)
 
 

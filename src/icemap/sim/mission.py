@@ -75,6 +75,13 @@ class MissionParams(_Section):
                     doc="libx264 quality (lower = better and larger files)")
     keyint: int = _num(0, 0, 10_000, integer=True, source="x264's default is 250",
                        doc="frames between keyframes; 0 = one every 2 s (today's videos)")
+    hover_s: float = _num(0.0, 0.0, None,
+                          source="icemap's choice: off, as in the paper's mission",
+                          doc="the vehicle stops and holds still this long, s (a hovering ROV, "
+                              "a buoy's fixed view): what is under it keeps still in the "
+                              "picture; the path is flown in the frames left")
+    hover_at: float = _num(0.5, 0.0, 1.0, source="icemap's choice: half-way",
+                           doc="where on the path it stops, share of the path")
 
     def _check_relations(self) -> None:
         for name in ("width_px", "height_px"):
@@ -136,12 +143,19 @@ def trajectory(params: MissionParams) -> Trajectory:
     The vehicle starts at the mission origin, sways ``rect_w_m`` to starboard, surges
     ``rect_h_m`` aft, sways back to port and surges forward to the start, at constant speed; the
     last frame is at the start again. The range to the ice drifts smoothly by up to
-    ``range_swing_m`` (two slow sinusoids).
+    ``range_swing_m`` (two slow sinusoids). With ``hover_s`` the vehicle stops at ``hover_at``
+    of the path and holds its pose and range that long.
     """
     n = params.frames
     w, h = params.rect_w_m, params.rect_h_m
     perimeter = 2 * (w + h)
-    s = perimeter * (np.arange(n) / (n - 1) if n > 1 else np.zeros(1))
+    hold = min(int(round(params.hover_s * params.fps)), max(n - 2, 0))
+    flown = n - hold
+    s = perimeter * (np.arange(flown) / (flown - 1) if flown > 1 else np.zeros(1))
+    if hold:
+        # The vehicle stops at hover_at of the path and holds still (range too) for hold frames.
+        at = int(np.searchsorted(s, params.hover_at * perimeter))
+        s = np.concatenate([s[:at], np.full(hold, params.hover_at * perimeter), s[at:]])
     corners_s = np.array([0.0, w, w + h, 2 * w + h, perimeter])
     corners_a = np.array([0.0, w, w, 0.0, 0.0])
     corners_b = np.array([0.0, 0.0, -h, -h, 0.0])
@@ -152,6 +166,8 @@ def trajectory(params: MissionParams) -> Trajectory:
     rng = 0.7 * swing * np.sin(2 * np.pi * t / 23.0) + 0.3 * swing * np.sin(
         2 * np.pi * t / 7.7 + 1.0)
     rng = params.range_m + rng
+    if hold:
+        rng[at:at + hold] = rng[at]
     x, y = mission_to_xy(a, b, params.heading_deg)
     fw, fh = footprint(rng, hfov_deg=params.hfov_deg, vfov_deg=params.vfov_deg)
     return Trajectory(time_s=t, a=a, b=b, x=x, y=y, range_m=rng,
