@@ -1,7 +1,7 @@
 """The `adaptive` method's masks on simulated missions: prints one table.
 
     python benchmarks/masks.py [--preset overlay --caption-start 0.67] [--preset hard] ...
-                               [--frames 300] [--seed 0] [--work DIR]
+                               [--frames 300] [--size 1280x720] [--seed 0] [--work DIR]
 
 For each preset (a mission simulated once into ``--work`` and reused), `adaptive` alone is run
 (``[pipeline] methods = ["adaptive"]``, one worker) and evaluated against the truth; the table
@@ -9,7 +9,9 @@ gives its false frames (all, and those whose cause is an overlay or a vehicle pa
 anomalies found, the share of the truth's overlay pixels that the static or optics mask leaves
 out in the frames they are in view (every 5th frame), the static mask's share of the frame and
 its share outside the truth's overlay and vehicle regions grown by 4 px, and the optics mask's
-share. ``--caption-start`` sets the overlay caption's start (share of the video) with the
+share, and from the same evaluation the worst ice type's frame accuracy (Table IV's measure)
+and the false frames per minute (10 fps). ``--caption-start`` sets the overlay caption's start
+(share of the video) with the
 timestamp on: the variant whose caption is in view only for the last third.
 """
 
@@ -34,14 +36,15 @@ def icemap() -> list[str]:
             "import sys; from icemap.cli.main import cli; sys.argv[0] = 'icemap'; cli()"]
 
 
-def mission(work: Path, preset: str, frames: int, seed: int, caption_start: float | None
-            ) -> Path:
-    name = f"{preset}-{frames}-s{seed}" + ("" if caption_start is None else f"-c{caption_start}")
+def mission(work: Path, preset: str, frames: int, seed: int, caption_start: float | None,
+            size: str = "1280x720") -> Path:
+    name = (f"{preset}-{frames}-s{seed}" + ("" if size == "1280x720" else f"-{size}")
+            + ("" if caption_start is None else f"-c{caption_start}"))
     sim = work / name
     if (sim / "truth.json").exists():
         return sim
     args = ["simulate", str(sim), "--preset", preset, "--frames", str(frames), "--seed",
-            str(seed), "-q", "--overwrite"]
+            str(seed), "--size", size, "-q", "--overwrite"]
     if caption_start is not None:
         sim.parent.mkdir(parents=True, exist_ok=True)
         toml = work / f"{name}.toml"
@@ -82,7 +85,12 @@ def measure(sim: Path, run: Path) -> dict:
             covered += np.count_nonzero(masks["overlay"] & hidden)
             total += np.count_nonzero(masks["overlay"])
     grown = cv2.dilate(regions.astype(np.uint8), np.ones((9, 9), np.uint8)) > 0
+    by_ice = {k: v for k, v in s["frame_accuracy_by_ice_pct"].items()
+              if k not in ("straddling", "not straddling") and v["frames"]}
+    worst = min(by_ice, key=lambda k: by_ice[k]["pct"])
     return dict(
+        worst=f"{worst} {by_ice[worst]['pct']:.1f}",
+        per_min=s["frames"]["with_false_detection"] / (s["frames"]["total"] / 10.0 / 60.0),
         false_frames=s["frames"]["with_false_detection"],
         overlay_false=sum(by_cause.get(c, {}).get("frames", 0) for c in ("overlay", "vehicle")),
         found=f"{s['anomalies']['detected']}/{s['anomalies']['total']}",
@@ -98,19 +106,23 @@ def main(argv=None) -> int:
                     help="the overlay preset's caption start (timestamp on)")
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--seed", type=int, action="append", default=None)
+    ap.add_argument("--size", default="1280x720", help="frame size (default 1280x720)")
     ap.add_argument("--work", type=Path, default=ROOT / "bench-masks")
     args = ap.parse_args(argv)
-    print("| preset | seed | false frames | of them overlay/vehicle | anomalies | overlay px "
-          "masked % | static % | static outside regions % | optics % |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| preset | seed | worst ice type, acc. % | false frames | per min | of them "
+          "overlay/vehicle | anomalies | overlay px masked % | static % | static outside "
+          "regions % | optics % |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     for preset in args.preset or ["overlay", "hard", "paper"]:
         for seed in args.seed or [0]:
             start = args.caption_start if preset == "overlay" else None
-            sim = mission(args.work, preset, args.frames, seed, start)
+            sim = mission(args.work, preset, args.frames, seed, start, args.size)
             r = measure(sim, args.work / "runs" / sim.name)
-            label = preset + ("" if start is None else f" (caption_start {start})")
+            label = preset + ("" if start is None else f" (caption_start {start})") + (
+                "" if args.size == "1280x720" else f" {args.size}")
             masked = "-" if r["overlay_masked"] is None else f"{r['overlay_masked']:.1f}"
-            print(f"| {label} | {seed} | {r['false_frames']} | {r['overlay_false']} | "
+            print(f"| {label} | {seed} | {r['worst']} | {r['false_frames']} | "
+                  f"{r['per_min']:.1f} | {r['overlay_false']} | "
                   f"{r['found']} | {masked} | {r['static_pct']:.2f} | "
                   f"{r['static_outside_pct']:.2f} | {r['optics_pct']:.2f} |")
     return 0
