@@ -41,8 +41,11 @@ def _choices(section, name: str) -> click.Choice:
 @click.option("-o", "--out", type=click.Path(path_type=Path), required=True,
               help="Output folder (created; must be empty unless --resume/--overwrite).")
 @click.option("--manifest", type=click.Path(path_type=Path),
-              help="Batch: CSV of input,nav,mask,nav_offset (one row per input) instead of "
-                   "INPUT arguments.")
+              help="Batch: CSV of input,nav,mask,nav_offset,dive (one row per input; rows of "
+                   "one dive are its segments) instead of INPUT arguments.")
+@click.option("--dive", metavar="NAME",
+              help="The INPUTs are the segment files of one dive, in order: one time line "
+                   "(from their creation times, else end to end), one set of tables in OUT.")
 @click.option("--nav", type=click.Path(path_type=Path),
               help="Navigation CSV: time, lat/lon or x/y, heading, range (columns "
                    "recognised by name: docs/inputs.md).")
@@ -104,13 +107,15 @@ def analyze(ctx, inputs, out, manifest, config_path, auto_mask, no_auto_mask, ca
     run.json (docs/outputs.md), then the report. Ctrl-C stops cleanly; --resume continues.
     Several INPUTs (or --manifest) write one sub-folder of OUT each, named after the input,
     and share the workers; --nav/--mask/--nav-offset then apply to inputs whose manifest
-    cells are empty.
+    cells are empty. With --dive NAME, the INPUTs are one dive's segment files in order,
+    written into OUT as one run.
 
     \b
     Examples:
       icemap analyze dive.mp4 --nav nav.csv --mask vehicle.png -o dive-out
       icemap analyze dive.bag --image-topic /camera/image_raw/compressed --nav-topic /odom -o out
       icemap analyze dive1.mp4 dive2.mp4 --mask vehicle.png -o season-out
+      icemap analyze seg1.mp4 seg2.mp4 seg3.mp4 --dive dive-07 --nav nav.csv -o dive-07
       icemap analyze --manifest dives.csv --engine dask --scheduler tcp://head:8786 -o out
     """
     setup_logging(ctx, verbose, quiet)

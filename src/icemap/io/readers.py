@@ -119,7 +119,17 @@ def _open_video(path: Path, *, index, threads):
     return VideoSource(path, index=index, threads=threads)
 
 
+def _open_dive(path: Path, *, index, threads):
+    from icemap.io.segments import SegmentsSource
+
+    return SegmentsSource(index=index, threads=threads)
+
+
 _ENTRIES = (
+    # Never guessed from a path: a dive of several segment files is asked for by name
+    # (``open_source([...], dive=NAME)``), and its index reopens it in the workers.
+    Reader(name="dive", what="the segment files of one dive, in order (--dive)",
+           can_open=lambda path: False, open=_open_dive, index_is_enough=True),
     Reader(name="bag", what="a ROS bag (a ROS 1 .bag file or a ROS 2 bag folder)",
            can_open=_is_bag, open=_open_bag, options=("image_topic",),
            navigation=_bag_navigation, nav_options=("nav_topic",), index_is_enough=True),

@@ -25,7 +25,7 @@ logger = logging.getLogger(__name__)
 
 def open_source(path, *, fps: float | None = None, times=None, index=None,
                 threads: int = 1, image_topic: str | None = None,
-                exif_utc_offset: str | None = None) -> FrameSource:
+                exif_utc_offset: str | None = None, dive: str | None = None) -> FrameSource:
     """Open a video file, a folder of images, one image or a ROS bag as a :class:`FrameSource`.
 
     Parameters
@@ -46,6 +46,10 @@ def open_source(path, *, fps: float | None = None, times=None, index=None,
     exif_utc_offset : str, optional
         Image folders timed by their EXIF ``DateTimeOriginal`` (no ``fps``, no ``times``): the
         camera clock's offset from UTC (``"+13:00"``), for images without ``OffsetTimeOriginal``.
+    dive : str, optional
+        The name of a dive recorded in several video files: ``path`` is then the list of its
+        segment files in order, read as one source with one time line
+        (:mod:`icemap.io.segments`).
 
     Returns
     -------
@@ -57,6 +61,12 @@ def open_source(path, *, fps: float | None = None, times=None, index=None,
     >>> for i, t, frame in src.read_range(0, 100, stride=10):  # doctest: +SKIP
     ...     pass
     """
+    from icemap.io.segments import SegmentsIndex
+
+    if isinstance(index, SegmentsIndex):
+        return READERS["dive"].open(Path(index.files[0]), index=index, threads=threads)
+    if dive is not None or isinstance(path, (list, tuple)):
+        return _open_dive(path, name=dive, threads=threads)
     path = Path(path)
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
         raise InputError(f"threads must be an integer >= 1, got {threads!r}")
@@ -78,6 +88,19 @@ def open_source(path, *, fps: float | None = None, times=None, index=None,
                        "timestamps", path.name)
     return reader.open(path, index=index, threads=threads, **taken)
 
+
+
+def _open_dive(paths, *, name: str | None, threads: int) -> FrameSource:
+    from icemap.io.segments import SegmentsSource
+
+    paths = [Path(p) for p in ([paths] if isinstance(paths, (str, Path)) else paths)]
+    for p in paths:
+        if not p.is_file():
+            raise InputError(f"segment {p} of dive {name} does not exist: check the path")
+        if reader_for(p).name != "video":
+            raise InputError(f"segment {p} of dive {name} is not a video file: a dive's "
+                             f"segments are the video files it was recorded in")
+    return SegmentsSource(paths, name=name, threads=threads)
 
 
 __all__ = [

@@ -18,29 +18,37 @@ from typing import Any
 
 from icemap.config import AnalysisConfig
 from icemap.errors import InputError, OutputError
+from icemap.pipeline.plan import check_dive_name
 from icemap.pipeline.run import (AnalyzeOptions, Progress, analyze_mission, finish_mission,
                                  open_mission, plan_mission, run_missions)
 
 logger = logging.getLogger(__name__)
 
-MANIFEST_COLUMNS = ("input", "nav", "mask", "nav_offset")
+MANIFEST_COLUMNS = ("input", "nav", "mask", "nav_offset", "dive")
 
 
 @dataclass(frozen=True)
 class BatchInput:
-    """One input of a batch; ``None`` fields fall back to the command line's options."""
+    """One input of a batch; ``None`` fields fall back to the command line's options.
+
+    ``dive``: the name of the dive the input is a segment file of; rows of one dive become one
+    input whose ``segments`` are their files in order (:func:`dives`).
+    """
 
     source: Path
     nav: Path | None = None
     mask: Path | None = None
     nav_offset_s: float | None = None
+    dive: str | None = None
+    segments: tuple[Path, ...] = ()
 
 
 def read_manifest(path: str | Path) -> list[BatchInput]:
-    """The inputs listed in a manifest CSV with columns ``input,nav,mask,nav_offset``.
+    """The inputs listed in a manifest CSV with columns ``input,nav,mask,nav_offset,dive``.
 
     Only ``input`` is required; empty cells mean "as on the command line". Relative paths are
-    relative to the manifest's folder. Every listed file must exist.
+    relative to the manifest's folder. Every listed file must exist. Rows with the same
+    ``dive`` are the segment files of one dive, in the order listed.
 
     Examples
     --------
@@ -81,7 +89,8 @@ def read_manifest(path: str | Path) -> list[BatchInput]:
         items.append(BatchInput(source=_existing(base, cells["input"], "input", where),
                                 nav=_existing(base, cells.get("nav"), "nav", where),
                                 mask=_existing(base, cells.get("mask"), "mask", where),
-                                nav_offset_s=_seconds(cells.get("nav_offset"), where)))
+                                nav_offset_s=_seconds(cells.get("nav_offset"), where),
+                                dive=_dive_name(cells.get("dive"), where)))
     if not items:
         raise InputError(f"manifest {path} lists no input: add one row per video or folder")
     return items
@@ -95,6 +104,41 @@ def _existing(base: Path, cell: str | None, column: str, where: str) -> Path | N
         raise InputError(f"{where}: {column} {path} does not exist (relative paths are relative "
                          f"to the manifest's folder)")
     return path
+
+
+def _dive_name(cell: str | None, where: str) -> str | None:
+    if not cell:
+        return None
+    try:
+        check_dive_name(cell)
+    except InputError as exc:
+        raise InputError(f"{where}: {exc}") from None
+    return cell
+
+
+def dives(inputs: Sequence[BatchInput]) -> list[BatchInput]:
+    """The inputs with the rows of each dive (the same ``dive``) as one input: its first row,
+    with every row's file in ``segments`` in order. A later row of a dive may leave ``nav``,
+    ``mask`` and ``nav_offset`` empty or repeat the first row's."""
+    out: list[BatchInput] = []
+    at: dict[str, int] = {}
+    for item in inputs:
+        if item.dive is None:
+            out.append(item)
+            continue
+        if item.dive not in at:
+            at[item.dive] = len(out)
+            out.append(dataclasses.replace(item, segments=(item.source,)))
+            continue
+        first = out[at[item.dive]]
+        for name in ("nav", "mask", "nav_offset_s"):
+            value = getattr(item, name)
+            if value is not None and value != getattr(first, name):
+                raise InputError(f"dive {item.dive}: {item.source.name} gives another {name} "
+                                 f"({value}) than its first segment ({getattr(first, name)}): "
+                                 f"give it on the dive's first row only")
+        out[at[item.dive]] = dataclasses.replace(first, segments=first.segments + (item.source,))
+    return out
 
 
 def _seconds(cell: str | None, where: str) -> float | None:
@@ -148,8 +192,12 @@ def analyze_batch(inputs: Sequence[BatchInput], out: str | Path, *,
     if not inputs:
         raise InputError("a batch needs at least one input")
     t0 = time.perf_counter()
-    plans = [open_mission(item.source, out / name, config=config, options=_options_for(item, opts))
-             for item, name in zip(inputs, output_names([i.source for i in inputs]))]
+    inputs = dives(inputs)
+    # a dive's folder is named after the dive (a name, not a path: no suffix taken off)
+    names = output_names([Path(f"{i.dive}.dive") if i.dive else i.source for i in inputs])
+    plans = [open_mission(list(item.segments) if item.dive else item.source, out / name,
+                          config=config, options=_options_for(item, opts))
+             for item, name in zip(inputs, names)]
     for plan in plans:
         plan_mission(plan, progress=progress)
     run_missions(plans, opts, progress or Progress(), pool=pool)
@@ -176,6 +224,8 @@ def _options_for(item: BatchInput, opts: AnalyzeOptions) -> AnalyzeOptions:
         changes["mask"] = item.mask
     if item.nav_offset_s is not None:
         changes["nav_offset_s"] = item.nav_offset_s
+    if item.dive is not None:
+        changes["dive"] = item.dive
     return dataclasses.replace(opts, **changes)
 
 
@@ -187,7 +237,8 @@ def analyze_inputs(inputs: Sequence[str | Path], out: str | Path, *,
                    on_finished: Callable[[Path, dict[str, Any]], None] | None = None
                    ) -> list[dict[str, Any]]:
     """What ``icemap analyze`` does: one input into ``out``, several inputs (or the rows of a
-    ``manifest``) into one sub-folder of ``out`` each (:func:`analyze_batch`).
+    ``manifest``) into one sub-folder of ``out`` each (:func:`analyze_batch`); with
+    ``options.dive``, the inputs are the segment files of that dive, in order, into ``out``.
 
     The local engine's worker processes start first, so that they load what a chunk needs
     while the inputs are opened and checked; on the first run after installing they compile
@@ -198,8 +249,12 @@ def analyze_inputs(inputs: Sequence[str | Path], out: str | Path, *,
     progress = progress or Progress()
     with _early_pool(opts) as pool:
         opts = dataclasses.replace(opts, compile_s=_first_run(pool, opts, progress))
-        if manifest is None and len(inputs) == 1:
-            info = analyze_mission(inputs[0], out, config=config, options=opts,
+        if manifest is not None and opts.dive is not None:
+            raise InputError("--dive names the dive of the INPUT files; a manifest names its "
+                             "dives in its dive column: give one or the other")
+        if manifest is None and (len(inputs) == 1 or opts.dive is not None):
+            source = list(inputs) if opts.dive is not None else inputs[0]
+            info = analyze_mission(source, out, config=config, options=opts,
                                    progress=progress, pool=pool)
             if on_finished is not None:
                 on_finished(Path(out), info)

@@ -27,6 +27,7 @@ class AnalyzeOptions:
     image_topic: str | None = None   # ROS bags: the image topic, and the navigation topic
     nav_topic: str | None = None
     exif_utc_offset: str | None = None  # image folders timed by EXIF: the camera's UTC offset
+    dive: str | None = None          # the inputs are this dive's segment files, in order
     workers: int = field(default_factory=lambda: os.cpu_count() or 1)
     engine: str = "local"
     scheduler: str | None = None

@@ -21,7 +21,7 @@ from icemap.pipeline.planner import decode_share_of, stored_or_new
 from icemap.pipeline.resume import (STATE_DIR, check_out, finished, fingerprint, prepare_out,
                                     record_plan, resume_conflict)
 
-__all__ = ["AnalyzeOptions", "MissionPlan", "count_selected", "load_navigation", "open_mission",
+__all__ = ["AnalyzeOptions", "MissionPlan", "check_dive_name", "count_selected", "load_navigation", "open_mission",
            "plan_mission", "select_frames"]
 
 logger = logging.getLogger(__name__)
@@ -86,11 +86,13 @@ def file_digest(path: Path) -> str:
     return sha256_file(path)
 
 
-def open_mission(source_path: str | Path, out: str | Path, *, config: AnalysisConfig,
+def open_mission(source_path, out: str | Path, *, config: AnalysisConfig,
                  options: AnalyzeOptions) -> MissionPlan:
     """Open and check one input (source, mask, navigation) and its output folder.
 
-    Writes nothing, so a batch can check all its inputs before it starts any of them.
+    ``source_path``: a path, or with ``options.dive`` the list of the dive's segment files in
+    order (one source, one time line: :mod:`icemap.io.segments`). Writes nothing, so a batch
+    can check all its inputs before it starts any of them.
     """
     from icemap.io.masks import load_mask
     from icemap.io.sources import open_source
@@ -110,7 +112,14 @@ def open_mission(source_path: str | Path, out: str | Path, *, config: AnalysisCo
         source_options["exif_utc_offset"] = opts.exif_utc_offset
     # the parent decodes only the background model's sample, while the workers wait for the
     # chunks: with every core (decoded frames are the same with any number of threads)
-    source = open_source(source_path, threads=min(os.cpu_count() or 1, 4), **source_options)
+    if opts.dive is not None:
+        check_dive_name(opts.dive)
+        source = open_source(list(source_path), dive=opts.dive,
+                             threads=min(os.cpu_count() or 1, 4))
+        source_path = source.path
+    else:
+        source = open_source(source_path, threads=min(os.cpu_count() or 1, 4),
+                             **source_options)
     if READERS[source.kind].index_is_enough:  # its index holds all a worker needs
         source_options = {}
     mask_digest = None
@@ -132,6 +141,13 @@ def open_mission(source_path: str | Path, out: str | Path, *, config: AnalysisCo
                        source=source, source_desc=source_desc, source_options=source_options,
                        nav=nav, video_start=video_start, start=start, stop=stop,
                        selected=count_selected(start, stop, opts.stride), fingerprint=fp)
+
+
+def check_dive_name(name: str) -> None:
+    """A dive's name names its output folder in a batch: one plain folder name."""
+    if not name.strip() or name in (".", "..") or any(c in name for c in "/\\"):
+        raise InputError(f"dive name {name!r} cannot name a folder: use letters, digits, '-' "
+                         f"and '_'")
 
 
 def load_navigation(source, opts: AnalyzeOptions, config: AnalysisConfig, video_start):

@@ -53,11 +53,12 @@ class Progress:
     def stop(self) -> None: ...
 
 
-def analyze_mission(source_path: str | Path, out: str | Path, *,
+def analyze_mission(source_path, out: str | Path, *,
                     config: AnalysisConfig = AnalysisConfig(),
                     options: AnalyzeOptions | None = None,
                     progress: Progress | None = None, pool=None) -> dict[str, Any]:
-    """Analyse a video, image folder or image; write the tables of docs/outputs.md into ``out``.
+    """Analyse a video, image folder or image (or, with ``options.dive``, the list of a dive's
+    segment files); write the tables of docs/outputs.md into ``out``.
 
     Returns the ``run.json`` content. Raises :class:`Interrupted` when stopped early (the
     finished chunks stay on disk for ``resume=True``). ``pool``: an
