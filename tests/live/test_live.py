@@ -21,6 +21,7 @@ from conftest import (UdpSender, free_udp_port, mpegts_bytes, rtp_sender, scene,
                       write_video)
 
 from icemap.config import AnalysisConfig
+from icemap.core.frame import analyze_frame
 from icemap.live import LiveOptions, LiveRun, run_live
 from icemap.errors import InputError
 from icemap.live.sources import source_kind, stream_options
@@ -126,6 +127,22 @@ def test_udp_mpegts_stream_with_a_drop(tmp_path):
     assert before >= 5 and after >= 15
     assert live["frames_received"] == len(frames)
     assert json.loads((out / "run.json").read_text())["live"]["state"] == "finished"
+    # the stream is kept, one file across the reconnect: frame i of it is the run's frame i
+    # (and it may end with the few frames the decoder still held when the run stopped)
+    kept_n = live["recording"]["frames"]
+    assert live["recording"]["path"] == "recording.ts" and live["recording"]["stopped"] is None
+    assert len(frames) <= kept_n <= len(frames) + 8
+    assert info["inputs"]["source"]["recording"] == "recording.ts"
+    from icemap.io.sources import open_source
+
+    with open_source(out / "recording.ts") as kept:
+        assert kept.frame_count == kept_n
+        gap = int(np.argmax(np.diff(t)))
+        scored = frames.index[~frames["skipped"]]     # (a busy machine skips some)
+        near = [scored[scored <= gap].max(), scored[scored > gap].min()]
+        for index, _, image in kept.read_frames(sorted({scored[0], *near, scored[-1]})):
+            assert analyze_frame(image, config=PAPER).as_record()["texture_pct"] == \
+                pytest.approx(frames.loc[index, "texture_pct"], abs=1e-6)
 
 
 @pytest.mark.slow
@@ -256,10 +273,15 @@ def test_tcp_mpegts_stream(tmp_path):
     run.start()
     run.wait()
     server.join()
-    info = run.finish()
+    info = run.finish(report=True)
     assert info["live"]["frames_received"] == 40       # TCP loses nothing
-    frames = pd.read_csv(tmp_path / "out" / "frames.csv")
+    out = tmp_path / "out"
+    frames = pd.read_csv(out / "frames.csv")
     assert len(frames) == 40 and frames["time_s"].is_monotonic_increasing
+    # the report draws the frames of interest from the stream's recording
+    foi = pd.read_csv(out / "frames_of_interest.csv")["frame"]
+    assert len(foi) and all((out / "assets" / "foi" / f"frame_{f:07d}.jpg").is_file() for f in foi)
+    assert "could not be read" not in (out / "report.html").read_text()
 
 
 def test_a_protocol_ffmpeg_lacks_is_one_line(tmp_path):

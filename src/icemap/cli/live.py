@@ -53,13 +53,16 @@ _D = LiveOptions()
 @click.option("--workers", type=click.IntRange(min=1), default=_D.workers,
               show_default="number of cores", help="Analysis threads.")
 @click.option("--overwrite", is_flag=True, help="Replace the results in a non-empty OUT.")
+@click.option("--record/--no-record", default=_D.record, show_default=True,
+              help="Keep a network stream's packets in OUT/recording.ts (not decoded again; "
+                   "about the stream's bit rate on disk), so the report can draw its frames.")
 @click.option("--report/--no-report", default=True, show_default=True,
               help="Build report.html, maps and exports at the end.")
 @verbosity_options
 @click.pass_context
 def live(ctx, source, out, nav, nav_offset_s, serve, config_path, mask, replay, duration_s,
-         idle_timeout_s, max_wait_s, fit_s, model, refit_s, alert_score, workers, overwrite, report,
-         verbose, quiet):
+         idle_timeout_s, max_wait_s, fit_s, model, refit_s, alert_score, workers, overwrite, record,
+         report, verbose, quiet):
     """Analyse the live video SOURCE into OUT as it arrives, until Ctrl-C, SIGTERM, the end of
     a replayed file, --duration or --idle-timeout; then finish the run as `icemap analyze`
     does (anomalies, frames of interest, run.json, report).
@@ -85,7 +88,7 @@ def live(ctx, source, out, nav, nav_offset_s, serve, config_path, mask, replay, 
     opts = LiveOptions(replay=replay, nav=nav, nav_offset_s=nav_offset_s, mask=mask,
                        duration_s=duration_s, idle_timeout_s=idle_timeout_s, workers=workers,
                        max_wait_s=max_wait_s, fit_s=fit_s, model=model, refit_s=refit_s,
-                       overwrite=overwrite, command=command)
+                       overwrite=overwrite, record=record, command=command)
     hub = board = None
     if serve is not None:
         from icemap.live.dashboard import Hub, parse_address

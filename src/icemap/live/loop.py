@@ -32,6 +32,7 @@ import numpy as np
 
 from icemap.config import AnalysisConfig
 from icemap.errors import InputError
+from icemap.live.recording import RECORDING_FILE
 from icemap.live.sources import LiveFrame, open_live_source
 from icemap.live.tables import AppendTable, read_table
 from icemap.methods import get_method, model_methods
@@ -66,6 +67,7 @@ class LiveOptions:
     checkpoint_s: float = 5.0         # the live anomaly list and run.json, at least this often
     sync_s: float = 1.0               # the growing tables reach the disk this often
     stall_s: float = 2.0              # a stream silent this long is reconnected
+    record: bool = True               # a network stream's packets kept in OUT/recording.ts
     overwrite: bool = False
     command: str = ""
 
@@ -130,7 +132,10 @@ class LiveRun:
         check_out(self.out, resume=False, overwrite=self.opts.overwrite)
         self.source = open_live_source(self.spec, replay=self.opts.replay,
                                        on_frame=self._arrive, on_state=self._state,
-                                       stall_s=self.opts.stall_s)
+                                       stall_s=self.opts.stall_s,
+                                       record=self.out / RECORDING_FILE
+                                       if self.opts.record else None)
+        self.recording: dict[str, Any] | None = None   # what was kept of a network stream
         self.nav_follower = None
         self._desc_cache: dict[str, Any] | None = None
         self._cond = threading.Condition()
@@ -238,6 +243,7 @@ class LiveRun:
         if self._fit_thread is not None:
             self._fit_thread.join()  # the model it fits is the run's, in run.json
         self.source.join(timeout=10)
+        self._close_recording()
         if self.nav_follower is not None:
             self.nav_follower.stop()
         self._flush_done(final=True)
@@ -258,6 +264,19 @@ class LiveRun:
         return info
 
     # ------------------------------------------------------------------ the source
+    def _close_recording(self) -> None:
+        recorder = self.source.recorder
+        if recorder is None:
+            return
+        if self.source.is_alive():   # still blocked in a read: the file stays as written
+            self.recording = {"path": RECORDING_FILE, "frames": recorder.frames,
+                              "stopped": "the source did not stop in time to finish it"}
+        else:
+            self.recording = recorder.close()
+        if self.recording["path"] is not None:
+            logger.info("the stream is kept in %s (%d frames)", self.out / RECORDING_FILE,
+                        self.recording["frames"])
+
     def _state(self, state: str, text: str) -> None:
         now = datetime.now().astimezone()
         if state == "waiting" and self.status.source_state == "connected":
@@ -534,6 +553,14 @@ class LiveRun:
                 "frame_count": self.status.received, "creation_time": None,
                 "start_time": None if self.video_start is None else self.video_start.isoformat(),
                 "start_time_from": self._utc_from(), "live": self.source.kind}
+        kept = self.recording
+        recorder = self.source.recorder
+        if kept is None and recorder is not None and recorder.frames:  # a checkpoint: so far
+            kept = {"path": RECORDING_FILE, "frames": recorder.frames}
+        if kept is not None and kept["path"] and kept["frames"]:
+            # the frames as they were analysed, for the report (relative to OUT)
+            desc["recording"] = kept["path"]
+            desc["recording_frames"] = kept["frames"]
         if self.source.kind == "replay":
             if self._desc_cache is None:
                 from icemap.io.sources import open_source
@@ -586,6 +613,7 @@ class LiveRun:
                 "frames_skipped": snap["frames_skipped"],
                 "latency_p50_s": snap["latency_p50_s"], "latency_p95_s": snap["latency_p95_s"],
                 "max_wait_s": self.opts.max_wait_s, "gaps": list(self.gaps),
+                "recording": self.recording,
                 "models": self._models,
                 "time_from": "arrival" if self.source.kind != "replay" else "the file's frames",
                 "utc_from": "the file's start" if self.source.start_time is not None

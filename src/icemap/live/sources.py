@@ -23,6 +23,7 @@ from urllib.parse import parse_qsl, urlencode, urlsplit, urlunsplit
 import numpy as np
 
 from icemap.errors import InputError
+from icemap.live.recording import Recorder
 
 __all__ = ["LiveFrame", "SourceThread", "open_live_source", "source_kind", "stream_options"]
 
@@ -130,9 +131,10 @@ class SourceThread(threading.Thread):
 
     def __init__(self, spec: str, kind: str, *, on_frame: Callable[[LiveFrame], None],
                  on_state: Callable[[str, str], None], stall_s: float = 2.0,
-                 reconnect_s: float = 0.5):
+                 reconnect_s: float = 0.5, recorder: Recorder | None = None):
         super().__init__(name="icemap-live-source", daemon=True)
         self.spec, self.kind = spec, kind
+        self.recorder = recorder                   # keeps a network stream's packets
         self.on_frame, self.on_state = on_frame, on_state
         self.stall_s, self.reconnect_s = stall_s, reconnect_s
         self.stopping = threading.Event()
@@ -159,7 +161,9 @@ class SourceThread(threading.Thread):
         self.on_state("ended", f"{self.spec}: ended")
 
     def _emit(self, image, *, stream_s: float | None = None, name: str | None = None,
-              index: int | None = None) -> None:
+              index: int | None = None, recorded: bool = False) -> None:
+        if recorded:
+            self.recorder.count()
         if self.size is None:
             self.size = ((image.shape[1], image.shape[0]) if isinstance(image, np.ndarray)
                          else (image.width, image.height))
@@ -184,20 +188,14 @@ class SourceThread(threading.Thread):
                 self.on_state("waiting", f"{self.spec}: not reachable yet ({_reason(exc)})")
                 self.stopping.wait(self.reconnect_s)
                 continue
+            stream = None
             try:
                 stream = container.streams.video[0]
                 stream.thread_type = "AUTO"
                 if stream.average_rate:
                     self.fps = float(stream.average_rate)
-                connected = False
-                for frame in container.decode(stream):
-                    if not connected:
-                        self.on_state("connected", f"{self.spec}: receiving "
-                                                   f"{frame.width}x{frame.height}")
-                        connected = True
-                    self._emit(frame)
-                    if self.stopping.is_set():
-                        return
+                if self._connection(container, stream):
+                    return
                 self.on_state("waiting", f"{self.spec}: the stream ended; waiting for it")
             except IndexError:
                 self.on_state("waiting", f"{self.spec}: no video stream in it yet")
@@ -205,8 +203,45 @@ class SourceThread(threading.Thread):
                 self.on_state("waiting", f"{self.spec}: stalled or dropped ({_reason(exc)}); "
                                          f"reconnecting")
             finally:
+                if stream is not None:
+                    self._drain(stream)
                 container.close()
             self.stopping.wait(self.reconnect_s)
+
+    def _connection(self, container, stream) -> bool:
+        """Decode one connection's packets from its first keyframe on (what comes before it
+        cannot be decoded whole), keeping them in the recording; True when told to stop."""
+        keyframe = self.kind == "device"   # a capture device's frames stand alone
+        connected = False
+        for packet in container.demux(stream):
+            if not keyframe:
+                if not packet.is_keyframe:
+                    continue
+                keyframe = True
+                if self.recorder is not None:
+                    self.recorder.connect(stream)
+            frames = packet.decode()   # before the recorder re-stamps the packet
+            kept = self.recorder is not None and self.recorder.write(packet)
+            for frame in frames:
+                if not connected:
+                    self.on_state("connected", f"{self.spec}: receiving "
+                                               f"{frame.width}x{frame.height}")
+                    connected = True
+                self._emit(frame, recorded=kept)
+                if self.stopping.is_set():
+                    return True
+        return False
+
+    def _drain(self, stream) -> None:
+        """The frames the decoder still holds when a connection ends (its threads keep a few):
+        they were received, and they are in the recording."""
+        import av
+
+        try:
+            for frame in stream.codec_context.decode(None):
+                self._emit(frame, recorded=self.recorder is not None and self.recorder.active)
+        except (av.error.FFmpegError, ValueError):
+            pass
 
     # ------------------------------------------------------------------ a folder of images
     def _folder(self) -> None:
@@ -267,8 +302,11 @@ def _reason(exc: BaseException) -> str:
     return getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
 
 
-def open_live_source(spec: str, *, replay: bool, on_frame, on_state, stall_s: float = 2.0
-                     ) -> SourceThread:
-    """The reader thread of ``spec`` (not started)."""
-    return SourceThread(str(spec), source_kind(str(spec), replay=replay), on_frame=on_frame,
-                        on_state=on_state, stall_s=stall_s)
+def open_live_source(spec: str, *, replay: bool, on_frame, on_state, stall_s: float = 2.0,
+                     record: Path | None = None) -> SourceThread:
+    """The reader thread of ``spec`` (not started); a network stream is kept in the file
+    ``record`` when one is given."""
+    kind = source_kind(str(spec), replay=replay)
+    recorder = Recorder(record) if record is not None and kind == "stream" else None
+    return SourceThread(str(spec), kind, on_frame=on_frame, on_state=on_state,
+                        stall_s=stall_s, recorder=recorder)

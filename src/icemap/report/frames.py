@@ -270,7 +270,11 @@ def _write(path: Path, img: np.ndarray, *, quality: int = 88) -> None:
 
 # ------------------------------------------------------------------ the gallery
 def resolve_source(tables: RunTables) -> Path | None:
-    """The run's source on this machine: as recorded, or relative to OUT or its parent."""
+    """The run's source on this machine: as recorded, or relative to OUT or its parent. A live
+    run of a network stream reads the recording it kept in OUT."""
+    kept = tables.source.get("recording")
+    if kept and (tables.out_dir / kept).is_file():
+        return tables.out_dir / kept
     raw = tables.source.get("path")
     if not raw:
         return None
