@@ -12,7 +12,7 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import FPS, H, N, W, mission_frame
+from missions import FPS, H, N, W, mission_frame
 from helpers import run
 
 pytestmark = pytest.mark.slow

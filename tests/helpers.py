@@ -1,4 +1,4 @@
-"""Helpers shared by the pipeline tests: run ``icemap analyze``, read and compare its tables."""
+"""Helpers of the pipeline and CLI tests: run ``icemap analyze``, read and compare its tables."""
 
 from __future__ import annotations
 
@@ -78,11 +78,11 @@ def run_until_chunks(args, out, *, sig, chunks=1, marker="chunk-*.done.json", ti
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
     assert sent, f"the run ended (status {proc.returncode}) before it could be stopped"
-    _wait_group_gone(proc.pid)
+    wait_group_gone(proc.pid)
     return proc.returncode, stderr
 
 
-def _wait_group_gone(pgid, timeout=20.0):
+def wait_group_gone(pgid, timeout=20.0):
     """Wait until every process of group ``pgid`` has ended (workers included)."""
     deadline = time.monotonic() + timeout
     while True:

@@ -12,7 +12,8 @@ from click.testing import CliRunner
 from icemap.cli.main import cli
 from icemap.io.sources import open_source
 from icemap.pipeline.chunks import Chunk, chunk_done
-from helpers import assert_same_tables, one_line_error, run, run_until_chunks, tables
+from helpers import (assert_same_tables, one_line_error, run, run_until_chunks, tables,
+                     wait_group_gone)
 
 FAST = ["--config", None]  # filled per test with a small-chunk config
 
@@ -158,7 +159,6 @@ def test_workers_end_when_the_run_is_killed(mission, tmp_path, tiny_chunks):
     import time
 
     import psutil
-    from helpers import _wait_group_gone
 
     def _workers(parent):
         found = []
@@ -188,7 +188,7 @@ def test_workers_end_when_the_run_is_killed(mission, tmp_path, tiny_chunks):
         assert proc.poll() is None, "run ended before it could be stopped"
         os.kill(proc.pid, signal.SIGKILL)  # the run only, not its process group
         proc.wait()
-        _wait_group_gone(proc.pid, timeout=10.0)
+        wait_group_gone(proc.pid, timeout=10.0)
     finally:
         try:
             os.killpg(proc.pid, signal.SIGKILL)
