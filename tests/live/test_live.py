@@ -281,7 +281,7 @@ def test_tcp_mpegts_stream(tmp_path):
     # the report draws the frames of interest from the stream's recording
     foi = pd.read_csv(out / "frames_of_interest.csv")["frame"]
     assert len(foi) and all((out / "assets" / "foi" / f"frame_{f:07d}.jpg").is_file() for f in foi)
-    assert "could not be read" not in (out / "report.html").read_text()
+    assert "missing from the report" not in (out / "report.html").read_text()
 
 
 def test_a_protocol_ffmpeg_lacks_is_one_line(tmp_path):
