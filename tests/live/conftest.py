@@ -151,3 +151,120 @@ def tcp_server(data: bytes, seconds: float):
                     time.sleep(seconds / 100)
 
     return threading.Thread(target=serve, daemon=True), port
+
+
+def http_server(data: bytes, seconds: float):
+    """A thread serving ``data`` as a live MPEG-TS response (sent over ``seconds``) to the first
+    GET of http://127.0.0.1:PORT/live.ts, 404 after it (the topside stopped sending); and the
+    port. Stop it with ``shutdown()`` and ``server_close()``."""
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    served = []
+
+    class Handler(BaseHTTPRequestHandler):
+        def do_GET(self):
+            if served or self.path != "/live.ts":
+                self.send_error(404)
+                return
+            served.append(self.path)
+            self.send_response(200)
+            self.send_header("Content-Type", "video/mp2t")
+            self.end_headers()
+            step = max(1, len(data) // 100)
+            for k in range(0, len(data), step):
+                self.wfile.write(data[k:k + step])
+                self.wfile.flush()
+                time.sleep(seconds / 100)
+
+        def log_message(self, *args):
+            pass
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+    return server, server.server_address[1]
+
+
+class RtspServer(threading.Thread):
+    """The least of an RTSP server a camera or a topside encoder is, for one client over TCP:
+    it answers OPTIONS, DESCRIBE (an SDP for H.264 on payload 96), SETUP (interleaved channels
+    0-1 only: what ``rtsp_transport=tcp`` asks for) and PLAY, then sends ``n`` frames of the
+    scene at real-time pace, each RTP packet framed as RFC 2326 section 10.12 says (``$``,
+    channel, length). The RTP packets are PyAV's own RTP muxer's, caught on a loopback UDP port.
+    ``url`` is what to open."""
+
+    def __init__(self, n: int, *, fps: int = FPS):
+        super().__init__(daemon=True)
+        self.n, self.fps = n, fps
+        self.server = socket.socket()
+        self.server.bind(("127.0.0.1", 0))
+        self.server.listen(1)
+        self.server.settimeout(60)
+        self.url = f"rtsp://127.0.0.1:{self.server.getsockname()[1]}/stream1"
+        self.methods: list[str] = []
+
+    def run(self):
+        with self.server:
+            conn, _ = self.server.accept()
+            with conn:
+                reader = conn.makefile("rb")
+                while True:
+                    method, headers = self._request(reader)
+                    if method is None:
+                        return
+                    self.methods.append(method)
+                    self._answer(conn, method, headers)
+                    if method == "PLAY":
+                        self._play(conn)
+                        return
+
+    @staticmethod
+    def _request(reader):
+        line = reader.readline().decode()
+        if not line:
+            return None, {}
+        headers = {}
+        while (h := reader.readline().decode().strip()):
+            k, _, v = h.partition(":")
+            headers[k.strip().lower()] = v.strip()
+        if int(headers.get("content-length", 0)):
+            reader.read(int(headers["content-length"]))
+        return line.split()[0], headers
+
+    def _answer(self, conn, method, headers):
+        extra, body = [], b""
+        if method == "OPTIONS":
+            extra.append("Public: OPTIONS, DESCRIBE, SETUP, PLAY, TEARDOWN")
+        elif method == "DESCRIBE":
+            body = (f"v=0\r\no=- 0 0 IN IP4 127.0.0.1\r\ns=icemap test\r\nt=0 0\r\n"
+                    f"m=video 0 RTP/AVP 96\r\na=rtpmap:96 H264/90000\r\n"
+                    f"a=fmtp:96 packetization-mode=1\r\na=control:track0\r\n").encode()
+            extra += ["Content-Type: application/sdp", f"Content-Base: {self.url}/"]
+        elif method == "SETUP":
+            assert "interleaved=0-1" in headers.get("transport", ""), headers  # TCP, as asked
+            extra += ["Transport: RTP/AVP/TCP;unicast;interleaved=0-1", "Session: 1234"]
+        elif method == "PLAY":
+            extra.append("Session: 1234")
+        lines = ["RTSP/1.0 200 OK", f"CSeq: {headers.get('cseq', '0')}", *extra,
+                 f"Content-Length: {len(body)}"]
+        conn.sendall(("\r\n".join(lines) + "\r\n\r\n").encode() + body)
+
+    def _play(self, conn):
+        import struct
+
+        catch = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        catch.bind(("127.0.0.1", 0))
+        catch.settimeout(0.5)
+        port = catch.getsockname()[1]
+        sender, _ = rtp_sender(port, self.n, fps=self.fps, start_delay=0.0)
+        sender.start()
+        with catch:
+            while True:
+                try:
+                    packet = catch.recv(65536)
+                except TimeoutError:
+                    if not sender.is_alive():
+                        return
+                    continue
+                try:
+                    conn.sendall(b"$" + struct.pack(">BH", 0, len(packet)) + packet)
+                except OSError:       # the client went away
+                    return

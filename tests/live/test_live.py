@@ -17,8 +17,8 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import (UdpSender, free_udp_port, mpegts_bytes, rtp_sender, scene, tcp_server,
-                      write_video)
+from conftest import (RtspServer, UdpSender, free_udp_port, http_server, mpegts_bytes,
+                      rtp_sender, scene, tcp_server, write_video)
 
 from icemap.config import AnalysisConfig
 from icemap.core.frame import analyze_frame
@@ -282,6 +282,56 @@ def test_tcp_mpegts_stream(tmp_path):
     foi = pd.read_csv(out / "frames_of_interest.csv")["frame"]
     assert len(foi) and all((out / "assets" / "foi" / f"frame_{f:07d}.jpg").is_file() for f in foi)
     assert "missing from the report" not in (out / "report.html").read_text()
+
+
+@pytest.mark.slow
+def test_http_mpegts_stream(tmp_path):
+    """An MPEG-TS stream over HTTP (as VLC or a topside encoder serves one): every frame, once;
+    after the response ends, the source waits for it again and the run ends at the idle
+    timeout."""
+    server, port = http_server(mpegts_bytes(40), 3.0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        run = LiveRun(f"http://127.0.0.1:{port}/live.ts", tmp_path / "out", config=PAPER,
+                      options=LiveOptions(idle_timeout_s=3.0, checkpoint_s=1.0))
+        run.start()
+        run.wait()
+        info = run.finish()
+    finally:
+        server.shutdown()
+        server.server_close()
+    assert info["live"]["frames_received"] == 40
+    assert info["live"]["recording"]["frames"] == 40
+    frames = pd.read_csv(tmp_path / "out" / "frames.csv")
+    assert frames["frame"].tolist() == list(range(40))
+
+
+@pytest.mark.slow
+def test_rtsp_stream_over_tcp(tmp_path):
+    """rtsp:// as an IP camera or a topside encoder serves it: the session is set up over TCP
+    (interleaved), and every frame arrives (TCP loses nothing)."""
+    server = RtspServer(40)
+    server.start()
+    run = LiveRun(server.url, tmp_path / "out", config=PAPER,
+                  options=LiveOptions(idle_timeout_s=3.0, stall_s=1.0, checkpoint_s=1.0))
+    run.start()
+    run.wait()
+    info = run.finish()
+    server.join(10)
+    assert server.methods[-3:] == ["DESCRIBE", "SETUP", "PLAY"]
+    assert info["live"]["frames_received"] >= 39      # all (the last may stay in the decoder)
+    frames = pd.read_csv(tmp_path / "out" / "frames.csv")
+    assert frames["frame"].tolist() == list(range(len(frames)))
+    # RTP's first packet has no timestamp; the recording still holds every frame, in order
+    assert info["live"]["recording"]["frames"] == len(frames)
+    from icemap.io.sources import open_source
+
+    scored = frames.index[~frames["skipped"]]
+    with open_source(tmp_path / "out" / "recording.ts") as kept:
+        assert kept.frame_count == len(frames)
+        for index, _, image in kept.read_frames([scored[0], scored[-1]]):
+            assert analyze_frame(image, config=PAPER).as_record()["texture_pct"] == \
+                pytest.approx(frames.loc[index, "texture_pct"], abs=1e-6)
 
 
 def test_a_protocol_ffmpeg_lacks_is_one_line(tmp_path):

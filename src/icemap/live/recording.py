@@ -6,7 +6,7 @@ Every connection's packets are written from its first keyframe on (the source de
 there too), with timestamps shifted so that the file's clock runs on across reconnects: frame
 ``i`` of the recording is frame ``i`` of the run. Recording costs no decoding and about the
 stream's bit rate in disk (a 10 Mbit/s feed: 4.5 GB an hour). A stream whose packets cannot be
-remuxed (no timestamps, or a change of codec or size part-way) stops being recorded with one
+remuxed (no time base, or a change of codec or size part-way) stops being recorded with one
 warning; the analysis goes on.
 """
 
@@ -74,17 +74,21 @@ class Recorder:
         if packet.size == 0:
             return True
         tb = packet.time_base
-        stamp = packet.dts if packet.dts is not None else packet.pts
-        if stamp is None or tb is None:
-            self._stop("a packet came without a timestamp")
+        if tb is None:
+            self._stop("the stream has no time base")
             return False
-        if self._shift is None:   # this connection's first packet follows the written clock
-            start = Fraction(0) if self._end is None else self._end + self._step
-            self._shift = round(start / tb) - stamp
-        if packet.pts is not None:
-            packet.pts += self._shift
-        if packet.dts is not None:
-            packet.dts += self._shift
+        stamp = packet.dts if packet.dts is not None else packet.pts
+        after = Fraction(0) if self._end is None else self._end + self._step
+        if stamp is None:
+            # (RTP's first packet, before the sender's clock is known): one frame on
+            packet.pts = packet.dts = round(after / tb)
+        else:
+            if self._shift is None:   # this connection's first stamped packet follows on
+                self._shift = round(after / tb) - stamp
+            if packet.pts is not None:
+                packet.pts += self._shift
+            if packet.dts is not None:
+                packet.dts += self._shift
         packet.stream = self._stream
         import av
 
