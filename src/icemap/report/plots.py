@@ -302,15 +302,24 @@ def anomaly_map(frames: pd.DataFrame, anomalies: pd.DataFrame, path: str | Path,
             title = "Unique anomalies, at the vehicle's position (no heading)"
         fig, ax = _new_map(title, mapframe, extent, colourbar=False)
         _track(ax, pos, colour="#8a8a8a", width=1.0)
-        used = []
-        for row in an.itertuples(index=False):
-            ms = [m for m in str(getattr(row, "methods", "") or "").split(";") if m]
-            first = next((m for m in methods if m in ms), ms[0] if ms else "points")
-            static = bool(getattr(row, "static", False))
-            used.append(first)
-            ax.scatter([row.world_x], [row.world_y], s=120 if len(ms) > 1 else 80,
-                       marker="X" if static else "o", color=method_colour(first),
-                       edgecolors="black", linewidths=1.8 if len(ms) > 1 else 0.6, zorder=5)
+        found = [[m for m in str(v or "").split(";") if m and m != "nan"]
+                 for v in (an["methods"] if "methods" in an else [""] * len(an))]
+        first = [next((m for m in methods if m in ms), ms[0] if ms else "points")
+                 for ms in found]
+        kind = pd.DataFrame({
+            "first": first, "several": [len(ms) > 1 for ms in found],
+            "static": an["static"].fillna(False).astype(bool).to_numpy() if "static" in an
+            else False, "x": an["world_x"].to_numpy(float), "y": an["world_y"].to_numpy(float)})
+        used = list(dict.fromkeys(first))
+        # one scatter per look (method, several, static): 10^5 anomalies are a few calls; the
+        # primary's (first in ``methods``) are drawn last, on top
+        rank = {m: i for i, m in enumerate(methods)}
+        for (m, several, static), g in sorted(
+                kind.groupby(["first", "several", "static"], sort=False),
+                key=lambda kg: (-rank.get(kg[0][0], len(rank)), kg[0][1], kg[0][2])):
+            ax.scatter(g["x"], g["y"], s=120 if several else 80, marker="X" if static else "o",
+                       color=method_colour(m), edgecolors="black",
+                       linewidths=1.8 if several else 0.6, zorder=5)
         if len(an) <= max_labels:
             _place_labels(fig, ax, an, avoid=pos.iloc[[0, -1]] if len(pos) else pos)
         handles = [Line2D([], [], marker="o", linestyle="none", color=method_colour(m),
@@ -487,3 +496,28 @@ def truth_map(frames: pd.DataFrame, truth: list[dict], path: str | Path, *,
         handles += _track_handles()
         _legend(fig, handles)
         return _finish_map(fig, ax, mapframe, path)
+
+
+def tracks_map(tracks: dict[str, tuple[np.ndarray, np.ndarray]], path: str | Path, *,
+               title: str, mapframe: MapFrame = MapFrame()) -> Path:
+    """Several tracks on one map (a season's dives), each its own colour, labelled at its start
+    (▲) and with its end (□)."""
+    xs = np.concatenate([x for x, _y in tracks.values()]) if tracks else np.zeros(0)
+    ys = np.concatenate([y for _x, y in tracks.values()]) if tracks else np.zeros(0)
+    fig, ax = _new_map(title, mapframe, _extent(xs, ys), colourbar=False)
+    colours = plt.get_cmap("tab10" if len(tracks) <= 10 else "tab20")
+    for k, (name, (x, y)) in enumerate(tracks.items()):
+        ok = np.isfinite(x) & np.isfinite(y)
+        x, y = x[ok], y[ok]
+        if not len(x):
+            continue
+        c = colours(k % colours.N)
+        ax.plot(x, y, color=c, linewidth=1.3, label=name, zorder=2)
+        ax.plot(x[:1], y[:1], marker="^", color="black", markerfacecolor="white",
+                markersize=6, zorder=3)
+        ax.plot(x[-1:], y[-1:], marker="s", color=c, markerfacecolor="none", markersize=8,
+                zorder=3)
+        ax.annotate(name, (x[0], y[0]), xytext=(5, 5), textcoords="offset points", fontsize=8,
+                    color=c, fontweight="bold")
+    _legend(fig, ncol=4)
+    return _finish_map(fig, ax, mapframe, Path(path))

@@ -103,7 +103,10 @@ def time_series(frames: pd.DataFrame, detections: pd.DataFrame, foi: pd.DataFram
                           "numbers: their rank)")
         ax = axes[2]
         for i, m in enumerate(methods):
-            dt = detections.loc[detections["method"] == m, "time_s"].to_numpy(float) / scale
+            # one tick per time (a frame's several detections draw the same tick; a long
+            # dive has 10^6 detections, and matplotlib would draw each)
+            dt = np.unique(detections.loc[detections["method"] == m, "time_s"]
+                           .to_numpy(float)) / scale
             ax.eventplot([dt], lineoffsets=[rows - 1 - i], linelengths=[0.75], linewidths=1.0,
                          colors=[method_colour(m)])
         ax.set_yticks(range(rows))

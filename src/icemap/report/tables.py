@@ -146,8 +146,9 @@ def read_json(path: Path, *, remedy: str, name: str | None = None) -> Any:
         raise InputError(f"{name or path} is not valid JSON ({exc}): {remedy}") from None
 
 
-def load_run(out_dir: str | Path) -> RunTables:
-    """Read ``run.json`` and the four tables of an output folder.
+def load_run(out_dir: str | Path, *, detections: bool = True) -> RunTables:
+    """Read ``run.json`` and the four tables of an output folder (``detections=False``: all but
+    the detections, which a long dive has 10^6 of, for readers that do not need them).
 
     Raises
     ------
@@ -166,7 +167,8 @@ def load_run(out_dir: str | Path) -> RunTables:
     if not isinstance(run, dict):
         raise InputError(f"{run_path} must hold a JSON object, got {type(run).__name__}")
     frames = _read_table(out_dir, "frames.csv", required=True).sort_values("frame")
-    detections = _read_table(out_dir, "detections.csv", required=False)
+    detections = _read_table(out_dir, "detections.csv", required=False) if detections else \
+        pd.DataFrame({c: pd.Series(dtype=float) for c in _REQUIRED["detections.csv"]})
     anomalies = _read_table(out_dir, "anomalies.csv", required=False)
     if "method" in anomalies and "methods" not in anomalies:
         # each anomaly is one method's (per-method linking); readers of ``methods`` lists
