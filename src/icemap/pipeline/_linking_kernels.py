@@ -46,21 +46,22 @@ def _frame_allows(parent, ra, rb, lo, hi, by_frame, boxes):
 @numba.njit(cache=True, nogil=True)
 def _try_join(parent, size, ring, seen, token, ra, rb, block_lo, block_hi, by_frame, boxes):
     """Join root ``rb`` into root ``ra`` unless one of ``rb``'s frames refuses it (see
-    :func:`join_pairs`); whether they joined. ``token``: above every mark in ``seen``."""
+    :func:`join_pairs`); -1 when they joined, else the refusing frame (``by_frame`` position
+    of its first detection). ``token``: above every mark in ``seen``."""
     p = rb
     while True:
         lo = block_lo[p]
         if seen[lo] != token:
             seen[lo] = token
             if not _frame_allows(parent, ra, rb, lo, block_hi[p], by_frame, boxes):
-                return False
+                return lo
         p = ring[p]
         if p == rb:
             break
     parent[rb] = ra
     size[ra] += size[rb]
     ring[ra], ring[rb] = ring[rb], ring[ra]
-    return True
+    return -1
 
 
 @numba.njit(cache=True, nogil=True)
@@ -99,7 +100,7 @@ def join_pairs(parent, size, ring, seen, a, b, block_lo, block_hi, by_frame, box
                 continue
         token += 1
         if _try_join(parent, size, ring, seen, token, ra, rb, block_lo, block_hi, by_frame,
-                     boxes):
+                     boxes) < 0:
             joins += 1
         else:
             refused[key] = (size[key[0]], size[key[1]])
@@ -137,6 +138,8 @@ def join_latest_sightings(parent, size, ring, seen, order, x, y, r, pad, frame, 
     links = 0
     joins = 0
     refusals = 0
+    # per pair of roots once refused: the frame that refused them
+    conflict = {(np.int64(0), np.int64(0)): np.int64(0)}
     s = 0
     while s < n:
         f = frame[order[s]]
@@ -174,11 +177,22 @@ def join_latest_sightings(parent, size, ring, seen, order, x, y, r, pad, frame, 
                 continue
             if size[ra] < size[rb]:
                 ra, rb = rb, ra
+            # two groups refused once are refused again while the frame that refused them
+            # still does (only a join that brings boxes into that frame can change it)
+            key = (min(ra, rb), max(ra, rb))
+            if key in conflict:
+                lo = conflict[key]
+                if not _frame_allows(parent, ra, rb, lo, block_hi[by_frame[lo]], by_frame,
+                                     boxes):
+                    refusals += 1
+                    continue
             token += 1
-            if _try_join(parent, size, ring, seen, token, ra, rb, block_lo, block_hi, by_frame,
-                         boxes):
+            lo = _try_join(parent, size, ring, seen, token, ra, rb, block_lo, block_hi,
+                           by_frame, boxes)
+            if lo < 0:
                 joins += 1
             else:
+                conflict[key] = lo
                 refusals += 1
         for t in range(m):
             keep[t] = True
