@@ -365,3 +365,23 @@ def test_replay_with_the_runs_model_scores_adaptive_as_analyze_does(tmp_path, cl
     db = pd.read_csv(tmp_path / "live" / "detections.csv")
     assert (da["method"] == "adaptive").any()
     pd.testing.assert_frame_equal(da, db)
+
+
+@pytest.mark.slow
+def test_live_fits_its_own_model_and_rows_say_which_scored_them(tmp_path):
+    """adaptive: the paper's methods alone until the model fitted on the stream's first
+    1.5 s is ready, then adaptive too; every row names the model that scored it."""
+    clip = write_video(tmp_path / "dive.mp4", 80)
+    out = tmp_path / "live"
+    info = run_live(str(clip), out, options=LiveOptions(replay=True, max_wait_s=5.0,
+                                                        fit_s=1.5, refit_s=600.0))
+    frames = pd.read_csv(out / "frames.csv")
+    scored = frames[~frames["skipped"]]
+    fitted = scored["model_id"].eq("m1").to_numpy()
+    assert 0 < fitted.argmax() and fitted.any()       # none at first, then the model
+    assert fitted[fitted.argmax():].all()               # and from then on every row
+    assert scored["model_id"][~fitted].isna().all()
+    det = pd.read_csv(out / "detections.csv")
+    assert set(det.loc[det["method"] == "adaptive", "frame"]) <= set(scored["frame"][fitted])
+    assert info["live"]["models"] == 1
+    assert (out / ".icemap" / "adaptive_model_m1.npz").is_file()

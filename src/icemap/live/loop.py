@@ -19,22 +19,22 @@ Time: ``time_s`` counts from the first frame's arrival (a replayed file: its own
 from __future__ import annotations
 
 import logging
-import os
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from datetime import datetime, timedelta
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from icemap.config import AnalysisConfig
 from icemap.errors import InputError
+from icemap.live.model import LiveModel
+from icemap.live.options import LiveOptions, Status
 from icemap.live.recording import RECORDING_FILE
 from icemap.live.sources import LiveFrame, open_live_source
 from icemap.live.tables import AppendTable, read_table
+from icemap.live.tiles import Tiles
 from icemap.methods import get_method, model_methods
 
 __all__ = ["LiveOptions", "LiveRun", "run_live"]
@@ -44,59 +44,6 @@ logger = logging.getLogger(__name__)
 LIVE_FRAMES = ("frame", "time_s", "skipped", "model_id", "utc", "file")
 NAV_COLUMNS = ("x", "y", "range_m", "heading_deg", "lat", "lon")
 STATUS_STATES = ("connected", "waiting", "ended")
-
-
-@dataclass
-class LiveOptions:
-    """What ``icemap live`` was asked to do, beyond the algorithm parameters."""
-
-    replay: bool = False              # a video file played at its own rate, as if live
-    nav: str | None = None            # a growing navigation CSV, or udp://[HOST]:PORT (NMEA)
-    nav_offset_s: float = 0.0
-    mask: Path | None = None
-    duration_s: float | None = None   # end after this long (from the start)
-    idle_timeout_s: float | None = None  # end after this long without a frame (None: wait)
-    workers: int = field(default_factory=lambda: os.cpu_count() or 1)
-    # A frame that waited this long for a free analysis thread is skipped (icemap's choice:
-    # with about 0.2 s to score a 1080p frame on a busy core, rows stay within 0.5 s).
-    max_wait_s: float = 0.25
-    fit_s: float = 10.0               # adaptive: fitted on at most this many s of the stream
-    model: Path | None = None         # ... or this model file (OUT/.icemap/adaptive_model.npz
-                                      # of an earlier run), used throughout, never refitted
-    refit_s: float = 120.0            # ... and refitted this often on the latest frames
-    checkpoint_s: float = 5.0         # the live anomaly list and run.json, at least this often
-    sync_s: float = 1.0               # the growing tables reach the disk this often
-    stall_s: float = 2.0              # a stream silent this long is reconnected
-    record: bool = True               # a network stream's packets kept in OUT/recording.ts
-    overwrite: bool = False
-    command: str = ""
-
-
-class _Status:
-    """Counters the dashboard and the terminal read (one lock; cheap to copy)."""
-
-    def __init__(self):
-        self.lock = threading.Lock()
-        self.received = self.analysed = self.skipped = 0
-        self.latencies: deque[float] = deque(maxlen=200_000)
-        self.anomalies = 0
-        self.model = "none"
-        self.source_state = "waiting"
-        self.source_text = ""
-        self.started = time.monotonic()
-
-    def snapshot(self) -> dict[str, Any]:
-        with self.lock:
-            lat = np.array(self.latencies, float)
-            return dict(frames_received=self.received, frames_analysed=self.analysed,
-                        frames_skipped=self.skipped,
-                        latency_p50_s=round(float(np.percentile(lat, 50)), 4) if len(lat)
-                        else None,
-                        latency_p95_s=round(float(np.percentile(lat, 95)), 4) if len(lat)
-                        else None,
-                        anomalies=self.anomalies, model=self.model,
-                        source_state=self.source_state, source=self.source_text,
-                        uptime_s=round(time.monotonic() - self.started, 3))
 
 
 @dataclass
@@ -121,7 +68,7 @@ class LiveRun:
         self.config = config
         self.opts = options or LiveOptions()
         self.publish = publish or (lambda kind, payload: None)
-        self.status = _Status()
+        self.status = Status()
         self.methods = tuple(config.pipeline.methods)
         with_model = model_methods(self.methods)  # scored once a model is fitted
         self.uses_model = bool(with_model)
@@ -150,22 +97,14 @@ class LiveRun:
         self._source_ended = threading.Event()
         self._last_arrival = time.monotonic()
         self._threads: list[threading.Thread] = []
-        self.user_mask = None
-        self.model = None          # the BackgroundModel in use, and its id and file
-        self.model_id: str | None = None
-        self.run_model = None
-        self._fit_sample: list[np.ndarray] = []
-        self._next_sample_s = 0.0
-        self._fit_running = False
-        self._fit_thread: threading.Thread | None = None
-        self._models = 0
+        self.models = LiveModel(config, self.opts, self.out, self.status,
+                                lambda kind, payload: self.publish(kind, payload))
         self.gaps: list[dict[str, Any]] = []
         self._gap_start: datetime | None = None
         self.frames_table = self.det_table = None
         self.t0 = time.perf_counter()
         self.stop_reason = ""
-        self._crops: deque = deque(maxlen=4000)   # recent primary-method crops for the tiles
-        self._shown: set[tuple] = set()
+        self.tiles = Tiles()   # recent crops of the shown method, for the dashboard's tiles
 
     # ------------------------------------------------------------------ lifecycle
     def start(self) -> LiveRun:
@@ -189,7 +128,7 @@ class LiveRun:
         # second at 1080p (benchmarks/live.py); without it, it stays flat
         warm_up()
         if self.opts.model is not None and self.uses_model:
-            self._use_given_model(Path(self.opts.model))
+            self.models.use_given(Path(self.opts.model))
         self._last_arrival = self.status.started = time.monotonic()  # the clocks start now
         self.source.start()
         if self.nav_follower is not None:
@@ -240,8 +179,7 @@ class LiveRun:
             self._cond.notify_all()
         for t in self._threads:
             t.join(timeout=60)
-        if self._fit_thread is not None:
-            self._fit_thread.join()  # the model it fits is the run's, in run.json
+        self.models.join()  # the model it fits is the run's, in run.json
         self.source.join(timeout=10)
         self._close_recording()
         if self.nav_follower is not None:
@@ -321,7 +259,7 @@ class LiveRun:
         with self.status.lock:
             self.status.received += 1
         if self.uses_model and self.opts.model is None:
-            self._sample_for_fit(item, float(time_s))
+            self.models.sample(item, float(time_s))
 
     # ------------------------------------------------------------------ analysis
     def _work(self) -> None:
@@ -355,13 +293,13 @@ class LiveRun:
         from icemap.pipeline.background import frame_mask
         from icemap.pipeline.chunks import box_colours
 
-        model, model_id = self.model, self.model_id
+        model, model_id = self.models.model, self.models.model_id
         image = job.item.pixels()
-        if self.user_mask is None and self.opts.mask is not None:
+        if self.models.user_mask is None and self.opts.mask is not None:
             from icemap.io.masks import load_mask
 
-            self.user_mask = load_mask(self.opts.mask, image.shape[:2])
-        mask = frame_mask(model, self.user_mask, self.config.pipeline.auto_mask)
+            self.models.user_mask = load_mask(self.opts.mask, image.shape[:2])
+        mask = frame_mask(model, self.models.user_mask, self.config.pipeline.auto_mask)
         if model is not None:
             result = analyze_frame(image, mask=mask, config=self.config, model=model)
         else:
@@ -373,7 +311,7 @@ class LiveRun:
         records = result.detection_records()
         for rec, lab in zip(records, box_colours(image, records)):
             dets.append(dict(frame=job.frame, time_s=job.time_s, **rec, **lab))
-        self._keep_crops(job, image, dets)
+        self.tiles.keep(job.frame, image, dets, self.shown_method())
         shown = self.shown_method()
         self.publish("frame", dict(frame=job.frame, time_s=job.time_s, image=image,
                                    method=shown,
@@ -423,29 +361,9 @@ class LiveRun:
         """The method whose anomalies the dashboard shows: the run's primary, or, while
         ``adaptive`` waits for its model, the first other method that runs."""
         lead = self.config.pipeline.lead
-        if get_method(lead).run_model and self.model is None:
+        if get_method(lead).run_model and self.models.model is None:
             return next((m for m in self.methods if not get_method(m).run_model), lead)
         return lead
-
-    def _keep_crops(self, job: _Queued, image: np.ndarray, dets: list) -> None:
-        import cv2
-
-        shown = self.shown_method()
-        for d in dets:
-            if d["method"] != shown:
-                continue
-            x0, y0 = max(int(d["x0"]), 0), max(int(d["y0"]), 0)
-            x1, y1 = int(d["x1"]), int(d["y1"])
-            pad = max(8, (x1 - x0) // 4, (y1 - y0) // 4)
-            crop = image[max(y0 - pad, 0):y1 + pad, max(x0 - pad, 0):x1 + pad]
-            if not crop.size:
-                continue
-            scale = 160 / max(crop.shape[:2])
-            if scale < 1:
-                crop = cv2.resize(crop, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-            ok, jpg = cv2.imencode(".jpg", crop, [cv2.IMWRITE_JPEG_QUALITY, 80])
-            if ok:
-                self._crops.append(((job.frame, x0, y0, x1, y1), jpg.tobytes()))
 
     # ------------------------------------------------------------------ tables
     def _open_tables(self, first: LiveFrame) -> None:
@@ -500,7 +418,7 @@ class LiveRun:
                     self.det_table.sync()
                 last_sync = now
             if self.uses_model and self.opts.model is None:
-                self._maybe_fit()
+                self.models.maybe_fit(None if self._first is None else self._first.arrived)
             if now - last_check >= self.opts.checkpoint_s and self.frames_table is not None:
                 try:
                     cost = time.monotonic()
@@ -534,7 +452,7 @@ class LiveRun:
         return MissionPlan(source_path=Path(self.spec), out=self.out, config=self.config,
                            opts=opts, source=src, source_desc=desc, source_options={}, nav=nav,
                            video_start=self.video_start, start=0, stop=received,
-                           selected=received, fingerprint=fp, model=self.run_model)
+                           selected=received, fingerprint=fp, model=self.models.run_model)
 
     def _utc_from(self) -> str:
         return "file" if self.source.start_time is not None else "arrival"
@@ -599,7 +517,7 @@ class LiveRun:
             write_csv(tables.foi, self.out / "frames_of_interest.csv")
             info = run_info(plan, tables, [], wall_s=time.perf_counter() - self.t0,
                             analysis_s=analysis_s)
-            self._publish_anomalies(tables.anomalies)
+            self.tiles.publish(tables.anomalies, self.shown_method(), self.status, self.publish)
         info["live"] = self._live_info(final)
         write_run_info(self.out, info)
         return info
@@ -614,136 +532,10 @@ class LiveRun:
                 "latency_p50_s": snap["latency_p50_s"], "latency_p95_s": snap["latency_p95_s"],
                 "max_wait_s": self.opts.max_wait_s, "gaps": list(self.gaps),
                 "recording": self.recording,
-                "models": self._models,
+                "models": self.models.count,
                 "time_from": "arrival" if self.source.kind != "replay" else "the file's frames",
                 "utc_from": "the file's start" if self.source.start_time is not None
                 else "the topside clock at the first frame"}
-
-    def _publish_anomalies(self, anomalies) -> None:
-        shown = self.shown_method()
-        mine = anomalies[(anomalies["method"] == shown) & ~anomalies["static"].astype(bool)] \
-            if len(anomalies) else anomalies
-        with self.status.lock:
-            self.status.anomalies = len(mine)
-        crops = dict(self._crops)
-        # an anomaly's id and best box may change as it grows; its method, first frame and
-        # rank among those starting there do not
-        rank = mine.groupby("first_frame")["anomaly_id"].rank(method="first") if len(mine) \
-            else []
-        for r, k in zip(mine.itertuples(), rank):
-            key = (r.method, int(r.first_frame), int(k))
-            if key in self._shown:
-                continue
-            tile = crops.get((int(r.best_frame), max(int(r.best_x0), 0), max(int(r.best_y0), 0),
-                              int(r.best_x1), int(r.best_y1)))
-            self._shown.add(key)
-            pos = {c: _num(getattr(r, c, None)) for c in ("world_x", "world_y", "lat", "lon")}
-            self.publish("anomaly", dict(anomaly_id=int(r.anomaly_id), method=r.method,
-                                         first_time_s=float(r.first_time_s),
-                                         last_time_s=float(r.last_time_s),
-                                         best_time_s=float(r.best_time_s),
-                                         best_frame=int(r.best_frame),
-                                         best_score=float(r.best_score), tile=tile, **pos))
-
-    # ------------------------------------------------------------------ the adaptive model
-    def _sample_for_fit(self, item: LiveFrame, time_s: float) -> None:
-        if self.model is None and not self._fit_running:
-            if time_s >= self._next_sample_s:
-                self._fit_sample.append(item.pixels())
-                n = self.config.adaptive.sample_frames
-                self._next_sample_s = time_s + self.opts.fit_s / n
-        elif self.model is not None:
-            # the refit's sample: frames spread over the last refit_s
-            n = self.config.adaptive.sample_frames
-            if time_s >= self._next_sample_s:
-                self._fit_sample.append(item.pixels())
-                self._fit_sample = self._fit_sample[-n:]
-                self._next_sample_s = time_s + self.opts.refit_s / n
-
-    def _use_given_model(self, path: Path) -> None:
-        from icemap.pipeline.background import RunModel, load_model
-
-        if not path.is_file():
-            raise InputError(f"--model {path} does not exist: give the adaptive_model.npz in "
-                             f"an earlier run's OUT/.icemap")
-        try:
-            model = load_model(str(path), self.config.pipeline.auto_mask)
-        except (OSError, ValueError, KeyError) as exc:
-            raise InputError(f"--model {path} is not an icemap background model ({exc})"
-                             ) from None
-        self.model, self.model_id, self._models = model, "given", 1
-        self.run_model = RunModel(
-            path=str(path), summary=model.describe() | {"id": "given"}, sample=(), fit_s=0.0,
-            reused=True, static_mask=None, masked_px=0 if model.static_mask is None
-            else int(np.count_nonzero(~model.static_mask)))
-        with self.status.lock:
-            self.status.model = "given"
-
-    def _maybe_fit(self) -> None:
-        if self._fit_running or self._first is None:
-            return
-        age = time.monotonic() - self._first.arrived
-        n = self.config.adaptive.sample_frames
-        if self.model is None:
-            due = len(self._fit_sample) >= n or (age >= self.opts.fit_s
-                                                 and len(self._fit_sample) >= 2)
-        else:
-            due = age >= self._models * self.opts.refit_s and len(self._fit_sample) >= 2
-        if not due:
-            return
-        sample, self._fit_sample = list(self._fit_sample), []
-        self._fit_running = True
-        with self.status.lock:
-            if self.model is None:
-                self.status.model = "fitting"
-        self._fit_thread = threading.Thread(target=self._fit, args=(sample,),
-                                            name="icemap-live-fit", daemon=True)
-        self._fit_thread.start()
-
-    def _fit(self, sample: list[np.ndarray]) -> None:
-        from icemap.core.adaptive import fit_background
-        from icemap.pipeline.background import MODEL_FILE, RunModel, write_mask_png
-
-        t0 = time.perf_counter()
-        try:
-            mask = None if self.user_mask is None else self.user_mask != 0
-            if mask is None and self.opts.mask is not None:
-                from icemap.io.masks import load_mask
-
-                mask = load_mask(self.opts.mask, sample[0].shape[:2]) != 0
-            model = fit_background(sample, mask=mask, params=self.config.adaptive)
-            number = self._models + 1
-            model_id = f"m{number}"
-            path = self.out / ".icemap" / MODEL_FILE
-            from icemap.io.atomic import atomic_path
-
-            with atomic_path(path) as tmp, open(tmp, "wb") as f:
-                np.savez(f, **model.to_arrays())
-            keep = self.out / ".icemap" / f"adaptive_model_{model_id}.npz"
-            keep.write_bytes(path.read_bytes())
-            png = self.out / "static_mask.png"
-            if model.static_mask is not None:
-                write_mask_png(model.static_mask, png)
-            fit_s = time.perf_counter() - t0
-            self.run_model = RunModel(
-                path=str(path), summary=model.describe() | {"id": model_id}, sample=(),
-                fit_s=fit_s, reused=False,
-                static_mask=None if model.static_mask is None else str(png),
-                masked_px=0 if model.static_mask is None
-                else int(np.count_nonzero(~model.static_mask)))
-            self.model, self.model_id, self._models = model, model_id, number
-            with self.status.lock:
-                self.status.model = model_id
-            logger.info("adaptive model %s fitted on %d frames in %.1f s", model_id,
-                        len(sample), fit_s)
-            self.publish("model", {"model": model_id, "fit_s": round(fit_s, 3)})
-        except Exception:
-            logger.exception("fitting the adaptive model failed; the paper's methods go on")
-            with self.status.lock:
-                if self.model is None:
-                    self.status.model = "none"
-        finally:
-            self._fit_running = False
 
 
 @dataclass(frozen=True)
@@ -760,14 +552,6 @@ def _method_frame_columns(method: str):
     from icemap.methods import get_method
 
     return get_method(method).frame_columns
-
-
-def _num(v) -> float | None:
-    try:
-        v = float(v)
-    except (TypeError, ValueError):
-        return None
-    return v if np.isfinite(v) else None
 
 
 def run_live(source: str, out: str | Path, *, config: AnalysisConfig = AnalysisConfig(),
