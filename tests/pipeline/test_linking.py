@@ -404,3 +404,15 @@ def test_detections_and_transitions_rank_above_colour_peaks_of_blank_ice():
     assert list(foi["frame"][:2]) == [150, 200]  # the transition (0.5..1), the detection (0.3)
     assert sorted(foi["frame"][2:]) == blank and list(foi["rank"]) == [1, 2, 3, 4, 5]
     assert set(foi["reason"][2:]) == {"colour-peak"} and (foi["n_detections"][2:] == 0).all()
+
+
+def test_linking_a_table_uses_the_kernels_the_warm_up_compiled():
+    # pandas hands out read-only arrays, another numba type than the warm-up's: the kernels
+    # would compile a second time in every run (seconds of a core)
+    from icemap.pipeline import warmup
+    from icemap.pipeline._linking_kernels import join_latest_sightings, join_pairs, roots
+
+    warmup._linking_group(None)
+    d = dets([(f, "points", x, 100, 10, 0.9) for f in range(50) for x in (100, 130)])
+    link_detections(d, n_frames=50)
+    assert [len(k.signatures) for k in (join_latest_sightings, join_pairs, roots)] == [1, 1, 1]

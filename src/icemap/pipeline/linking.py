@@ -203,7 +203,9 @@ class _Groups:
         self.block_lo[self.by_frame] = starts[run]
         self.block_hi[self.by_frame] = ends[run]
         self.boxes = np.ascontiguousarray(boxes, np.int64)
-        self.frame = np.ascontiguousarray(frame, np.int64)
+        # a writeable copy: a read-only array (pandas' to_numpy) is another numba type, which
+        # would compile the kernels again instead of using the warm-up's
+        self.frame = np.array(frame, np.int64)
 
     def join_in_order(self, a: np.ndarray, b: np.ndarray, cost: np.ndarray) -> tuple[int, int]:
         """Try the candidate links ``(a, b)`` best (lowest cost) first, ties by index; return
@@ -231,9 +233,10 @@ class _Groups:
 
         order = rows[np.argsort(self.frame[rows], kind="stable")].astype(np.int64)
         links, joins, refusals = join_latest_sightings(
+            # writeable copies, as self.frame
             self.parent, self.size, self.ring, self.seen, order,
-            np.ascontiguousarray(x, float), np.ascontiguousarray(y, float),
-            np.ascontiguousarray(r, float), float(pad), self.frame, self.block_lo,
+            np.array(x, float), np.array(y, float), np.array(r, float), float(pad),
+            self.frame, self.block_lo,
             self.block_hi, self.by_frame, self.boxes)
         logger.debug("%d candidate links: %d joined, %d refused", links, joins, refusals)
         return joins, refusals
