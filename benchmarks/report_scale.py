@@ -2,6 +2,7 @@
 
     python benchmarks/report_scale.py TEMPLATE_RUN [--sizes 1000 10000 100000] [--work DIR]
                                       [--loads 3] [--no-template-row]
+                                      [--no-browser | --browser-only]
 
 TEMPLATE_RUN is the OUT folder of a real ``icemap analyze`` run (e.g. the simulator's ``hard``
 preset at 640x360, 3000 frames, default methods). Each size is a synthetic output folder built
@@ -107,7 +108,8 @@ def run_report(out: Path) -> tuple[float, float]:
 
 
 def folder(out: Path) -> tuple[float, int, int]:
-    files = [p for p in out.rglob("*") if p.is_file() and ".icemap" not in p.parts]
+    files = [p for p in out.rglob("*") if p.is_file() and ".icemap" not in p.parts
+             and not p.name.startswith("_")]
     return (sum(p.stat().st_size for p in files) / 1e6, len(files),
             sum(p.suffix.lower() in IMAGES for p in files))
 
@@ -170,6 +172,9 @@ def main() -> None:
     ap.add_argument("--work", type=Path, default=None, help="where the runs are built (kept)")
     ap.add_argument("--loads", type=int, default=3)
     ap.add_argument("--no-template-row", action="store_true")
+    ap.add_argument("--no-browser", action="store_true", help="build the reports only")
+    ap.add_argument("--browser-only", action="store_true",
+                    help="measure the pages the last run built (its report columns kept)")
     args = ap.parse_args()
     work = args.work or Path(tempfile.mkdtemp(prefix="icemap-report-scale-"))
     work.mkdir(parents=True, exist_ok=True)
@@ -194,12 +199,18 @@ def main() -> None:
         todo.append((f"{n}", out, json.loads((out / "_bench.json").read_text())))
     rows = []
     for name, out, info in todo:
-        wall, rss = run_report(out)
+        kept = out / "_report.json"
+        if args.browser_only and kept.is_file():
+            wall, rss = json.loads(kept.read_text())
+        else:
+            wall, rss = run_report(out)
+            kept.write_text(json.dumps([wall, rss]))
         mb, files, images = folder(out)
         page = out / "report.html"
         row = dict(name=name, **info, report_s=wall, rss_mb=rss,
                    html_mb=page.stat().st_size / 1e6, folder_mb=mb, files=files, images=images)
-        row.update(browser_times(page, args.loads, primary))
+        if not args.no_browser:
+            row.update(browser_times(page, args.loads, primary))
         rows.append(row)
         print(json.dumps(row), flush=True)
     _print(rows)

@@ -18,7 +18,8 @@ from icemap.evaluate.scoring import (MatchRules, annotate_do_not_flag, colour_ac
                                      texture_consistency)
 from icemap.evaluate.truth import Truth, load_truth
 from icemap.io.atomic import write_text
-from icemap.io.tables import parquet_beside, read_output_table
+from icemap.io.tables import load_run as read_run
+from icemap.io.tables import parquet_beside
 from icemap.methods import METHODS, default_methods
 
 log = logging.getLogger(__name__)
@@ -27,43 +28,25 @@ DEFAULT_IOU = 0.5
 """A detection hits a truth box when their intersection over union is at least this (the
 threshold of Pascal VOC and of COCO's AP50)."""
 
-_DET_COLUMNS = ("frame", "method", "x0", "y0", "x1", "y1")
-_FRAME_COLUMNS = ("frame",)
 
 
 def load_run(run_dir: str | Path) -> tuple[pd.DataFrame, pd.DataFrame, dict]:
-    """``frames.csv``, ``detections.csv`` and ``run.json`` of an analysis folder."""
+    """``frames.csv``, ``detections.csv`` and ``run.json`` of an analysis folder, read by the
+    one reader of an output folder (:func:`icemap.io.tables.load_run`; a folder without
+    run.json is scored too, its provenance unknown)."""
     run_dir = Path(run_dir)
-    if not run_dir.is_dir():
-        raise InputError(f"run folder {run_dir} does not exist: pass the OUT folder of "
-                         "icemap analyze")
-    tables = []
-    for name, needed in (("frames.csv", _FRAME_COLUMNS), ("detections.csv", _DET_COLUMNS)):
-        path = run_dir / name
+    if run_dir.is_dir():
+        path = run_dir / "detections.csv"
         if not path.is_file() and parquet_beside(path) is None:
             raise InputError(f"{path} is missing: is {run_dir} the OUT folder of a finished "
                              "icemap analyze?")
-        try:
-            df = read_output_table(path)
-        except (pd.errors.ParserError, UnicodeDecodeError, ValueError) as exc:
-            raise InputError(f"{path} is not a readable CSV: {exc}") from None
-        missing = [c for c in needed if c not in df.columns]
-        if missing:
-            raise InputError(f"{path} lacks the column(s) {', '.join(missing)} "
-                             "(docs/outputs.md lists them)")
-        tables.append(df)
-    frames, det = tables
-    info: dict[str, Any] = {}
-    if (run_dir / "run.json").is_file():
-        try:
-            info = json.loads((run_dir / "run.json").read_text(encoding="utf-8"))
-        except json.JSONDecodeError as exc:
-            raise InputError(f"{run_dir / 'run.json'} is not valid JSON: {exc}") from None
+    tables = read_run(run_dir, tables=("frames", "detections"), run_json=False)
+    frames, det = tables.frames.copy(), tables.detections.copy()
     for c in ("frame", "x0", "y0", "x1", "y1"):
         det[c] = det[c].astype(np.int64)
     frames["frame"] = frames["frame"].astype(np.int64)
     det["method"] = det["method"].astype(str)
-    return frames, det, info
+    return frames, det, tables.run
 
 
 def run_methods(det: pd.DataFrame, info: dict) -> list[str]:

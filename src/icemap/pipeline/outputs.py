@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -13,22 +12,13 @@ import pandas as pd
 
 from icemap import __version__
 from icemap.io.atomic import atomic_path, write_json
+from icemap.io.tables import RunTables
 from icemap.pipeline.chunks import Chunk, load_chunk
 from icemap.pipeline.planner import PLAN_FILE
 from icemap.pipeline.resume import STATE_DIR
 from icemap.schema import count_column, output_columns
 
 __all__ = ["RunTables", "merge_chunks", "run_info", "write_tables"]
-
-
-@dataclass
-class RunTables:
-    """The four tables of a run, as they are written."""
-
-    frames: pd.DataFrame
-    detections: pd.DataFrame
-    anomalies: pd.DataFrame
-    foi: pd.DataFrame
 
 
 def merge_chunks(work: Path, chunks: list[Chunk]) -> tuple[pd.DataFrame, pd.DataFrame, list]:

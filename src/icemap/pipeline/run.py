@@ -11,6 +11,8 @@ the outputs are written the chunks are removed (unless ``keep_chunks``).
 
 from __future__ import annotations
 
+import dataclasses
+
 import json
 import logging
 import time
@@ -128,7 +130,8 @@ def finish_tables(plan: MissionPlan, frames, det, skipped: list, *, t0: float,
     """
     tables = link_and_rank(plan, frames, det)
     if unscored is not None and len(unscored):
-        tables.frames = _with_unscored(plan, tables.frames, unscored)
+        tables = dataclasses.replace(tables, frames=_with_unscored(plan, tables.frames,
+                                                                   unscored))
     tables = in_schema(tables, plan.config.pipeline.methods, source=plan.source)
     write_tables(plan.out, tables)
     info = run_info(plan, tables, skipped, wall_s=time.perf_counter() - t0,

@@ -33,7 +33,7 @@ from icemap.report.html import (
     render_report,
 )
 from icemap.report.style import method_label
-from icemap.report.tables import RunTables, load_run
+from icemap.io.tables import RunTables, load_run
 
 __all__ = ["RunTables", "build_report", "load_run", "review_precision", "write_exports"]
 

@@ -30,7 +30,7 @@ import pandas as pd
 from icemap.errors import OutputError
 from icemap.io.atomic import write_text
 from icemap.report.style import method_colour
-from icemap.report.tables import RunTables, lonlat
+from icemap.io.tables import RunTables, lonlat
 
 log = logging.getLogger(__name__)
 

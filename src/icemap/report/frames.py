@@ -21,7 +21,7 @@ import pandas as pd
 
 from icemap.errors import IcemapError
 from icemap.report.style import GFTT_COLOUR, SURF_COLOUR, hex_to_bgr, method_colour
-from icemap.report.tables import RunTables
+from icemap.io.tables import RunTables
 
 log = logging.getLogger(__name__)
 

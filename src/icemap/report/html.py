@@ -34,7 +34,7 @@ from icemap.report.style import (
     method_colour,
     method_label,
 )
-from icemap.report.tables import RunTables, lonlat
+from icemap.io.tables import RunTables, lonlat
 
 
 @dataclass

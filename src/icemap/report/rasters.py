@@ -24,7 +24,7 @@ import pandas as pd
 from icemap.errors import OutputError
 from icemap.io.atomic import atomic_path
 from icemap.report.plots import footprint_polygons
-from icemap.report.tables import RunTables
+from icemap.io.tables import RunTables
 
 log = logging.getLogger(__name__)
 

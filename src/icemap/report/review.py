@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from icemap.errors import InputError
-from icemap.report.tables import RunTables, read_json
+from icemap.io.tables import RunTables, read_json
 
 REVIEW_FORMAT = "icemap-review"
 REVIEW_VERSION = 1

@@ -24,7 +24,7 @@ import pandas as pd
 
 from icemap.errors import InputError, OutputError
 from icemap.io.atomic import write_text
-from icemap.report.tables import RunTables, load_run, lonlat
+from icemap.io.tables import RunTables, load_run, lonlat
 
 log = logging.getLogger(__name__)
 
@@ -96,7 +96,7 @@ def dive_record(dive: Path) -> dict[str, Any]:
     """What the season page shows of one dive (its row, its track, its best frames)."""
     from icemap.report.html import n_analysed
 
-    tables = load_run(dive, detections=False)
+    tables = load_run(dive, tables=("frames", "anomalies", "foi"))
     f, an, foi = tables.frames, tables.anomalies, tables.foi
     primary = tables.primary
     t = pd.to_numeric(f["time_s"], errors="coerce") if len(f) else pd.Series(dtype=float)

@@ -15,7 +15,7 @@ import pandas as pd
 
 from icemap.report.plots import MapFrame, footprint_polygons
 from icemap.report.style import method_colour
-from icemap.report.tables import RunTables
+from icemap.io.tables import RunTables
 
 MAX_TRACK_POINTS = 4000
 MAX_FOOTPRINTS = 400
