@@ -1,6 +1,10 @@
-"""Settings for the whole suite: its output names the browser the browser tests ran with."""
+"""Settings for the whole suite: its output names the browser the browser tests ran with; the
+tiny mission (tests/missions.py) is a fixture of every folder. (No other folder that sorts
+before this file may hold a conftest.py: ``--doctest-modules`` imports this one as the module
+``conftest`` too, and fails when another folder's is already imported under that name.)"""
 
 import pytest
+from missions import mission  # noqa: F401  (a fixture)
 from webdriver import versions
 
 _BROWSER = pytest.StashKey[bool]()

@@ -1,3 +1,4 @@
-"""Fixtures of the pipeline tests: the tiny mission and the overlaid clip (tests/missions.py)."""
+"""Fixtures of the pipeline tests: the overlaid clip (tests/missions.py; the tiny mission is
+the root conftest's)."""
 
-from missions import mission, overlaid  # noqa: F401  (fixtures)
+from missions import overlaid  # noqa: F401  (a fixture)
