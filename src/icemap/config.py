@@ -414,8 +414,9 @@ class PipelineParams(_Section):
     static_min_fraction: float = _num(0.5, 0.0, 1.0,
                                       source="icemap: in view most of the run: not the ice",
                                       doc="an anomaly at the same pixels in more than this share "
-                                          "of analysed frames is linked as static, and flagged "
-                                          "static on evidence it is in view and fixed")
+                                          "of analysed frames (and in 3 or more) is linked as "
+                                          "static, and flagged static on evidence it is in view "
+                                          "and fixed")
     link_revisit_size_ratio: float = _num(
         2.0, 1.0, None, source="icemap's choice: a box of the same object measured twice "
         "differs by well under 2x, two objects told apart by size by more",

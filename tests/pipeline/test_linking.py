@@ -91,6 +91,15 @@ def test_a_detection_at_the_same_pixels_all_run_is_static():
     assert len(set(ids[:-1])) == 1 and static[:-1].all() and not static[-1]
 
 
+def test_one_or_two_frames_say_nothing_static():
+    """A still, or two frames: every box is 'in most frames', and none is static (a box on
+    the frame's edge would otherwise be taken for a vehicle part); three frames are enough."""
+    for n in (1, 2, 3):
+        d = dets([(f, "hue-peaks", 30, 100, 30, 0.9) for f in range(n)])   # touches the edge
+        _, static = link_detections(d, n_frames=n, frame_size=(640, 360))
+        assert static.tolist() == [n == 3] * n
+
+
 def test_static_places_link_through_their_latest_sighting():
     # two places fixed in the frame, 30 px apart (within reach: 2 x 14.1 + 10), seen in all
     # 200 frames, boxes never overlapping: two anomalies; a third place seen in frames 0-9

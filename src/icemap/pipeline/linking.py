@@ -48,6 +48,10 @@ logger = logging.getLogger(__name__)
 
 # Resolution of the persistence map that finds detections recurring at the same pixels.
 _STATIC_CELL_PX = 4
+# ... and the fewest frames a place must recur in: in a run of one or two frames every box is
+# "in most frames", which says nothing of it being fixed in the picture (icemap's choice: three,
+# the fewest in which a thing can be seen to stay while something else changes).
+STATIC_MIN_FRAMES = 3
 # Columns of a detection's mean colour (CIELAB), when the table has them.
 COLOUR_COLUMNS = ("mean_l", "mean_a", "mean_b")
 
@@ -128,8 +132,9 @@ def _static_candidates(det: pd.DataFrame, n_frames: int, params: PipelineParams)
     """Boolean per detection: its box centre lies where boxes sit in most analysed frames.
 
     Every frame's boxes are painted once into a coarse map of the image; cells covered in more
-    than ``static_min_fraction`` of the analysed frames are static, and so is a detection whose
-    centre falls in one. A moving object covers each cell briefly and never qualifies.
+    than ``static_min_fraction`` of the analysed frames (and in at least ``STATIC_MIN_FRAMES``)
+    are static, and so is a detection whose centre falls in one. A moving object covers each
+    cell briefly and never qualifies.
 
     A frame counts once per cell however many of its boxes cover it: boxes that overlap no
     other box of their frame are counted all together, the frames with overlapping boxes are
@@ -166,7 +171,8 @@ def _static_candidates(det: pd.DataFrame, n_frames: int, params: PipelineParams)
         persistence += (counts > 0).sum(0)
     cx = (det["cx"].to_numpy() // c).astype(np.int64)
     cy = (det["cy"].to_numpy() // c).astype(np.int64)
-    return persistence[cy, cx] > params.static_min_fraction * n_frames
+    seen = persistence[cy, cx]
+    return (seen > params.static_min_fraction * n_frames) & (seen >= STATIC_MIN_FRAMES)
 
 
 def _cover_counts(shape: tuple[int, int], layer: np.ndarray, x0: np.ndarray, y0: np.ndarray,

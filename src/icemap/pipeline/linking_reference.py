@@ -12,16 +12,17 @@ import pandas as pd
 from scipy.spatial import cKDTree
 
 from icemap.config import PipelineParams
-from icemap.pipeline.linking import (_STATIC_CELL_PX, COLOUR_COLUMNS, _appearance_agrees,
-                                     _touches_edge, link_inputs)
+from icemap.pipeline.linking import (_STATIC_CELL_PX, COLOUR_COLUMNS, STATIC_MIN_FRAMES,
+                                     _appearance_agrees, _touches_edge, link_inputs)
 
 
 def _static_candidates(det: pd.DataFrame, n_frames: int, params: PipelineParams) -> np.ndarray:
     """Boolean per detection: its box centre lies where boxes sit in most analysed frames.
 
     Every frame's boxes are painted once into a coarse map of the image; cells covered in more
-    than ``static_min_fraction`` of the analysed frames are static, and so is a detection whose
-    centre falls in one. A moving object covers each cell briefly and never qualifies.
+    than ``static_min_fraction`` of the analysed frames (and in at least ``STATIC_MIN_FRAMES``)
+    are static, and so is a detection whose centre falls in one. A moving object covers each
+    cell briefly and never qualifies.
     """
     if det.empty or n_frames == 0:
         return np.zeros(len(det), bool)
@@ -42,7 +43,8 @@ def _static_candidates(det: pd.DataFrame, n_frames: int, params: PipelineParams)
         persistence += covered
     cx = (det["cx"].to_numpy() // c).astype(np.int64)
     cy = (det["cy"].to_numpy() // c).astype(np.int64)
-    return persistence[cy, cx] > params.static_min_fraction * n_frames
+    seen = persistence[cy, cx]
+    return (seen > params.static_min_fraction * n_frames) & (seen >= STATIC_MIN_FRAMES)
 
 
 class _Groups:
