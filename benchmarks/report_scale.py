@@ -18,7 +18,8 @@ the template's own row (``template``, the real run with its video, when it is fo
 template as run.json names it).
 
 Per row: ``icemap report OUT -q`` in its own process (wall time, peak RSS from ``wait4``), the
-size of report.html, of the whole OUT folder and its file count (image files apart), then
+size of report.html, of the report with its assets/ (what the page needs), of the whole OUT
+folder (tables and exports too) and its file count (image files apart), then
 report.html opened in headless Chromium through chromedriver (``tests/webdriver.py``): the load
 event (``PerformanceNavigationTiming.loadEventEnd``, the median of ``--loads`` fresh loads), and
 what the analyst waits for once it is open, each timed inside the page around the synchronous
@@ -107,11 +108,15 @@ def run_report(out: Path) -> tuple[float, float]:
     return wall, usage.ru_maxrss / 1024
 
 
-def folder(out: Path) -> tuple[float, int, int]:
+def folder(out: Path) -> tuple[float, int, int, float]:
+    """OUT's size in MB, its files, its pictures, and the report's own MB (report.html and
+    assets/: what the page needs, without the tables and exports)."""
     files = [p for p in out.rglob("*") if p.is_file() and ".icemap" not in p.parts
              and not p.name.startswith("_")]
+    report = [p for p in files if p.name == "report.html" or "assets" in p.relative_to(out).parts]
     return (sum(p.stat().st_size for p in files) / 1e6, len(files),
-            sum(p.suffix.lower() in IMAGES for p in files))
+            sum(p.suffix.lower() in IMAGES for p in files),
+            sum(p.stat().st_size for p in report) / 1e6)
 
 
 _TIMED = """var t = performance.now(); %s; return performance.now() - t;"""
@@ -205,10 +210,11 @@ def main() -> None:
         else:
             wall, rss = run_report(out)
             kept.write_text(json.dumps([wall, rss]))
-        mb, files, images = folder(out)
+        mb, files, images, report_mb = folder(out)
         page = out / "report.html"
         row = dict(name=name, **info, report_s=wall, rss_mb=rss,
-                   html_mb=page.stat().st_size / 1e6, folder_mb=mb, files=files, images=images)
+                   html_mb=page.stat().st_size / 1e6, report_mb=report_mb, folder_mb=mb,
+                   files=files, images=images)
         if not args.no_browser:
             row.update(browser_times(page, args.loads, primary))
         rows.append(row)
@@ -222,9 +228,9 @@ def _f(v, fmt):
 
 def _print(rows: list[dict]) -> None:
     print("\n| run | video | anomalies | detections | report s | peak RSS MB | report.html MB "
-          "| OUT MB | files (images) | load event s | filter ms | next page ms | accept key ms "
-          "| next key ms | export ms | console errors |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
+          "| report + assets MB | OUT MB | files (images) | load event s | filter ms "
+          "| next page ms | accept key ms | next key ms | export ms | console errors |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
         share = ""
         if r.get("analysis_s"):
@@ -232,7 +238,7 @@ def _print(rows: list[dict]) -> None:
         print(f"| {r['name']} | {r['video_s'] / 60:.1f} min | {r['anomalies']:,} | "
               f"{r.get('detections', ''):{',' if r.get('detections') else ''}} | "
               f"{r['report_s']:.1f}{share} | {r['rss_mb']:.0f} | {r['html_mb']:.1f} | "
-              f"{r['folder_mb']:.1f} | {r['files']} ({r['images']}) | "
+              f"{r['report_mb']:.1f} | {r['folder_mb']:.1f} | {r['files']} ({r['images']}) | "
               f"{_f(r.get('load_s'), '.2f')} | {_f(r.get('filter_ms'), '.0f')} | "
               f"{_f(r.get('page_ms'), '.0f')} | {_f(r.get('accept_ms'), '.1f')} | "
               f"{_f(r.get('next_ms'), '.1f')} | {_f(r.get('export_ms'), '.0f')} | "

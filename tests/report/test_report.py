@@ -97,8 +97,8 @@ def test_build_report_writes_everything(tmp_path, fast_features):
     an = pd.read_csv(out / "anomalies.csv")
     cols = data["anomalies"]
     assert "anomaly-rows" in p.ids and "Unique anomalies" in text
-    assert cols["lat"] == pytest.approx(list(an["lat"]), abs=1e-7)
-    assert cols["x"] == pytest.approx(list(an["world_x"]), abs=1e-3)
+    assert cols["lat"] == pytest.approx(list(an["lat"]), abs=1e-6)
+    assert cols["x"] == pytest.approx(list(an["world_x"]), abs=0.005)
     assert [[m for b, m in enumerate(data["methods"]) if mask >> b & 1] for mask in cols["m"]] \
         == [sorted(s.split(";"), key=data["methods"].index) for s in an["methods"]]
     # summary: inputs, frames, settings that differ from the defaults

@@ -274,9 +274,10 @@ def anomaly_columns(tables: RunTables, gallery: Gallery, methods: list[str]
     and the table a page at a time (a long dive has 10^5 anomalies: as HTML elements they would
     make the page too slow to open).
 
-    ``m`` is a bit mask over ``methods`` (bit i: ``methods[i]`` found it); times and positions are
-    rounded to mm / ms, lat/lon to 1e-7 degrees (1 cm); ``pics`` holds the thumbnail and chip of
-    each anomaly that has them, by id.
+    ``m`` is a bit mask over ``methods`` (bit i: ``methods[i]`` found it); times, positions and
+    sizes are rounded to what the table shows (10 ms, 1 cm; lat/lon 1e-6 degrees, 11 cm), finer
+    than the review's carry-over needs (1 s, 1 m); ``pics`` holds the thumbnail and chip of each
+    anomaly that has them, by id.
     """
     a = tables.anomalies
     n = len(a)
@@ -294,16 +295,16 @@ def anomaly_columns(tables: RunTables, gallery: Gallery, methods: list[str]
     ids = a["anomaly_id"].astype(np.int64).tolist() if n else []
     out = dict(
         id=ids, m=masks,
-        frame=_rounded(col("best_frame"), 0), time_s=_rounded(col("best_time_s"), 3),
-        t0=_rounded(col("first_time_s"), 3), t1=_rounded(col("last_time_s"), 3),
+        frame=_rounded(col("best_frame"), 0), time_s=_rounded(col("best_time_s"), 2),
+        t0=_rounded(col("first_time_s"), 2), t1=_rounded(col("last_time_s"), 2),
         first=_rounded(col("first_frame"), 0), last=_rounded(col("last_frame"), 0),
         n=_rounded(col("n_detections"), 0),
-        x=_rounded(col("world_x"), 3), y=_rounded(col("world_y"), 3),
-        size_m=_rounded(col("size_m"), 3), static=[int(v) for v in static],
+        x=_rounded(col("world_x"), 2), y=_rounded(col("world_y"), 2),
+        size_m=_rounded(col("size_m"), 2), static=[int(v) for v in static],
         pics={str(i): [gallery.anomaly_thumbs.get(i), gallery.anomaly_chips.get(i)]
               for i in ids if i in gallery.anomaly_chips or i in gallery.anomaly_thumbs})
     if ll is not None:
-        out.update(lon=_rounded(ll[0], 7), lat=_rounded(ll[1], 7))
+        out.update(lon=_rounded(ll[0], 6), lat=_rounded(ll[1], 6))
     return out
 
 

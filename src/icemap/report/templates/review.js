@@ -208,15 +208,21 @@
     var g = document.querySelector('#map-svg .an[data-key="' + key + '"]');
     if (g) paintMark(g, d);
   }
-  function summarise() {
+  var perMethod = {};  // anomalies per method, counted once
+  D.methods.forEach(function (m) { perMethod[m] = 0; });
+  all.forEach(function (it) {
+    if (it.kind === "anomaly") it.methods.forEach(function (m) { perMethod[m]++; });
+  });
+  function summarise() {  // over the decisions only: a long dive has 10^5 candidates
     var acc = 0, rej = 0, total = all.length, per = {};
-    D.methods.forEach(function (m) { per[m] = [0, 0, 0]; });
-    all.forEach(function (it) {
-      var s = decision(it.key).status;
+    D.methods.forEach(function (m) { per[m] = [perMethod[m], 0, 0]; });
+    Object.keys(state.decisions).forEach(function (key) {
+      var it = items[key], s = state.decisions[key].status;
+      if (!it) return;
       if (s === "accepted") acc++; else if (s === "rejected") rej++;
       if (it.kind !== "anomaly") return;
       it.methods.forEach(function (m) {
-        var c = per[m]; c[0]++;
+        var c = per[m];
         if (s === "accepted") c[1]++; else if (s === "rejected") c[2]++;
       });
     });
