@@ -169,19 +169,12 @@ def stage(name: str, out: Path, template: Path) -> None:
 
         tables = load_run(out)
         what = name.split(":", 1)[1]
-        if what == "viame.csv":
-            exports._atomic_write(out / what, exports.viame_csv(tables))
-        elif what == "coco.json":
-            exports._atomic_write(out / what, json.dumps(exports.coco_document(tables),
-                                                         indent=1, allow_nan=False) + "\n")
-        elif what == "anomalies.geojson":
-            gj = exports.anomalies_geojson(tables)
-            if gj is not None:
-                exports._atomic_write(out / what, json.dumps(gj, indent=1, allow_nan=False))
-        elif what == "anomalies.kml":
-            kml = exports.anomalies_kml(tables)
-            if kml is not None:
-                exports._atomic_write(out / what, kml)
+        # as build_report writes it: the registry's entry, its pieces written as they come
+        entry = next(e for e in exports.EXPORTS if e.file == what)
+        if entry.unavailable(tables) is None:
+            pieces = entry.render(tables, {})
+            if pieces is not None:
+                exports._write_pieces(out / what, pieces)
     else:
         raise SystemExit(f"unknown stage {name}")
 

@@ -21,7 +21,7 @@ import numpy as np
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from conftest import make_out
+from report_outputs import make_out
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 

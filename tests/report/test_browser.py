@@ -6,7 +6,7 @@ import json
 import time
 
 import pytest
-from conftest import make_out
+from report_outputs import make_out
 from webdriver import WebDriver, find_browser
 
 from icemap.report import build_report

@@ -6,7 +6,7 @@ import geojson
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import ORIGIN, make_out
+from report_outputs import ORIGIN, make_out
 from pyproj import Transformer
 
 from icemap.report import write_exports
@@ -185,3 +185,32 @@ def test_streamed_exports_do_not_depend_on_the_chunk_size(tmp_path, monkeypatch)
     assert chunked == whole["coco.json"]
     ds = kwcoco.CocoDataset(str(out / "coco.json"))
     assert ds.n_annots == len(det) and ds.n_images == det["frame"].nunique()
+
+
+@pytest.mark.slow
+def test_an_export_is_one_function_and_one_entry(tmp_path, monkeypatch, fast_features):
+    """docs/architecture.md's recipe, done: a toy export (one line per anomaly) written by
+    ``icemap report`` and listed in the page from its entry alone; one that does not apply is
+    skipped with its reason."""
+    from icemap.report import build_report, exports
+
+    def anomaly_lines(tables, thumbs):
+        a = tables.anomalies
+        yield "anomaly_id,best_frame,n_frames\n"
+        for r in a.itertuples():
+            yield f"{r.anomaly_id},{r.best_frame},{r.n_frames}\n"
+
+    toy = exports.Export("anomalies.txt", "one line per anomaly (a toy)", anomaly_lines)
+    never = exports.Export("never.txt", "needs a truth", lambda t, _: "x",
+                           lambda t: "no truth: give --truth")
+    monkeypatch.setattr(exports, "EXPORTS", (*exports.EXPORTS, toy, never))
+    out = make_out(tmp_path / "out", nav="geographic")
+    build_report(out)
+    written = pd.read_csv(out / "anomalies.txt")
+    anomalies = pd.read_csv(out / "anomalies.csv")
+    assert written.values.tolist() == anomalies[["anomaly_id", "best_frame",
+                                                 "n_frames"]].values.tolist()
+    assert len(written) > 0 and not (out / "never.txt").exists()
+    page = (out / "report.html").read_text()
+    assert "anomalies.txt" in page and "one line per anomaly (a toy)" in page
+    assert "No never.txt: no truth: give --truth." in page

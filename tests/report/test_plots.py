@@ -4,7 +4,7 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import make_out
+from report_outputs import make_out
 
 from icemap.report import plots, series
 from icemap.report.tables import load_run

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import HOSTILE, make_out
+from report_outputs import HOSTILE, make_out
 
 from icemap.errors import InputError
 from icemap.report import build_report

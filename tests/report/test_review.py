@@ -1,12 +1,12 @@
 """The review read back (decisions.json), the GeoTIFF rasters, coco.json and the evaluation's
-truth matches: answers computed by hand from the synthetic mission of conftest.py."""
+truth matches: answers computed by hand from the synthetic mission of tests/report_outputs.py."""
 
 import json
 
 import numpy as np
 import pandas as pd
 import pytest
-from conftest import FOOT_H, FOOT_W, OBJECTS, make_out
+from report_outputs import FOOT_H, FOOT_W, OBJECTS, make_out
 
 from icemap.errors import InputError
 from icemap.report import build_report, review_precision
@@ -152,7 +152,7 @@ def test_coco_json_loads_in_kwcoco_as_a_video(tmp_path, fast_features):
 
 
 def _sim_truth(path, tables):
-    """A simulator-format truth.json with the three objects of conftest, and their boxes in
+    """A simulator-format truth.json with the three objects of report_outputs, and their boxes in
     every frame where a detection of them lies (so matching is exact)."""
     det = pd.read_csv(tables.out_dir / "detections.csv")
     frames = []
@@ -180,7 +180,7 @@ def test_evaluation_matches_truth_ids_to_icemap_ids(tmp_path, fast_features):
     result = evaluate_run(out, truth)
     det = pd.read_csv(out / "detections.csv")
     rows = {(r["truth_id"], r["method"]): r for r in result["matches"]}
-    # conftest's anomaly k is object k: each truth id is found by its object's methods
+    # report_outputs' anomaly k is object k: each truth id is found by its object's methods
     for k, (_x, _y, methods, colour, _h) in enumerate(OBJECTS, 1):
         for m in methods:
             if colour is None and m != "points":

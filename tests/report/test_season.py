@@ -9,7 +9,7 @@ from html.parser import HTMLParser
 import pandas as pd
 import pytest
 from click.testing import CliRunner
-from conftest import make_out
+from report_outputs import make_out
 
 from icemap.cli.main import cli
 from icemap.report import build_report

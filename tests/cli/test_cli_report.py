@@ -1,6 +1,8 @@
+"""``icemap report`` on an output folder: rebuilt from the tables, quiet, refused in one line."""
+
 import pytest
 from click.testing import CliRunner
-from conftest import make_out
+from report_outputs import fast_features, make_out  # noqa: F401  (a fixture)
 
 from icemap.cli.main import cli
 
