@@ -336,3 +336,15 @@ def test_masks_side_by_side_and_a_live_runs_skipped_rows_not_counted(tmp_path, f
     n = len(frames) - 5
     assert f"{n} frames analysed (5 more received but skipped)" in text
     assert f"analysed {n} " in text
+
+
+def test_the_runs_own_warnings_are_in_the_report(tmp_path, fast_features):
+    """What the run warned of on the terminal (a large mask, too few frames to learn from) is
+    said in the report too."""
+    out = make_out(tmp_path / "out", nav="local", write_source=False)
+    run = json.loads((out / "run.json").read_text())
+    said = ["the static mask leaves out 12.0 % of the frame", "3 frames are too few to learn"]
+    run["adaptive_model"] = {"model": {}, "warnings": said}
+    (out / "run.json").write_text(json.dumps(run))
+    _, _, text = _parse(build_report(out))
+    assert all(f"The run warned: {w}" in text for w in said)

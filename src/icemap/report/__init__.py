@@ -311,7 +311,10 @@ def build_report(out_dir: str | Path, *, truth: str | Path | None = None,
         assets.mkdir(parents=True)
     except OSError as exc:
         raise OutputError(f"cannot write the report into {out}: {exc.strerror}") from None
-    notes: list[str] = []
+    # what the run itself warned of (a mask that leaves out much of the frame, a sample too
+    # small to learn a background from), where the analyst reads the report
+    notes: list[str] = [f"The run warned: {w}" for w in
+                        (tables.run.get("adaptive_model") or {}).get("warnings") or ()]
     maps, overview, series = _make_plots(tables, assets, notes, progress)
     gallery: Gallery = _stage("the frames of interest and anomaly thumbnails", render_frames,
                               tables, assets, prefix="assets", max_gallery=max_gallery,
