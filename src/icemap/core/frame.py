@@ -16,7 +16,7 @@ from icemap.core.texture import cover_of_keypoints
 from icemap.core.validate import check_frame, check_mask
 from icemap.methods import get_method
 
-__all__ = ["FrameContext", "analyze_frame"]
+__all__ = ["FrameContext", "TextureSteps", "analyze_frame", "texture_steps"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,6 +59,33 @@ class FrameContext:
                 for c in get_method(method).frame_columns}
 
 
+@dataclass(frozen=True, eq=False)
+class TextureSteps:
+    """The texture measure's steps on one frame: its valid mask and grey plane, its GFTT and
+    SURF keypoints and their point cover."""
+
+    valid: np.ndarray | None
+    gray: np.ndarray
+    gftt: Keypoints
+    surf: Keypoints
+    texture: TextureResult
+
+
+def texture_steps(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
+                  config: AnalysisConfig = AnalysisConfig(), keep_cover: bool = False
+                  ) -> TextureSteps:
+    """The texture measure on one frame, as :func:`analyze_frame` runs it (and the report,
+    which redraws a frame's keypoints and cover without running the anomaly methods)."""
+    check_frame(frame)
+    shape = frame.shape[:2]
+    valid = check_mask(mask, shape)
+    gray = to_gray(frame)
+    gftt = gftt_keypoints(gray, valid, config.gftt)
+    surf = surf_keypoints(gray, valid, config.surf)
+    texture = cover_of_keypoints(gftt, surf, shape, valid, config.texture, keep_cover)
+    return TextureSteps(valid=valid, gray=gray, gftt=gftt, surf=surf, texture=texture)
+
+
 def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
                   config: AnalysisConfig = AnalysisConfig(), model: Any = None,
                   keep_keypoints: bool = False, keep_cover: bool = False) -> FrameResult:
@@ -89,13 +116,9 @@ def analyze_frame(frame: np.ndarray, /, *, mask: np.ndarray | None = None,
     >>> result.nonice_pct, result.n_gftt, result.detections["hue-peaks"]
     (0.0, 0, ())
     """
-    check_frame(frame)
-    shape = frame.shape[:2]
-    valid = check_mask(mask, shape)
-    gray = to_gray(frame)
-    gftt = gftt_keypoints(gray, valid, config.gftt)
-    surf = surf_keypoints(gray, valid, config.surf)
-    texture = cover_of_keypoints(gftt, surf, shape, valid, config.texture, keep_cover)
+    steps = texture_steps(frame, mask=mask, config=config, keep_cover=keep_cover)
+    shape, valid, gray = frame.shape[:2], steps.valid, steps.gray
+    gftt, surf, texture = steps.gftt, steps.surf, steps.texture
     planes = hue_planes(frame, valid, config.color)
     ctx = FrameContext(shape=shape, gftt=gftt, surf=surf, planes=planes, texture=texture,
                        config=config, frame=frame, gray=gray, valid=valid, model=model)

@@ -98,19 +98,11 @@ def frame_features(frame: np.ndarray, *, mask: np.ndarray | None, config: Any) -
     """The frame's GFTT and SURF keypoints and its point-cover mask, recomputed for the picture
     with the run's parameters: the texture measure's own steps, as ``analyze_frame`` runs them,
     and nothing else (the anomaly methods do not run: their boxes are in detections.csv)."""
-    from icemap.core.features import gftt_keypoints, surf_keypoints, to_gray
-    from icemap.core.texture import cover_of_keypoints
-    from icemap.core.validate import check_frame, check_mask
+    from icemap.core.frame import texture_steps
 
-    check_frame(frame)
-    shape = frame.shape[:2]
-    valid = check_mask(mask, shape)
-    gray = to_gray(frame)
-    gftt = gftt_keypoints(gray, valid, config.gftt)
-    surf = surf_keypoints(gray, valid, config.surf)
-    texture = cover_of_keypoints(gftt, surf, shape, valid, config.texture, True)
-    return FrameFeatures(gftt=np.asarray(gftt.xy), surf=np.asarray(surf.xy),
-                         cover=texture.cover)
+    steps = texture_steps(frame, mask=mask, config=config, keep_cover=True)
+    return FrameFeatures(gftt=np.asarray(steps.gftt.xy), surf=np.asarray(steps.surf.xy),
+                         cover=steps.texture.cover)
 
 
 # ------------------------------------------------------------------ drawing
