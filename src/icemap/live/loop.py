@@ -97,8 +97,7 @@ class LiveRun:
         self._source_ended = threading.Event()
         self._last_arrival = time.monotonic()
         self._threads: list[threading.Thread] = []
-        self.models = LiveModel(config, self.opts, self.out, self.status,
-                                lambda kind, payload: self.publish(kind, payload))
+        self.models = LiveModel(config, self.opts, self.out, self.status, self.publish)
         self.gaps: list[dict[str, Any]] = []
         self._gap_start: datetime | None = None
         self.frames_table = self.det_table = None
@@ -207,7 +206,8 @@ class LiveRun:
         if recorder is None:
             return
         if self.source.is_alive():   # still blocked in a read: the file stays as written
-            self.recording = {"path": RECORDING_FILE, "frames": recorder.frames,
+            self.recording = {"path": RECORDING_FILE if recorder.path.exists() else None,
+                              "frames": recorder.frames,
                               "stopped": "the source did not stop in time to finish it"}
         else:
             self.recording = recorder.close()
